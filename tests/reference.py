@@ -1,0 +1,128 @@
+"""Independent references for the tests: brute-force projection and finite differences.
+
+Nothing here uses the formulas under test: silhouettes are sampled in 3-D and projected point by
+point; moments come from Green's theorem on the projected polygon; Jacobians from central
+differences of a function under an exactly integrated camera motion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def circle_points(center, normal, radius, n=4000):
+    """(n, 3) points of a 3-D circle."""
+    normal = np.asarray(normal, float) / np.linalg.norm(normal)
+    u = np.cross(normal, [1.0, 0.0, 0.0])
+    if np.linalg.norm(u) < 0.1:
+        u = np.cross(normal, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)[:, None]
+    return center + radius * (np.cos(t) * u + np.sin(t) * v)
+
+
+def sphere_silhouette_rays(center, radius, n=4000):
+    """(n, 3) directions of the rays tangent to a sphere (angle asin(r/|o|) from the centre)."""
+    o = np.asarray(center, float)
+    d = o / np.linalg.norm(o)
+    half = np.arcsin(radius / np.linalg.norm(o))
+    u = np.cross(d, [1.0, 0.0, 0.0])
+    if np.linalg.norm(u) < 0.1:
+        u = np.cross(d, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)[:, None]
+    return np.cos(half) * d + np.sin(half) * (np.cos(t) * u + np.sin(t) * v)
+
+
+def project(P):
+    """Pinhole projection X = x/z, Y = y/z of (n, 3) points or directions."""
+    P = np.asarray(P, float)
+    return P[:, :2] / P[:, 2:3]
+
+
+def fit_conic(XY):
+    """Least-squares conic through points: (6,) K0..K5 of eq. (6), unit norm (SVD)."""
+    X, Y = XY[:, 0], XY[:, 1]
+    A = np.stack([X * X, Y * Y, 2 * X * Y, 2 * X, 2 * Y, np.ones_like(X)], -1)
+    return np.linalg.svd(A, full_matrices=False)[2][-1]
+
+
+def polygon_moments(XY):
+    """Area, centroid and 4 x normalised central moments of a closed polygon (Green)."""
+    x, y = XY[:, 0], XY[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cr = x * yn - xn * y
+    a = 0.5 * cr.sum()
+    cx = ((x + xn) * cr).sum() / (6 * a)
+    cy = ((y + yn) * cr).sum() / (6 * a)
+    ixx = ((x * x + x * xn + xn * xn) * cr).sum() / 12
+    iyy = ((y * y + y * yn + yn * yn) * cr).sum() / 12
+    ixy = ((x * yn + 2 * x * y + 2 * xn * yn + xn * y) * cr).sum() / 24
+    a_abs = abs(a)
+    s = np.sign(a)
+    mu20 = 4 * (s * ixx / a_abs - cx * cx)
+    mu02 = 4 * (s * iyy / a_abs - cy * cy)
+    mu11 = 4 * (s * ixy / a_abs - cx * cy)
+    return a_abs, cx, cy, mu20, mu11, mu02
+
+
+def move_camera(twist, h):
+    """Transform (R, t) of the camera after moving with body twist [v, w] for time h
+    (exact: scipy rotation exponential, translation integrated by quadrature)."""
+    v, w = np.asarray(twist[:3], float), np.asarray(twist[3:], float)
+    ts = np.linspace(0, h, 201)
+    Rs = Rotation.from_rotvec(np.outer(ts, w)).as_matrix()
+    vel = Rs @ v
+    # Simpson's rule on the world-frame velocity (exact enough for h ~ 1e-4).
+    wts = np.ones(201)
+    wts[1:-1:2], wts[2:-1:2] = 4, 2
+    t = (wts[:, None] * vel).sum(0) * (ts[1] - ts[0]) / 3
+    return Rs[-1], t
+
+
+def numeric_interaction(f, twist_dim=6, h=1e-4):
+    """Central-difference Jacobian (F, 6) of f(R, t) -> (F,) with respect to the camera twist.
+
+    ``f(R, t)`` evaluates features of the scene seen from the camera displaced by (R, t);
+    column j is d f / d twist_j at zero, with Richardson extrapolation (h and h/2).
+    """
+    cols = []
+    for j in range(twist_dim):
+        e = np.zeros(6)
+        e[j] = 1.0
+
+        def d(hh, e=e):
+            Rp, tp = move_camera(e, hh)
+            Rm, tm = move_camera(-e, hh)
+            return (f(Rp, tp) - f(Rm, tm)) / (2 * hh)
+
+        cols.append((4 * d(h / 2) - d(h)) / 3)
+    return np.stack(cols, -1)
+
+
+def random_circle(rng, oblique=False):
+    """A random circle (centre, unit normal, radius) in front of a camera."""
+    z = rng.uniform(0.3, 2.0)
+    c = np.array([rng.uniform(-0.7, 0.7) * z, rng.uniform(-0.6, 0.6) * z, z])
+    r = rng.uniform(0.02, 0.25) * z / 2
+    while True:
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        cos_view = abs(n @ c) / np.linalg.norm(c)
+        lo = 0.08 if oblique else 0.3
+        # seen from the camera at an angle, and entirely in front of it
+        if cos_view > lo and c[2] - r * np.linalg.norm([1 - n[2] ** 2]) > 0.05 and (
+                not oblique or cos_view < 0.3):
+            return c, n, r
+
+
+def random_sphere(rng, far_off_axis=False):
+    """A random sphere (centre, radius) entirely in front of a camera."""
+    z = rng.uniform(0.3, 2.0)
+    k = 1.0 if far_off_axis else 0.6
+    c = np.array([rng.uniform(-k, k) * z, rng.uniform(-k, k) * z, z])
+    r = rng.uniform(0.02, 0.3) * z / 2
+    return c, r

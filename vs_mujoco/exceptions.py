@@ -1,0 +1,51 @@
+"""Exceptions of vs_mujoco: one root, one subclass per kind of failure.
+
+Messages say what was expected, what was got, and where (file and field for scene errors).
+"""
+
+from __future__ import annotations
+
+
+class VsMujocoError(Exception):
+    """Root of every error raised on purpose by vs_mujoco."""
+
+
+class SceneError(VsMujocoError):
+    """A scene file is invalid. The message names the file, the field and the fix."""
+
+    def __init__(self, path: str, field: str, message: str):
+        self.path = str(path)
+        self.field = field
+        super().__init__(f"{self.path}: [{field}] {message}")
+
+
+class DependencyError(VsMujocoError):
+    """A required package or system library is missing; the message says what to install."""
+
+
+class UnreachablePoseError(VsMujocoError):
+    """Inverse kinematics found no joint configuration inside the limits for a camera pose."""
+
+    def __init__(self, message: str, position_residual_m: float, rotation_residual_rad: float):
+        self.position_residual_m = float(position_residual_m)
+        self.rotation_residual_rad = float(rotation_residual_rad)
+        super().__init__(
+            f"{message} (residual {position_residual_m * 1e3:.3f} mm, "
+            f"{rotation_residual_rad:.2e} rad)"
+        )
+
+
+class ProjectionError(VsMujocoError):
+    """A primitive has no elliptical image (behind the camera, camera inside the sphere, ...)."""
+
+
+class TargetNotVisibleError(VsMujocoError):
+    """A target needed by a stage is not usable in an image (lost, cut by the border, hidden)."""
+
+
+class EstimationError(VsMujocoError):
+    """Virtual visual servoing diverged, met a singular interaction matrix, or lacks a target."""
+
+
+class PlanInfeasibleError(VsMujocoError):
+    """No path satisfying every constraint was found."""

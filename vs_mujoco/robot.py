@@ -1,0 +1,159 @@
+"""The Panda: where its URDF lives, and its kinematics in Pinocchio (camera frame included).
+
+The URDF and meshes are read from the installed ``example-robot-data`` package; nothing of it is
+copied into this repository. :class:`Kinematics` owns the Pinocchio model and data (fingers
+locked) with an operational frame ``camera`` (OpenCV axes) placed by the hand-eye transform.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import DependencyError, UnreachablePoseError
+
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
+HAND_FRAME = "panda_hand"
+CAMERA_FRAME = "camera"
+_URDF_SUFFIX = "robots/panda_description/urdf/panda.urdf"
+
+#: Franka's published joint limits (Franka Control Interface documentation, Panda):
+#: acceleration [rad/s^2] and jerk [rad/s^3] per joint. Position and velocity limits come
+#: from the URDF.
+PANDA_ACCELERATION_LIMITS = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+PANDA_JERK_LIMITS = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+
+
+@dataclass(frozen=True)
+class RobotFiles:
+    """Locations inside the installed example-robot-data package."""
+
+    urdf: Path  # .../share/example-robot-data/robots/panda_description/urdf/panda.urdf
+    share: Path  # .../share/example-robot-data (what package://example-robot-data/ names)
+
+
+@lru_cache(maxsize=1)
+def find_panda_files() -> RobotFiles:
+    """Find the Panda URDF shipped by the installed ``example-robot-data`` distribution.
+
+    Raises:
+        DependencyError: the package is not installed or does not ship the Panda.
+    """
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        raise DependencyError(
+            "the Python package 'example-robot-data' is not installed; it provides the Panda "
+            "URDF. Install it with: pip install example-robot-data") from None
+    for f in dist.files or ():
+        if str(f).replace("\\", "/").endswith(_URDF_SUFFIX):
+            urdf = Path(dist.locate_file(f)).resolve()
+            if urdf.is_file():
+                return RobotFiles(urdf=urdf, share=urdf.parents[3])
+    raise DependencyError(
+        f"example-robot-data {dist.version} is installed but does not contain {_URDF_SUFFIX}; "
+        "reinstall it with: pip install --force-reinstall example-robot-data")
+
+
+def urdf_text() -> str:
+    """The Panda URDF with ``package://example-robot-data/`` resolved to absolute paths."""
+    files = find_panda_files()
+    return files.urdf.read_text().replace("package://example-robot-data/", f"{files.share}/")
+
+
+class Kinematics:
+    """Pinocchio model of the 7-joint arm (fingers locked closed) with a ``camera`` frame.
+
+    Args:
+        T_hand_camera: camera pose in ``panda_hand``, OpenCV axes, shape (4, 4).
+
+    Attributes:
+        model, data: Pinocchio model and data (nq = nv = 7, order of ``ARM_JOINTS``).
+        q_lower, q_upper: joint position limits [rad] (7,), from the URDF.
+        v_max: joint velocity limits [rad/s] (7,), from the URDF.
+    """
+
+    def __init__(self, T_hand_camera: np.ndarray):
+        import pinocchio as pin
+
+        self._pin = pin
+        full = pin.buildModelFromXML(urdf_text())
+        lock = [full.getJointId(n) for n in FINGER_JOINTS]
+        reduced = pin.buildReducedModel(full, lock, pin.neutral(full))
+        hand = reduced.getFrameId(HAND_FRAME)
+        fr = reduced.frames[hand]
+        placement = fr.placement * pin.SE3(np.asarray(T_hand_camera, dtype=float))
+        self.camera_frame_id = reduced.addFrame(
+            pin.Frame(CAMERA_FRAME, fr.parentJoint, hand, placement, pin.FrameType.OP_FRAME))
+        self.model = reduced
+        self.data = reduced.createData()
+        names = [reduced.names[i] for i in range(1, reduced.njoints)]
+        if tuple(names) != ARM_JOINTS:
+            raise DependencyError(f"unexpected Panda joints in the URDF: {names}")
+        self.q_lower = reduced.lowerPositionLimit.copy()
+        self.q_upper = reduced.upperPositionLimit.copy()
+        self.v_max = reduced.velocityLimit.copy()
+        self.T_hand_camera = np.array(T_hand_camera, dtype=float)
+
+    def camera_pose(self, q: np.ndarray) -> np.ndarray:
+        """T_world_camera (4, 4), OpenCV camera axes, at joint angles q (7,) [rad]."""
+        pin = self._pin
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return self.data.oMf[self.camera_frame_id].homogeneous.copy()
+
+    def camera_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Camera Jacobian (6, 7): qdot [rad/s] -> camera twist [v, omega] in the camera frame."""
+        pin = self._pin
+        return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, dtype=float),
+                                        self.camera_frame_id, pin.ReferenceFrame.LOCAL)
+
+    def limit_margin(self, q: np.ndarray) -> float:
+        """Smallest distance [rad] of q to a joint position limit (negative if outside)."""
+        q = np.asarray(q, dtype=float)
+        return float(np.min(np.minimum(q - self.q_lower, self.q_upper - q)))
+
+    def solve_ik(self, T_world_camera: np.ndarray, q_seed: np.ndarray, *,
+                 limit_margin: float = 0.05, tol_m: float = 1e-5,
+                 tol_rad: float = 1e-5) -> np.ndarray:
+        """Joint angles placing the camera at ``T_world_camera``, inside the limits.
+
+        Bounded nonlinear least squares on the SE(3) log error, started from ``q_seed`` (so the
+        solution stays on the seed's branch), keeping ``limit_margin`` rad from every limit.
+
+        Raises:
+            UnreachablePoseError: the best solution misses the pose by more than the tolerances.
+        """
+        from scipy.optimize import least_squares
+
+        pin = self._pin
+        target = pin.SE3(np.asarray(T_world_camera, dtype=float))
+        target_inv = target.inverse()
+        lo = self.q_lower + limit_margin
+        hi = self.q_upper - limit_margin
+        x0 = np.clip(np.asarray(q_seed, dtype=float), lo, hi)
+
+        def residual(q):
+            pin.framesForwardKinematics(self.model, self.data, q)
+            return pin.log6(target_inv * self.data.oMf[self.camera_frame_id]).vector
+
+        def jac(q):
+            pin.framesForwardKinematics(self.model, self.data, q)
+            err = target_inv * self.data.oMf[self.camera_frame_id]
+            J = pin.computeFrameJacobian(self.model, self.data, q, self.camera_frame_id,
+                                         pin.ReferenceFrame.LOCAL)
+            return pin.Jlog6(err) @ J
+
+        sol = least_squares(residual, x0, jac=jac, bounds=(lo, hi), method="trf",
+                            xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=500)
+        r = residual(sol.x)
+        dp, dr = float(np.linalg.norm(r[:3])), float(np.linalg.norm(r[3:]))
+        if dp > tol_m or dr > tol_rad:
+            raise UnreachablePoseError(
+                f"no joint configuration within the Panda's limits (margin {limit_margin} rad) "
+                "reaches the camera pose", dp, dr)
+        return sol.x
