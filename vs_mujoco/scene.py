@@ -24,8 +24,9 @@ from .exceptions import SceneError
 from .frames import transform_from_rotvec
 
 #: Default hand-eye pose: camera in ``panda_hand``, OpenCV axes, optical axis along the hand's
-#: +z (out of the gripper), 7 cm beside the fingers so that they stay out of view.
-DEFAULT_HAND_EYE_TRANSLATION = (0.07, 0.0, 0.05)
+#: +z (out of the gripper), level with the fingertips and 5 cm beside them, so that neither
+#: the hand nor the fingers are in view.
+DEFAULT_HAND_EYE_TRANSLATION = (0.05, 0.0, 0.11)
 DEFAULT_HAND_EYE_ROTVEC = (0.0, 0.0, 0.0)
 
 
@@ -316,7 +317,7 @@ def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
     nn = np.linalg.norm(normal)
     if nn < 1e-9:
         raise ctx.err(f"{where}.normal", "must be a non-zero vector (the circle's plane normal)")
-    if abs(nn - 1.0) > 1e-6:
+    if abs(nn - 1.0) > 1e-4:
         raise ctx.err(f"{where}.normal",
                       f"must be a unit vector, got norm {nn:.6g}; use {list(normal / nn)}")
     return Circle(name, center, normal / nn, radius, color)

@@ -1,0 +1,198 @@
+"""Build the MuJoCo model of a scene: the URDF arm, the hand camera, targets and obstacles.
+
+The arm comes from the same URDF as :class:`vs_mujoco.robot.Kinematics` (MuJoCo's URDF importer,
+collision STL meshes for drawing). The finger joints are removed (fingers welded closed, as
+Pinocchio locks them). Each arm joint has a velocity servo ``force = kv (qdot_cmd - qdot)``
+with gravity compensation on every body, the URDF's effort as force limit and its velocity
+limit as control range; the joint position limits are enforced by MuJoCo's joint limits.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
+from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_text
+from .scene import Circle, Scene
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+SCENE_BASE = "scene_base.xml"
+CAMERA_NAME = "hand_camera"
+EXTERNAL_CAMERA = "external"
+#: Velocity-servo gains [N m s/rad] per joint; tracking time constants of a few ms.
+SERVO_KV = np.array([400.0, 400.0, 300.0, 300.0, 100.0, 100.0, 60.0])
+JOINT_ARMATURE = 0.1  # [kg m^2] reflected rotor inertia, typical of the Panda's drives
+DISC_HALF_THICKNESS = 5e-5  # [m]; its edge shows < 0.1 px at 0.3 m
+EXTERNAL_RESOLUTION = (640, 480)
+
+
+def _base_xml() -> str:
+    path = MODELS_DIR / SCENE_BASE
+    if not path.is_file():
+        from .exceptions import DependencyError
+
+        raise DependencyError(f"{path} is missing: vs_mujoco runs from its repository; install "
+                              "it with 'pip install -e .' from a full checkout")
+    return path.read_text()
+
+
+def _arm_spec():
+    import mujoco
+
+    text = re.sub(r"(<robot[^>]*>)", r"\1<mujoco><compiler strippath='false' "
+                  r"discardvisual='true' fusestatic='false' balanceinertia='true'/></mujoco>",
+                  urdf_text(), count=1)
+    return mujoco.MjSpec.from_string(text)
+
+
+def build_spec(scene: Scene):
+    """The scene as an ``mujoco.MjSpec`` (not compiled)."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_string(_base_xml())
+    arm = _arm_spec()
+    for j in list(arm.joints):
+        if j.name in FINGER_JOINTS:
+            arm.delete(j)
+    for b in arm.bodies:
+        b.gravcomp = 1.0
+    for j in arm.joints:
+        j.armature = JOINT_ARMATURE
+    frame = spec.worldbody.add_frame()
+    # Names are kept as in the URDF on purpose (no prefix); silence MuJoCo's note about it.
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: None)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            frame.attach_body(arm.body("panda_link0"), "", "")
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+    ms = max(scene.camera.intrinsics.width, EXTERNAL_RESOLUTION[0])
+    spec.visual.global_.offwidth = max(ms, 800)
+    spec.visual.global_.offheight = max(scene.camera.intrinsics.height,
+                                        EXTERNAL_RESOLUTION[1], 600)
+    spec.visual.quality.offsamples = 4 if scene.camera.multisample else 0
+
+    urdf_effort = {"panda_joint1": 87, "panda_joint2": 87, "panda_joint3": 87,
+                   "panda_joint4": 87, "panda_joint5": 12, "panda_joint6": 12,
+                   "panda_joint7": 12}
+    from .robot import Kinematics
+
+    kin = Kinematics(scene.camera.T_hand_camera)
+    for i, name in enumerate(ARM_JOINTS):
+        act = spec.add_actuator()
+        act.name = f"{name}_velocity"
+        act.target = name
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_velocity(kv=float(SERVO_KV[i]))
+        act.ctrllimited = 1
+        act.ctrlrange = [-kin.v_max[i], kin.v_max[i]]
+        act.forcelimited = 1
+        act.forcerange = [-urdf_effort[name], urdf_effort[name]]
+
+    # The hand camera: OpenCV pose from the scene, converted to MuJoCo's axes here, once.
+    T = scene.camera.T_hand_camera
+    intr = scene.camera.intrinsics
+    cam = spec.body(HAND_FRAME).add_camera()
+    cam.name = CAMERA_NAME
+    cam.pos = T[:3, 3]
+    cam.quat = quat_wxyz_from_matrix(T[:3, :3] @ R_MJCAM_CVCAM)
+    _set_intrinsics(cam, intr)
+
+    ext = spec.worldbody.add_camera()
+    ext.name = EXTERNAL_CAMERA
+    # Look at the middle of the arm and the targets, from the front-right, above.
+    centre = 0.5 * (np.mean([t.center for t in scene.targets], axis=0) + [0.2, 0.0, 0.4])
+    _look_at(ext, eye=centre + np.array([1.3, -1.3, 0.9]), target=centre)
+    ext.fovy = 45.0
+
+    for i, t in enumerate(scene.targets):
+        mat = spec.add_material()
+        mat.name = f"target{i}"
+        mat.rgba = [*t.color, 1.0]
+        mat.emission = 1.0
+        mat.specular = 0.0
+        mat.shininess = 0.0
+        g = spec.worldbody.add_geom()
+        g.name = f"target_{t.name}"
+        g.material = mat.name
+        g.contype = g.conaffinity = 0
+        g.pos = t.center
+        if isinstance(t, Circle):
+            g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+            g.size = [t.radius, DISC_HALF_THICKNESS, 0]
+            g.quat = _quat_z_to(t.normal)
+        else:
+            g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+            g.size = [t.radius, 0, 0]
+    for i, o in enumerate(scene.obstacles):
+        g = spec.worldbody.add_geom()
+        g.name = f"obstacle{i}"
+        g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+        g.size = [o.radius, 0, 0]
+        g.pos = o.center
+        g.rgba = [0.15, 0.15, 0.15, 1.0]
+        g.contype = g.conaffinity = 0
+    return spec
+
+
+def build_model(scene: Scene):
+    """Compile the scene to an ``mujoco.MjModel``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return build_spec(scene).compile()
+
+
+def _set_intrinsics(cam, intr) -> None:
+    """Pinhole intrinsics from pixel focal lengths and principal point (see
+    :func:`principal_pixel_offset` for the principal point's sign)."""
+    W, H = intr.width, intr.height
+    cam.resolution = [W, H]
+    cam.sensor_size = [W * 1e-5, H * 1e-5]  # any size: only the pixel ratios matter
+    cam.focal_pixel = [intr.fx, intr.fy]
+    cam.principal_pixel = [*principal_pixel_offset(intr)]
+
+
+def principal_pixel_offset(intr) -> tuple[float, float]:
+    """MuJoCo ``principalpixel`` for an OpenCV principal point (cx, cy), pixel-centre origin.
+
+    Measured, not read: rendered markers land at ``u = fx X + cx`` (rows top-down as
+    ``Renderer.render`` returns them) when the offset is *image centre minus principal point*,
+    ``((W-1)/2 - cx, (H-1)/2 - cy)``, the opposite of the sign a first reading suggests, with the
+    image centre at (W-1)/2 in OpenCV's pixel-centre convention. Checked to 0.1 px by
+    tests/test_simulation.py::test_rendered_markers_land_where_K_says.
+    """
+    W, H = intr.width, intr.height
+    return ((W - 1) / 2.0 - intr.cx, (H - 1) / 2.0 - intr.cy)
+
+
+def _quat_z_to(n: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) rotating +z onto the unit vector n."""
+    from scipy.spatial.transform import Rotation
+
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, n)
+    s = np.linalg.norm(axis)
+    ang = np.arctan2(s, float(z @ n))
+    rot = Rotation.from_rotvec(axis / s * ang) if s > 1e-12 else (
+        Rotation.identity() if n[2] > 0 else Rotation.from_rotvec([np.pi, 0, 0]))
+    x, y, zq, w = rot.as_quat()
+    return np.array([w, x, y, zq])
+
+
+def _look_at(cam, eye: np.ndarray, target: np.ndarray) -> None:
+    """Place a MuJoCo camera at ``eye`` looking at ``target`` with world z up in the image."""
+    f = target - eye
+    f /= np.linalg.norm(f)
+    right = np.cross(f, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, f)
+    R = np.stack([right, up, -f], axis=1)  # MuJoCo camera axes in world
+    cam.pos = eye
+    cam.quat = quat_wxyz_from_matrix(R)

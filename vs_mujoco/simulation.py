@@ -1,0 +1,134 @@
+"""The simulation state holder: MuJoCo model and data, and the offscreen renderers.
+
+:class:`Simulation` owns one ``MjModel``/``MjData`` and one ``mujoco.Renderer`` per view, reused
+for every frame. Joint velocities are commanded through the velocity servos and the physics is
+stepped at its own rate (``model.opt.timestep``) between camera frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .exceptions import DependencyError
+from .frames import R_MJCAM_CVCAM, make_transform
+from .model import CAMERA_NAME, EXTERNAL_CAMERA, EXTERNAL_RESOLUTION, build_model
+from .robot import ARM_JOINTS
+from .scene import Scene
+
+
+def _make_renderer(model, height: int, width: int):
+    import mujoco
+
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as e:  # GL backends fail with many exception types
+        import os
+
+        raise DependencyError(
+            f"offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({e}). "
+            "Install an EGL driver (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri), "
+            "or OSMesa (libosmesa6) and set MUJOCO_GL=osmesa.") from e
+
+
+class Simulation:
+    """MuJoCo simulation of a scene with the hand camera and an external view.
+
+    Attributes:
+        scene: the scene.
+        model, data: MuJoCo model and data.
+        qpos_adr, dof_adr: indices of the 7 arm joints in qpos / qvel (order of ``ARM_JOINTS``).
+    """
+
+    def __init__(self, scene: Scene):
+        import mujoco
+
+        self._mj = mujoco
+        self.scene = scene
+        self.model = build_model(scene)
+        self.data = mujoco.MjData(self.model)
+        ids = [self.model.joint(n).id for n in ARM_JOINTS]
+        self.qpos_adr = np.array([self.model.jnt_qposadr[i] for i in ids])
+        self.dof_adr = np.array([self.model.jnt_dofadr[i] for i in ids])
+        self.actuator_ids = np.array([self.model.actuator(f"{n}_velocity").id
+                                      for n in ARM_JOINTS])
+        self.camera_id = self.model.camera(CAMERA_NAME).id
+        self.external_id = self.model.camera(EXTERNAL_CAMERA).id
+        intr = scene.camera.intrinsics
+        self._renderer = _make_renderer(self.model, intr.height, intr.width)
+        self._ext_renderer = None
+        self.set_q(scene.initial_q)
+
+    # -- state -----------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Arm joint angles [rad] (7,), a copy."""
+        return self.data.qpos[self.qpos_adr].copy()
+
+    @property
+    def qdot(self) -> np.ndarray:
+        """Arm joint velocities [rad/s] (7,), a copy."""
+        return self.data.qvel[self.dof_adr].copy()
+
+    def set_q(self, q: np.ndarray) -> None:
+        """Teleport the arm to joint angles q (7,) at rest."""
+        self.data.qpos[self.qpos_adr] = np.asarray(q, dtype=float)
+        self.data.qvel[:] = 0.0
+        self.data.ctrl[:] = 0.0
+        self._mj.mj_forward(self.model, self.data)
+
+    def camera_pose(self) -> np.ndarray:
+        """T_world_camera (4, 4) from MuJoCo, OpenCV camera axes (x right, y down, z forward)."""
+        R_world_mjcam = self.data.cam_xmat[self.camera_id].reshape(3, 3)
+        return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, self.data.cam_xpos[self.camera_id])
+
+    # -- actuation -------------------------------------------------------------------------
+    def step(self, qdot_cmd: np.ndarray, duration: float) -> None:
+        """Hold the joint-velocity command qdot_cmd [rad/s] (7,) for ``duration`` seconds.
+
+        Raises:
+            ValueError: the command is not finite (nothing is sent to the actuators).
+        """
+        cmd = np.asarray(qdot_cmd, dtype=float)
+        if cmd.shape != (7,) or not np.all(np.isfinite(cmd)):
+            raise ValueError(f"joint velocity command must be 7 finite numbers, got {cmd}")
+        self.data.ctrl[self.actuator_ids] = cmd
+        n = max(1, int(round(duration / self.model.opt.timestep)))
+        self._mj.mj_step(self.model, self.data, nstep=n)
+
+    def stop(self) -> None:
+        """Command zero joint velocity."""
+        self.data.ctrl[self.actuator_ids] = 0.0
+
+    # -- rendering -------------------------------------------------------------------------
+    def render_camera(self) -> np.ndarray:
+        """The hand camera's image, (H, W, 3) uint8 RGB, row 0 at the top (OpenCV layout)."""
+        r = self._renderer
+        r.update_scene(self.data, camera=self.camera_id)
+        return r.render()
+
+    def render_external(self) -> np.ndarray:
+        """A fixed external view of the arm and targets, (480, 640, 3) uint8 RGB."""
+        if self._ext_renderer is None:
+            w, h = EXTERNAL_RESOLUTION
+            self._ext_renderer = _make_renderer(self.model, h, w)
+        r = self._ext_renderer
+        r.update_scene(self.data, camera=self.external_id)
+        return r.render()
+
+    def close(self) -> None:
+        """Free the GL contexts."""
+        for r in (self._renderer, self._ext_renderer):
+            if r is not None:
+                r.close()
+        self._renderer = self._ext_renderer = None
+
+    def __enter__(self) -> Simulation:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

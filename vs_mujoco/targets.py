@@ -1,0 +1,59 @@
+"""Targets seen from a camera: world-frame primitives to camera frame, their projections."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import Intrinsics
+from .exceptions import ProjectionError
+from .features import DEFAULT_KIND, FeatureLayout, feature_values, interaction_matrix
+from .frames import invert_transform
+from .projection import Projection, project_circle, project_sphere
+from .scene import Circle, Target
+
+
+def project_target(target: Target, T_camera_world: np.ndarray) -> Projection:
+    """Projection of a world-frame target seen by a camera at ``inv(T_camera_world)``."""
+    R, t = T_camera_world[:3, :3], T_camera_world[:3, 3]
+    c = R @ target.center + t
+    if isinstance(target, Circle):
+        return project_circle(c, R @ target.normal, target.radius)
+    return project_sphere(c, target.radius)
+
+
+def project_targets(targets: tuple[Target, ...] | list[Target],
+                    T_world_camera: np.ndarray) -> list[Projection]:
+    """Projections of all targets from a camera at ``T_world_camera`` (4, 4).
+
+    Raises:
+        ProjectionError: a target has no elliptical image from there (message names it).
+    """
+    T_cw = invert_transform(T_world_camera)
+    out = []
+    for t in targets:
+        try:
+            out.append(project_target(t, T_cw))
+        except ProjectionError as e:
+            raise ProjectionError(f"target {t.name!r}: {e}") from None
+    return out
+
+
+def default_layout(targets) -> FeatureLayout:
+    """The paper's features: eq. (13) for circles, eq. (18) for spheres."""
+    return FeatureLayout.build([t.name for t in targets], [DEFAULT_KIND[t.kind] for t in targets])
+
+
+def stacked_features(projections: list[Projection],
+                     layout: FeatureLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked features (F,) and interaction matrix (F, 6), normalised coordinates."""
+    s = np.concatenate([feature_values(p, k) for p, k in zip(projections, layout.kinds,
+                                                              strict=True)])
+    L = np.vstack([interaction_matrix(p, k) for p, k in zip(projections, layout.kinds,
+                                                            strict=True)])
+    return s, L
+
+
+def fov_margin_px(projection: Projection, intr: Intrinsics) -> float:
+    """Smallest distance [px] from the ellipse's extremes to the image border (< 0: cut)."""
+    xmax, ymax, xmin, ymin = projection.ellipse.to_pixels(intr).extremes
+    return float(min(xmin + 0.5, intr.width - 0.5 - xmax, ymin + 0.5, intr.height - 0.5 - ymax))
