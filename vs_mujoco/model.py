@@ -27,6 +27,7 @@ EXTERNAL_CAMERA = "external"
 SERVO_KV = np.array([400.0, 400.0, 300.0, 300.0, 100.0, 100.0, 60.0])
 JOINT_ARMATURE = 0.1  # [kg m^2] reflected rotor inertia, typical of the Panda's drives
 DISC_HALF_THICKNESS = 5e-5  # [m]; its edge shows < 0.1 px at 0.3 m
+RING_SEGMENTS = 512  # polygon sides of a ring's outline
 EXTERNAL_RESOLUTION = (640, 480)
 
 
@@ -125,8 +126,13 @@ def build_spec(scene: Scene):
         g.contype = g.conaffinity = 0
         g.pos = t.center
         if isinstance(t, Circle):
-            g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
-            g.size = [t.radius, DISC_HALF_THICKNESS, 0]
+            mesh = spec.add_mesh()
+            mesh.name = f"ring{i}"
+            verts, faces = annulus_mesh(t.radius, t.radius - t.width, DISC_HALF_THICKNESS)
+            mesh.uservert = verts.ravel().tolist()
+            mesh.userface = faces.ravel().tolist()
+            g.type = mujoco.mjtGeom.mjGEOM_MESH
+            g.meshname = mesh.name
             g.quat = _quat_z_to(t.normal)
         else:
             g.type = mujoco.mjtGeom.mjGEOM_SPHERE
@@ -140,6 +146,35 @@ def build_spec(scene: Scene):
         g.rgba = [0.15, 0.15, 0.15, 1.0]
         g.contype = g.conaffinity = 0
     return spec
+
+
+def annulus_mesh(r_out: float, r_in: float, half_thickness: float,
+                 n: int = RING_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """A flat ring (annulus) in the z = 0 plane as a closed triangle mesh.
+
+    The outline is a regular ``n``-gon whose vertices lie at radius ``r (pi/n) / sin(pi/n)``,
+    so that the polygon's mean radius equals r (off a true circle by < 2e-5 r for n = 512).
+    Returns vertices (4n, 3) and faces (8n, 3).
+    """
+    # vertices at radius R with R * (mean of cos over an edge) = r: R = r * (pi/n) / sin(pi/n)
+    k = (np.pi / n) / np.sin(np.pi / n)
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    ring = np.stack([np.cos(a), np.sin(a)], -1)
+    verts = []
+    for r in (r_out * k, max(r_in, 0.0) * k):
+        for z in (half_thickness, -half_thickness):
+            verts.append(np.column_stack([r * ring, np.full(n, z)]))
+    V = np.concatenate(verts)  # blocks: outer-top, outer-bottom, inner-top, inner-bottom
+    ot, ob, it, ib = (np.arange(n) + j * n for j in range(4))
+    nx = lambda x: np.roll(x, -1)  # noqa: E731
+    faces = []
+    for p0, p1, q0, q1 in ((ot, nx(ot), it, nx(it)),  # top face
+                           (ob, nx(ob), ib, nx(ib)),  # bottom face
+                           (ot, nx(ot), ob, nx(ob)),  # outer wall
+                           (it, nx(it), ib, nx(ib))):  # inner wall
+        faces.append(np.stack([p0, p1, q1], -1))
+        faces.append(np.stack([p0, q1, q0], -1))
+    return V, np.concatenate(faces).astype(np.int32)
 
 
 def build_model(scene: Scene):

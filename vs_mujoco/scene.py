@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import tomllib
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,13 +31,16 @@ DEFAULT_HAND_EYE_ROTVEC = (0.0, 0.0, 0.0)
 
 @dataclass(frozen=True)
 class Circle:
-    """A planar circle target (world frame). ``normal`` is unit; ``radius`` in metres."""
+    """A planar circle target (world frame), drawn as a flat ring whose *outer* edge is the
+    circle. ``normal`` is unit; ``radius`` and ring ``width`` in metres (width = radius draws a
+    full disc)."""
 
     name: str
     center: np.ndarray  # (3,) m
     normal: np.ndarray  # (3,) unit
     radius: float  # m
     color: tuple[float, float, float]
+    width: float = 0.0  # m
     kind: str = "circle"
 
 
@@ -264,8 +266,8 @@ class _Ctx:
         return Intrinsics.from_matrix(K, *res)
 
 
-_COLORS = ((1.0, 0.0, 0.0), (0.0, 0.8, 0.0), (0.0, 0.0, 1.0), (1.0, 0.85, 0.0),
-           (1.0, 0.0, 1.0), (0.0, 0.9, 0.9))
+_COLORS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 0.0),
+           (1.0, 0.0, 1.0), (0.0, 1.0, 1.0))
 
 
 def _dataclass_table(ctx: _Ctx, data: dict, key: str, cls: type, choices: dict) -> Any:
@@ -300,8 +302,8 @@ def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
     kind = t.get("kind")
     if kind not in ("circle", "sphere"):
         raise ctx.err(f"{where}.kind", f"must be \"circle\" or \"sphere\", got {kind!r}")
-    allowed = {"kind", "name", "center", "radius", "color"} | ({"normal"} if kind == "circle"
-                                                                else set())
+    allowed = {"kind", "name", "center", "radius", "color"} | (
+        {"normal", "width"} if kind == "circle" else set())
     ctx.no_unknown(t, allowed, where)
     name = t.get("name", f"{kind}{i}")
     if not isinstance(name, str) or not name:
@@ -309,8 +311,10 @@ def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
     center = ctx.vector(t, "center", where, 3)
     radius = ctx.number(t, "radius", where, positive=True)
     color = tuple(ctx.vector(t, "color", where, 3, default=_COLORS[i % len(_COLORS)]))
-    if not all(0.0 <= c <= 1.0 for c in color):
-        raise ctx.err(f"{where}.color", f"components must be in [0, 1], got {list(color)}")
+    if not all(c in (0.0, 1.0) for c in color) or len(set(color)) == 1:
+        raise ctx.err(f"{where}.color", f"got {list(color)}: each component must be 0 or 1, not "
+                      "all equal (a saturated colour that renders flat and that no grey of the "
+                      "scene can match), e.g. [1, 0, 0] or [0, 1, 1]")
     if kind == "sphere":
         return Sphere(name, center, radius, color)
     normal = ctx.vector(t, "normal", where, 3)
@@ -320,7 +324,11 @@ def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
     if abs(nn - 1.0) > 1e-4:
         raise ctx.err(f"{where}.normal",
                       f"must be a unit vector, got norm {nn:.6g}; use {list(normal / nn)}")
-    return Circle(name, center, normal / nn, radius, color)
+    width = ctx.number(t, "width", where, default=0.25 * radius, positive=True)
+    if width > radius:
+        raise ctx.err(f"{where}.width", f"ring width {width} m exceeds the radius {radius} m; "
+                      "use width <= radius (width = radius draws a full disc)")
+    return Circle(name, center, normal / nn, radius, color, width)
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -380,14 +388,9 @@ def load_scene(path: str | Path) -> Scene:
         raise ctx.err("targets", f"target names must be unique, got {names}")
     colors = [t.color for t in targets]
     for i, c in enumerate(colors):
-        for j in range(i):
-            if np.max(np.abs(np.subtract(c, colors[j]))) < 0.3:
-                raise ctx.err(f"targets[{i}].color",
-                              f"too close to targets[{j}].color {list(colors[j])}; each target "
-                              "needs a distinct colour (differ by >= 0.3 in some channel)")
-        if max(c) - min(c) < 0.5:
-            raise ctx.err(f"targets[{i}].color", f"{list(c)} is too grey to be told from the "
-                          "background; use a saturated colour (max - min channel >= 0.5)")
+        if c in colors[:i]:
+            raise ctx.err(f"targets[{i}].color", f"{list(c)} is already used by "
+                          f"targets[{colors.index(c)}]; each target needs its own colour")
 
     obstacles = []
     for i, o in enumerate(data.get("obstacles", [])):
@@ -436,5 +439,3 @@ def load_scene(path: str | Path) -> Scene:
                  desired=desired, planner=planner, controller=controller,
                  estimation=estimation, sha256=hashlib.sha256(raw).hexdigest())
 
-
-Validator = Callable[[Scene], None]

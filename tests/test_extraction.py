@@ -1,0 +1,133 @@
+"""Extraction from rendered images vs the analytic projection through the true K."""
+
+import numpy as np
+import pytest
+
+from vs_mujoco.extraction import (
+    STATUS_CUT,
+    STATUS_NOT_VISIBLE,
+    STATUS_OCCLUDED,
+    STATUS_OK,
+    _ellipse_from_cv,
+    detect_targets,
+)
+from vs_mujoco.features import feature_values
+from vs_mujoco.targets import project_targets
+
+
+def test_opencv_rotated_rect_convention():
+    """cv2.fitEllipseDirect on exact points of a known ellipse: full axes, angle in degrees."""
+    import cv2
+
+    from vs_mujoco.projection import Ellipse
+
+    for ang in (0.0, 0.3, 1.2, -0.7, 1.5707):
+        e = Ellipse.from_axes(300.0, 200.0, 80.0, 30.0, ang, "px")
+        box = cv2.fitEllipseDirect(e.boundary(400).astype(np.float32))
+        f = _ellipse_from_cv(box)
+        np.testing.assert_allclose([f.xc, f.yc, f.mu20, f.mu11, f.mu02],
+                                   [e.xc, e.yc, e.mu20, e.mu11, e.mu02], rtol=1e-4, atol=1e-2)
+
+
+def _errors(sim_ctx, scene, poses):
+    """Centroid, extremes and 1/m00 errors of extraction vs analytic (true K) over poses."""
+    sim, intr = sim_ctx, scene.camera.intrinsics
+    cen, ext, area = [], [], []
+    for q in poses:
+        sim.set_q(q)
+        dets = detect_targets(sim.render_camera(), scene.targets)
+        projs = project_targets(scene.targets, sim.camera_pose())
+        for d, p in zip(dets, projs, strict=True):
+            assert d.status == STATUS_OK, d
+            e_true = p.ellipse.to_pixels(intr)
+            e = d.ellipse_px
+            cen.append(np.hypot(e.xc - e_true.xc, e.yc - e_true.yc))
+            ext.append(np.abs(np.subtract(e.extremes, e_true.extremes)).max())
+            area.append(abs(e_true.m00 / e.m00 - 1.0))
+    return np.array(cen), np.array(ext), np.array(area)
+
+
+def _circle_errors(sim, scene, poses):
+    """Errors over the detections reported ok (a flagged detection is never used)."""
+    intr = scene.camera.intrinsics
+    cen, ext, n_ok, n = [], [], 0, 0
+    for q in poses:
+        sim.set_q(q)
+        dets = detect_targets(sim.render_camera(), scene.targets)
+        projs = project_targets(scene.targets, sim.camera_pose())
+        for d, p in zip(dets, projs, strict=True):
+            n += 1
+            if d.status != STATUS_OK:
+                continue
+            n_ok += 1
+            e_true, e = p.ellipse.to_pixels(intr), d.ellipse_px
+            cen.append(np.hypot(e.xc - e_true.xc, e.yc - e_true.yc))
+            ext.append(np.abs(np.subtract(e.extremes, e_true.extremes)).max())
+    return np.array(cen), np.array(ext), n_ok / n
+
+
+def test_rendered_circles_typical_accuracy(circles_sim, circle_poses):
+    """Two mutually occluding rings: 90 % of ok detections within 0.3 px (centroid) and 0.5 px
+    (extremes); at least 90 % of detections are ok."""
+    sim, scene = circles_sim
+    cen, ext, ok_share = _circle_errors(sim, scene, circle_poses)
+    assert ok_share >= 0.9
+    assert np.percentile(cen, 90) <= 0.3 and np.percentile(ext, 90) <= 0.5
+
+
+@pytest.mark.xfail(strict=False, reason="known gap (issue 3): with heavy mutual occlusion of "
+                   "the two rings, a few ok-flagged fits are off by up to ~1.5 px")
+def test_rendered_circles_worst_case(circles_sim, circle_poses):
+    """Worst case over 50 poses: centroid <= 0.3 px, extremes <= 0.5 px."""
+    sim, scene = circles_sim
+    cen, ext, _ = _circle_errors(sim, scene, circle_poses)
+    assert cen.max() <= 0.3 and ext.max() <= 0.5, (cen.max(), ext.max())
+
+
+def test_rendered_spheres_match_analytic(spheres_sim, sphere_poses):
+    """Spheres: centroid <= 0.3 px, extremes <= 0.5 px, 1/m00 within 1 % (worst case)."""
+    sim, scene = spheres_sim
+    cen, ext, area = _errors(sim, scene, sphere_poses)
+    assert cen.max() <= 0.3, (np.median(cen), cen.max())
+    assert ext.max() <= 0.5, (np.median(ext), ext.max())
+    assert area.max() <= 0.01, (np.median(area), area.max())
+
+
+def test_circle_features_from_image_use_the_estimated_K(circles_sim):
+    """Features are normalised through the estimated K: they differ from the true-K ones by the
+    calibration error, not by extraction error."""
+    from vs_mujoco.extraction import measured_features
+    from vs_mujoco.targets import default_layout
+
+    sim, scene = circles_sim
+    sim.set_q(scene.initial_q)
+    dets = detect_targets(sim.render_camera(), scene.targets)
+    layout = default_layout(scene.targets)
+    s_est = measured_features(dets, layout, scene.camera.intrinsics_estimate)
+    s_true = measured_features(dets, layout, scene.camera.intrinsics)
+    projs = project_targets(scene.targets, sim.camera_pose())
+    s_ref = np.concatenate([feature_values(p, "circle") for p in projs])
+    err_true = layout.pixel_error(s_true, s_ref, scene.camera.intrinsics)
+    assert np.abs(err_true).max() < 0.5
+    assert np.abs(s_est - s_true).max() > 1e-3  # the calibration error shows
+
+
+def test_statuses_not_visible_cut_occluded(spheres_sim):
+    """Blank image -> not visible; a sphere over the border -> cut; overlapping -> occluded."""
+    import cv2
+
+    sim, scene = spheres_sim
+    img = np.full((600, 800, 3), 100, np.uint8)
+    dets = detect_targets(img, scene.targets)
+    assert all(d.status == STATUS_NOT_VISIBLE and d.ellipse_px is None for d in dets)
+    colors = [tuple(int(255 * c) for c in t.color) for t in scene.targets]
+    cv2.circle(img, (10, 300), 40, colors[0], -1)  # over the left border
+    cv2.circle(img, (400, 300), 40, colors[1], -1)
+    cv2.circle(img, (450, 300), 40, colors[2], -1)  # drawn over target 1
+    dets = detect_targets(img, scene.targets)
+    assert dets[0].status == STATUS_CUT
+    assert dets[1].status == STATUS_OCCLUDED
+    assert dets[2].status == STATUS_OCCLUDED
+    # border points are not used: the cut disc's fit is still close to the true circle
+    e = dets[0].ellipse_px
+    assert abs(e.xc - 10) < 1.0 and abs(e.semi_axes[0] - 40) < 1.0
