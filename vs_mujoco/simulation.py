@@ -27,7 +27,8 @@ def _make_renderer(model, height: int, width: int):
         raise DependencyError(
             f"offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({e}). "
             "Install an EGL driver (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri), "
-            "or OSMesa (libosmesa6) and set MUJOCO_GL=osmesa.") from e
+            "or OSMesa (libosmesa6) and set MUJOCO_GL=osmesa. MUJOCO_GL must be set before "
+            "mujoco is first imported (import vs_mujoco first, or export it).") from e
 
 
 class Simulation:

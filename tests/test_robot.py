@@ -1,0 +1,57 @@
+"""Kinematics: Pinocchio vs MuJoCo camera pose, IK to the paper displacements."""
+
+import numpy as np
+import pytest
+
+from vs_mujoco.frames import invert_transform, matrix_to_rotvec, pose_error
+from vs_mujoco.robot import Kinematics, find_panda_files
+from vs_mujoco.views import resolve_views
+
+
+def test_urdf_comes_from_example_robot_data():
+    """The URDF is read from the installed package, not from this repository."""
+    f = find_panda_files()
+    assert f.urdf.is_file() and "example-robot-data" in str(f.share)
+
+
+def test_pinocchio_and_mujoco_agree_on_camera_pose(circles_sim):
+    """20 random configurations: camera poses agree to 1e-6 m and 1e-6 rad."""
+    sim, scene = circles_sim
+    kin = Kinematics(scene.camera.T_hand_camera)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.uniform(kin.q_lower, kin.q_upper)
+        sim.set_q(q)
+        dt, dr = pose_error(sim.camera_pose(), kin.camera_pose(q))
+        assert dt < 1e-6 and dr < 1e-6
+
+
+@pytest.mark.parametrize("scene_fixture", ["circles_scene", "spheres_scene"])
+def test_ik_reaches_paper_displacements(request, scene_fixture):
+    """The paper's displacements are reached to 1e-4 m and 1e-4 rad, inside the limits."""
+    scene = request.getfixturevalue(scene_fixture)
+    kin = Kinematics(scene.camera.T_hand_camera)
+    v = resolve_views(scene, kin)
+    T = invert_transform(v.T_world_initial) @ kin.camera_pose(v.q_desired)
+    assert np.linalg.norm(T[:3, 3] - scene.desired.translation) < 1e-4
+    assert np.linalg.norm(matrix_to_rotvec(T[:3, :3]) - scene.desired.rotation_vector) < 1e-4
+    assert kin.limit_margin(v.q_desired) > 0.3
+
+
+def test_camera_jacobian_matches_finite_differences(circles_scene):
+    """Pinocchio's camera Jacobian (LOCAL) vs central differences of the camera pose."""
+    from vs_mujoco.frames import matrix_to_rotvec as log
+
+    kin = Kinematics(circles_scene.camera.T_hand_camera)
+    q = circles_scene.initial_q
+    J = kin.camera_jacobian(q)
+    T0 = kin.camera_pose(q)
+    h = 1e-6
+    for j in range(7):
+        dq = np.zeros(7)
+        dq[j] = h
+        Tp, Tm = kin.camera_pose(q + dq), kin.camera_pose(q - dq)
+        # body-frame velocity: R0^T dp/dq and log(R0^T R)/dq
+        v = T0[:3, :3].T @ (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
+        w = (log(T0[:3, :3].T @ Tp[:3, :3]) - log(T0[:3, :3].T @ Tm[:3, :3])) / (2 * h)
+        np.testing.assert_allclose(J[:, j], np.r_[v, w], atol=1e-6)

@@ -1,0 +1,107 @@
+"""The simulated camera and arm: intrinsics against rendered markers, velocity tracking,
+determinism of rendering."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vs_mujoco.camera import Intrinsics
+from vs_mujoco.frames import invert_transform
+from vs_mujoco.scene import Sphere
+
+
+@pytest.fixture(scope="module")
+def marker_sim(spheres_scene):
+    """A scene with one small marker sphere and an odd camera: fx != fy, principal point far
+    off the centre."""
+    from vs_mujoco.simulation import Simulation
+
+    intr = Intrinsics(430.0, 470.0, 350.3, 330.7, 800, 600)
+    cam = dataclasses.replace(spheres_scene.camera, intrinsics=intr)
+    marker = Sphere("marker", np.zeros(3), 0.004, (1.0, 0.0, 0.0))
+    scene = dataclasses.replace(spheres_scene, camera=cam, targets=(marker,))
+    sim = Simulation(scene)
+    yield sim, scene
+    sim.close()
+
+
+def test_rendered_markers_land_where_K_says(marker_sim):
+    """Markers at known world points: pixel centroid = K * projection within 0.3 px."""
+    import mujoco
+
+    from vs_mujoco.projection import project_sphere
+
+    sim, scene = marker_sim
+    intr = scene.camera.intrinsics
+    T_wc = sim.camera_pose()
+    rng = np.random.default_rng(0)
+    gid = sim.model.geom("target_marker").id
+    errs = []
+    for _ in range(12):
+        p_cam = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.45, 0.45), 1.0]) * \
+            rng.uniform(0.3, 0.6)
+        p_world = (T_wc @ np.r_[p_cam, 1.0])[:3]
+        # a static world geom: MuJoCo computes its world position at compile time only
+        sim.model.geom_pos[gid] = p_world
+        mujoco.mj_forward(sim.model, sim.data)
+        sim.data.geom_xpos[gid] = p_world
+        img = sim.render_camera()
+        m = (img[..., 0] > 150) & (img[..., 1] < 90)
+        ys, xs = np.nonzero(m)
+        assert len(xs) > 20
+        e = project_sphere((invert_transform(T_wc) @ np.r_[p_world, 1])[:3],
+                           0.004).ellipse.to_pixels(intr)
+        errs.append(np.hypot(xs.mean() - e.xc, ys.mean() - e.yc))
+    assert max(errs) <= 0.3, errs
+
+
+def test_constant_velocity_command_is_tracked(circles_sim):
+    """A constant joint-velocity command held for 0.5 s moves each joint by v * 0.5 s to
+    within 2 % (+ 1 mrad): the servo's start-up lag."""
+    sim, scene = circles_sim
+    sim.set_q(scene.initial_q)
+    v = np.array([0.2, -0.15, 0.1, 0.2, -0.3, 0.25, 0.4])
+    q0 = sim.q
+    for _ in range(15):  # camera-rate chunks, as the loop does
+        sim.step(v, 1.0 / 30.0)
+    moved = sim.q - q0
+    expected = v * sim.time
+    np.testing.assert_allclose(moved, expected, rtol=0.02, atol=1e-3)
+    np.testing.assert_allclose(sim.qdot, v, rtol=0.01, atol=1e-3)
+    sim.set_q(scene.initial_q)
+
+
+def test_nan_command_is_refused(circles_sim):
+    """A NaN never reaches the actuators."""
+    sim, _ = circles_sim
+    before = sim.data.ctrl.copy()
+    with pytest.raises(ValueError):
+        sim.step(np.full(7, np.nan), 0.01)
+    np.testing.assert_array_equal(sim.data.ctrl, before)
+
+
+def test_rendering_is_deterministic(spheres_sim):
+    """The same state rendered twice (and by a second simulation) gives identical images."""
+    from vs_mujoco.simulation import Simulation
+
+    sim, scene = spheres_sim
+    sim.set_q(scene.initial_q)
+    a, b = sim.render_camera(), sim.render_camera()
+    with Simulation(scene) as other:
+        c = other.render_camera()
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, c)
+
+
+def test_targets_are_flat_coloured(spheres_sim):
+    """Target pixels have exactly their colour (flat emission), the scene is grey."""
+    sim, scene = spheres_sim
+    sim.set_q(scene.initial_q)
+    img = sim.render_camera().astype(int)
+    for t in scene.targets:
+        c = (np.array(t.color) * 255).astype(int)
+        n = np.count_nonzero(np.all(img == c, axis=-1))
+        assert n > 200
+    grey = np.abs(img - img.mean(-1, keepdims=True)).max(-1) < 8
+    assert grey.mean() > 0.8

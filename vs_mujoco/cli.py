@@ -1,0 +1,216 @@
+"""Command-line interface: ``vs-mujoco <stage> SCENE --out DIR``.
+
+Each subcommand runs one stage of the pipeline and writes JSON beside its pictures (schemas in
+the README). Exit status: 0 success, 1 a run that ended without success, 2 bad input.
+Outputs are written to a temporary folder and moved into place only when complete, so an error
+never leaves a half-written DIR and never touches an existing one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .exceptions import DependencyError, SceneError, VsMujocoError
+
+
+def _write_json(path: Path, obj) -> None:
+    path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+class _Output:
+    """A folder filled in a temporary sibling and renamed over ``out`` on success."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        out.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+
+    def commit(self) -> None:
+        if self.out.exists():
+            shutil.rmtree(self.out)
+        self.tmp.rename(self.out)
+
+    def discard(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def _setup(scene_path: str):
+    from .robot import Kinematics
+    from .scene import load_scene
+    from .views import resolve_views
+
+    scene = load_scene(scene_path)
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    return scene, kin, views
+
+
+def cmd_render(args) -> int:
+    """Render the initial and desired camera images and an external view."""
+    import imageio.v3 as iio
+
+    from .simulation import Simulation
+
+    scene, kin, views = _setup(args.scene)
+    out = _Output(Path(args.out))
+    try:
+        with Simulation(scene) as sim:
+            record = {"scene": scene.name, "resolution": [scene.camera.intrinsics.width,
+                                                          scene.camera.intrinsics.height],
+                      "K_true": scene.camera.intrinsics.matrix,
+                      "K_estimate": scene.camera.intrinsics_estimate.matrix}
+            for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
+                sim.set_q(q)
+                iio.imwrite(out.tmp / f"{which}.png", sim.render_camera())
+                record[which] = {"q": q, "T_world_camera": sim.camera_pose()}
+            sim.set_q(views.q_initial)
+            iio.imwrite(out.tmp / "external.png", sim.render_external())
+        record["T_initial_desired"] = views.T_initial_desired
+        _write_json(out.tmp / "views.json", record)
+        out.commit()
+    except BaseException:
+        out.discard()
+        raise
+    print(f"wrote {out.out}/initial.png, desired.png, external.png, views.json")
+    return 0
+
+
+def cmd_features(args) -> int:
+    """Extract features in the initial and desired views and compare with the analytic ones."""
+    import imageio.v3 as iio
+
+    from .drawing import draw_ellipse, draw_extremes, put_text
+    from .extraction import detect_targets
+    from .features import DEFAULT_KIND, feature_values
+    from .simulation import Simulation
+    from .targets import project_targets
+
+    scene, kin, views = _setup(args.scene)
+    intr, intr_est = scene.camera.intrinsics, scene.camera.intrinsics_estimate
+    out = _Output(Path(args.out))
+    record = {"scene": scene.name, "views": {}}
+    try:
+        with Simulation(scene) as sim:
+            for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
+                sim.set_q(q)
+                img = sim.render_camera()
+                dets = detect_targets(img, scene.targets)
+                projs = project_targets(scene.targets, sim.camera_pose())
+                vis = img.copy()
+                rows = []
+                print(f"\n{which} view ({scene.name}): extracted vs analytic (true K), px")
+                for t, d, p in zip(scene.targets, dets, projs, strict=True):
+                    kind = DEFAULT_KIND[t.kind]
+                    e_true = p.ellipse.to_pixels(intr)
+                    true_px = _features_px(feature_values(p, kind), kind, intr)
+                    entry = {**d.to_dict(), "features_true_px": true_px}
+                    draw_ellipse(vis, e_true, (255, 255, 255))
+                    if d.ellipse_px is not None:
+                        meas_px = _features_px(feature_values(
+                            _proj_of(d.ellipse_px.to_normalised(intr)), kind), kind, intr)
+                        entry["features_px"] = meas_px
+                        entry["error_px"] = np.subtract(meas_px, true_px)
+                        draw_ellipse(vis, d.ellipse_px, (0, 0, 0))
+                        draw_extremes(vis, d.ellipse_px, (0, 0, 0))
+                        print(f"  {t.name:10s} {d.status:14s} " + " ".join(
+                            f"{v:9.4g}/{w:9.4g}" for v, w in zip(meas_px, true_px,
+                                                                 strict=True)))
+                    else:
+                        print(f"  {t.name:10s} {d.status}")
+                    rows.append(entry)
+                put_text(vis, f"{which}: black = fitted, white = analytic (true K)", (10, 20))
+                iio.imwrite(out.tmp / f"{which}_features.png", vis)
+                record["views"][which] = {"targets": rows,
+                                          "T_world_camera": sim.camera_pose()}
+        record["K_estimate"] = intr_est.matrix
+        _write_json(out.tmp / "features.json", record)
+        out.commit()
+    except BaseException:
+        out.discard()
+        raise
+    print(f"\nwrote {out.out}/features.json, initial_features.png, desired_features.png")
+    return 0
+
+
+def _proj_of(ellipse):
+    from .projection import Projection
+
+    return Projection(np.full(6, np.nan), ellipse, np.full(3, np.nan), float("nan"))
+
+
+def _features_px(s, kind, intr):
+    from .features import FeatureLayout
+
+    return FeatureLayout.build(["t"], [kind]).to_pixels(s, intr)
+
+
+def cmd_model(args) -> int:
+    """Write the compiled MJCF of a scene."""
+    from .model import build_spec
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    out = _Output(Path(args.out))
+    try:
+        spec = build_spec(scene)
+        spec.compile()
+        (out.tmp / "scene.xml").write_text(spec.to_xml())
+        out.commit()
+    except BaseException:
+        out.discard()
+        raise
+    print(f"wrote {out.out}/scene.xml")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (one subcommand per pipeline stage)."""
+    p = argparse.ArgumentParser(prog="vs-mujoco", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"vs-mujoco {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, fn, help_ in (("render", cmd_render, "camera images at both ends + external view"),
+                            ("features", cmd_features, "extracted vs analytic features"),
+                            ("model", cmd_model, "write the compiled MJCF of a scene")):
+        sp = sub.add_parser(name, help=help_)
+        sp.add_argument("scene", help="scene file (TOML), e.g. scenes/two_circles.toml")
+        sp.add_argument("--out", default=None, help="output folder (default out/<scene>/<cmd>)")
+        sp.set_defaults(func=fn)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``vs-mujoco``."""
+    args = build_parser().parse_args(argv)
+    if args.out is None:
+        args.out = str(Path("out") / Path(args.scene).stem / args.command)
+    try:
+        return args.func(args)
+    except SceneError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except DependencyError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except VsMujocoError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""Annotations drawn on camera images (OpenCV, anti-aliased, sub-pixel)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .projection import Ellipse
+
+_SHIFT = 4  # sub-pixel bits for cv2 drawing
+
+
+def _pts(p: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(p) * (1 << _SHIFT)).astype(np.int32)
+
+
+def draw_ellipse(img: np.ndarray, e: Ellipse, color, thickness: int = 1) -> None:
+    """Draw an ellipse given in pixels onto an RGB image, in place."""
+    import cv2
+
+    cv2.polylines(img, [_pts(e.boundary(256))], True, color, thickness, cv2.LINE_AA, _SHIFT)
+
+
+def draw_extremes(img: np.ndarray, e: Ellipse, color) -> None:
+    """Mark the extreme points Xmax, Ymax, Xmin, Ymin of eq. (14) with small crosses."""
+    import cv2
+
+    xmax, ymax, xmin, ymin = e.extremes
+    for u, v in ((xmax, e.yc), (xmin, e.yc), (e.xc, ymax), (e.xc, ymin), (e.xc, e.yc)):
+        cv2.drawMarker(img, (int(round(u)), int(round(v))), color, cv2.MARKER_CROSS, 7, 1,
+                       cv2.LINE_AA)
+
+
+def put_text(img: np.ndarray, text: str, org: tuple[int, int], color=(255, 255, 255)) -> None:
+    """Write a line of text with a dark outline."""
+    import cv2
+
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, 1, cv2.LINE_AA)
