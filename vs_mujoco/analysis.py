@@ -1,0 +1,87 @@
+"""Checks of a scene's geometry along a camera path (analytic projections, true K)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .path import path_pose
+from .projection import Ellipse
+from .scene import load_scene
+from .targets import fov_margin_px, project_targets
+from .views import resolve_views
+
+
+def ellipse_gap_px(e1: Ellipse, e2: Ellipse, n: int = 360) -> float:
+    """Signed gap [px] between two ellipses: the smallest distance between their outlines if
+    they are apart, minus the deepest penetration of one outline into the other if not (dense
+    sampling of both outlines)."""
+    b1, b2 = e1.boundary(n), e2.boundary(n)
+
+    def inside_depth(b, e):
+        d = b - e.centroid
+        rho = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(e.shape_matrix), d))
+        return (1.0 - rho) * np.linalg.norm(d, axis=1) / np.maximum(rho, 1e-12)
+
+    pen = max(inside_depth(b1, e2).max(), inside_depth(b2, e1).max())
+    if pen > 0:
+        return -float(pen)
+    return float(np.min(np.linalg.norm(b1[:, None, :] - b2[None, :, :], axis=-1)))
+
+
+def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int = 101) -> dict:
+    """Field-of-view margins and sphere gaps along the b = d = 0 path between the true ends."""
+    scene = load_scene(scene_path)
+    views = resolve_views(scene)
+    intr = scene.camera.intrinsics
+    ws = np.linspace(0.0, 1.0, n)
+    margins, gaps, ells = [], [], []
+    for w in ws:
+        T = views.T_world_initial @ path_pose(views.T_initial_desired, w)
+        es = [p.ellipse.to_pixels(intr) for p in project_targets(scene.targets, T)]
+        ells.append(es)
+        margins.append(min(fov_margin_px(p, intr) for p in project_targets(scene.targets, T)))
+        if all(t.kind == "sphere" for t in scene.targets) and len(es) > 1:
+            gaps.append(min(ellipse_gap_px(es[i], es[j]) for i in range(len(es))
+                            for j in range(i)))
+    rep = {"w": ws, "fov_margin_px": np.array(margins),
+           "min_fov_margin_px": float(np.min(margins)), "w_min_fov": float(ws[np.argmin(margins)]),
+           "min_gap_px": float(np.min(gaps)) if gaps else None,
+           "w_min_gap": float(ws[np.argmin(gaps)]) if gaps else None}
+    if png is not None:
+        _plot(scene, ells, intr, png, rep)
+    return rep
+
+
+def _plot(scene, ells, intr, png: Path, rep: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 6.4))
+    ax.add_patch(plt.Rectangle((-0.5, -0.5), intr.width, intr.height, fill=False, lw=2,
+                               color="k", label=f"image border {intr.width} x {intr.height}"))
+    for k, t in enumerate(scene.targets):
+        col = t.color
+        for i, es in enumerate(ells):
+            if i % 10 == 0 or i == len(ells) - 1:
+                b = es[k].boundary(120)
+                ax.plot(*np.vstack([b, b[:1]]).T, color=col, lw=2.0 if i in (0, len(ells) - 1)
+                        else 0.7, ls="-" if i != 0 else "--")
+        c = np.array([[e[k].xc, e[k].yc] for e in ells])
+        ax.plot(c[:, 0], c[:, 1], color=col, lw=1, ls=":", label=f"{t.name} centroid")
+    ax.set_xlim(-0.5 * intr.width, 1.5 * intr.width)
+    ax.set_ylim(1.5 * intr.height, -0.5 * intr.height)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px] (down)")
+    title = f"{scene.name}: unplanned path b = d = 0; min FOV margin {rep['min_fov_margin_px']:.0f} px"
+    if rep["min_gap_px"] is not None:
+        title += f", min sphere gap {rep['min_gap_px']:.0f} px"
+    ax.set_title(title + "\n(dashed: initial, thick: desired, thin: every 0.1 in w)", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=90, bbox_inches="tight")
+    plt.close(fig)
