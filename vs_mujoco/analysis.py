@@ -77,7 +77,8 @@ def _plot(scene, ells, intr, png: Path, rep: dict) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px] (down)")
-    title = f"{scene.name}: unplanned path b = d = 0; min FOV margin {rep['min_fov_margin_px']:.0f} px"
+    title = (f"{scene.name}: unplanned path b = d = 0; "
+             f"min FOV margin {rep['min_fov_margin_px']:.0f} px")
     if rep["min_gap_px"] is not None:
         title += f", min sphere gap {rep['min_gap_px']:.0f} px"
     ax.set_title(title + "\n(dashed: initial, thick: desired, thin: every 0.1 in w)", fontsize=9)
