@@ -39,9 +39,10 @@ def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int
     margins, gaps, ells = [], [], []
     for w in ws:
         T = views.T_world_initial @ path_pose(views.T_initial_desired, w)
-        es = [p.ellipse.to_pixels(intr) for p in project_targets(scene.targets, T)]
+        projs = project_targets(scene.targets, T)
+        es = [p.ellipse.to_pixels(intr) for p in projs]
         ells.append(es)
-        margins.append(min(fov_margin_px(p, intr) for p in project_targets(scene.targets, T)))
+        margins.append(min(fov_margin_px(p, intr) for p in projs))
         if all(t.kind == "sphere" for t in scene.targets) and len(es) > 1:
             gaps.append(min(ellipse_gap_px(es[i], es[j]) for i in range(len(es))
                             for j in range(i)))
