@@ -179,6 +179,67 @@ def cmd_model(args) -> int:
     return 0
 
 
+def cmd_estimate(args) -> int:
+    """Estimate the displacement between the views by VVS; compare with the truth."""
+    from .figures import image_tracks_figure, path_3d_figure, pose_curves_figure
+    from .pipeline import estimate_scene
+    from .simulation import Simulation
+    from .targets import project_targets
+
+    scene, kin, views = _setup(args.scene)
+    out = _Output(Path(args.out))
+    try:
+        with Simulation(scene) as sim:
+            rep = estimate_scene(scene, sim, views, noise_px=args.noise, seed=args.seed,
+                                 intrinsics="true" if args.true_intrinsics else "estimate")
+        rec = {"scene": scene.name, **rep.to_dict()}
+        _write_json(out.tmp / "estimate.json", rec)
+        run = rep.estimate.best
+        it = np.arange(run.iterations + 1)
+        fig = out.tmp / "figures"
+        pose_curves_figure(it, run.poses, "VVS iteration",
+                           f"{scene.name}: virtual camera in the initial camera frame",
+                           fig / "vvs_pose.png", truth=rep.T_true)
+        path_3d_figure(run.poses, rep.model, f"{scene.name}: virtual camera path (VVS), "
+                       "initial camera frame", fig / "vvs_path_3d.png",
+                       frame_every=max(1, run.iterations // 5))
+        intr = (scene.camera.intrinsics if args.true_intrinsics
+                else scene.camera.intrinsics_estimate)
+        ells = [[p.ellipse.to_pixels(intr) for p in project_targets(rep.model, T)]
+                for T in run.poses]
+        image_tracks_figure({f"virtual image ({rep.intrinsics} K)": ells}, intr, rep.model,
+                            f"{scene.name}: elliptical tracks of the VVS",
+                            fig / "vvs_image.png", every=max(1, run.iterations // 8))
+        out.commit()
+    except BaseException:
+        out.discard()
+        raise
+    _print_estimate(scene.name, rec)
+    print(f"wrote {out.out}/estimate.json and figures/vvs_pose.png, vvs_path_3d.png, "
+          "vvs_image.png")
+    return 0 if rec["converged"] else 1
+
+
+def _print_estimate(name: str, rec: dict) -> None:
+    e, t, d = rec["estimated"], rec["true"], rec["difference"]
+
+    def vec(v, fmt="{:9.4f}"):
+        return "(" + ", ".join(fmt.format(x) for x in np.asarray(v)) + ")"
+
+    print(f"{name}: VVS {rec['stop']} after {rec['iterations']} iterations, final residual "
+          f"{rec['final_residual_px']:.3f} px (noise +-{rec['noise_px']} px, seed {rec['seed']}, "
+          f"{rec['intrinsics']} K)")
+    print(f"  r estimated {vec(e['rotation_vector'])} rad   true {vec(t['rotation_vector'])}")
+    print(f"  t estimated {vec(e['translation_cm'])} cm    true {vec(t['translation_cm'])}")
+    print(f"  error: {100 * d['translation_error_m']:.3f} cm ({d['translation_error_m']:.5f} m), "
+          f"{d['rotation_error_deg']:.3f} deg")
+    if rec["ambiguous"]:
+        print(f"  AMBIGUOUS: {len(rec['candidates'])} distinct poses explain the desired view:")
+        for c in rec["candidates"]:
+            print(f"    r {vec(c['rotation_vector'])} t {vec(100 * np.asarray(c['translation_m']))}"
+                  f" cm, residual {c['residual_px']:.3f} px")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per pipeline stage)."""
     p = argparse.ArgumentParser(prog="vs-mujoco", description=__doc__.splitlines()[0])
@@ -186,10 +247,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     for name, fn, help_ in (("render", cmd_render, "camera images at both ends + external view"),
                             ("features", cmd_features, "extracted vs analytic features"),
-                            ("model", cmd_model, "write the compiled MJCF of a scene")):
+                            ("model", cmd_model, "write the compiled MJCF of a scene"),
+                            ("estimate", cmd_estimate, "VVS estimate of the displacement")):
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("scene", help="scene file (TOML), e.g. scenes/two_circles.toml")
         sp.add_argument("--out", default=None, help="output folder (default out/<scene>/<cmd>)")
+        if name in ("estimate",):
+            sp.add_argument("--noise", type=float, default=None,
+                            help="feature noise half-width [px] (default: the scene's)")
+            sp.add_argument("--seed", type=int, default=None,
+                            help="noise seed (default: the scene's)")
+            sp.add_argument("--true-intrinsics", action="store_true",
+                            help="normalise with the true K instead of the scene's estimate")
         sp.set_defaults(func=fn)
     return p
 

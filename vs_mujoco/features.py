@@ -185,6 +185,19 @@ class FeatureLayout:
                 out[..., j] = np.sign(ell[..., j]) * ell[..., j] ** 2
         return out
 
+    def pixel_length_gradient(self, s: np.ndarray, intr: Intrinsics) -> np.ndarray:
+        """d(pixel length)/d(normalised feature) (F,), the diagonal that turns an interaction
+        matrix into one in px: ``d ell / dt = gradient[:, None] * L @ twist``."""
+        scale, _ = self._scale_offset(intr)
+        s_px = self.to_pixels(s, intr)
+        g = scale.copy()
+        for j, t in enumerate(self.types):
+            if t == "inv_m00":
+                g[j] *= -0.5 / np.sqrt(np.pi) * s_px[j] ** -1.5
+            elif t in ("mu20", "mu02", "mu_mean", "mu11"):
+                g[j] *= 0.5 / np.sqrt(max(abs(s_px[j]), 1e-300))
+        return g
+
     def pixel_error(self, s: np.ndarray, s_ref: np.ndarray, intr: Intrinsics) -> np.ndarray:
         """Per-feature error in px between two normalised feature vectors (signed, (..., F))."""
         return (self.pixel_lengths(self.to_pixels(s, intr))

@@ -139,7 +139,20 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class EstimationConfig:
-    """Virtual visual servoing settings (Section 3). ``prior_noise_m`` perturbs the target model."""
+    """Virtual visual servoing settings (Section 3).
+
+    Attributes:
+        gain: lambda of eq. (12) per iteration (the virtual camera moves by exp(T) each step).
+        max_iterations: per start.
+        threshold_px: the paper's stop: largest feature error below this [px].
+        interaction: which L^ (``current``, ``desired`` or ``mean``).
+        prior_noise_m: std [m] of the Gaussian perturbation of the target model's centres and
+            radii (the paper's "approximately known" model); 0 uses the true model.
+        restarts: extra starts from random poses about the targets, to detect ambiguity.
+        refine: after the threshold is met, go on with Gauss-Newton steps to the
+            least-squares optimum (more accurate than stopping at 1 px).
+        accept_px: a start whose final largest residual is above this is not converged.
+    """
 
     gain: float = 0.5
     max_iterations: int = 500
@@ -147,6 +160,8 @@ class EstimationConfig:
     interaction: str = "current"
     prior_noise_m: float = 0.0
     restarts: int = 8
+    refine: bool = True
+    accept_px: float = 2.0
 
 
 @dataclass(frozen=True)

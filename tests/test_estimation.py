@@ -1,0 +1,187 @@
+"""Virtual visual servoing: recovery of known displacements, ambiguity, failures."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from reference import fit_conic, project
+from scipy.spatial.transform import Rotation
+
+from vs_mujoco.camera import Intrinsics
+from vs_mujoco.estimation import (
+    STOP_SINGULAR,
+    estimate_displacement,
+    servo,
+    targets_in_frame,
+)
+from vs_mujoco.exceptions import EstimationError, TargetNotVisibleError
+from vs_mujoco.frames import invert_transform, make_transform, pose_error
+from vs_mujoco.pipeline import estimate_scene, measure
+from vs_mujoco.scene import Circle, EstimationConfig, Sphere
+from vs_mujoco.targets import default_layout, project_targets, stacked_features
+from vs_mujoco.views import resolve_views
+
+INTR = Intrinsics(450.0, 455.0, 401.0, 299.0, 800, 600)
+
+
+def _random_displacement(model, rng, max_angle, max_t):
+    """A displacement (camera pose in F0) with every target in front and inside the image."""
+    lay = default_layout(model)
+    while True:
+        rv = rng.normal(size=3)
+        rv *= rng.uniform(0, max_angle) / np.linalg.norm(rv)
+        t = rng.uniform(-1, 1, 3) * max_t
+        T = make_transform(Rotation.from_rotvec(rv).as_matrix(), t)
+        try:
+            projs = project_targets(model, T)
+        except Exception:
+            continue
+        s, _ = stacked_features(projs, lay)
+        px = lay.to_pixels(s, INTR)
+        xs = px[[i for i, ty in enumerate(lay.types) if ty == "x"]]
+        ys = px[[i for i, ty in enumerate(lay.types) if ty == "y"]]
+        if xs.min() > 20 and xs.max() < 780 and ys.min() > 20 and ys.max() < 580:
+            return T, s
+
+
+@pytest.mark.parametrize("which", ["circles", "spheres"])
+def test_exact_recovery_from_analytic_features(which, circles_scene, spheres_scene):
+    scene = circles_scene if which == "circles" else spheres_scene
+    views = resolve_views(scene)
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    rng = np.random.default_rng(3)
+    cfg = dataclasses.replace(scene.estimation, restarts=0)
+    for _ in range(10):
+        T_true, s = _random_displacement(model, rng, np.deg2rad(40), 0.15)
+        est = estimate_displacement(model, s, lay, INTR, cfg)
+        dt, dr = pose_error(est.T, T_true)
+        assert est.best.converged
+        assert dt < 1e-7 and dr < 1e-7, (dt, dr)
+
+
+def test_vvs_features_match_brute_force_at_the_end(circles_scene):
+    """The pose found reproduces the desired image of sampled 3-D circle points."""
+    views = resolve_views(circles_scene)
+    model = targets_in_frame(circles_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    T_true = views.T_initial_desired
+    s, _ = stacked_features(project_targets(model, T_true), lay)
+    est = estimate_displacement(model, s, lay, INTR, dataclasses.replace(
+        circles_scene.estimation, restarts=0))
+    from reference import circle_points
+
+    T_cw = invert_transform(est.T)
+    for g in model:
+        P = circle_points(g.center, g.normal, g.radius, 400) @ T_cw[:3, :3].T + T_cw[:3, 3]
+        k_ref = fit_conic(project(P))
+        T_cw_true = invert_transform(T_true)
+        P2 = circle_points(g.center, g.normal, g.radius, 400) @ T_cw_true[:3, :3].T \
+            + T_cw_true[:3, 3]
+        k_true = fit_conic(project(P2))
+        k_ref, k_true = k_ref / np.linalg.norm(k_ref), k_true / np.linalg.norm(k_true)
+        assert min(np.abs(k_ref - k_true).max(), np.abs(k_ref + k_true).max()) < 1e-8
+
+
+@pytest.mark.parametrize("which", ["circles", "spheres"])
+def test_rendered_noiseless_true_K_within_1mm_01deg(which, circles_sim, spheres_sim):
+    sim, scene = circles_sim if which == "circles" else spheres_sim
+    views = resolve_views(scene)
+    rep = estimate_scene(scene, sim, views, noise_px=0.0, intrinsics="true")
+    dt, dr = rep.error
+    assert rep.estimate.best.converged
+    assert dt < 1e-3 and np.rad2deg(dr) < 0.1, (dt, np.rad2deg(dr))
+
+
+def test_ambiguity_of_two_coplanar_circles_is_reported():
+    """Two coplanar circles look the same after a half turn about the line through their
+    centres: both poses must be reported."""
+    a = np.deg2rad(35)
+    n = np.array([0.0, np.sin(a), -np.cos(a)])
+    c1, c2 = np.array([-0.07, 0.0, 0.6]), np.array([0.07, 0.0, 0.6])
+    model = (Circle("a", c1, n, 0.05, (1.0, 0.0, 0.0), 0.01),
+             Circle("b", c2, n, 0.03, (0.0, 1.0, 0.0), 0.01))
+    lay = default_layout(model)
+    T_true = make_transform(Rotation.from_rotvec([0.2, -0.15, 0.1]).as_matrix(),
+                            [0.03, 0.05, 0.04])
+    s, _ = stacked_features(project_targets(model, T_true), lay)
+    # the mirror pose, built from geometry: half turn about the line through c1, c2
+    u = (c2 - c1) / np.linalg.norm(c2 - c1)
+    Rm = Rotation.from_rotvec(np.pi * u).as_matrix()
+    T_mirror = make_transform(Rm, c1 - Rm @ c1) @ T_true
+    s_m, _ = stacked_features(project_targets(model, T_mirror), lay)
+    assert np.abs(lay.pixel_error(s_m, s, INTR)).max() < 1e-9  # same view: a true ambiguity
+    cfg = EstimationConfig(restarts=16)
+    est = estimate_displacement(model, s, lay, INTR, cfg, np.random.default_rng(0))
+    assert est.ambiguous
+    found = [min(pose_error(c, T)[0] for c, _ in est.candidates) for T in (T_true, T_mirror)]
+    assert max(found) < 1e-6, found
+
+
+def test_unique_scene_is_not_ambiguous(spheres_scene):
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    s, _ = stacked_features(project_targets(model, views.T_initial_desired), lay)
+    est = estimate_displacement(model, s, lay, INTR, spheres_scene.estimation)
+    assert not est.ambiguous and len(est.candidates) == 1
+
+
+def test_single_sphere_is_singular():
+    model = (Sphere("s", np.array([0.0, 0.0, 0.5]), 0.05, (1.0, 0.0, 0.0)),)
+    lay = default_layout(model)
+    s, _ = stacked_features(project_targets(model, make_transform(np.eye(3), [0.02, 0, 0])), lay)
+    run = servo(model, s, lay, INTR, EstimationConfig())
+    assert run.stop == STOP_SINGULAR and not run.converged
+    with pytest.raises(EstimationError, match="rank < 6"):
+        estimate_displacement(model, s, lay, INTR, EstimationConfig())
+
+
+def test_bad_features_are_rejected(spheres_scene):
+    model = spheres_scene.targets
+    lay = default_layout(model)
+    with pytest.raises(EstimationError, match="9 finite numbers"):
+        estimate_displacement(model, np.zeros(5), lay, INTR, EstimationConfig())
+    with pytest.raises(EstimationError, match="finite"):
+        estimate_displacement(model, np.full(9, np.nan), lay, INTR, EstimationConfig())
+
+
+def test_unreachable_features_end_with_an_error(spheres_scene):
+    """Desired features no camera pose can give (a sphere image of impossible size relative
+    to the others) must not return a pose."""
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    s, _ = stacked_features(project_targets(model, views.T_initial_desired), lay)
+    s = s.copy()
+    s[2] /= 50.0  # 'far' sphere 7x larger, while the others keep their size and place
+    with pytest.raises(EstimationError, match="did not converge"):
+        estimate_displacement(model, s, lay, INTR, EstimationConfig(restarts=2,
+                                                                      max_iterations=200))
+
+
+def test_target_missing_in_view_raises(circles_sim):
+    sim, scene = circles_sim
+    views = resolve_views(scene)
+    q = views.q_initial.copy()
+    q[0] += 0.8  # turn the arm away: the targets leave the image
+    sim.set_q(q)
+    try:
+        with pytest.raises(TargetNotVisibleError):
+            measure(sim, scene, default_layout(scene.targets), np.random.default_rng(0), 0.0)
+    finally:
+        sim.set_q(views.q_initial)
+
+
+def test_pixel_length_gradient_matches_finite_differences(spheres_scene):
+    lay = default_layout(spheres_scene.targets)
+    views = resolve_views(spheres_scene)
+    s, _ = stacked_features(project_targets(spheres_scene.targets, views.T_world_initial), lay)
+    g = lay.pixel_length_gradient(s, INTR)
+    h = 1e-7 * np.maximum(np.abs(s), 1e-3)
+    for j in range(lay.size):
+        e = np.zeros_like(s)
+        e[j] = h[j]
+        num = (lay.pixel_lengths(lay.to_pixels(s + e, INTR))[j]
+               - lay.pixel_lengths(lay.to_pixels(s - e, INTR))[j]) / (2 * h[j])
+        assert abs(num - g[j]) <= 1e-5 * abs(g[j])

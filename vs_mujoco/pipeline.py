@@ -1,0 +1,144 @@
+"""The stages of a scene's task, chained: measure the views, estimate the displacement, plan.
+
+Each function is one arrow of the data flow and can be called alone; the CLI and the scripts
+use them. Ground truth (the simulation's poses) is used only for reporting, never as input to
+the estimate, the plan or the controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Intrinsics
+from .estimation import Estimate, estimate_displacement, perturb_model, targets_in_frame
+from .extraction import Detection, detect_targets, measured_features
+from .features import FeatureLayout, add_uniform_noise
+from .frames import matrix_to_rotvec, pose_error
+from .scene import Scene, Target
+from .simulation import Simulation
+from .targets import default_layout
+from .views import Views
+
+
+@dataclass
+class Measurement:
+    """Features measured in one rendered image.
+
+    Attributes:
+        image: (H, W, 3) uint8 render.
+        detections: per target.
+        features: (F,) normalised with the *estimated* intrinsics, noise included.
+    """
+
+    image: np.ndarray
+    detections: list[Detection]
+    features: np.ndarray
+
+
+def measure(sim: Simulation, scene: Scene, layout: FeatureLayout, rng: np.random.Generator,
+            noise_px: float | None = None, intr: Intrinsics | None = None) -> Measurement:
+    """Render the hand camera at the simulation's current state and measure the features.
+
+    Args:
+        noise_px: half-width of the uniform feature noise [px] (default: the scene's).
+        intr: intrinsics that normalise the features (default: the scene's estimate).
+
+    Raises:
+        TargetNotVisibleError: a target is not cleanly visible (the message says which/why).
+    """
+    img = sim.render_camera()
+    dets = detect_targets(img, scene.targets)
+    intr = intr or scene.camera.intrinsics_estimate
+    s = measured_features(dets, layout, intr)
+    a = scene.camera.feature_noise_px if noise_px is None else noise_px
+    return Measurement(img, dets, add_uniform_noise(s, layout, intr, a, rng))
+
+
+@dataclass
+class EstimateReport:
+    """The estimate of a scene's displacement, with the truth for comparison.
+
+    Attributes:
+        estimate: the VVS result (virtual path, candidates).
+        model: the target model used, in the initial camera frame.
+        layout: its feature layout.
+        s_desired: (F,) features measured in the desired image (normalised, estimated K).
+        T_true: (4, 4) the true displacement (from the simulation; for reporting only).
+        noise_px, seed: the feature noise and seed used.
+        intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
+    """
+
+    estimate: Estimate
+    model: tuple[Target, ...]
+    layout: FeatureLayout
+    s_desired: np.ndarray
+    T_true: np.ndarray
+    noise_px: float
+    seed: int
+    intrinsics: str = "estimate"
+
+    @property
+    def error(self) -> tuple[float, float]:
+        """(translation error [m], rotation error [rad]) of the estimate."""
+        return pose_error(self.estimate.T, self.T_true)
+
+    def to_dict(self) -> dict:
+        """The estimate.json record."""
+        est, T, Tt = self.estimate, self.estimate.T, self.T_true
+        dt, dr = self.error
+        b = est.best
+        return {
+            "estimated": {"rotation_vector": matrix_to_rotvec(T[:3, :3]),
+                          "translation_m": T[:3, 3], "translation_cm": 100 * T[:3, 3]},
+            "true": {"rotation_vector": matrix_to_rotvec(Tt[:3, :3]),
+                     "translation_m": Tt[:3, 3], "translation_cm": 100 * Tt[:3, 3]},
+            "difference": {
+                "rotation_vector": matrix_to_rotvec(T[:3, :3]) - matrix_to_rotvec(Tt[:3, :3]),
+                "translation_m": T[:3, 3] - Tt[:3, 3],
+                "translation_error_m": dt, "rotation_error_rad": dr,
+                "rotation_error_deg": float(np.rad2deg(dr))},
+            "iterations": b.iterations, "converged": b.converged, "stop": b.stop,
+            "final_residual_px": b.residual_px, "noise_px": self.noise_px, "seed": self.seed,
+            "intrinsics": self.intrinsics,
+            "ambiguous": est.ambiguous,
+            "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
+                            "translation_m": c[:3, 3], "residual_px": r,
+                            "error_to_true": dict(zip(("translation_m", "rotation_rad"),
+                                                      pose_error(c, Tt), strict=True))}
+                           for c, r in est.candidates],
+            "starts": [{"stop": r.stop, "iterations": r.iterations,
+                        "residual_px": r.residual_px, "converged": r.converged}
+                       for r in est.runs],
+        }
+
+
+def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: float | None = None,
+                   seed: int | None = None, intrinsics: str = "estimate") -> EstimateReport:
+    """Render the desired view, measure its features and estimate the displacement by VVS.
+
+    The target model is the scene's targets in the true initial camera frame, perturbed by
+    ``scene.estimation.prior_noise_m``; features use the estimated intrinsics (or, with
+    ``intrinsics="true"``, the true ones: the accuracy of the method alone).
+
+    Raises:
+        TargetNotVisibleError: a target is not cleanly visible in the desired image.
+        EstimationError: VVS did not converge from any start.
+    """
+    seed = scene.camera.seed if seed is None else seed
+    rng = np.random.default_rng(seed)
+    noise = scene.camera.feature_noise_px if noise_px is None else noise_px
+    model = perturb_model(targets_in_frame(scene.targets, views.T_world_initial),
+                          scene.estimation.prior_noise_m, rng)
+    layout = default_layout(model)
+    q_before = sim.q
+    sim.set_q(views.q_desired)
+    if intrinsics not in ("estimate", "true"):
+        raise ValueError(f"intrinsics must be 'estimate' or 'true', got {intrinsics!r}")
+    intr = scene.camera.intrinsics if intrinsics == "true" else scene.camera.intrinsics_estimate
+    meas = measure(sim, scene, layout, rng, noise, intr)
+    sim.set_q(q_before)
+    est = estimate_displacement(model, meas.features, layout, intr, scene.estimation, rng)
+    return EstimateReport(est, model, layout, meas.features, views.T_initial_desired, noise,
+                          seed, intrinsics)
