@@ -240,6 +240,68 @@ def _print_estimate(name: str, rec: dict) -> None:
                   f" cm, residual {c['residual_px']:.3f} px")
 
 
+def _estimate_or_truth(args, scene, sim, views):
+    """(T_end, model, estimate report or None): the VVS estimate, or the true displacement."""
+    from .estimation import targets_in_frame
+    from .pipeline import estimate_scene
+
+    if getattr(args, "true_displacement", False):
+        return views.T_initial_desired, targets_in_frame(scene.targets,
+                                                         views.T_world_initial), None
+    rep = estimate_scene(scene, sim, views, seed=getattr(args, "seed", None))
+    return rep.estimate.T, rep.model, rep
+
+
+def cmd_plan(args) -> int:
+    """Estimate the displacement, plan the path, report the constraints, draw Figs. 5/8."""
+    from .figures import plan_figures
+    from .pipeline import plan_scene, planning_problem
+    from .simulation import Simulation
+
+    scene, kin, views = _setup(args.scene)
+    out = _Output(Path(args.out))
+    try:
+        with Simulation(scene) as sim:
+            T_end, model, rep = _estimate_or_truth(args, scene, sim, views)
+        straight, plan = plan_scene(scene, model, views, T_end, kin)
+        intr = scene.camera.intrinsics_estimate
+        rec = {"scene": scene.name, "displacement_from": "truth" if rep is None else "estimate",
+               **plan.to_dict(intr),
+               "straight": {"g_star": straight.g_star, "feasible": straight.feasible,
+                            "binding": [c.to_dict() for c in straight.binding],
+                            "path_length_m": straight.length_m}}
+        _write_json(out.tmp / "plan.json", rec)
+        prob = planning_problem(scene, model, views)
+        plan_figures(scene.name, model, prob.obstacles, straight, plan, intr,
+                     out.tmp / "figures")
+        out.commit()
+    except BaseException:
+        out.discard()
+        raise
+    _print_plan(scene.name, straight, plan)
+    print(f"wrote {out.out}/plan.json and figures/plan_path_3d.png, plan_image.png, "
+          "plan_pose.png")
+    return 0 if plan.feasible else 1
+
+
+def _print_plan(name, straight, plan) -> None:
+    def worst(p):
+        return ", ".join(f"{c.name} {c.margin_min:.1f} {c.unit} at w = {c.w_margin:.2f}"
+                         for c in p.binding if c.poly_min is None)
+
+    print(f"{name}: straight path g* = {straight.g_star:.4f} "
+          f"({'feasible' if straight.feasible else 'INFEASIBLE'}); tightest: {worst(straight)}")
+    print(f"  planned: g* = {plan.g_star:.4f} ({'feasible' if plan.feasible else 'INFEASIBLE'}) "
+          f"in {plan.planning_time_s:.2f} s, {plan.evaluations} evaluations; tightest: "
+          f"{worst(plan)}")
+    print(f"  b = {np.array2string(plan.path.b.ravel(), precision=4)}, d = "
+          f"{np.array2string(plan.path.d.ravel(), precision=4)} m")
+    print(f"  path length {100 * plan.length_m:.2f} cm ({plan.length_m:.4f} m), num_seg "
+          f"{plan.num_seg}")
+    for n in plan.notes:
+        print(f"  note: {n}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per pipeline stage)."""
     p = argparse.ArgumentParser(prog="vs-mujoco", description=__doc__.splitlines()[0])
@@ -248,17 +310,22 @@ def build_parser() -> argparse.ArgumentParser:
     for name, fn, help_ in (("render", cmd_render, "camera images at both ends + external view"),
                             ("features", cmd_features, "extracted vs analytic features"),
                             ("model", cmd_model, "write the compiled MJCF of a scene"),
-                            ("estimate", cmd_estimate, "VVS estimate of the displacement")):
+                            ("estimate", cmd_estimate, "VVS estimate of the displacement"),
+                            ("plan", cmd_plan, "polynomial path plan (after the estimate)")):
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("scene", help="scene file (TOML), e.g. scenes/two_circles.toml")
         sp.add_argument("--out", default=None, help="output folder (default out/<scene>/<cmd>)")
-        if name in ("estimate",):
-            sp.add_argument("--noise", type=float, default=None,
-                            help="feature noise half-width [px] (default: the scene's)")
+        if name in ("estimate", "plan"):
             sp.add_argument("--seed", type=int, default=None,
                             help="noise seed (default: the scene's)")
+        if name == "estimate":
+            sp.add_argument("--noise", type=float, default=None,
+                            help="feature noise half-width [px] (default: the scene's)")
             sp.add_argument("--true-intrinsics", action="store_true",
                             help="normalise with the true K instead of the scene's estimate")
+        if name == "plan":
+            sp.add_argument("--true-displacement", action="store_true",
+                            help="plan to the true displacement instead of the VVS estimate")
         sp.set_defaults(func=fn)
     return p
 

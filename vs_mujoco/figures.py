@@ -154,3 +154,36 @@ def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics
     fig.suptitle(title + f"\n(black: {intr.width} x {intr.height} image border; dashed: "
                  "start, thick: end)", fontsize=10)
     return _save(fig, png)
+
+
+def plan_figures(name: str, model, obstacles, straight, plan, intr: Intrinsics,
+                 outdir: Path, n: int = 101) -> list[Path]:
+    """The paper's Figs. 5a-e / 8a-e for a plan: the planned path in 3-D (with the straight
+    one), the image tracks for the straight and the planned path, the planned translation and
+    rotation against w. Paths in the initial camera frame F0; images in px of ``intr``."""
+    from .exceptions import ProjectionError
+    from .targets import project_targets
+
+    outdir = Path(outdir)
+    w = np.linspace(0.0, 1.0, n)
+    tracks = {}
+    for lab, p in ((f"straight path (g* = {straight.g_star:.3f})", straight),
+                   (f"planned path (g* = {plan.g_star:.3f})", plan)):
+        ells = []
+        for T in p.path.poses(w):
+            try:
+                ells.append([e.ellipse.to_pixels(intr) for e in project_targets(model, T)])
+            except ProjectionError:
+                continue
+        tracks[lab] = ells
+    out = [
+        path_3d_figure(plan.path.poses(w), model, f"{name}: planned camera path in F0 "
+                       f"(length {100 * plan.length_m:.1f} cm)", outdir / "plan_path_3d.png",
+                       frame_every=n // 5, label="planned",
+                       others={"straight": straight.path.poses(w)}, obstacles=obstacles),
+        image_tracks_figure(tracks, intr, model, f"{name}: planned image trajectories",
+                            outdir / "plan_image.png"),
+        pose_curves_figure(w, plan.path.poses(w), "path abscissa w",
+                           f"{name}: planned camera pose in F0", outdir / "plan_pose.png"),
+    ]
+    return out

@@ -13,10 +13,14 @@ import numpy as np
 
 from .camera import Intrinsics
 from .estimation import Estimate, estimate_displacement, perturb_model, targets_in_frame
+from .exceptions import UnreachablePoseError
 from .extraction import Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
-from .frames import matrix_to_rotvec, pose_error
-from .scene import Scene, Target
+from .frames import invert_transform, matrix_to_rotvec, pose_error
+from .path import PolynomialPath
+from .planner import Plan, Problem, evaluate_path, plan_path
+from .robot import Kinematics
+from .scene import Obstacle, Scene, Target
 from .simulation import Simulation
 from .targets import default_layout
 from .views import Views
@@ -142,3 +146,49 @@ def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: flo
     est = estimate_displacement(model, meas.features, layout, intr, scene.estimation, rng)
     return EstimateReport(est, model, layout, meas.features, views.T_initial_desired, noise,
                           seed, intrinsics)
+
+
+def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> Problem:
+    """The planner's input: the model in F0, the scene's obstacles moved into F0 (from the
+    initial camera pose, as the model is), the estimated intrinsics, the planner settings."""
+    T = invert_transform(views.T_world_initial)
+    obstacles = tuple(Obstacle(T[:3, :3] @ o.center + T[:3, 3], o.safe_distance, o.radius)
+                      for o in scene.obstacles)
+    return Problem(tuple(model), obstacles, scene.camera.intrinsics_estimate, scene.planner)
+
+
+def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
+                    limit_margin: float = 0.05) -> tuple[bool, str]:
+    """Whether the arm reaches the planned camera poses (IK at up to ``max_checks`` + 1 evenly
+    spaced segment ends, each seeded by the previous solution, joint limits kept)."""
+    idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
+                    .astype(int))
+    q = views.q_initial
+    for i in idx:
+        try:
+            q = kin.solve_ik(views.T_world_initial @ plan.poses[i], q,
+                             limit_margin=limit_margin)
+        except UnreachablePoseError as e:
+            return False, f"segment end {i} (w = {plan.w[i]:.3f}): {e}"
+    return True, ""
+
+
+def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate: np.ndarray,
+               kin: Kinematics | None = None,
+               rng: np.random.Generator | None = None) -> tuple[Plan, Plan]:
+    """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
+
+    The IK check (``planner.check_ik``) marks a plan the arm cannot follow infeasible, with a
+    note saying where.
+    """
+    prob = planning_problem(scene, model, views)
+    straight = evaluate_path(PolynomialPath(T_estimate, scene.planner.sigma,
+                                            1 if scene.planner.straight_line else
+                                            scene.planner.tau), prob)
+    plan = plan_path(T_estimate, prob, rng)
+    if scene.planner.check_ik and kin is not None and plan.feasible:
+        ok, why = check_reachable(plan, kin, views)
+        if not ok:
+            plan.feasible = False
+            plan.notes.append(f"unreachable by the arm: {why}")
+    return straight, plan

@@ -122,8 +122,9 @@ class Kinematics:
                  tol_rad: float = 1e-5) -> np.ndarray:
         """Joint angles placing the camera at ``T_world_camera``, inside the limits.
 
-        Bounded nonlinear least squares on the SE(3) log error, started from ``q_seed`` (so the
-        solution stays on the seed's branch), keeping ``limit_margin`` rad from every limit.
+        Gauss-Newton on the SE(3) log error (minimum-norm steps, so the solution stays near
+        ``q_seed`` and on its branch), clipped to ``limit_margin`` rad inside every limit; if
+        that stalls (a limit active), bounded nonlinear least squares (scipy, trf) from there.
 
         Raises:
             UnreachablePoseError: the best solution misses the pose by more than the tolerances.
@@ -148,6 +149,16 @@ class Kinematics:
                                          pin.ReferenceFrame.LOCAL)
             return pin.Jlog6(err) @ J
 
+        q = x0.copy()
+        for _ in range(50):
+            r = residual(q)
+            if np.linalg.norm(r[:3]) < 0.1 * tol_m and np.linalg.norm(r[3:]) < 0.1 * tol_rad:
+                return q
+            q_new = np.clip(q - np.linalg.lstsq(jac(q), r, rcond=None)[0], lo, hi)
+            if np.linalg.norm(residual(q_new)) >= np.linalg.norm(r):
+                break  # stalled (a limit is active): hand over to the bounded solver
+            q = q_new
+        x0 = q
         sol = least_squares(residual, x0, jac=jac, bounds=(lo, hi), method="trf",
                             xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=500)
         r = residual(sol.x)

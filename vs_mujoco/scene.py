@@ -109,7 +109,23 @@ class DesiredConfig:
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Path-planner settings (Section 4 of the paper). Lengths in metres."""
+    """Path-planner settings (Section 4 of the paper). Lengths in metres.
+
+    Attributes:
+        sigma, tau: degrees of q(w) and t(w).
+        straight_line: keep d = 0 (only the rotation is planned; the paper's first scene).
+        segment_length: path length per tracked segment (Sect. 4.3) [m].
+        fov_margin_px: targets' ellipses stay this far inside the image border [px].
+        depth_margin: targets' nearest depth stays this far beyond their radius [m].
+        occlusion: sphere-pair condition: ``exact`` (cone test), ``paper`` (eq. 47, sampled
+            only) or ``none``.
+        occlusion_margin_px: smallest gap between sphere images [px].
+        circle_separation: also keep circle images apart (eq. 47 form, sampled only).
+        g_star_margin: g* must exceed this for a plan to be feasible.
+        g_star_target: the optimiser stops improving g* past this (keeps paths short).
+        max_restarts: random restarts of the optimiser when a start fails.
+        check_ik: check that the arm reaches every segment end (joint limits included).
+    """
 
     sigma: int = 2
     tau: int = 2
@@ -121,6 +137,7 @@ class PlannerConfig:
     occlusion_margin_px: float = 2.0
     circle_separation: bool = False
     g_star_margin: float = 1e-3
+    g_star_target: float = 0.1
     max_restarts: int = 8
     check_ik: bool = True
 
