@@ -144,10 +144,25 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """IBVS tracking settings (Section 4.3). Gain in 1/s, rate in Hz, times in s."""
+    """IBVS tracking settings (Section 4.3). Gain in 1/s, rate in Hz, times in s.
+
+    Attributes:
+        gain: lambda of eq. (56).
+        threshold_px: the final view is reached when the mean error of the last
+            ``converge_frames`` frames is below this in every feature [px].
+        segment_threshold_px: an intermediate s_i* is passed when the largest error is below
+            this [px] (the paper uses 1 px for all; noise makes that slow mid-path).
+        converge_frames: frames averaged for the final convergence test.
+        camera_rate_hz: frames per simulated second; the physics steps in between.
+        time_limit: simulated time before the run ends with ``timeout``.
+        interaction: L^ of the controller (``current``, ``desired`` or ``mean``).
+        damping: damped-least-squares damping of the Jacobian inverse.
+    """
 
     gain: float = 2.0
     threshold_px: float = 1.0
+    segment_threshold_px: float = 3.0
+    converge_frames: int = 5
     camera_rate_hz: float = 30.0
     time_limit: float = 60.0
     interaction: str = "current"

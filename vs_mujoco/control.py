@@ -1,0 +1,139 @@
+"""IBVS law (eq. 56) and the camera-twist to joint-velocity mapping.
+
+* :func:`ibvs_twist`: ``T = -lambda (D L^)^+ e`` with every feature row and error in px
+  (``D`` the pixel-length gradient; the paper's ``L^+ (s - s*)`` with the rows weighted so that
+  the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.estimation`). The twist
+  ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV axes).
+* :func:`interaction_with_planes`: L^ from measured (or planned) ellipses with the plane/depth
+  parameters of a reference projection (the plan's, since depth is not measured).
+* :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian, the arm's 7th
+  degree of freedom used in the null space to stay away from joint limits, and the whole
+  command scaled (so the camera's direction of motion is kept) to the joint velocity,
+  acceleration and jerk limits and to the joint position limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Intrinsics
+from .features import FeatureLayout, interaction_matrix
+from .projection import Ellipse, Projection
+
+
+def interaction_with_planes(ellipses: list[Ellipse], reference: list[Projection],
+                            layout: FeatureLayout) -> np.ndarray:
+    """Interaction matrix (F, 6) of the features of ``ellipses`` (normalised), with each
+    target's plane (a, b, c) taken from ``reference`` and 1/z = a Xbar + b Ybar + c."""
+    rows = []
+    for e, p, k in zip(ellipses, reference, layout.kinds, strict=True):
+        a, b, c = p.plane
+        rows.append(interaction_matrix(Projection(p.conic, e, p.plane, a * e.xc + b * e.yc + c),
+                                       k))
+    return np.vstack(rows)
+
+
+def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
+               layout: FeatureLayout, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Camera twist (6,) of eq. (56) and the pixel error (F,) it acts on.
+
+    Args:
+        s, s_star: (F,) current and desired features, normalised with ``intr``.
+        L: (F, 6) the interaction matrix L^ (normalised).
+        gain: lambda [1/s].
+    """
+    err = layout.pixel_error(s, s_star, intr)
+    Lpx = layout.pixel_length_gradient(s, intr)[:, None] * L
+    return -gain * np.linalg.lstsq(Lpx, err, rcond=None)[0], err
+
+
+@dataclass
+class JointCommand:
+    """Joint velocities for a camera twist, within the arm's limits.
+
+    Attributes:
+        q_lower, q_upper: joint position limits [rad] (7,).
+        v_max, a_max, j_max: velocity [rad/s], acceleration [rad/s^2], jerk [rad/s^3] limits.
+        damping: DLS damping (in the units of the twist).
+        null_gain: gain [1/s] of the null-space motion towards the middle of the joint ranges.
+        limit_margin: joint positions are kept this far inside their limits [rad].
+    """
+
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+    j_max: np.ndarray
+    damping: float = 1e-3
+    null_gain: float = 0.5
+    limit_margin: float = 0.02
+    _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    last_scale: float = 1.0
+
+    def reset(self, qdot: np.ndarray | None = None) -> None:
+        """Forget the command history (the arm at rest, or moving at ``qdot``)."""
+        self._prev_v = np.zeros(7) if qdot is None else np.array(qdot, dtype=float)
+        self._prev_a = np.zeros(7)
+
+    def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """DLS solution plus the null-space term, before any limit (7,)."""
+        JJt = J @ J.T + self.damping**2 * np.eye(6)
+        J_pinv = J.T @ np.linalg.solve(JJt, np.eye(6))
+        mid = 0.5 * (self.q_lower + self.q_upper)
+        rng = self.q_upper - self.q_lower
+        # gradient descent on sum(((q - mid) / range)^2), projected in the null space
+        z = -self.null_gain * (q - mid) / (rng**2) * np.mean(rng**2)
+        return J_pinv @ twist + (np.eye(7) - J_pinv @ J) @ z
+
+    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
+                 dt: float) -> np.ndarray:
+        """Joint velocities (7,) [rad/s] for the camera twist over the next ``dt`` seconds.
+
+        The raw command is multiplied by one factor alpha in [0, 1], the largest that keeps
+        every joint within its velocity limit, its acceleration and jerk limits (relative to
+        the previous command) and its position limits after dt. If the acceleration or jerk
+        bounds cannot all be met (braking harder than allowed), the closest feasible alpha for
+        the velocity and position limits is used. Never returns a non-finite value.
+        """
+        qd = self.raw(J, twist, q)
+        if not np.all(np.isfinite(qd)):
+            qd = np.zeros(7)
+        bounds = [(0.0, 1.0)]
+        bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
+        lo_q = (self.q_lower + self.limit_margin - q) / dt
+        hi_q = (self.q_upper - self.limit_margin - q) / dt
+        bounds += _alpha_bounds(qd, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
+        hard = _intersect(bounds)
+        soft = bounds + _alpha_bounds(qd, self._prev_v - self.a_max * dt,
+                                      self._prev_v + self.a_max * dt)
+        soft += _alpha_bounds(qd, self._prev_v + (self._prev_a - self.j_max * dt) * dt,
+                              self._prev_v + (self._prev_a + self.j_max * dt) * dt)
+        lo, hi = _intersect(soft)
+        if lo > hi:  # acceleration/jerk cannot be met: the hard limits only
+            lo, hi = hard
+        alpha = float(np.clip(hi, 0.0, 1.0)) if lo <= hi else 0.0
+        out = alpha * qd
+        self.last_scale = alpha
+        self._prev_a = (out - self._prev_v) / dt
+        self._prev_v = out
+        return out
+
+
+def _alpha_bounds(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
+    """Bounds on alpha from lo <= alpha qd <= hi, joint by joint."""
+    out = []
+    for v, a, b in zip(qd, lo, hi, strict=True):
+        if abs(v) < 1e-15:
+            out.append((0.0, 1.0) if a <= 0.0 <= b else (np.inf, -np.inf))
+        elif v > 0:
+            out.append((a / v, b / v))
+        else:
+            out.append((b / v, a / v))
+    return out
+
+
+def _intersect(bounds: list[tuple[float, float]]) -> tuple[float, float]:
+    return max(b[0] for b in bounds), min(b[1] for b in bounds)

@@ -1,0 +1,274 @@
+"""The closed loop (the paper's Section 4.3): render -> extract -> IBVS -> joints -> physics.
+
+Every camera frame is rendered by MuJoCo from the arm's current state, the features are
+extracted from that image (:mod:`vs_mujoco.extraction`) and normalised with the *estimated*
+intrinsics, the IBVS law (:mod:`vs_mujoco.control`) turns the error to the current planned
+features into a camera twist, Pinocchio's Jacobian at the measured joint state turns it into
+joint velocities, and MuJoCo's dynamics run for one camera period. The true camera pose is
+logged for evaluation only; the loop never reads it.
+
+Tracking (:class:`Reference`): the planned features s_i* at w_i = i / num_seg are followed in
+turn. The paper moves to the next when the largest error is below 1 px; with feature noise
+that is rarely met mid-path, so intermediate segments are passed at
+``controller.segment_threshold_px``, and the final one (the measured desired view itself) is
+converged when the largest error of the mean of the last ``controller.converge_frames`` errors
+is below ``controller.threshold_px``.
+
+L^ (``controller.interaction``): ``current`` (default) -- the measured ellipses with the planes
+and depths of the plan at the current segment; ``desired`` -- L at the planned features of the
+current segment; ``mean`` -- their mean.
+
+Faults end the run safely, the arm commanded to zero velocity: ``target_lost`` (a target not
+cleanly visible: not visible, cut by the border, occluded, too small), ``timeout``
+(``controller.time_limit`` of simulated time), ``diverged`` (the error grew past
+``DIVERGENCE_PX`` or a command was not finite).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .analysis import ellipse_gap_px
+from .control import JointCommand, ibvs_twist, interaction_with_planes
+from .exceptions import ProjectionError
+from .extraction import STATUSES, Detection, detect_targets, measured_features
+from .features import FeatureLayout, add_uniform_noise, interaction_matrix
+from .projection import Projection
+from .robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from .scene import Scene, Target
+from .simulation import Simulation
+from .targets import project_targets, stacked_features
+
+CONVERGED = "converged"
+TARGET_LOST = "target_lost"
+TIMEOUT = "timeout"
+DIVERGED = "diverged"
+DIVERGENCE_PX = 400.0
+
+#: ``target_status`` codes in the record: index into this tuple.
+STATUS_CODES = STATUSES
+
+
+@dataclass
+class Reference:
+    """What the tracker follows.
+
+    Attributes:
+        features: (S + 1, F) planned features (normalised, estimated K); row 0 is the start,
+            row S the measured desired features.
+        projections: per row, the model's projections at the planned pose (planes, depths).
+        w: (S + 1,) path abscissae of the rows.
+    """
+
+    features: np.ndarray
+    projections: list[list[Projection]]
+    w: np.ndarray
+
+    @property
+    def num_seg(self) -> int:
+        return len(self.features) - 1
+
+
+def make_reference(poses: np.ndarray, w: np.ndarray, model: tuple[Target, ...],
+                   layout: FeatureLayout, s_desired: np.ndarray) -> Reference:
+    """The reference for planned poses (S + 1, 4, 4) in F0 at abscissae w; the last row's
+    features are replaced by the measured desired ones (the desired view itself).
+
+    For classical IBVS (no plan) pass the two ends only: ``poses = [I, T_estimate]``.
+    """
+    projs, feats = [], []
+    for T in poses:
+        p = project_targets(model, T)
+        projs.append(p)
+        feats.append(stacked_features(p, layout)[0])
+    feats = np.array(feats)
+    feats[-1] = s_desired
+    return Reference(feats, projs, np.asarray(w, dtype=float))
+
+
+@dataclass
+class LoopResult:
+    """The outcome of a closed-loop run.
+
+    Attributes:
+        status: ``converged``, ``target_lost``, ``timeout`` or ``diverged``.
+        message: what happened (target, status, frame) when it did not converge.
+        frame: the frame where the run ended.
+        record: per-frame arrays (see :data:`RECORD_FIELDS`).
+        wall_time_s: wall time of the loop.
+        stage_time_s: wall time per stage (render, extract, control, physics, record).
+    """
+
+    status: str
+    message: str
+    frame: int
+    record: dict[str, np.ndarray]
+    wall_time_s: float
+    stage_time_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def frames(self) -> int:
+        return len(self.record["t"])
+
+
+#: Per-frame record: name -> description (N frames, F features, M targets).
+RECORD_FIELDS = {
+    "t": "(N,) simulated time [s]",
+    "q": "(N, 7) joint positions [rad]",
+    "qdot_cmd": "(N, 7) commanded joint velocities [rad/s]",
+    "T_world_camera": "(N, 4, 4) true camera pose, world frame, OpenCV axes (evaluation only)",
+    "features_measured_px": "(N, F) measured features, px (NaN when a target is lost)",
+    "features_true_px": "(N, F) analytic features from the true pose and true K, px",
+    "features_desired_px": "(N, F) the current segment's desired features, px",
+    "segment": "(N,) index i of the current desired features s_i*",
+    "target_status": "(N, M) extraction status code per target, index into STATUS_CODES",
+    "error_px": "(N,) largest |measured - desired| feature error [px]",
+    "fov_margin_px": "(N,) smallest distance of a measured ellipse to the border [px]",
+    "occlusion_gap_px": "(N,) smallest gap between measured sphere images [px] (NaN: < 2)",
+    "twist": "(N, 6) commanded camera twist [v (m/s), omega (rad/s)], camera frame",
+    "joint_limit_margin": "(N,) smallest distance to a joint limit [rad]",
+    "command_scale": "(N,) factor the joint command was scaled by to meet the limits",
+}
+
+
+def measured_margins(dets: list[Detection], intr, kinds: list[str]) -> tuple[float, float]:
+    """(FOV margin [px], smallest sphere-image gap [px]) measured on the extracted ellipses."""
+    ok = [d for d in dets if d.ellipse_px is not None]
+    if not ok:
+        return float("nan"), float("nan")
+    fov = min(_margin_px(d.ellipse_px, intr) for d in ok)
+    sph = [d.ellipse_px for d, k in zip(dets, kinds, strict=True)
+           if k == "sphere" and d.ellipse_px is not None]
+    gap = min((ellipse_gap_px(sph[a], sph[b], 90) for a in range(len(sph))
+               for b in range(a)), default=float("nan"))
+    return fov, gap
+
+
+def _margin_px(e, intr) -> float:
+    xmax, ymax, xmin, ymin = e.extremes
+    return float(min(xmin + 0.5, intr.width - 0.5 - xmax, ymin + 0.5, intr.height - 0.5 - ymax))
+
+
+def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
+               layout: FeatureLayout, rng: np.random.Generator, *,
+               noise_px: float | None = None,
+               on_frame: Callable[[int, np.ndarray, list[Detection], dict], None] | None = None,
+               progress: Callable[[int, int], None] | None = None) -> LoopResult:
+    """Run the closed loop from the simulation's current state until convergence or a fault.
+
+    Args:
+        ref: the features to follow (:func:`make_reference`).
+        layout: the feature layout of the scene's targets (their order).
+        noise_px: feature noise half-width (default: the scene's).
+        on_frame: called each frame with (frame, image, detections, frame record) (video).
+        progress: called with (segment, num_seg) each frame.
+    """
+    cfg = scene.controller
+    intr_est, intr_true = scene.camera.intrinsics_estimate, scene.camera.intrinsics
+    noise = scene.camera.feature_noise_px if noise_px is None else noise_px
+    dt = 1.0 / cfg.camera_rate_hz
+    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
+                       PANDA_JERK_LIMITS, damping=cfg.damping)
+    kinds = [t.kind for t in scene.targets]
+    rec = {k: [] for k in RECORD_FIELDS}
+    window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
+    seg = 1 if ref.num_seg >= 1 else 0
+    status, message = TIMEOUT, ""
+    stage = dict.fromkeys(("render", "extract", "control", "physics", "record"), 0.0)
+    t_start = time.perf_counter()
+    frame = 0
+    while True:
+        t0 = time.perf_counter()
+        q = sim.q
+        img = sim.render_camera()
+        t1 = time.perf_counter()
+        dets = detect_targets(img, scene.targets)
+        t2 = time.perf_counter()
+        lost = [d for d in dets if not d.ok]
+        s = np.full(layout.size, np.nan)
+        twist, qd, err = np.zeros(6), np.zeros(7), np.full(layout.size, np.nan)
+        if not lost:
+            s = add_uniform_noise(measured_features(dets, layout, intr_est), layout, intr_est,
+                                  noise, rng)
+            err = layout.pixel_error(s, ref.features[seg], intr_est)
+            while seg < ref.num_seg and np.max(np.abs(err)) < cfg.segment_threshold_px:
+                seg += 1
+                window.clear()
+                err = layout.pixel_error(s, ref.features[seg], intr_est)
+            if seg == ref.num_seg:
+                window.append(err)
+            L = _interaction(cfg.interaction, dets, ref.projections[seg], layout, intr_est)
+            twist, err = ibvs_twist(s, ref.features[seg], L, cfg.gain, layout, intr_est)
+            qd = cmd(kin.camera_jacobian(q), twist, q, dt)
+        t3 = time.perf_counter()
+        emax = float(np.max(np.abs(err))) if not lost else float("nan")
+        # --- the record (ground truth for evaluation only)
+        T_true = sim.camera_pose()
+        try:
+            s_true, _ = stacked_features(project_targets(scene.targets, T_true), layout)
+            s_true_px = layout.to_pixels(s_true, intr_true)
+        except ProjectionError:
+            s_true_px = np.full(layout.size, np.nan)
+        fov, gap = measured_margins(dets, intr_true, kinds)
+        row = {"t": sim.time, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
+               "features_measured_px": layout.to_pixels(s, intr_est),
+               "features_true_px": s_true_px,
+               "features_desired_px": layout.to_pixels(ref.features[seg], intr_est),
+               "segment": seg, "target_status": [STATUS_CODES.index(d.status) for d in dets],
+               "error_px": emax, "fov_margin_px": fov, "occlusion_gap_px": gap,
+               "twist": twist, "joint_limit_margin": kin.limit_margin(q),
+               "command_scale": cmd.last_scale if not lost else 0.0}
+        for k, v in row.items():
+            rec[k].append(v)
+        if on_frame is not None:
+            on_frame(frame, img, dets, row)
+        if progress is not None:
+            progress(seg, ref.num_seg)
+        t4 = time.perf_counter()
+        stage["render"] += t1 - t0
+        stage["extract"] += t2 - t1
+        stage["control"] += t3 - t2
+        stage["record"] += t4 - t3
+        # --- end conditions
+        if lost:
+            status = TARGET_LOST
+            message = (f"frame {frame} (t = {sim.time:.2f} s): " + ", ".join(
+                f"target {d.name!r} {d.status}" for d in lost))
+            break
+        if not np.all(np.isfinite(qd)) or emax > DIVERGENCE_PX:
+            status = DIVERGED
+            message = f"frame {frame}: feature error {emax:.1f} px"
+            break
+        if seg == ref.num_seg and len(window) == window.maxlen and \
+                np.max(np.abs(np.mean(window, axis=0))) < cfg.threshold_px:
+            status = CONVERGED
+            break
+        if sim.time + 0.5 * dt >= cfg.time_limit:
+            status, message = TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}"
+            break
+        t5 = time.perf_counter()
+        sim.step(qd, dt)
+        stage["physics"] += time.perf_counter() - t5
+        frame += 1
+    sim.stop()
+    record = {k: np.array(v) for k, v in rec.items()}
+    return LoopResult(status, message, frame, record, time.perf_counter() - t_start, stage)
+
+
+def _interaction(which: str, dets: list[Detection], ref_projs: list[Projection],
+                 layout: FeatureLayout, intr) -> np.ndarray:
+    if which == "desired":
+        return np.vstack([interaction_matrix(p, k) for p, k in zip(ref_projs, layout.kinds,
+                                                                   strict=True)])
+    ells = [d.ellipse_px.to_normalised(intr) for d in dets]
+    L_cur = interaction_with_planes(ells, ref_projs, layout)
+    if which == "current":
+        return L_cur
+    L_des = np.vstack([interaction_matrix(p, k) for p, k in zip(ref_projs, layout.kinds,
+                                                                strict=True)])
+    return 0.5 * (L_cur + L_des)
