@@ -34,14 +34,29 @@ def _json_default(o):
 
 
 class _Output:
-    """A folder filled in a temporary sibling and renamed over ``out`` on success."""
+    """A folder filled in a temporary sibling and renamed over ``out`` on success.
 
-    def __init__(self, out: Path):
+    With ``merge``, the new files replace only their namesakes in an existing ``out`` (so
+    ``vs-mujoco run`` into ``out/<scene>/`` keeps the other commands' subfolders there).
+    """
+
+    def __init__(self, out: Path, merge: bool = False):
         self.out = out
+        self.merge = merge
         out.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
 
     def commit(self) -> None:
+        if self.merge and self.out.is_dir():
+            for p in self.tmp.iterdir():
+                dst = self.out / p.name
+                if dst.is_dir():
+                    shutil.rmtree(dst)
+                elif dst.exists():
+                    dst.unlink()
+                p.rename(dst)
+            self.tmp.rmdir()
+            return
         if self.out.exists():
             shutil.rmtree(self.out)
         self.tmp.rename(self.out)
@@ -181,10 +196,9 @@ def cmd_model(args) -> int:
 
 def cmd_estimate(args) -> int:
     """Estimate the displacement between the views by VVS; compare with the truth."""
-    from .figures import image_tracks_figure, path_3d_figure, pose_curves_figure
+    from .figures import estimate_figures
     from .pipeline import estimate_scene
     from .simulation import Simulation
-    from .targets import project_targets
 
     scene, kin, views = _setup(args.scene)
     out = _Output(Path(args.out))
@@ -194,22 +208,9 @@ def cmd_estimate(args) -> int:
                                  intrinsics="true" if args.true_intrinsics else "estimate")
         rec = {"scene": scene.name, **rep.to_dict()}
         _write_json(out.tmp / "estimate.json", rec)
-        run = rep.estimate.best
-        it = np.arange(run.iterations + 1)
-        fig = out.tmp / "figures"
-        pose_curves_figure(it, run.poses, "VVS iteration",
-                           f"{scene.name}: virtual camera in the initial camera frame",
-                           fig / "vvs_pose.png", truth=rep.T_true)
-        path_3d_figure(run.poses, rep.model, f"{scene.name}: virtual camera path (VVS), "
-                       "initial camera frame", fig / "vvs_path_3d.png",
-                       frame_every=max(1, run.iterations // 5))
         intr = (scene.camera.intrinsics if args.true_intrinsics
                 else scene.camera.intrinsics_estimate)
-        ells = [[p.ellipse.to_pixels(intr) for p in project_targets(rep.model, T)]
-                for T in run.poses]
-        image_tracks_figure({f"virtual image ({rep.intrinsics} K)": ells}, intr, rep.model,
-                            f"{scene.name}: elliptical tracks of the VVS",
-                            fig / "vvs_image.png", every=max(1, run.iterations // 8))
+        estimate_figures(scene.name, rep, intr, out.tmp / "figures")
         out.commit()
     except BaseException:
         out.discard()
@@ -302,6 +303,67 @@ def _print_plan(name, straight, plan) -> None:
         print(f"  note: {n}")
 
 
+def cmd_run(args) -> int:
+    """The whole pipeline on a scene: estimate, plan, servo; result files, video, figures."""
+    from .run import run_scene
+
+    scene, kin, views = _setup(args.scene)
+    out = _Output(Path(args.out), merge=True)
+    try:
+        outcome = run_scene(scene, kin, views, out.tmp, no_plan=args.no_plan, seed=args.seed,
+                            video=not args.no_video, progress=not args.quiet)
+    finally:
+        out.commit()  # a run that fails part-way keeps what it wrote
+    _print_result(outcome.result, out.out)
+    return 0 if outcome.status == "converged" else 1
+
+
+def _print_result(r: dict, out: Path) -> None:
+    print(f"{r['scene']}{' (no plan)' if r['no_plan'] else ''}: {r['status']}"
+          + (f" -- {r['message']}" if r["message"] else ""))
+    if r.get("estimate"):
+        e = r["estimate"]["difference"]
+        print(f"  estimate error {100 * e['translation_error_m']:.2f} cm, "
+              f"{e['rotation_error_deg']:.2f} deg")
+    if r.get("plan"):
+        p = r["plan"]
+        print(f"  plan: g* = {p['g_star']:.4f}, length {100 * p['path_length_m']:.2f} cm, "
+              f"{p['num_seg']} segments, {p['planning_time_s']:.2f} s")
+    if r.get("frames"):
+        m, pe = r["min_margins"], r["final_pose_error"]
+        gap = m["occlusion_gap_px"]
+        print(f"  {r['frames']} frames, {r['simulated_time_s']:.2f} s simulated, "
+              f"{r['loop_wall_time_s']:.1f} s wall ({r['loop_rate_hz']:.1f} Hz)")
+        print(f"  final error {r['final_error_px']:.2f} px; pose error "
+              f"{100 * pe['translation_m']:.2f} cm ({pe['translation_m']:.4f} m), "
+              f"{np.rad2deg(pe['rotation_rad']):.2f} deg")
+        print(f"  min margins: FOV {m['fov_px']:.1f} px, occlusion gap "
+              + (f"{gap:.1f} px" if gap is not None else "n/a")
+              + f", target depth {m['target_depth_m']:.3f} m, joint limit "
+              f"{m['joint_limit_rad']:.3f} rad"
+              + (f", obstacle {m['obstacle_distance_m']:.3f} m"
+                 if m["obstacle_distance_m"] is not None else ""))
+    print(f"  wrote {out}/")
+
+
+def cmd_compare(args) -> int:
+    """Planned run and the classical IBVS baseline on the same scene and seed."""
+    from .compare import compare_runs
+
+    scene, kin, views = _setup(args.scene)
+    out = _Output(Path(args.out))
+    try:
+        rows = compare_runs(scene, kin, views, out.tmp, seed=args.seed,
+                            video=not args.no_video, progress=not args.quiet)
+    finally:
+        out.commit()
+    from .compare import format_table
+
+    print(format_table(rows))
+    print(f"wrote {out.out}/compare.json, compare.png, planned/, baseline/")
+    return 0 if rows[0]["status"] == "converged" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per pipeline stage)."""
     p = argparse.ArgumentParser(prog="vs-mujoco", description=__doc__.splitlines()[0])
@@ -311,11 +373,19 @@ def build_parser() -> argparse.ArgumentParser:
                             ("features", cmd_features, "extracted vs analytic features"),
                             ("model", cmd_model, "write the compiled MJCF of a scene"),
                             ("estimate", cmd_estimate, "VVS estimate of the displacement"),
-                            ("plan", cmd_plan, "polynomial path plan (after the estimate)")):
+                            ("plan", cmd_plan, "polynomial path plan (after the estimate)"),
+                            ("run", cmd_run, "the whole pipeline: estimate, plan, servo"),
+                            ("compare", cmd_compare, "planned run vs classical IBVS")):
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("scene", help="scene file (TOML), e.g. scenes/two_circles.toml")
         sp.add_argument("--out", default=None, help="output folder (default out/<scene>/<cmd>)")
-        if name in ("estimate", "plan"):
+        if name in ("run", "compare"):
+            sp.add_argument("--no-video", action="store_true", help="skip video.mp4")
+            sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        if name == "run":
+            sp.add_argument("--no-plan", action="store_true",
+                            help="classical IBVS straight to the desired features (baseline)")
+        if name in ("estimate", "plan", "run", "compare"):
             sp.add_argument("--seed", type=int, default=None,
                             help="noise seed (default: the scene's)")
         if name == "estimate":
@@ -334,7 +404,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``vs-mujoco``."""
     args = build_parser().parse_args(argv)
     if args.out is None:
-        args.out = str(Path("out") / Path(args.scene).stem / args.command)
+        stem = Path(args.scene).stem
+        sub = {"run": "no_plan" if getattr(args, "no_plan", False) else None}.get(
+            args.command, args.command)
+        args.out = str(Path("out") / stem / sub) if sub else str(Path("out") / stem)
     try:
         return args.func(args)
     except SceneError as e:

@@ -187,3 +187,24 @@ def plan_figures(name: str, model, obstacles, straight, plan, intr: Intrinsics,
                            f"{name}: planned camera pose in F0", outdir / "plan_pose.png"),
     ]
     return out
+
+
+def estimate_figures(name: str, rep, intr: Intrinsics, outdir: Path) -> list[Path]:
+    """The paper's Figs. 4/7 for a VVS estimate: virtual camera pose against iteration (with
+    the truth dashed), the virtual camera path in 3-D, the elliptical tracks in the image."""
+    from .targets import project_targets
+
+    outdir = Path(outdir)
+    run = rep.estimate.best
+    ells = [[p.ellipse.to_pixels(intr) for p in project_targets(rep.model, T)]
+            for T in run.poses]
+    return [
+        pose_curves_figure(np.arange(run.iterations + 1), run.poses, "VVS iteration",
+                           f"{name}: virtual camera in the initial camera frame F0",
+                           outdir / "vvs_pose.png", truth=rep.T_true),
+        path_3d_figure(run.poses, rep.model, f"{name}: virtual camera path (VVS), F0",
+                       outdir / "vvs_path_3d.png", frame_every=max(1, run.iterations // 5)),
+        image_tracks_figure({f"virtual image ({rep.intrinsics} K)": ells}, intr, rep.model,
+                            f"{name}: elliptical tracks of the VVS", outdir / "vvs_image.png",
+                            every=max(1, run.iterations // 8)),
+    ]

@@ -112,21 +112,23 @@ class Simulation:
         r.update_scene(self.data, camera=self.camera_id)
         return r.render()
 
-    def render_external(self) -> np.ndarray:
-        """A fixed external view of the arm and targets, (480, 640, 3) uint8 RGB."""
+    def render_external(self, size: tuple[int, int] = EXTERNAL_RESOLUTION) -> np.ndarray:
+        """A fixed external view of the arm and targets, (h, w, 3) uint8 RGB for
+        ``size = (w, h)`` (default 640 x 480); one renderer per size, reused."""
         if self._ext_renderer is None:
-            w, h = EXTERNAL_RESOLUTION
-            self._ext_renderer = _make_renderer(self.model, h, w)
-        r = self._ext_renderer
+            self._ext_renderer = {}
+        r = self._ext_renderer.get(size)
+        if r is None:
+            r = self._ext_renderer[size] = _make_renderer(self.model, size[1], size[0])
         r.update_scene(self.data, camera=self.external_id)
         return r.render()
 
     def close(self) -> None:
         """Free the GL contexts."""
-        for r in (self._renderer, self._ext_renderer):
+        for r in [self._renderer, *(self._ext_renderer or {}).values()]:
             if r is not None:
                 r.close()
-        self._renderer = self._ext_renderer = None
+        self._renderer, self._ext_renderer = None, None
 
     def __enter__(self) -> Simulation:
         return self

@@ -1,0 +1,86 @@
+"""Planned run vs classical IBVS (``--no-plan``) on the same scene and seed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import ProjectionError
+from .robot import Kinematics
+from .run import _json, run_scene
+from .scene import Scene
+from .targets import project_targets
+from .views import Views
+
+COLUMNS = ("run", "status", "final_error_px", "min_fov_px", "min_occlusion_gap_px",
+           "time_to_converge_s", "path_length_m")
+
+
+def _row(label: str, outcome) -> dict:
+    r, lp = outcome.result, outcome.loop
+    row = {"run": label, "status": r["status"], "message": r["message"],
+           "final_error_px": r.get("final_error_px"), "min_fov_px": None,
+           "min_occlusion_gap_px": None, "time_to_converge_s": None, "path_length_m": None}
+    if lp is not None and lp.frames:
+        m = r["min_margins"]
+        pos = lp.record["T_world_camera"][:, :3, 3]
+        row.update(min_fov_px=m["fov_px"], min_occlusion_gap_px=m["occlusion_gap_px"],
+                   time_to_converge_s=r["simulated_time_s"] if r["converged"] else None,
+                   path_length_m=float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1))))
+    return row
+
+
+def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
+                 seed: int | None = None, video: bool = True, progress: bool = True) -> list[dict]:
+    """Run both into ``out/planned`` and ``out/baseline``; write compare.json and compare.png.
+    Returns the table rows (planned first)."""
+    out = Path(out)
+    outcomes = {}
+    for label, no_plan in (("planned", False), ("baseline", True)):
+        (out / label).mkdir(parents=True, exist_ok=True)
+        outcomes[label] = run_scene(scene, kin, views, out / label, no_plan=no_plan, seed=seed,
+                                    video=video, progress=progress)
+    rows = [_row(k, v) for k, v in outcomes.items()]
+    _json(out / "compare.json", {"scene": scene.name, "seed": seed, "rows": rows,
+                                 "path_length": "executed camera path length (true poses)"})
+    _figure(scene, outcomes, out / "compare.png")
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """The comparison as a plain-text table."""
+    def f(v):
+        if v is None:
+            return "-"
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    widths = [max(len(c), *(len(f(r[c])) for r in rows)) for c in COLUMNS]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(COLUMNS, widths, strict=True))]
+    lines += ["  ".join(f(r[c]).ljust(w) for c, w in zip(COLUMNS, widths, strict=True))
+              for r in rows]
+    lines += [f"{r['run']}: {r['message']}" for r in rows if r["message"]]
+    return "\n".join(lines)
+
+
+def _figure(scene: Scene, outcomes: dict, png: Path) -> None:
+    from .figures import image_tracks_figure
+
+    intr = scene.camera.intrinsics
+    tracks = {}
+    for label, oc in outcomes.items():
+        if oc.loop is None or not oc.loop.frames:
+            continue
+        ells = []
+        for T in oc.loop.record["T_world_camera"]:
+            try:
+                ells.append([p.ellipse.to_pixels(intr)
+                             for p in project_targets(scene.targets, T)])
+            except ProjectionError:
+                continue
+        tracks[f"{label}: {oc.status}"] = ells
+    if tracks:
+        n = max(len(v) for v in tracks.values())
+        image_tracks_figure(tracks, intr, scene.targets,
+                            f"{scene.name}: planned vs classical IBVS (true poses)", png,
+                            every=max(1, n // 10))

@@ -1,0 +1,74 @@
+"""The run video: the annotated hand-camera image beside an external view of the arm.
+
+H.264 (``libx264``, ``yuv420p``, so browsers play it) through imageio-ffmpeg, one video frame
+per camera frame at the camera rate. Drawn on the camera image: the measured ellipses
+(black), the current desired ellipses (white), the planned centroid tracks (each target's
+colour, thin), and a text line with the frame, time, segment and largest feature error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .drawing import draw_ellipse, put_text
+from .projection import Ellipse
+
+#: video frame height [px]: the camera image is scaled to it, the external view rendered at it.
+VIDEO_HEIGHT = 400
+
+
+def external_size(height: int = VIDEO_HEIGHT) -> tuple[int, int]:
+    """(w, h) of the external view rendered for the video (4:3)."""
+    return (4 * height // 3, height)
+
+
+class RunVideo:
+    """Writes ``video.mp4`` frame by frame (closed by :meth:`close`, also on failure)."""
+
+    def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT):
+        import imageio.v2 as iio2
+
+        self.path = Path(path)
+        self.height = height
+        self._w = iio2.get_writer(str(self.path), fps=fps, codec="libx264", quality=6,
+                                  pixelformat="yuv420p", macro_block_size=8,
+                                  ffmpeg_log_level="error",
+                                  output_params=["-preset", "veryfast"])
+        self.frames = 0
+
+    def add(self, camera: np.ndarray, external: np.ndarray, measured: list[Ellipse | None],
+            desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str) -> None:
+        """Compose and append one frame (all ellipses and tracks in camera pixels)."""
+        import cv2
+
+        img = camera.copy()
+        # drawn at full resolution, then scaled
+        for tr, c in zip(tracks, colors, strict=True):
+            col = tuple(int(255 * x) for x in c)
+            cv2.polylines(img, [np.round(tr).astype(np.int32)], False, col, 1, cv2.LINE_AA)
+        for e in desired:
+            draw_ellipse(img, e, (255, 255, 255), 1)
+        for e in measured:
+            if e is not None:
+                draw_ellipse(img, e, (0, 0, 0), 2)
+        put_text(img, text, (10, 22))
+        put_text(img, "black: measured  white: desired s_i*  thin: planned tracks", (10, 44))
+        h = self.height
+        ext = external
+        if ext.shape[0] != h:
+            ext = cv2.resize(ext, (int(round(ext.shape[1] * h / ext.shape[0])), h),
+                             interpolation=cv2.INTER_AREA)
+        if img.shape[0] != h:
+            img = cv2.resize(img, (int(round(img.shape[1] * h / img.shape[0])), h),
+                             interpolation=cv2.INTER_AREA)
+        frame = np.concatenate([img, ext], axis=1)
+        pad = (-frame.shape[1]) % 8
+        if pad:
+            frame = np.pad(frame, ((0, 0), (0, pad), (0, 0)))
+        self._w.append_data(frame)
+        self.frames += 1
+
+    def close(self) -> None:
+        self._w.close()
