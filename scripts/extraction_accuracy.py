@@ -1,5 +1,7 @@
 """Accuracy and cost of feature extraction on rendered 800 x 600 images vs the analytic
-projection through the true K, over random poses near each paper scene's path.
+projection through the true K, over random poses near each paper scene's path. Prints the
+errors over the detections flagged ok, and the render and detect_targets times per frame
+(median, p90 and max, after one untimed warm-up frame).
 
 Example:
     python scripts/extraction_accuracy.py --poses 50
@@ -34,6 +36,8 @@ def main() -> None:
         intr = scene.camera.intrinsics
         cen, ext, area, n, n_ok, t_r, t_x = [], [], [], 0, 0, [], []
         with Simulation(scene) as sim:
+            # warm-up (first-call costs: lazy imports, render buffers), not timed
+            detect_targets(sim.render_camera(), scene.targets)
             for q in _poses_between(scene, args.poses, 0):
                 sim.set_q(q)
                 t0 = time.perf_counter()
@@ -58,8 +62,10 @@ def main() -> None:
             v = np.array(v)
             print(f"  {label:10s} median {np.median(v):.4f}  p90 {np.percentile(v, 90):.4f}"
                   f"  worst {v.max():.4f}")
-        print(f"  render {1e3 * np.median(t_r):.1f} ms, extraction {1e3 * np.median(t_x):.1f} ms"
-              " per frame (median)")
+        t_r, t_x = 1e3 * np.array(t_r), 1e3 * np.array(t_x)
+        print(f"  per frame (ms): render median {np.median(t_r):.1f} max {t_r.max():.1f};"
+              f" detect_targets median {np.median(t_x):.2f} p90 {np.percentile(t_x, 90):.2f}"
+              f" max {t_x.max():.2f}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,6 @@
 """Extraction from rendered images vs the analytic projection through the true K."""
 
 import numpy as np
-import pytest
 
 from vs_mujoco.extraction import (
     STATUS_CUT,
@@ -9,6 +8,7 @@ from vs_mujoco.extraction import (
     STATUS_OCCLUDED,
     STATUS_OK,
     _ellipse_from_cv,
+    colour_masks,
     detect_targets,
 )
 from vs_mujoco.features import feature_values
@@ -75,10 +75,9 @@ def test_rendered_circles_typical_accuracy(circles_sim, circle_poses):
     assert np.percentile(cen, 90) <= 0.3 and np.percentile(ext, 90) <= 0.5
 
 
-@pytest.mark.xfail(strict=False, reason="known gap (issue 3): with heavy mutual occlusion of "
-                   "the two rings, a few ok-flagged fits are off by up to ~1.5 px")
 def test_rendered_circles_worst_case(circles_sim, circle_poses):
-    """Worst case over 50 poses: centroid <= 0.3 px, extremes <= 0.5 px."""
+    """Worst case over 50 poses: centroid <= 0.3 px, extremes <= 0.5 px (issue 3: with heavy
+    mutual occlusion, a ring's outline hidden just behind the other ring's inner edge)."""
     sim, scene = circles_sim
     cen, ext, _ = _circle_errors(sim, scene, circle_poses)
     assert cen.max() <= 0.3 and ext.max() <= 0.5, (cen.max(), ext.max())
@@ -131,3 +130,52 @@ def test_statuses_not_visible_cut_occluded(spheres_sim):
     # border points are not used: the cut disc's fit is still close to the true circle
     e = dets[0].ellipse_px
     assert abs(e.xc - 10) < 1.0 and abs(e.semi_axes[0] - 40) < 1.0
+
+
+def _paint(img, e, colour, hole=0.0):
+    """Paint the pixels whose centres lie in ellipse e (px) and outside e scaled by ``hole``."""
+    yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]].astype(float)
+    Minv = np.linalg.inv(e.shape_matrix)
+    dx, dy = xx - e.xc, yy - e.yc
+    q = Minv[0, 0] * dx * dx + 2 * Minv[0, 1] * dx * dy + Minv[1, 1] * dy * dy
+    img[(q <= 1.0) & (q > hole * hole)] = colour
+
+
+def test_ring_outline_hidden_behind_another_rings_inner_edge(circles_scene):
+    """Ring b behind ring a, its outline hidden within a pixel of a's inner edge along an arc:
+    the cracks on a's inner edge are not taken for b's outline (they once pulled b's fit by
+    6-7 px while it was flagged ok)."""
+    from vs_mujoco.projection import Ellipse
+
+    colours = [tuple(int(255 * c) for c in t.color) for t in circles_scene.targets]
+    a = Ellipse.from_axes(400.0, 300.0, 100.0, 70.0, 0.4)
+    for b in (Ellipse.from_axes(453.4, 302.9, 63.7, 34.1, -1.23),
+              Ellipse.from_axes(359.0, 299.0, 68.9, 56.0, -0.91),
+              Ellipse.from_axes(376.5, 306.9, 79.1, 66.2, -0.89)):
+        img = np.full((600, 800, 3), 100, np.uint8)
+        _paint(img, b, colours[1], hole=0.8)
+        _paint(img, a, colours[0], hole=0.8)
+        dets = detect_targets(img, circles_scene.targets)
+        for d, e in zip(dets, (a, b), strict=True):
+            assert d.status == STATUS_OK, d
+            err = np.abs(np.subtract(d.ellipse_px.extremes, e.extremes)).max()
+            assert err <= 0.3, (d.name, err)
+
+
+def test_areas_and_border_match_full_image_labels(spheres_scene):
+    """The work is done in crops: areas and border contacts are those of the full-image
+    labels, also for targets on the image border and corner."""
+    from vs_mujoco.projection import Ellipse
+
+    targets = spheres_scene.targets
+    colours = [tuple(int(255 * c) for c in t.color) for t in targets]
+    img = np.full((600, 800, 3), 100, np.uint8)
+    _paint(img, Ellipse.from_axes(790.0, 595.0, 30.0, 20.0, 0.3), colours[0])
+    _paint(img, Ellipse.from_axes(300.0, 8.0, 25.0, 25.0, 0.0), colours[1])
+    _paint(img, Ellipse.from_axes(100.0, 400.0, 40.0, 30.0, 1.0), colours[2])
+    labels = colour_masks(img, [t.color for t in targets])
+    dets = detect_targets(img, targets)
+    assert [d.area_px for d in dets] == [int(np.count_nonzero(labels == i))
+                                        for i in range(len(targets))]
+    assert [d.status for d in dets] == [STATUS_CUT, STATUS_CUT, STATUS_OK]
+    assert [d.touches_border for d in dets] == [True, True, False]

@@ -7,9 +7,16 @@ The boundary points of a target are the midpoints of the *cracks* between one of
 a neighbouring background pixel (4-neighbours). Cracks towards another target's pixels (an
 occlusion edge, which may belong to the occluder) and the image border (a cut) are left out of
 the fit, so that two intersecting circles that hide part of each other still give their own
-ellipses. The fit is ``cv2.fitEllipseDirect`` (Fitzgibbon's direct least squares; always an
-ellipse). OpenCV returns *full* axis lengths and the angle, in degrees, of its first axis from
-+u towards +v; :func:`_ellipse_from_cv` converts (tested in tests/test_extraction.py).
+ellipses. A crack between two rings may also lie on the *inner* edge of the one in front (the
+other seen through its hole): each ring's inner edge is fitted as well (from its cracks towards
+its hole), and a crack on another target's inner edge is never taken for a target's outline,
+even where that outline runs within a pixel of it, hidden under the front ring's band. The fit
+is ``cv2.fitEllipseDirect`` (Fitzgibbon's direct least squares; always an ellipse). OpenCV
+returns *full* axis lengths and the angle, in degrees, of its first axis from +u towards +v;
+:func:`_ellipse_from_cv` converts (tested in tests/test_extraction.py).
+
+Cost: the colour test is the only full-image pass (one ``cv2.inRange`` per target); the rest is
+done in the bounding box of the target pixels, and each target's cracks in its own padded box.
 """
 
 from __future__ import annotations
@@ -35,6 +42,9 @@ MIN_EDGE_POINTS = 24
 #: extrapolated from too short an arc: "occluded beyond recovery").
 MIN_COVERAGE = 0.5
 MIN_AREA_PX = 40
+#: Farthest [px] from a ring's fitted outline that a crack towards background enclosed by the
+#: targets (seen through a ring's hole) is taken for a point of that outline.
+ENCLOSED_MAX_PX = 3.0
 #: Largest share of a target's outline that may be hidden by other targets (circles: the
 #: intersecting discs of the paper's first scene hide each other; spheres: any overlap is an
 #: occlusion, the event the planner must avoid).
@@ -78,6 +88,16 @@ class Detection:
                 "touches_border": self.touches_border}
 
 
+def _colour_bounds(colors) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per colour, the (lo, hi) uint8 bounds of a matching pixel's channels."""
+    out = []
+    for c in colors:
+        lo = np.array([160 if ch > 0.5 else 0 for ch in c], dtype=np.uint8)
+        hi = np.array([255 if ch > 0.5 else 95 for ch in c], dtype=np.uint8)
+        out.append((lo, hi))
+    return out
+
+
 def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) -> np.ndarray:
     """Label image (H, W) int8: index of the target whose colour a pixel has, -1 elsewhere.
 
@@ -87,9 +107,7 @@ def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) ->
     import cv2
 
     labels = np.full(image.shape[:2], -1, dtype=np.int8)
-    for i, c in enumerate(colors):
-        lo = np.array([160 if ch > 0.5 else 0 for ch in c], dtype=np.uint8)
-        hi = np.array([255 if ch > 0.5 else 95 for ch in c], dtype=np.uint8)
+    for i, (lo, hi) in enumerate(_colour_bounds(colors)):
         labels[cv2.inRange(image, lo, hi) > 0] = i
     return labels
 
@@ -101,31 +119,122 @@ def _ellipse_from_cv(box) -> Ellipse:
                              np.deg2rad(float(ang)), units="px")
 
 
-def _cracks(a: np.ndarray, b: np.ndarray, *, directions: bool = False):
-    """Midpoints (N, 2) [px] of the cracks between pixels of mask a and 4-neighbours in b.
+def _cracks(labels: np.ndarray, i: int, origin: tuple[int, int], sides) -> dict:
+    """Cracks between the pixels of label i and their 4-neighbours of each label in
+    ``sides``: {label: (midpoints (N, 2) [px], unit steps (N, 2) from the i pixel)}.
 
-    With ``directions``, also the unit steps (N, 2) from the a pixel to the b pixel.
+    ``origin`` (x, y) is the image position of ``labels[0, 0]`` (labels may be a crop).
     """
-    pts, dirs = [], []
-    for m1, m2, step in ((a[:, :-1], b[:, 1:], 1.0), (b[:, :-1], a[:, 1:], -1.0)):
-        ys, xs = np.nonzero(m1 & m2)
-        pts.append(np.stack([xs + 0.5, ys.astype(float)], -1))
-        dirs.append(np.tile([step, 0.0], (len(xs), 1)))
-    for m1, m2, step in ((a[:-1, :], b[1:, :], 1.0), (b[:-1, :], a[1:, :], -1.0)):
-        ys, xs = np.nonzero(m1 & m2)
-        pts.append(np.stack([xs.astype(float), ys + 0.5], -1))
-        dirs.append(np.tile([0.0, step], (len(xs), 1)))
-    if directions:
-        return np.concatenate(pts), np.concatenate(dirs)
-    return np.concatenate(pts)
+    x0, y0 = origin
+    m = labels == i
+    groups = []  # (x, y, step x, step y, label across) for the four directions
+    for a, b, other, dx in ((m[:, :-1], m[:, 1:], labels[:, 1:], 1.0),
+                            (m[:, 1:], m[:, :-1], labels[:, :-1], -1.0)):
+        ys, xs = np.nonzero(a & ~b)
+        groups.append(((xs + x0) + 0.5, (ys + y0).astype(float), dx, 0.0, other[ys, xs]))
+    for a, b, other, dy in ((m[:-1, :], m[1:, :], labels[1:, :], 1.0),
+                            (m[1:, :], m[:-1, :], labels[:-1, :], -1.0)):
+        ys, xs = np.nonzero(a & ~b)
+        groups.append(((xs + x0).astype(float), (ys + y0) + 0.5, 0.0, dy, other[ys, xs]))
+    out = {}
+    for v in sides:
+        pts, dirs = [], []
+        for x, y, sx, sy, other in groups:
+            k = other == v
+            nk = int(np.count_nonzero(k))
+            p = np.empty((nk, 2))
+            p[:, 0], p[:, 1] = x[k], y[k]
+            d = np.empty((nk, 2))
+            d[:, 0], d[:, 1] = sx, sy
+            pts.append(p)
+            dirs.append(d)
+        out[v] = (np.concatenate(pts), np.concatenate(dirs))
+    return out
 
 
-def _on_outline(e: Ellipse, pts: np.ndarray, dirs: np.ndarray, tol_px: float) -> np.ndarray:
-    """Cracks (points, target-to-other steps) that lie on ellipse e's outline with the target
-    inside: within ``tol_px`` of it, and stepping outwards (so a ring's inner edge, whose step
-    points to the hole, never counts)."""
-    grad = (pts - e.centroid) @ np.linalg.inv(e.shape_matrix)
-    return (_distance_px(e, pts) < tol_px) & (np.einsum("ni,ni->n", grad, dirs) > 0)
+def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray):
+    """The gradient (gx, gy) = M^-1 (p - c) of ellipse e's quadratic form at points (x, y),
+    and their approximate distance [px] to its outline (radial, scaled); NaN distances for a
+    degenerate ellipse."""
+    det = e.mu20 * e.mu02 - e.mu11 * e.mu11
+    if not det > 0:
+        nan = np.full(len(x), np.nan)
+        return nan, nan, nan
+    i00, i01, i11 = e.mu02 / det, -e.mu11 / det, e.mu20 / det
+    dx = x - e.xc
+    dy = y - e.yc
+    gx = dx * i00 + dy * i01
+    gy = dx * i01 + dy * i11
+    rho = np.sqrt(dx * gx + dy * gy)
+    dist = np.abs(rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9)
+    return gx, gy, dist
+
+
+class _Candidates:
+    """A target's cracks that may lie on its outline or on its inner edge (a ring's hole):
+    those towards enclosed background, then those towards each other target (one segment per
+    other target), with the unit steps from the target's pixel to the other side."""
+
+    def __init__(self, enclosed: tuple[np.ndarray, np.ndarray]):
+        self._pts, self._dirs = [enclosed[0]], [enclosed[1]]
+        self.n_enclosed = len(enclosed[0])
+        self.segments: dict[int, tuple[int, int]] = {}  # other target -> slice bounds
+        self.n = self.n_enclosed
+        #: (other target j, bounds here, bounds of the same cracks in j's candidates)
+        self.pairs: list[tuple[int, int, int, int, int]] = []
+
+    def add_pair(self, j: int, pts: np.ndarray, dirs: np.ndarray) -> None:
+        self._pts.append(pts)
+        self._dirs.append(dirs)
+        self.segments[j] = (self.n, self.n + len(pts))
+        self.n += len(pts)
+
+    def freeze(self) -> None:
+        self.pts = np.concatenate(self._pts)
+        dirs = np.concatenate(self._dirs)
+        self.x, self.y = self.pts[:, 0].copy(), self.pts[:, 1].copy()
+        self.sx, self.sy = dirs[:, 0].copy(), dirs[:, 1].copy()
+        self.n_pair = self.n - self.n_enclosed
+
+    def _dot_dist(self, e: Ellipse):
+        """Steps along the gradient of e's form (sign), and distances [px] to e's outline."""
+        gx, gy, dist = _radial(e, self.x, self.y)
+        return gx * self.sx + gy * self.sy, dist
+
+    def classify(self, outer: Ellipse | None, inner: Ellipse | None, tol: float):
+        """Cracks on the outline ``outer`` with the target inside (stepping outwards, so that
+        a ring's inner edge never counts), and cracks on the inner edge ``inner`` with the
+        target outside it (stepping into the hole; while no inner edge is fitted yet, the
+        cracks towards enclosed background that step inwards).
+
+        Cracks towards other targets count within ``tol`` of an edge. A crack towards
+        background is always on one of the target's own edges: once the inner edge is fitted,
+        it is taken for the outline where it steps outwards and lies nearer to the outline than
+        to the inner edge (and within ``ENCLOSED_MAX_PX``), so that an outline first fitted
+        short of its true extent (say at the tip of a ring seen nearly edge-on through another
+        ring's hole) still gains its points; before that, within ``min(tol, 1)`` of it.
+        """
+        ne, t_bg = self.n_enclosed, min(tol, 1.0)
+        on = np.zeros(self.n, dtype=bool)
+        hole = np.zeros(self.n, dtype=bool)
+        if outer is not None:
+            dot_o, dist_o = self._dot_dist(outer)
+            on[:ne] = (dot_o[:ne] > 0) & (dist_o[:ne] < t_bg)
+            on[ne:] = (dot_o[ne:] > 0) & (dist_o[ne:] < tol)
+            if inner is None:
+                hole[:ne] = dot_o[:ne] < 0
+        if inner is not None:
+            dot_i, dist_i = self._dot_dist(inner)
+            hole[:ne] = (dot_i[:ne] < 0) & (dist_i[:ne] < t_bg)
+            hole[ne:] = (dot_i[ne:] < 0) & (dist_i[ne:] < tol)
+            if outer is not None:
+                on[:ne] = (dot_o[:ne] > 0) & (dist_o[:ne] < np.minimum(dist_i[:ne],
+                                                                       ENCLOSED_MAX_PX))
+        return on, hole
+
+
+def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    return a is not None and b is not None and np.array_equal(a, b)
 
 
 def _fit(pts: np.ndarray) -> Ellipse | None:
@@ -136,20 +245,51 @@ def _fit(pts: np.ndarray) -> Ellipse | None:
     return _ellipse_from_cv(cv2.fitEllipseDirect(pts.astype(np.float32)))
 
 
-def _distance_px(e: Ellipse, pts: np.ndarray) -> np.ndarray:
-    """Approximate distance [px] of points to an ellipse's outline (radial, scaled)."""
-    d = pts - e.centroid
-    Minv = np.linalg.inv(e.shape_matrix)
-    rho = np.sqrt(np.einsum("ni,ij,nj->n", d, Minv, d))
-    return np.abs(rho - 1.0) * np.linalg.norm(d, axis=1) / np.maximum(rho, 1e-9)
-
-
 def _coverage(e: Ellipse, support: np.ndarray) -> float:
     """Share of the fitted outline (256 samples) within 1.5 px of a point used in the fit."""
     from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(support).query(e.boundary(256), k=1)
+    d, _ = cKDTree(support).query(e.boundary(256), k=1, distance_upper_bound=1.6)
     return float(np.mean(d <= 1.5))
+
+
+#: Labels, in the padded label crop of detect_targets, of the pixels beyond the image border
+#: and of the background enclosed by the targets (a ring's hole).
+_OFF_IMAGE = -2
+_ENCLOSED = -3
+
+
+def _label_crop(image: np.ndarray, targets):
+    """Labels (as colour_masks) of the bounding box of all target pixels, padded by one pixel
+    (background inside the image, ``_OFF_IMAGE`` beyond it), the image position (x, y) of its
+    first pixel, and per target the box (x, y, w, h) in the crop of the pixels of its colour
+    (None if none); None labels when no pixel has a target's colour."""
+    import cv2
+
+    masks = [cv2.inRange(image, lo, hi) for lo, hi in _colour_bounds([t.color for t in targets])]
+    boxes = [cv2.boundingRect(m) for m in masks]
+    found = [b for b in boxes if b[2] > 0]
+    if not found:
+        return None, (0, 0), [None] * len(boxes)
+    H, W = image.shape[:2]
+    x0, y0 = min(b[0] for b in found), min(b[1] for b in found)
+    x1, y1 = max(b[0] + b[2] for b in found), max(b[1] + b[3] for b in found)
+    crop = np.full((y1 - y0 + 2, x1 - x0 + 2), -1, dtype=np.int8)
+    for i, (m, (bx, by, bw, bh)) in enumerate(zip(masks, boxes, strict=True)):
+        if bw:  # later colours win, as in colour_masks
+            crop[by - y0 + 1:by - y0 + 1 + bh, bx - x0 + 1:bx - x0 + 1 + bw][
+                m[by:by + bh, bx:bx + bw] > 0] = i
+    if y0 == 0:
+        crop[0] = _OFF_IMAGE
+    if y1 == H:
+        crop[-1] = _OFF_IMAGE
+    if x0 == 0:
+        crop[:, 0] = _OFF_IMAGE
+    if x1 == W:
+        crop[:, -1] = _OFF_IMAGE
+    crop_boxes = [(bx - x0 + 1, by - y0 + 1, bw, bh) if bw else None
+                  for bx, by, bw, bh in boxes]
+    return crop, (x0 - 1, y0 - 1), crop_boxes
 
 
 def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) -> list[Detection]:
@@ -158,83 +298,118 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
     Each ellipse is first fitted to the cracks between the target and the background. A crack
     between two targets lies on the outline of the one in front: it is given to the target
     whose current ellipse passes nearer (within 1.5 px), and the fits are repeated
-    ``refine_iterations`` times. The share of a target's outline given to others is its
-    ``occluded_fraction``.
+    ``refine_iterations`` times (fewer when the assignment stops changing: the result is the
+    same). A crack on another target's fitted inner edge (a ring's hole, with this target seen
+    through it) is not given to this target. The share of a target's outline given to others is
+    its ``occluded_fraction``.
     """
-    labels = colour_masks(image, [t.color for t in targets])
-    H, W = labels.shape
-    n = len(targets)
-    bg = labels == -1
-    info = []
-    for i in range(n):
-        m = labels == i
-        area = int(np.count_nonzero(m))
-        if area == 0:
-            info.append(None)
-            continue
-        ys, xs = np.nonzero(m)
-        y0, y1, x0, x1 = ys.min(), ys.max(), xs.min(), xs.max()
-        touches = bool(y0 == 0 or x0 == 0 or y1 == H - 1 or x1 == W - 1)
-        info.append({"area": area, "touches": touches, "mask": m})
-    # Free outline: cracks towards background *outside* the filled union of all targets, so
-    # that a ring's inner edge (towards its hole) is never taken for its outline.
     import cv2
 
-    union = (labels >= 0).astype(np.uint8)
-    contours, _ = cv2.findContours(union, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    filled = np.zeros_like(union)
-    cv2.drawContours(filled, contours, -1, 1, thickness=-1)
-    outside = bg & (filled == 0)
-    enclosed = bg & (filled > 0)
-    for inf in info:
-        if inf is not None:
-            inf["own"] = _cracks(inf["mask"], outside)
-            # towards enclosed background: a ring's inner edge, or its outline seen through
-            # another ring's hole; taken only where it lies on the target's fitted ellipse
-            inf["enclosed"] = _cracks(inf["mask"], enclosed, directions=True)
-    # cracks between pairs of targets
+    H, W = image.shape[:2]
+    n = len(targets)
+    labels, (ox, oy), boxes = _label_crop(image, targets)
+    info: list[dict | None] = [None] * n
     pair = {}
-    for i in range(n):
-        for j in range(i):
-            if info[i] is not None and info[j] is not None:
-                c, dirs = _cracks(info[i]["mask"], info[j]["mask"], directions=True)
-                if len(c):
-                    pair[(i, j)] = (c, dirs)
+    if labels is not None:
+        # Free outline: cracks towards background *outside* the filled union of all targets,
+        # so that a ring's inner edge (towards its hole) is never taken for its outline.
+        union = (labels >= 0).astype(np.uint8)
+        contours, _ = cv2.findContours(union, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        filled = np.zeros_like(union)
+        cv2.drawContours(filled, contours, -1, 1, thickness=-1)
+        labels[(labels == -1) & (filled > 0)] = _ENCLOSED
+        for i in range(n):
+            if boxes[i] is None:
+                continue
+            cx, cy, cw, ch = boxes[i]
+            bx, by, bw, bh = cv2.boundingRect(
+                (labels[cy:cy + ch, cx:cx + cw] == i).view(np.uint8))
+            if bw == 0:  # all its pixels taken by a later target of the same colour
+                continue
+            bx, by = bx + cx, by + cy
+            x0, y0 = bx + ox, by + oy
+            touches = bool(y0 == 0 or x0 == 0 or y0 + bh == H or x0 + bw == W)
+            roi = labels[by - 1:by + bh + 1, bx - 1:bx + bw + 1]
+            others = [j for j in range(i) if info[j] is not None]
+            cr = _cracks(roi, i, (x0 - 1, y0 - 1), [-1, _ENCLOSED, *others])
+            info[i] = {"area": int(np.count_nonzero(roi == i)), "touches": touches,
+                       "own": cr[-1][0],
+                       # towards enclosed background: a ring's inner edge, or its outline seen
+                       # through another ring's hole; taken only where it lies on the target's
+                       # fitted ellipse
+                       "enclosed": cr[_ENCLOSED]}
+            # cracks between pairs of targets
+            for j in others:
+                if len(cr[j][0]):
+                    pair[(i, j)] = cr[j]
     ells = [None if inf is None else _fit(inf["own"]) for inf in info]
-    gained = [[] for _ in range(n)]
-    lost = [0] * n
-    needs_refit = bool(pair) or any(inf is not None and len(inf["enclosed"][0])
-                                    for inf in info)
-    for it in range(refine_iterations if needs_refit else 0):
-        tol = 1.5 if it < refine_iterations - 2 else 0.8
-        gained = [[] for _ in range(n)]
-        lost = [0] * n
-        for i, inf in enumerate(info):
-            if inf is not None and ells[i] is not None and len(inf["enclosed"][0]):
-                c, dirs = inf["enclosed"]
-                gained[i].append(c[_on_outline(ells[i], c, dirs, min(tol, 1.0))])
-        for (i, j), (c, dirs) in pair.items():
-            far = np.full(len(c), False)
-            on_i = _on_outline(ells[i], c, dirs, tol) if ells[i] is not None else far
-            on_j = _on_outline(ells[j], c, -dirs, tol) if ells[j] is not None else far
-            to_i = on_i & ~on_j
-            to_j = on_j & ~on_i
-            gained[i].append(c[to_i])
-            gained[j].append(c[to_j])
-            lost[i] += int(np.count_nonzero(~to_i))
-            lost[j] += int(np.count_nonzero(~to_j))
-        ells = [None if inf is None else
-                _fit(np.concatenate([inf["own"], *gained[i]]) if gained[i] else inf["own"])
-                for i, inf in enumerate(info)]
+    # Each target's candidate cracks (towards enclosed background, then towards each other
+    # target in the order of ``pair``), with the steps from the target to the other side.
+    cand = [_Candidates(inf["enclosed"]) if inf is not None else None for inf in info]
+    for (i, j), (c, dirs) in pair.items():
+        cand[i].add_pair(j, c, dirs)
+        cand[j].add_pair(i, c, -dirs)
+    for cd in cand:
+        if cd is not None:
+            cd.freeze()
+    for i, cd in enumerate(cand):
+        if cd is not None:
+            cd.pairs = [(j, a, b, *cand[j].segments[i]) for j, (a, b) in cd.segments.items()]
+    n_it = refine_iterations if any(cd is not None and cd.n for cd in cand) else 0
+    # inner edges (a ring's hole): fitted so that a crack on another ring's inner edge (this
+    # target seen through that ring's hole) is not taken for this target's outline
+    inner: list[Ellipse | None] = [None] * n
+    out_sel: list[np.ndarray | None] = [None] * n
+    prev = ([None] * n, [None] * n)
+    prev_tol = None
+    it = 0
+    while it < n_it:
+        tol = 1.5 if it < n_it - 2 else 0.8
+        on, hole = [None] * n, [None] * n
+        for i, cd in enumerate(cand):
+            if cd is not None and cd.n:
+                on[i], hole[i] = cd.classify(ells[i], inner[i], tol)
+        sel, hsel = [None] * n, [None] * n
+        for i, cd in enumerate(cand):
+            if cd is None or not cd.n:
+                continue
+            s, h = on[i].copy(), hole[i].copy()
+            for j, a, b, ja, jb in cd.pairs:
+                # a crack on j's outline or on j's inner edge is not on i's outline
+                s[a:b] &= ~(on[j][ja:jb] | hole[j][ja:jb])
+                h[a:b] &= ~on[j][ja:jb]
+            sel[i], hsel[i] = s, h
+        # An ellipse whose selected points are those of its last fit is kept (the fit is
+        # deterministic); when nothing changes, the iterations at this tolerance are at a
+        # fixed point and are skipped.
+        same = [(True, True) if sel[i] is None else
+                (tol == prev_tol and _same(sel[i], prev[0][i]),
+                 tol == prev_tol and _same(hsel[i], prev[1][i])) for i in range(n)]
+        if all(a and b for a, b in same):
+            if it < n_it - 2:
+                it = n_it - 2
+                continue
+            break
+        for i, cd in enumerate(cand):
+            if cd is None or not cd.n:
+                continue
+            if not same[i][0]:
+                ells[i] = _fit(np.concatenate([info[i]["own"], cd.pts[sel[i]]]))
+            if not same[i][1]:
+                inner[i] = _fit(cd.pts[hsel[i]])
+        out_sel = sel
+        prev, prev_tol = (sel, hsel), tol
+        it += 1
     out = []
     for i, t in enumerate(targets):
         inf = info[i]
         if inf is None:
             out.append(Detection(t.name, t.kind, STATUS_NOT_VISIBLE, None, 0, 0, 0.0, False))
             continue
-        support = np.concatenate([inf["own"], *gained[i]]) if gained[i] else inf["own"]
+        s, cd = out_sel[i], cand[i]
+        support = inf["own"] if s is None else np.concatenate([inf["own"], cd.pts[s]])
         n_pts = len(support)
-        n_lost = lost[i] if pair else 0
+        n_lost = 0 if s is None else cd.n_pair - int(np.count_nonzero(s[cd.n_enclosed:]))
         occ = n_lost / max(n_lost + n_pts, 1)
         touching_other = any(k[0] == i or k[1] == i for k in pair)
         if inf["area"] < MIN_AREA_PX or ells[i] is None:
