@@ -287,7 +287,7 @@ def cmd_plan(args) -> int:
 
 def _print_plan(name, straight, plan) -> None:
     def worst(p):
-        return ", ".join(f"{c.name} {c.margin_min:.1f} {c.unit} at w = {c.w_margin:.2f}"
+        return ", ".join(f"{c.name} {c.margin_min:.3g} {c.unit} at w = {c.w_margin:.2f}"
                          for c in p.binding if c.poly_min is None)
 
     print(f"{name}: straight path g* = {straight.g_star:.4f} "

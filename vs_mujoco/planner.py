@@ -420,7 +420,7 @@ def plan_path(T_end: np.ndarray, prob: Problem, rng: np.random.Generator | None 
             simplex = np.vstack([x0] + [x0 + np.eye(nb + nd)[i] * steps[i]
                                         for i in range(nb + nd)])
             r = minimize(objective, x0, method="Nelder-Mead",
-                         options={"initial_simplex": simplex, "maxfev": 400 * (nb + nd),
+                         options={"initial_simplex": simplex, "maxfev": 200 * (nb + nd),
                                   "xatol": 1e-5, "fatol": 1e-6})
             if r.fun < best_f:
                 best_x, best_f = r.x, r.fun

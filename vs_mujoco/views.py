@@ -65,6 +65,18 @@ def check_targets_in_view(scene: Scene, T_world_camera: np.ndarray, which: str,
                              f"{intr.height} image in the {which} view ({-m:.1f} px outside); "
                              "move it or change the view")
         margins.append(m)
+    spheres = [(t, p) for t, p in zip(scene.targets, projs, strict=True) if t.kind == "sphere"]
+    T_cw = np.linalg.inv(T_world_camera)
+    for i, (a, _) in enumerate(spheres):
+        for b, _ in spheres[:i]:
+            oa = T_cw[:3, :3] @ a.center + T_cw[:3, 3]
+            ob = T_cw[:3, :3] @ b.center + T_cw[:3, 3]
+            ang = np.arccos(np.clip(oa @ ob / np.linalg.norm(oa) / np.linalg.norm(ob), -1, 1))
+            if ang <= np.arcsin(a.radius / np.linalg.norm(oa)) + np.arcsin(
+                    b.radius / np.linalg.norm(ob)):
+                raise SceneError(str(scene.path), fld,
+                                 f"spheres {b.name!r} and {a.name!r} overlap in the {which} "
+                                 "view (one occludes the other); change the view or move them")
     return margins
 
 

@@ -1,0 +1,115 @@
+"""IBVS law and the joint-velocity mapping, against MuJoCo and analytic projection."""
+
+import numpy as np
+import pytest
+
+from vs_mujoco.control import JointCommand, ibvs_twist, interaction_with_planes
+from vs_mujoco.estimation import targets_in_frame
+from vs_mujoco.frames import invert_transform, matrix_to_rotvec, se3_exp
+from vs_mujoco.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.targets import default_layout, project_targets, stacked_features
+from vs_mujoco.views import resolve_views
+
+
+def _command(kin, **kw):
+    return JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
+                        PANDA_JERK_LIMITS, **kw)
+
+
+def test_joint_velocities_reproduce_the_camera_twist_in_mujoco(spheres_sim):
+    """qdot from the Pinocchio Jacobian moves MuJoCo's camera with the commanded twist
+    (central differences of the MuJoCo camera pose)."""
+    sim, scene = spheres_sim
+    kin = Kinematics(scene.camera.T_hand_camera)
+    cmd = _command(kin, damping=1e-6)
+    rng = np.random.default_rng(0)
+    q0 = scene.initial_q.copy()
+    try:
+        for _ in range(5):
+            q = q0 + rng.normal(0, 0.1, 7)
+            twist = rng.normal(0, 1, 6) * [0.05, 0.05, 0.05, 0.2, 0.2, 0.2]
+            qd = cmd.raw(kin.camera_jacobian(q), twist, q)
+            h = 1e-7  # exp(2h twist) has translation V(2h omega) 2h v: keep h |omega| tiny
+            sim.set_q(q + h * qd)
+            Tp = sim.camera_pose()
+            sim.set_q(q - h * qd)
+            Tm = sim.camera_pose()
+            D = invert_transform(Tm) @ Tp  # displacement over 2h, in the camera frame
+            num = np.concatenate([D[:3, 3], matrix_to_rotvec(D[:3, :3])]) / (2 * h)
+            np.testing.assert_allclose(num, twist, atol=1e-6 * np.abs(twist).max() + 1e-9)
+    finally:
+        sim.set_q(q0)
+
+
+def test_null_space_motion_does_not_move_the_camera(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    q[0] = kin.q_upper[0] - 0.1  # far from the middle: a strong null-space pull
+    J = kin.camera_jacobian(q)
+    qd = _command(kin, damping=1e-8).raw(J, np.zeros(6), q)
+    assert np.linalg.norm(qd) > 1e-3  # it moves the joints ...
+    assert np.abs(J @ qd).max() < 1e-8  # ... but not the camera
+
+
+def test_limits_scale_the_whole_command(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    twist = np.array([1.0, -0.5, 0.8, 2.0, 1.0, -1.5])  # far beyond what the arm can do
+    cmd = _command(kin, null_gain=0.0)
+    raw = cmd.raw(J, twist, q)
+    dt = 1 / 30
+    prev = np.zeros(7)
+    for _ in range(60):
+        qd = cmd(J, twist, q, dt)
+        assert np.all(np.abs(qd) <= kin.v_max + 1e-12)
+        assert np.all(np.abs(qd - prev) <= PANDA_ACCELERATION_LIMITS * dt + 1e-9)
+        # same direction as the unlimited command
+        assert abs(qd @ raw) >= (1 - 1e-12) * np.linalg.norm(qd) * np.linalg.norm(raw)
+        prev = qd
+    assert np.abs(qd / kin.v_max).max() == pytest.approx(1.0)  # reaches the velocity limit
+
+
+def test_position_limits_are_never_crossed(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    cmd = _command(kin, null_gain=0.0)
+    q = spheres_scene.initial_q.copy()
+    q[3] = kin.q_upper[3] - 0.05
+    dt = 1 / 30
+    for _ in range(100):
+        J = kin.camera_jacobian(q)
+        # the twist that the joint-4 motion towards its upper limit produces
+        twist = J @ np.eye(7)[3]
+        qd = cmd(J, twist, q, dt)
+        assert np.all(np.isfinite(qd))
+        q = q + qd * dt
+        assert np.all(q <= kin.q_upper - cmd.limit_margin + 1e-9)
+        assert np.all(q >= kin.q_lower + cmd.limit_margin - 1e-9)
+
+
+def test_non_finite_twist_gives_zero_command(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q
+    qd = _command(kin)(kin.camera_jacobian(q), np.full(6, np.nan), q, 1 / 30)
+    assert np.all(qd == 0)
+
+
+def test_ibvs_step_decreases_the_error_exponentially(spheres_scene):
+    """One small step of eq. (56) with the exact L scales the pixel error by (1 - lambda dt)
+    to first order (analytic projection before and after the motion)."""
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    intr = spheres_scene.camera.intrinsics
+    T_des = se3_exp(np.array([0.004, -0.003, 0.002, 0.004, 0.003, -0.002]))
+    s_star, _ = stacked_features(project_targets(model, T_des), lay)
+    projs = project_targets(model, np.eye(4))
+    s, _ = stacked_features(projs, lay)
+    L = interaction_with_planes([p.ellipse for p in projs], projs, lay)
+    lam, dt = 2.0, 1e-3
+    twist, err = ibvs_twist(s, s_star, L, lam, lay, intr)
+    s2, _ = stacked_features(project_targets(model, se3_exp(twist * dt)), lay)
+    err2 = lay.pixel_error(s2, s_star, intr)
+    np.testing.assert_allclose(err2, (1 - lam * dt) * err, atol=0.02 * np.abs(err).max() * lam
+                               * dt + 1e-9)
+    assert np.abs(err2).max() < np.abs(err).max()

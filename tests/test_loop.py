@@ -1,0 +1,103 @@
+"""The closed loop on rendered images: convergence, constraints on every frame, faults."""
+
+import numpy as np
+import pytest
+from conftest import SCENES
+
+from vs_mujoco.frames import pose_error
+from vs_mujoco.loop import CONVERGED, STATUS_CODES, TARGET_LOST, make_reference, servo_loop
+from vs_mujoco.pipeline import estimate_scene, plan_scene
+from vs_mujoco.robot import Kinematics
+from vs_mujoco.scene import load_scene
+from vs_mujoco.simulation import Simulation
+from vs_mujoco.views import resolve_views
+
+
+def _run(sim, scene, no_plan=False, seed=0):
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    sim.set_q(views.q_initial)
+    rep = estimate_scene(scene, sim, views, seed=seed)
+    if no_plan:
+        ref = make_reference(np.array([np.eye(4), rep.estimate.T]), np.array([0.0, 1.0]),
+                             rep.model, rep.layout, rep.s_desired)
+    else:
+        _, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+        assert plan.feasible
+        ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
+    sim.set_q(views.q_initial)
+    res = servo_loop(sim, scene, kin, ref, rep.layout, np.random.default_rng(seed + 1))
+    return res, views, ref
+
+
+@pytest.fixture(scope="module")
+def quick():
+    scene = load_scene(SCENES / "quick.toml")
+    with Simulation(scene) as sim:
+        yield _run(sim, scene), scene
+
+
+def test_short_closed_loop_converges_on_rendered_images(quick):
+    (res, views, ref), scene = quick
+    assert res.status == CONVERGED, res.message
+    r = res.record
+    # the convergence test: mean of the last frames' errors below 1 px in every feature
+    k = scene.controller.converge_frames
+    err = r["features_measured_px"][-k:] - r["features_desired_px"][-k:]
+    assert np.abs(err[:, [0, 1, 3, 4, 6, 7]].mean(axis=0)).max() < 1.0
+    dt, dr = pose_error(r["T_world_camera"][-1], views.T_world_desired)
+    assert dt < 5e-3 and np.rad2deg(dr) < 1.0, (dt, np.rad2deg(dr))
+    assert r["segment"][-1] == ref.num_seg
+
+
+def test_record_is_complete_and_consistent(quick):
+    (res, views, ref), scene = quick
+    r = res.record
+    n = res.frames
+    assert r["q"].shape == (n, 7) and r["T_world_camera"].shape == (n, 4, 4)
+    assert r["target_status"].shape == (n, len(scene.targets))
+    assert np.all(np.isfinite(r["qdot_cmd"]))
+    assert np.all(np.diff(r["t"]) > 0)
+    # the true features are those of the logged true pose: measured ones agree within noise
+    d = np.abs(r["features_measured_px"][:, :2] - r["features_true_px"][:, :2])
+    assert np.nanmax(d) < 3.0
+    assert np.all(r["target_status"] == STATUS_CODES.index("ok"))
+
+
+@pytest.mark.parametrize("name", ["two_circles", "three_spheres"])
+def test_paper_scene_planned_keeps_every_constraint(name, circles_sim, spheres_sim):
+    sim, scene = circles_sim if name == "two_circles" else spheres_sim
+    res, views, ref = _run(sim, scene)
+    r = res.record
+    assert res.status == CONVERGED, res.message
+    assert np.all(r["target_status"] == STATUS_CODES.index("ok"))
+    assert np.nanmin(r["fov_margin_px"]) > 0  # measured on every rendered frame
+    assert r["joint_limit_margin"].min() > 0
+    if name == "three_spheres":
+        assert np.nanmin(r["occlusion_gap_px"]) > 0
+
+
+def test_classical_ibvs_on_spheres_loses_a_target_and_stops_the_arm(spheres_sim):
+    sim, scene = spheres_sim
+    res, views, ref = _run(sim, scene, no_plan=True)
+    assert res.status == TARGET_LOST
+    assert "occluded" in res.message and f"frame {res.frame}" in res.message
+    r = res.record
+    assert np.any(r["target_status"][-1] == STATUS_CODES.index("occluded"))
+    assert np.all(r["qdot_cmd"][-1] == 0)
+    sim.step(np.zeros(7), 0.3)
+    assert np.abs(sim.qdot).max() < 1e-2  # the arm has stopped
+
+
+def test_classical_ibvs_on_circles_is_reported_with_margins(circles_sim):
+    """The paper's unplanned straight camera path leaves the image; IBVS does not follow a
+    straight camera path, so the outcome is whatever the record says -- checked to be
+    reported consistently either way."""
+    sim, scene = circles_sim
+    res, views, ref = _run(sim, scene, no_plan=True)
+    r = res.record
+    if res.status == CONVERGED:
+        assert np.nanmin(r["fov_margin_px"]) > 0
+    else:
+        assert res.status == TARGET_LOST
+        assert np.any(r["target_status"][-1] != STATUS_CODES.index("ok"))
