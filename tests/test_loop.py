@@ -25,7 +25,7 @@ def _run(sim, scene, no_plan=False, seed=0):
         _, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
         assert plan.feasible
         ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
-    sim.set_q(views.q_initial)
+    sim.reset(views.q_initial)
     res = servo_loop(sim, scene, kin, ref, rep.layout, np.random.default_rng(seed + 1))
     return res, views, ref
 
@@ -101,3 +101,15 @@ def test_classical_ibvs_on_circles_is_reported_with_margins(circles_sim):
     else:
         assert res.status == TARGET_LOST
         assert np.any(r["target_status"][-1] != STATUS_CODES.index("ok"))
+
+
+def test_time_limit_ends_the_run_with_timeout(spheres_sim):
+    import dataclasses
+
+    sim, scene = spheres_sim
+    short = dataclasses.replace(scene, controller=dataclasses.replace(scene.controller,
+                                                                      time_limit=0.3))
+    res, views, ref = _run(sim, short)
+    assert res.status == "timeout" and "time limit" in res.message
+    assert res.record["t"][-1] < 0.3 + 1e-9
+    assert np.all(np.isfinite(res.record["qdot_cmd"]))

@@ -37,10 +37,10 @@ def test_result_and_trajectory_follow_the_schema_and_agree(quick_run):
     """Read back with numpy and json only; the last frame of trajectory.npz is result.json's."""
     code, out = quick_run
     r = json.loads((out / "result.json").read_text())
-    assert RESULT_KEYS <= set(r)
+    assert set(r) >= RESULT_KEYS
     assert r["status"] == "converged"
     with np.load(out / "trajectory.npz") as z:
-        assert NPZ_KEYS <= set(z.files)
+        assert set(z.files) >= NPZ_KEYS
         n = len(z["t"])
         F = len(z["feature_names"])
         assert n == r["frames"]

@@ -60,7 +60,7 @@ def test_constant_velocity_command_is_tracked(circles_sim):
     """A constant joint-velocity command held for 0.5 s moves each joint by v * 0.5 s to
     within 2 % (+ 1 mrad): the servo's start-up lag."""
     sim, scene = circles_sim
-    sim.set_q(scene.initial_q)
+    sim.reset(scene.initial_q)
     v = np.array([0.2, -0.15, 0.1, 0.2, -0.3, 0.25, 0.4])
     q0 = sim.q
     for _ in range(15):  # camera-rate chunks, as the loop does

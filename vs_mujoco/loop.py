@@ -118,7 +118,7 @@ class LoopResult:
 
 #: Per-frame record: name -> description (N frames, F features, M targets).
 RECORD_FIELDS = {
-    "t": "(N,) simulated time [s]",
+    "t": "(N,) simulated time since the loop started [s]",
     "q": "(N, 7) joint positions [rad]",
     "qdot_cmd": "(N, 7) commanded joint velocities [rad/s]",
     "T_world_camera": "(N, 4, 4) true camera pose, world frame, OpenCV axes (evaluation only)",
@@ -181,6 +181,7 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
     status, message = TIMEOUT, ""
     stage = dict.fromkeys(("render", "extract", "control", "physics", "record"), 0.0)
     t_start = time.perf_counter()
+    t_sim0 = sim.time
     frame = 0
     while True:
         t0 = time.perf_counter()
@@ -215,7 +216,7 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         except ProjectionError:
             s_true_px = np.full(layout.size, np.nan)
         fov, gap = measured_margins(dets, intr_true, kinds)
-        row = {"t": sim.time, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
+        row = {"t": sim.time - t_sim0, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
                "features_measured_px": layout.to_pixels(s, intr_est),
                "features_true_px": s_true_px,
                "features_desired_px": layout.to_pixels(ref.features[seg], intr_est),
@@ -237,7 +238,7 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         # --- end conditions
         if lost:
             status = TARGET_LOST
-            message = (f"frame {frame} (t = {sim.time:.2f} s): " + ", ".join(
+            message = (f"frame {frame} (t = {sim.time - t_sim0:.2f} s): " + ", ".join(
                 f"target {d.name!r} {d.status}" for d in lost))
             break
         if not np.all(np.isfinite(qd)) or emax > DIVERGENCE_PX:
@@ -248,11 +249,12 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
                 np.max(np.abs(np.mean(window, axis=0))) < cfg.threshold_px:
             status = CONVERGED
             break
-        if sim.time + 0.5 * dt >= cfg.time_limit:
+        if sim.time - t_sim0 + 0.5 * dt >= cfg.time_limit:
             status, message = TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}"
             break
         t5 = time.perf_counter()
-        sim.step(qd, dt)
+        # to the next camera instant (the physics steps are rounded; the schedule is not)
+        sim.step(qd, t_sim0 + (frame + 1) * dt - sim.time)
         stage["physics"] += time.perf_counter() - t5
         frame += 1
     sim.stop()

@@ -114,7 +114,7 @@ def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *, no_plan
                         + "".join(f"; {n}" for n in plan.notes)))
                     return RunOutcome(result, None)
                 ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
-            sim.set_q(views.q_initial)
+            sim.reset(views.q_initial)
             loop_res = _servo(sim, scene, kin, ref, rep, rng, out, video, progress)
             result.update(status=loop_res.status, message=loop_res.message)
             return RunOutcome(result, loop_res)

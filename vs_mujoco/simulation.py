@@ -82,6 +82,11 @@ class Simulation:
         self.data.ctrl[:] = 0.0
         self._mj.mj_forward(self.model, self.data)
 
+    def reset(self, q: np.ndarray) -> None:
+        """Teleport the arm to q (7,) at rest and set the simulated time to zero."""
+        self.set_q(q)
+        self.data.time = 0.0
+
     def camera_pose(self) -> np.ndarray:
         """T_world_camera (4, 4) from MuJoCo, OpenCV camera axes (x right, y down, z forward)."""
         R_world_mjcam = self.data.cam_xmat[self.camera_id].reshape(3, 3)
