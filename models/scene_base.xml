@@ -13,14 +13,14 @@
     <rgba haze="0.3 0.3 0.3 1"/>
   </visual>
   <asset>
-    <texture name="grid" type="2d" builtin="checker" width="512" height="512"
-             rgb1="0.42 0.42 0.42" rgb2="0.36 0.36 0.36"/>
-    <material name="floor" texture="grid" texrepeat="32 32" specular="0" shininess="0"/>
+    <!-- Plain: a textured floor filling the hand camera's view costs llvmpipe ~5 ms a frame
+         (800 x 600), a third of the render; the targets are found by colour either way. -->
+    <material name="floor" rgba="0.4 0.4 0.4 1" specular="0" shininess="0"/>
   </asset>
   <worldbody>
     <light name="sun" pos="0 0 3" dir="0 0 -1" directional="true" castshadow="false"
            diffuse="0.5 0.5 0.5"/>
-    <geom name="floor" type="plane" size="12 12 0.05" material="floor" contype="0"
+    <geom name="floor" type="plane" size="12 12 0.5" material="floor" contype="0"
           conaffinity="0"/>
   </worldbody>
 </mujoco>
