@@ -364,6 +364,25 @@ def cmd_compare(args) -> int:
     return 0 if rows[0]["status"] == "converged" else 1
 
 
+def cmd_sweep(args) -> int:
+    """Random scenes, planned vs classical IBVS, in parallel; resumable."""
+    from .sweep import run_sweep, summary_markdown
+
+    try:
+        w, h = (int(x) for x in args.resolution.lower().split("x"))
+    except ValueError:
+        print(f"error: --resolution must look like 320x240, got {args.resolution!r}",
+              file=sys.stderr)
+        return 2
+    s = run_sweep(args.kind, args.n, args.seed, Path(args.out), jobs=args.jobs,
+                  resolution=(w, h), time_limit=args.time_limit,
+                  dask_address=args.dask, progress=not args.quiet)
+    print(summary_markdown(s))
+    print(f"wrote {args.out}/sweep.csv, summary.json, summary.md "
+          f"({s['skipped_finished']} scenes were already finished)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (one subcommand per pipeline stage)."""
     p = argparse.ArgumentParser(prog="vs-mujoco", description=__doc__.splitlines()[0])
@@ -397,12 +416,26 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--true-displacement", action="store_true",
                             help="plan to the true displacement instead of the VVS estimate")
         sp.set_defaults(func=fn)
+    sw = sub.add_parser("sweep", help="random scenes: planned vs classical IBVS (resumable)")
+    sw.add_argument("--kind", choices=("spheres", "circles"), default="spheres")
+    sw.add_argument("--n", type=int, default=20, help="number of scenes")
+    sw.add_argument("--seed", type=int, default=0, help="first scene seed")
+    sw.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    sw.add_argument("--resolution", default="320x240", help="camera resolution WxH")
+    sw.add_argument("--time-limit", type=float, default=30.0, help="simulated s per run")
+    sw.add_argument("--dask", default=None, metavar="ADDRESS",
+                    help="run the scenes on a Dask cluster (scheduler address)")
+    sw.add_argument("--quiet", action="store_true")
+    sw.add_argument("--out", default=None, help="output folder (default out/sweep_<kind>)")
+    sw.set_defaults(func=cmd_sweep, scene=None)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``vs-mujoco``."""
     args = build_parser().parse_args(argv)
+    if args.out is None and args.command == "sweep":
+        args.out = str(Path("out") / f"sweep_{args.kind}")
     if args.out is None:
         stem = Path(args.scene).stem
         sub = {"run": "no_plan" if getattr(args, "no_plan", False) else None}.get(

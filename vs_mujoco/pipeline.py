@@ -158,9 +158,10 @@ def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> P
 
 
 def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
-                    limit_margin: float = 0.05) -> tuple[bool, str]:
+                    limit_margin: float = 0.02) -> tuple[bool, str]:
     """Whether the arm reaches the planned camera poses (IK at up to ``max_checks`` + 1 evenly
-    spaced segment ends, each seeded by the previous solution, joint limits kept)."""
+    spaced segment ends, each seeded by the previous solution, ``limit_margin`` inside the
+    joint limits: the controller's margin)."""
     idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
                     .astype(int))
     q = views.q_initial

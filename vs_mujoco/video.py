@@ -53,8 +53,6 @@ class RunVideo:
         for e in measured:
             if e is not None:
                 draw_ellipse(img, e, (0, 0, 0), 2)
-        put_text(img, text, (10, 22))
-        put_text(img, "black: measured  white: desired s_i*  thin: planned tracks", (10, 44))
         h = self.height
         ext = external
         if ext.shape[0] != h:
@@ -63,6 +61,8 @@ class RunVideo:
         if img.shape[0] != h:
             img = cv2.resize(img, (int(round(img.shape[1] * h / img.shape[0])), h),
                              interpolation=cv2.INTER_AREA)
+        put_text(img, text, (8, 18))  # after scaling, so the text stays readable
+        put_text(img, "black: measured  white: desired s_i*  thin: planned", (8, 38))
         frame = np.concatenate([img, ext], axis=1)
         pad = (-frame.shape[1]) % 8
         if pad:

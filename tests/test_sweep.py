@@ -1,0 +1,48 @@
+"""Random scenes and the sweep: valid, deterministic, parallel, resumable."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vs_mujoco.random_scenes import random_scene
+from vs_mujoco.scene import load_scene
+from vs_mujoco.sweep import run_sweep
+from vs_mujoco.targets import fov_margin_px, project_targets
+from vs_mujoco.views import resolve_views
+
+
+@pytest.mark.parametrize("kind", ["spheres", "circles"])
+def test_random_scenes_are_valid_and_deterministic(kind, tmp_path):
+    for seed in range(3):
+        p1 = random_scene(kind, seed, tmp_path / "a")
+        p2 = random_scene(kind, seed, tmp_path / "b")
+        assert p1.read_text() == p2.read_text()
+        scene = load_scene(p1)
+        views = resolve_views(scene)  # reachable, in view at both ends
+        assert len(scene.targets) == 3 if kind == "spheres" else 2 <= len(scene.targets) <= 3
+        for T in (views.T_world_initial, views.T_world_desired):
+            projs = project_targets(scene.targets, T)
+            assert min(fov_margin_px(p, scene.camera.intrinsics) for p in projs) > 0
+        angle = np.linalg.norm(scene.desired.rotation_vector)
+        assert angle <= np.deg2rad(60) + 1e-9 and np.linalg.norm(scene.desired.translation) <= 0.4
+    assert random_scene(kind, 0, tmp_path / "c").read_text() != \
+        random_scene(kind, 1, tmp_path / "c").read_text()
+
+
+def test_sweep_runs_in_parallel_and_resumes(tmp_path):
+    out = tmp_path / "sw"
+    s = run_sweep("spheres", 3, 0, out, jobs=2, resolution=(160, 120), time_limit=8.0,
+                  progress=False)
+    assert s["skipped_finished"] == 0
+    assert s["runs"]["planned"]["scenes"] == s["runs"]["baseline"]["scenes"] == 3
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/row.json")}
+    assert len(stamps) == 3
+    s2 = run_sweep("spheres", 3, 0, out, jobs=2, resolution=(160, 120), time_limit=8.0,
+                   progress=False)
+    assert s2["skipped_finished"] == 3
+    assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/row.json")} == stamps
+    assert json.loads((out / "summary.json").read_text())["runs"] == s["runs"]
+    assert "| planned |" in (out / "summary.md").read_text()

@@ -1,0 +1,162 @@
+"""Seeded random scenes for benchmarks: 2-3 circles or 3 spheres in front of the arm.
+
+:func:`random_scene` draws an initial arm configuration near the paper's, targets in front of
+its camera, and a desired camera displacement (rotation up to ``max_angle_deg``, translation up
+to ``max_translation_m``) that keeps every target in view; the result is written as a scene
+file and validated by the normal loader and :func:`vs_mujoco.views.resolve_views` (reachable
+inside the joint limits, every target in view and, for spheres, unoccluded at both ends), and
+the planner's margins must hold at both ends (else no path could be feasible).
+The same (kind, seed, resolution) always gives the same file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .exceptions import SceneError, VsMujocoError
+from .frames import make_transform, matrix_to_rotvec
+from .robot import Kinematics
+from .scene import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, load_scene
+from .views import resolve_views
+
+#: initial arm configurations the draws start from (the paper scenes').
+BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
+          np.array([0.334, -0.614, 0.807, -1.495, 0.545, 1.761, -0.213]))
+COLORS = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+
+
+def _look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
+    z = z_axis / np.linalg.norm(z_axis)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, np.cross(z, x), z])
+    return R @ Rotation.from_rotvec([0.0, 0.0, roll]).as_matrix()
+
+
+def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float,
+          max_t: float) -> dict:
+    q0 = BASE_Q[rng.integers(len(BASE_Q))] + rng.normal(0, 0.12, 7)
+    q0 = np.clip(q0, kin.q_lower + 0.1, kin.q_upper - 0.1)
+    T_wc = kin.camera_pose(q0)
+    n = 3 if kind == "spheres" else int(rng.integers(2, 4))
+    # targets in the initial camera frame: near the optical axis, 0.35-0.6 m away
+    centroid = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04),
+                         rng.uniform(0.4, 0.55)])
+    targets = []
+    for _ in range(n):
+        c = centroid + rng.uniform(-1, 1, 3) * [0.12, 0.09, 0.08]
+        if kind == "spheres":
+            targets.append({"kind": "sphere", "center": c, "radius": rng.uniform(0.025, 0.04)})
+        else:
+            nrm = Rotation.from_rotvec(rng.normal(size=3) * 0.5).apply([0, 0, -1.0])
+            targets.append({"kind": "circle", "center": c, "normal": nrm,
+                            "radius": rng.uniform(0.04, 0.07)})
+    # desired camera: moved by up to max_t, looking back at the centroid, rolled; the total
+    # rotation kept under max_angle
+    for _ in range(50):
+        d = rng.normal(size=3)
+        d *= rng.uniform(0.3, 1.0) * max_t / np.linalg.norm(d)
+        R = _look_at_rotation(centroid - d, rng.uniform(-0.5, 0.5) * max_angle)
+        if np.linalg.norm(matrix_to_rotvec(R)) <= max_angle:
+            break
+    else:
+        raise SceneError("<random>", "desired", "no displacement within the angle bound")
+    T_cd = make_transform(R, d)
+    world = []
+    for t in targets:
+        w = dict(t)
+        w["center"] = T_wc[:3, :3] @ t["center"] + T_wc[:3, 3]
+        if "normal" in t:
+            w["normal"] = T_wc[:3, :3] @ t["normal"]
+        world.append(w)
+    return {"q0": q0, "targets": world, "rotvec": matrix_to_rotvec(T_cd[:3, :3]),
+            "translation": T_cd[:3, 3]}
+
+
+def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
+          time_limit: float) -> str:
+    W, H = res
+    f = 0.62 * W
+    fmt = ", ".join
+
+    def v(a):
+        return "[" + fmt(f"{x:.6f}" for x in a) + "]"
+
+    lines = [f'name = "{name}"',
+             f'description = "Random {kind} scene, seed {seed} (vs_mujoco.random_scenes)."', "",
+             "[camera]", f"resolution = [{W}, {H}]",
+             f"intrinsics = [[{f:.3f}, 0, {(W - 1) / 2:.3f}], [0, {f:.3f}, {(H - 1) / 2:.3f}], "
+             "[0, 0, 1]]",
+             f"intrinsics_estimate = [[{1.005 * f:.3f}, 0, {(W - 1) / 2 + 0.01 * W:.3f}], "
+             f"[0, {0.995 * f:.3f}, {(H - 1) / 2 - 0.01 * H:.3f}], [0, 0, 1]]",
+             "feature_noise_px = 0.5", f"seed = {seed}", ""]
+    for i, t in enumerate(draw["targets"]):
+        lines += ["[[targets]]", f'kind = "{t["kind"]}"', f'name = "{t["kind"]}{i}"',
+                  f"center = {v(t['center'])}", f"radius = {t['radius']:.5f}",
+                  f"color = {list(COLORS[i])}"]
+        if "normal" in t:
+            lines.append(f"normal = {v(t['normal'] / np.linalg.norm(t['normal']))}")
+        lines.append("")
+    lines += ["[robot]", f"initial_q = {v(draw['q0'])}", "", "[desired]",
+              f"displacement = {{ rotation_vector = {v(draw['rotvec'])}, translation = "
+              f"{v(draw['translation'])} }}", "", "[planner]",
+              "segment_length = 0.03", f"fov_margin_px = {max(2.0, 0.01 * W):.1f}",
+              "occlusion_margin_px = 1.0", "max_restarts = 4", "", "[controller]",
+              "gain = 3.0", f"time_limit = {time_limit}", ""]
+    return "\n".join(lines)
+
+
+def _end_margins(scene, views) -> list[str]:
+    """The planner's constraints violated at either end of the task (no path can fix those)."""
+    from .estimation import targets_in_frame
+    from .path import PolynomialPath
+    from .pipeline import planning_problem
+    from .planner import margins
+
+    prob = planning_problem(scene, targets_in_frame(scene.targets, views.T_world_initial),
+                            views)
+    ms = margins(PolynomialPath(views.T_initial_desired, 2, 2), prob, np.array([0.0, 1.0]))
+    return [k for k, (v, _) in ms.items() if np.min(v) < 0]
+
+
+def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int] = (320, 240),
+                 max_angle_deg: float = 60.0, max_translation_m: float = 0.4,
+                 time_limit: float = 30.0, attempts: int = 200) -> Path:
+    """Write a valid random scene ``<kind>_<seed>.toml`` into ``out_dir``; return its path.
+
+    Raises:
+        SceneError: no valid scene in ``attempts`` draws (message says what failed last).
+    """
+    if kind not in ("spheres", "circles"):
+        raise ValueError(f"kind must be 'spheres' or 'circles', got {kind!r}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng([seed, 0 if kind == "spheres" else 1])
+    kin = Kinematics(np.eye(4) @ make_transform(
+        Rotation.from_rotvec(DEFAULT_HAND_EYE_ROTVEC).as_matrix(), DEFAULT_HAND_EYE_TRANSLATION))
+    name = f"{kind}_{seed:05d}"
+    path = out_dir / f"{name}.toml"
+    last = ""
+    for _ in range(attempts):
+        try:
+            draw = _draw(kind, rng, kin, np.deg2rad(max_angle_deg), max_translation_m)
+        except SceneError as e:
+            last = str(e)
+            continue
+        path.write_text(_toml(name, kind, seed, draw, resolution, time_limit))
+        try:
+            scene = load_scene(path)
+            views = resolve_views(scene, kin)
+            bad = _end_margins(scene, views)
+            if not bad:
+                return path
+            last = f"at a path end: {bad}"
+        except VsMujocoError as e:
+            last = str(e)
+    path.unlink(missing_ok=True)
+    raise SceneError(str(path), "random", f"no valid scene in {attempts} draws; last: {last}")
