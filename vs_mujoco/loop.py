@@ -101,7 +101,9 @@ class LoopResult:
         frame: the frame where the run ended.
         record: per-frame arrays (see :data:`RECORD_FIELDS`).
         wall_time_s: wall time of the loop.
-        stage_time_s: wall time per stage (render, extract, control, physics, record).
+        stage_time_s: wall time per stage: render, extract, control (features, L, IBVS,
+            Jacobian, joint command), physics, record (ground truth and measured margins, for
+            evaluation), video (the on_frame callback).
     """
 
     status: str
@@ -179,7 +181,7 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
     seg = 1 if ref.num_seg >= 1 else 0
     status, message = TIMEOUT, ""
-    stage = dict.fromkeys(("render", "extract", "control", "physics", "record"), 0.0)
+    stage = dict.fromkeys(("render", "extract", "control", "physics", "record", "video"), 0.0)
     t_start = time.perf_counter()
     t_sim0 = sim.time
     frame = 0
@@ -226,15 +228,16 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
                "command_scale": cmd.last_scale if not lost else 0.0}
         for k, v in row.items():
             rec[k].append(v)
+        t4 = time.perf_counter()
         if on_frame is not None:
             on_frame(frame, img, dets, row)
         if progress is not None:
             progress(seg, ref.num_seg)
-        t4 = time.perf_counter()
         stage["render"] += t1 - t0
         stage["extract"] += t2 - t1
         stage["control"] += t3 - t2
         stage["record"] += t4 - t3
+        stage["video"] += time.perf_counter() - t4
         # --- end conditions
         if lost:
             status = TARGET_LOST

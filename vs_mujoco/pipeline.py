@@ -159,18 +159,25 @@ def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> P
 
 def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
                     limit_margin: float = 0.02) -> tuple[bool, str]:
-    """Whether the arm reaches the planned camera poses (IK at up to ``max_checks`` + 1 evenly
-    spaced segment ends, each seeded by the previous solution, ``limit_margin`` inside the
-    joint limits: the controller's margin)."""
+    """Whether the arm reaches the planned camera poses: IK at up to ``max_checks`` + 1 evenly
+    spaced segment ends, ``limit_margin`` inside the joint limits (the controller's margin).
+    Each is seeded by the previous solution (the branch the arm will follow), then, if that
+    fails, by the initial configuration and the middle of the joint ranges."""
     idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
                     .astype(int))
     q = views.q_initial
+    mid = 0.5 * (kin.q_lower + kin.q_upper)
     for i in idx:
-        try:
-            q = kin.solve_ik(views.T_world_initial @ plan.poses[i], q,
-                             limit_margin=limit_margin)
-        except UnreachablePoseError as e:
-            return False, f"segment end {i} (w = {plan.w[i]:.3f}): {e}"
+        T = views.T_world_initial @ plan.poses[i]
+        err = None
+        for seed in (q, views.q_initial, mid):
+            try:
+                q = kin.solve_ik(T, seed, limit_margin=limit_margin)
+                break
+            except UnreachablePoseError as e:
+                err = e
+        else:
+            return False, f"segment end {i} (w = {plan.w[i]:.3f}): {err}"
     return True, ""
 
 

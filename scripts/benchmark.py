@@ -1,0 +1,203 @@
+"""Loop, planner and estimator cost on this machine (issue 8). Prints, and writes JSON and a
+markdown table. Benchmarks are scripts: no test asserts a time.
+
+* Per camera frame, at 800 x 600 and 640 x 480 (the three-sphere scene, intrinsics scaled):
+  render, feature extraction, control (features, interaction matrix, Jacobian, least squares),
+  physics between frames, the run record; the whole loop in frames per second; the loop's time
+  over the render's alone (measured in the same run: the render is the floor here). Measured
+  on a real closed-loop run (planned, no video) of ``--frames`` frames.
+* Render with 4x multisampling: its cost and what it buys in feature accuracy (largest
+  centroid error against the analytic projection over the run's poses).
+* Planning time for both paper scenes (``--repeats`` runs) and for random scenes.
+* VVS estimation time and iterations on both paper scenes.
+
+    python scripts/benchmark.py [--frames 150] [--repeats 5] [--random 10] [--out out/bench]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vs_mujoco.camera import Intrinsics
+from vs_mujoco.estimation import targets_in_frame
+from vs_mujoco.extraction import detect_targets
+from vs_mujoco.loop import make_reference, servo_loop
+from vs_mujoco.pipeline import estimate_scene, plan_scene, planning_problem
+from vs_mujoco.planner import plan_path
+from vs_mujoco.random_scenes import random_scene
+from vs_mujoco.robot import Kinematics
+from vs_mujoco.scene import load_scene
+from vs_mujoco.simulation import Simulation
+from vs_mujoco.targets import project_targets
+from vs_mujoco.views import resolve_views
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def scaled(scene, w, h, **camera):
+    s = w / scene.camera.intrinsics.width
+
+    def k(i):
+        return Intrinsics(i.fx * s, i.fy * s, (i.cx + 0.5) * s - 0.5, (i.cy + 0.5) * s - 0.5, w, h)
+
+    cam = dataclasses.replace(scene.camera, intrinsics=k(scene.camera.intrinsics),
+                              intrinsics_estimate=k(scene.camera.intrinsics_estimate), **camera)
+    return dataclasses.replace(scene, camera=cam)
+
+
+def loop_cost(scene, frames: int) -> dict:
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    scene = dataclasses.replace(scene, controller=dataclasses.replace(
+        scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
+    with Simulation(scene) as sim:
+        rep = estimate_scene(scene, sim, views)
+        _, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+        ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
+        sim.reset(views.q_initial)
+        res = servo_loop(sim, scene, kin, ref, rep.layout, np.random.default_rng(0))
+        # the render alone, same poses, same renderer
+        qs = res.record["q"]
+        t0 = time.perf_counter()
+        for q in qs:
+            sim.set_q(q)
+            sim.render_camera()
+        render_only = (time.perf_counter() - t0) / len(qs)
+    n = res.frames
+    ms = {k: 1000 * v / n for k, v in res.stage_time_s.items()}
+    loop = res.wall_time_s / n
+    return {"frames": n, "stage_ms": ms, "loop_ms": 1000 * loop, "loop_fps": 1 / loop,
+            "render_only_ms": 1000 * render_only, "loop_over_render": loop / render_only}
+
+
+def multisample_gain(scene, n: int = 20) -> dict:
+    """Render cost and largest centroid error [px], without and with 4x multisampling."""
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    out = {}
+    for ms in (False, True):
+        sc = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, multisample=ms))
+        errs, times = [], []
+        with Simulation(sc) as sim:
+            for a in np.linspace(0, 1, n):
+                q = (1 - a) * views.q_initial + a * views.q_desired
+                sim.set_q(q)
+                t0 = time.perf_counter()
+                img = sim.render_camera()
+                times.append(time.perf_counter() - t0)
+                dets = detect_targets(img, sc.targets)
+                projs = project_targets(sc.targets, sim.camera_pose())
+                for d, p in zip(dets, projs, strict=True):
+                    if d.ok:
+                        e = p.ellipse.to_pixels(sc.camera.intrinsics)
+                        errs.append(np.hypot(d.ellipse_px.xc - e.xc, d.ellipse_px.yc - e.yc))
+        out["multisample" if ms else "plain"] = {
+            "render_ms": 1000 * float(np.median(times)),
+            "centroid_error_px_median": float(np.median(errs)),
+            "centroid_error_px_max": float(np.max(errs))}
+    return out
+
+
+def planning_times(name: str, repeats: int) -> dict:
+    scene = load_scene(ROOT / "scenes" / f"{name}.toml")
+    views = resolve_views(scene)
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    prob = planning_problem(scene, model, views)
+    ts = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        plan = plan_path(views.T_initial_desired, prob, np.random.default_rng(i))
+        ts.append(time.perf_counter() - t0)
+    return {"median_s": float(np.median(ts)), "p90_s": float(np.percentile(ts, 90)),
+            "feasible": plan.feasible, "evaluations": plan.evaluations}
+
+
+def random_planning(n: int, tmp: Path) -> dict:
+    out = {}
+    for kind in ("spheres", "circles"):
+        ts, feas = [], 0
+        for seed in range(n):
+            scene = load_scene(random_scene(kind, 1000 + seed, tmp))
+            views = resolve_views(scene)
+            model = targets_in_frame(scene.targets, views.T_world_initial)
+            t0 = time.perf_counter()
+            plan = plan_path(views.T_initial_desired, planning_problem(scene, model, views))
+            ts.append(time.perf_counter() - t0)
+            feas += plan.feasible
+        out[kind] = {"n": n, "median_s": float(np.median(ts)),
+                     "p90_s": float(np.percentile(ts, 90)), "feasible": feas}
+    return out
+
+
+def vvs_cost(name: str) -> dict:
+    scene = load_scene(ROOT / "scenes" / f"{name}.toml")
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    with Simulation(scene) as sim:
+        t0 = time.perf_counter()
+        rep = estimate_scene(scene, sim, views)
+        t = time.perf_counter() - t0
+    runs = rep.estimate.runs
+    return {"total_s_with_render": t, "starts": len(runs),
+            "iterations_best": rep.estimate.best.iterations,
+            "iterations_median": float(np.median([r.iterations for r in runs]))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--random", type=int, default=10)
+    ap.add_argument("--out", default="out/bench")
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = {"machine": f"{platform.machine()}, {platform.processor() or '?'}, "
+                      f"{__import__('os').cpu_count()} CPUs, Mesa llvmpipe EGL (CPU rendering)"}
+    base = load_scene(ROOT / "scenes" / "three_spheres.toml")
+    res["loop"] = {}
+    for w, h in ((800, 600), (640, 480)):
+        r = loop_cost(scaled(base, w, h), a.frames)
+        res["loop"][f"{w}x{h}"] = r
+        print(f"loop {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), render alone "
+              f"{r['render_only_ms']:.1f} ms, loop/render {r['loop_over_render']:.2f}; per stage "
+              + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms")
+    res["multisample"] = multisample_gain(base)
+    for k, v in res["multisample"].items():
+        print(f"render {k}: {v['render_ms']:.1f} ms, centroid error median "
+              f"{v['centroid_error_px_median']:.3f} px, max {v['centroid_error_px_max']:.3f} px")
+    res["planning"] = {n: planning_times(n, a.repeats) for n in ("two_circles", "three_spheres")}
+    for n, v in res["planning"].items():
+        print(f"plan {n}: median {v['median_s']:.3f} s, p90 {v['p90_s']:.3f} s "
+              f"({v['evaluations']} evaluations, feasible {v['feasible']})")
+    res["planning_random"] = random_planning(a.random, out / "scenes")
+    for k, v in res["planning_random"].items():
+        print(f"plan random {k} ({v['n']}): median {v['median_s']:.3f} s, p90 {v['p90_s']:.3f} s,"
+              f" feasible {v['feasible']}/{v['n']}")
+    res["vvs"] = {n: vvs_cost(n) for n in ("two_circles", "three_spheres")}
+    for n, v in res["vvs"].items():
+        print(f"vvs {n}: {v['total_s_with_render']:.2f} s for {v['starts']} starts (with the "
+              f"desired render), best {v['iterations_best']} iterations")
+    (out / "benchmark.json").write_text(json.dumps(res, indent=2) + "\n")
+    md = ["| stage (ms per frame) | " + " | ".join(res["loop"]) + " |",
+          "|---|" + "---|" * len(res["loop"])]
+    for k in next(iter(res["loop"].values()))["stage_ms"]:
+        md.append(f"| {k} | " + " | ".join(f"{v['stage_ms'][k]:.2f}" for v in
+                                          res["loop"].values()) + " |")
+    md.append("| whole loop (frames/s) | " + " | ".join(f"{v['loop_fps']:.1f}" for v in
+                                                      res["loop"].values()) + " |")
+    md.append("| loop / render alone | " + " | ".join(f"{v['loop_over_render']:.2f}" for v in
+                                                     res["loop"].values()) + " |")
+    (out / "benchmark.md").write_text("\n".join(md) + "\n")
+    print(f"wrote {out}/benchmark.json, benchmark.md")
+
+
+if __name__ == "__main__":
+    main()
