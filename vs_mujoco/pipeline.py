@@ -159,12 +159,15 @@ def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> P
 
 def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
                     limit_margin: float = 0.02) -> tuple[bool, str]:
-    """Whether the arm reaches the planned camera poses: IK at up to ``max_checks`` + 1 evenly
-    spaced segment ends, ``limit_margin`` inside the joint limits (the controller's margin).
-    Each is seeded by the previous solution (the branch the arm will follow), then, if that
-    fails, by the initial configuration and the middle of the joint ranges."""
+    """Whether the arm reaches the planned camera poses: IK at up to ``max_checks`` evenly
+    spaced segment ends before the last, ``limit_margin`` inside the joint limits (the
+    controller's margin). Each is seeded by the previous solution (the branch the arm will
+    follow), then, if that fails, by the initial configuration and the middle of the joint
+    ranges."""
+    # the last end is left out: the desired view was taken by the arm, so it is reachable, and
+    # the planned end is only the *estimate* of it (which can sit just past a joint limit)
     idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
-                    .astype(int))
+                    .astype(int))[:-1]
     q = views.q_initial
     mid = 0.5 * (kin.q_lower + kin.q_upper)
     for i in idx:

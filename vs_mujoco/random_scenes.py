@@ -5,7 +5,8 @@ its camera, and a desired camera displacement (rotation up to ``max_angle_deg``,
 to ``max_translation_m``) that keeps every target in view; the result is written as a scene
 file and validated by the normal loader and :func:`vs_mujoco.views.resolve_views` (reachable
 inside the joint limits, every target in view and, for spheres, unoccluded at both ends), and
-the planner's margins must hold at both ends (else no path could be feasible).
+the planner's margins must hold at both ends (else no path could be feasible), and every
+target must be extracted cleanly from the rendered images at both ends.
 The same (kind, seed, resolution) always gives the same file.
 """
 
@@ -26,6 +27,10 @@ from .views import resolve_views
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
           np.array([0.334, -0.614, 0.807, -1.495, 0.545, 1.761, -0.213]))
 COLORS = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+#: rings at either end must have a minor semi-axis of at least this many px and this share of
+#: the major one (an edge-on ring's band is too thin to extract).
+MIN_RING_SEMI_AXIS_PX = 8.0
+MIN_RING_ASPECT = 0.35
 
 
 def _look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
@@ -121,13 +126,42 @@ def _end_margins(scene, views) -> list[str]:
     prob = planning_problem(scene, targets_in_frame(scene.targets, views.T_world_initial),
                             views)
     ms = margins(PolynomialPath(views.T_initial_desired, 2, 2), prob, np.array([0.0, 1.0]))
-    return [k for k, (v, _) in ms.items() if np.min(v) < 0]
+    bad = [k for k, (v, _) in ms.items() if np.min(v) < 0]
+    # rings must be seen well enough to be extracted: not too oblique, not too small
+    from .targets import project_targets
+
+    intr = scene.camera.intrinsics
+    for T in (views.T_world_initial, views.T_world_desired):
+        for g, p in zip(scene.targets, project_targets(scene.targets, T), strict=True):
+            if g.kind == "circle":
+                A, B = p.ellipse.to_pixels(intr).semi_axes
+                if B < MIN_RING_SEMI_AXIS_PX or B < MIN_RING_ASPECT * A:
+                    bad.append(f"{g.name} seen too obliquely or too small ({A:.1f} x {B:.1f} px)")
+    return bad
+
+
+def _render_check(scene, views) -> list[str]:
+    """Targets not cleanly extracted from the rendered images at either end."""
+    from .extraction import detect_targets
+    from .simulation import Simulation
+
+    bad = []
+    with Simulation(scene) as sim:
+        for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
+            sim.set_q(q)
+            bad += [f"{d.name} {d.status} in the {which} image"
+                    for d in detect_targets(sim.render_camera(), scene.targets) if not d.ok]
+    return bad
 
 
 def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int] = (320, 240),
                  max_angle_deg: float = 60.0, max_translation_m: float = 0.4,
-                 time_limit: float = 30.0, attempts: int = 200) -> Path:
+                 time_limit: float = 30.0, attempts: int = 200,
+                 render_check: bool = True) -> Path:
     """Write a valid random scene ``<kind>_<seed>.toml`` into ``out_dir``; return its path.
+
+    With ``render_check`` the scene must also render with every target cleanly extracted
+    (status ``ok``) at both ends.
 
     Raises:
         SceneError: no valid scene in ``attempts`` draws (message says what failed last).
@@ -153,6 +187,8 @@ def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int
             scene = load_scene(path)
             views = resolve_views(scene, kin)
             bad = _end_margins(scene, views)
+            if not bad and render_check:
+                bad = _render_check(scene, views)
             if not bad:
                 return path
             last = f"at a path end: {bad}"
