@@ -2,10 +2,16 @@
 
 The data flow, one module per stage::
 
-    scene file -> scene.load_scene -> model.build_model / robot.Kinematics
-      -> simulation.Simulation.render_camera -> extraction.extract_ellipses
-      -> features (+ noise) -> estimation.estimate_displacement -> planner -> control
-      -> simulation.Simulation.step -> next image
+    scene file -> scene.load_scene -> views.resolve_views
+      -> model.build_model (MuJoCo) / robot.Kinematics (Pinocchio)
+      -> simulation.Simulation.render_camera -> extraction.detect_targets
+      -> extraction.measured_features (+ features.add_uniform_noise)
+      -> estimation.estimate_displacement -> planner.plan_path (path.PolynomialPath)
+      -> control.ibvs_twist -> control.JointCommand (robot.Kinematics.camera_jacobian)
+      -> simulation.Simulation.step -> next image          (the loop: loop.servo_loop)
+
+Chained by pipeline (estimate_scene, plan_scene) and run.run_scene; compare, sweep and
+random_scenes build on them; cli exposes every stage.
 """
 
 import os as _os
