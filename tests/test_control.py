@@ -113,3 +113,41 @@ def test_ibvs_step_decreases_the_error_exponentially(spheres_scene):
     np.testing.assert_allclose(err2, (1 - lam * dt) * err, atol=0.02 * np.abs(err).max() * lam
                                * dt + 1e-9)
     assert np.abs(err2).max() < np.abs(err).max()
+
+
+def test_acceleration_limit_holds_when_the_command_reverses(spheres_scene):
+    """A twist that flips sign every frame (noise at a near-singular pose) cannot be met by
+    scaling alone; the change per frame must still stay within the acceleration limit."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    cmd = _command(kin, null_gain=0.0)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    dt = 1 / 30
+    prev = np.zeros(7)
+    for k in range(40):
+        twist = (-1) ** k * np.array([0.3, 0.2, -0.2, 1.0, -0.5, 0.8])
+        qd = cmd(J, twist, q, dt)
+        assert np.all(np.abs(qd - prev) <= PANDA_ACCELERATION_LIMITS * dt + 1e-9)
+        assert np.all(np.abs(qd) <= kin.v_max + 1e-12)
+        prev = qd
+
+
+def test_damping_grows_near_a_singularity(spheres_scene):
+    """At a singular configuration (found numerically) the DLS command stays bounded."""
+    from scipy.optimize import minimize
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+
+    def smin(q):
+        return np.linalg.svd(kin.camera_jacobian(np.clip(q, kin.q_lower, kin.q_upper)),
+                             compute_uv=False)[-1]
+
+    q = np.clip(minimize(smin, spheres_scene.initial_q, method="Nelder-Mead",
+                         options={"maxfev": 3000, "xatol": 1e-8, "fatol": 1e-10}).x,
+                kin.q_lower, kin.q_upper)
+    J = kin.camera_jacobian(q)
+    assert np.linalg.svd(J, compute_uv=False)[-1] < 1e-3
+    twist = np.zeros(6)
+    twist[4] = 0.1
+    qd = _command(kin, null_gain=0.0).raw(J, twist, q)
+    assert np.linalg.norm(qd) < 10.0

@@ -22,6 +22,10 @@ from .camera import Intrinsics
 from .features import FeatureLayout, interaction_matrix
 from .projection import Ellipse, Projection
 
+#: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
+SINGULAR_REGION = 0.04
+MAX_DAMPING = 0.04
+
 
 def interaction_with_planes(ellipses: list[Ellipse], reference: list[Projection],
                             layout: FeatureLayout) -> np.ndarray:
@@ -79,8 +83,17 @@ class JointCommand:
         self._prev_a = np.zeros(7)
 
     def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """DLS solution plus the null-space term, before any limit (7,)."""
-        JJt = J @ J.T + self.damping**2 * np.eye(6)
+        """DLS solution plus the null-space term, before any limit (7,).
+
+        The damping grows near a singularity (Nakamura-Hanafusa / Maciejewski-Klein): with
+        sigma_min the smallest singular value of J, lambda^2 = damping^2 + (1 - (sigma_min /
+        SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION.
+        """
+        smin = np.linalg.svd(J, compute_uv=False)[-1]
+        lam2 = self.damping**2
+        if smin < SINGULAR_REGION:
+            lam2 += (1.0 - (smin / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
+        JJt = J @ J.T + lam2 * np.eye(6)
         J_pinv = J.T @ np.linalg.solve(JJt, np.eye(6))
         mid = 0.5 * (self.q_lower + self.q_upper)
         rng = self.q_upper - self.q_lower
@@ -94,9 +107,10 @@ class JointCommand:
 
         The raw command is multiplied by one factor alpha in [0, 1], the largest that keeps
         every joint within its velocity limit, its acceleration and jerk limits (relative to
-        the previous command) and its position limits after dt. If the acceleration or jerk
-        bounds cannot all be met (braking harder than allowed), the closest feasible alpha for
-        the velocity and position limits is used. Never returns a non-finite value.
+        the previous command) and its position limits after dt. If no alpha meets the
+        acceleration and jerk bounds (the command reverses faster than the arm may brake),
+        each joint is rate-limited to the acceleration bound towards the velocity- and
+        position-limited command. Never returns a non-finite value.
         """
         qd = self.raw(J, twist, q)
         if not np.all(np.isfinite(qd)):
@@ -112,10 +126,18 @@ class JointCommand:
         soft += _alpha_bounds(qd, self._prev_v + (self._prev_a - self.j_max * dt) * dt,
                               self._prev_v + (self._prev_a + self.j_max * dt) * dt)
         lo, hi = _intersect(soft)
-        if lo > hi:  # acceleration/jerk cannot be met: the hard limits only
-            lo, hi = hard
-        alpha = float(np.clip(hi, 0.0, 1.0)) if lo <= hi else 0.0
-        out = alpha * qd
+        if lo <= hi:
+            alpha = float(np.clip(hi, 0.0, 1.0))
+            out = alpha * qd
+        else:
+            # no scaling meets the acceleration bound (the command reverses faster than the
+            # arm may brake): rate-limit each joint towards the hard-limited command instead;
+            # the direction is then kept only approximately, for this frame
+            alpha = float(np.clip(hard[1], 0.0, 1.0)) if hard[0] <= hard[1] else 0.0
+            da = self.a_max * dt
+            out = self._prev_v + np.clip(alpha * qd - self._prev_v, -da, da)
+            out = np.clip(out, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
+            out = np.clip(out, -self.v_max, self.v_max)
         self.last_scale = alpha
         self._prev_a = (out - self._prev_v) / dt
         self._prev_v = out
