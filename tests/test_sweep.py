@@ -46,3 +46,13 @@ def test_sweep_runs_in_parallel_and_resumes(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/row.json")} == stamps
     assert json.loads((out / "summary.json").read_text())["runs"] == s["runs"]
     assert "| planned |" in (out / "summary.md").read_text()
+
+
+def test_sweep_on_a_dask_cluster(tmp_path):
+    """The optional Dask path (``pip install -e .[cluster]``), on a local cluster."""
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True) as c:
+        s = run_sweep("spheres", 1, 0, tmp_path / "d", resolution=(160, 120), time_limit=8.0,
+                      dask_address=c.scheduler_address, progress=False)
+    assert s["runs"]["planned"]["scenes"] == 1
+    assert (tmp_path / "d" / "runs" / "spheres_00000" / "row.json").is_file()
