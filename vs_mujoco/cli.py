@@ -9,7 +9,6 @@ never leaves a half-written DIR and never touches an existing one.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import tempfile
@@ -19,18 +18,7 @@ import numpy as np
 
 from . import __version__
 from .exceptions import DependencyError, SceneError, VsMujocoError
-
-
-def _write_json(path: Path, obj) -> None:
-    path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+from .jsonio import write_json
 
 
 class _Output:
@@ -38,13 +26,25 @@ class _Output:
 
     With ``merge``, the new files replace only their namesakes in an existing ``out`` (so
     ``vs-mujoco run`` into ``out/<scene>/`` keeps the other commands' subfolders there).
+    Use as a context manager: the folder is committed when the block ends, and discarded if
+    it raises, unless ``keep_on_error`` (a run that fails part-way keeps what it wrote).
     """
 
-    def __init__(self, out: Path, merge: bool = False):
+    def __init__(self, out: Path, merge: bool = False, keep_on_error: bool = False):
         self.out = out
         self.merge = merge
+        self.keep_on_error = keep_on_error
         out.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+
+    def __enter__(self) -> _Output:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None or self.keep_on_error:
+            self.commit()
+        else:
+            self.discard()
 
     def commit(self) -> None:
         if self.merge and self.out.is_dir():
@@ -83,8 +83,7 @@ def cmd_render(args) -> int:
     from .simulation import Simulation
 
     scene, kin, views = _setup(args.scene)
-    out = _Output(Path(args.out))
-    try:
+    with _Output(Path(args.out)) as out:
         with Simulation(scene) as sim:
             record = {"scene": scene.name, "resolution": [scene.camera.intrinsics.width,
                                                           scene.camera.intrinsics.height],
@@ -97,11 +96,7 @@ def cmd_render(args) -> int:
             sim.set_q(views.q_initial)
             iio.imwrite(out.tmp / "external.png", sim.render_external())
         record["T_initial_desired"] = views.T_initial_desired
-        _write_json(out.tmp / "views.json", record)
-        out.commit()
-    except BaseException:
-        out.discard()
-        raise
+        write_json(out.tmp / "views.json", record)
     print(f"wrote {out.out}/initial.png, desired.png, external.png, views.json")
     return 0
 
@@ -118,9 +113,8 @@ def cmd_features(args) -> int:
 
     scene, kin, views = _setup(args.scene)
     intr, intr_est = scene.camera.intrinsics, scene.camera.intrinsics_estimate
-    out = _Output(Path(args.out))
     record = {"scene": scene.name, "views": {}}
-    try:
+    with _Output(Path(args.out)) as out:
         with Simulation(scene) as sim:
             for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
                 sim.set_q(q)
@@ -154,11 +148,7 @@ def cmd_features(args) -> int:
                 record["views"][which] = {"targets": rows,
                                           "T_world_camera": sim.camera_pose()}
         record["K_estimate"] = intr_est.matrix
-        _write_json(out.tmp / "features.json", record)
-        out.commit()
-    except BaseException:
-        out.discard()
-        raise
+        write_json(out.tmp / "features.json", record)
     print(f"\nwrote {out.out}/features.json, initial_features.png, desired_features.png")
     return 0
 
@@ -181,15 +171,10 @@ def cmd_model(args) -> int:
     from .scene import load_scene
 
     scene = load_scene(args.scene)
-    out = _Output(Path(args.out))
-    try:
+    with _Output(Path(args.out)) as out:
         spec = build_spec(scene)
         spec.compile()
         (out.tmp / "scene.xml").write_text(spec.to_xml())
-        out.commit()
-    except BaseException:
-        out.discard()
-        raise
     print(f"wrote {out.out}/scene.xml")
     return 0
 
@@ -201,20 +186,15 @@ def cmd_estimate(args) -> int:
     from .simulation import Simulation
 
     scene, kin, views = _setup(args.scene)
-    out = _Output(Path(args.out))
-    try:
+    with _Output(Path(args.out)) as out:
         with Simulation(scene) as sim:
             rep = estimate_scene(scene, sim, views, noise_px=args.noise, seed=args.seed,
                                  intrinsics="true" if args.true_intrinsics else "estimate")
         rec = {"scene": scene.name, **rep.to_dict()}
-        _write_json(out.tmp / "estimate.json", rec)
+        write_json(out.tmp / "estimate.json", rec)
         intr = (scene.camera.intrinsics if args.true_intrinsics
                 else scene.camera.intrinsics_estimate)
         estimate_figures(scene.name, rep, intr, out.tmp / "figures")
-        out.commit()
-    except BaseException:
-        out.discard()
-        raise
     _print_estimate(scene.name, rec)
     print(f"wrote {out.out}/estimate.json and figures/vvs_pose.png, vvs_path_3d.png, "
           "vvs_image.png")
@@ -260,8 +240,7 @@ def cmd_plan(args) -> int:
     from .simulation import Simulation
 
     scene, kin, views = _setup(args.scene)
-    out = _Output(Path(args.out))
-    try:
+    with _Output(Path(args.out)) as out:
         with Simulation(scene) as sim:
             T_end, model, rep = _estimate_or_truth(args, scene, sim, views)
         straight, plan = plan_scene(scene, model, views, T_end, kin)
@@ -271,14 +250,10 @@ def cmd_plan(args) -> int:
                "straight": {"g_star": straight.g_star, "feasible": straight.feasible,
                             "binding": [c.to_dict() for c in straight.binding],
                             "path_length_m": straight.length_m}}
-        _write_json(out.tmp / "plan.json", rec)
+        write_json(out.tmp / "plan.json", rec)
         prob = planning_problem(scene, model, views)
         plan_figures(scene.name, model, prob.obstacles, straight, plan, intr,
                      out.tmp / "figures")
-        out.commit()
-    except BaseException:
-        out.discard()
-        raise
     _print_plan(scene.name, straight, plan)
     print(f"wrote {out.out}/plan.json and figures/plan_path_3d.png, plan_image.png, "
           "plan_pose.png")
@@ -308,12 +283,10 @@ def cmd_run(args) -> int:
     from .run import run_scene
 
     scene, kin, views = _setup(args.scene)
-    out = _Output(Path(args.out), merge=True)
-    try:
+    # a run that fails part-way keeps what it wrote
+    with _Output(Path(args.out), merge=True, keep_on_error=True) as out:
         outcome = run_scene(scene, kin, views, out.tmp, no_plan=args.no_plan, seed=args.seed,
                             video=not args.no_video, progress=not args.quiet)
-    finally:
-        out.commit()  # a run that fails part-way keeps what it wrote
     _print_result(outcome.result, out.out)
     return 0 if outcome.status == "converged" else 1
 
@@ -351,12 +324,9 @@ def cmd_compare(args) -> int:
     from .compare import compare_runs
 
     scene, kin, views = _setup(args.scene)
-    out = _Output(Path(args.out))
-    try:
+    with _Output(Path(args.out), keep_on_error=True) as out:
         rows = compare_runs(scene, kin, views, out.tmp, seed=args.seed,
                             video=not args.no_video, progress=not args.quiet)
-    finally:
-        out.commit()
     from .compare import format_table
 
     print(format_table(rows))

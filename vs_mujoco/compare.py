@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import ProjectionError
+from .jsonio import write_json
 from .robot import Kinematics
-from .run import _json, run_scene
+from .run import run_scene
 from .scene import Scene
 from .targets import project_targets
 from .views import Views
@@ -42,7 +43,7 @@ def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
         outcomes[label] = run_scene(scene, kin, views, out / label, no_plan=no_plan, seed=seed,
                                     video=video, progress=progress)
     rows = [_row(k, v) for k, v in outcomes.items()]
-    _json(out / "compare.json", {"scene": scene.name, "seed": seed, "rows": rows,
+    write_json(out / "compare.json", {"scene": scene.name, "seed": seed, "rows": rows,
                                  "path_length": "executed camera path length (true poses)"})
     _figure(scene, outcomes, out / "compare.png")
     return rows

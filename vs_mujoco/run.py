@@ -7,7 +7,6 @@ the README). A run that fails part-way still writes what it has.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 from . import __version__
 from .exceptions import EstimationError, TargetNotVisibleError
 from .frames import invert_transform, pose_error
+from .jsonio import write_json
 from .loop import (
     CONVERGED,
     RECORD_FIELDS,
@@ -51,17 +51,6 @@ class RunOutcome:
         return self.result["status"]
 
 
-def _json(path: Path, obj) -> None:
-    def default(o):
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.generic):
-            return o.item()
-        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-    path.write_text(json.dumps(obj, indent=2, default=default) + "\n")
-
-
 def _nanmin(a) -> float | None:
     a = np.asarray(a, dtype=float)
     return float(np.nanmin(a)) if a.size and np.any(np.isfinite(a)) else None
@@ -87,7 +76,7 @@ def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *, no_plan
                 result.update(status=ESTIMATION_FAILED, message=str(e))
                 return RunOutcome(result, None)
             result["estimate"] = {k: v for k, v in rep.to_dict().items() if k != "starts"}
-            _json(out / "estimate.json", {"scene": scene.name, **rep.to_dict()})
+            write_json(out / "estimate.json", {"scene": scene.name, **rep.to_dict()})
             from .figures import estimate_figures
 
             estimate_figures(scene.name, rep, intr_est, out / "figures")
@@ -98,7 +87,7 @@ def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *, no_plan
             else:
                 straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
                 result["plan"] = _plan_summary(plan)
-                _json(out / "plan.json", {"scene": scene.name, **plan.to_dict(intr_est),
+                write_json(out / "plan.json", {"scene": scene.name, **plan.to_dict(intr_est),
                                           "straight": {"g_star": straight.g_star,
                                                        "feasible": straight.feasible}})
                 from .figures import plan_figures
@@ -122,7 +111,7 @@ def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *, no_plan
             if loop_res is not None:
                 _write_run(scene, views, loop_res, result, out, t_wall)
             result["wall_time_s"] = time.perf_counter() - t_wall
-            _json(out / "result.json", result)
+            write_json(out / "result.json", result)
 
 
 def _servo(sim, scene, kin, ref, rep, rng, out, video, progress) -> LoopResult:

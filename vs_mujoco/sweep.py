@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import DependencyError, VsMujocoError
+from .jsonio import write_json
 
 CSV_FIELDS = ("name", "kind", "seed", "run", "status", "success", "failure", "final_error_px",
               "pose_error_m", "pose_error_deg", "time_to_converge_s", "path_length_m",
@@ -105,9 +106,8 @@ def run_task(task: Task) -> list[dict]:
             "min_joint_limit_rad": m.get("joint_limit_rad"),
             "planning_time_s": (r.get("plan") or {}).get("planning_time_s"),
             "frames": r.get("frames"), "loop_wall_s": r.get("loop_wall_time_s")})
-    rows = json.loads(json.dumps(rows, default=float))
-    done.write_text(json.dumps(rows, indent=1))
-    return rows
+    write_json(done, rows)
+    return json.loads(done.read_text())  # the same plain types as a resumed scene's
 
 
 def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
@@ -160,7 +160,7 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
         w.writerows(rows)
     summary = summarise(rows, kind, n, seed)
     summary["skipped_finished"] = skipped
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / "summary.json", summary)
     (out / "summary.md").write_text(summary_markdown(summary) + "\n")
     return summary
 

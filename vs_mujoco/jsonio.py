@@ -1,0 +1,22 @@
+"""JSON output shared by every command: numpy arrays and scalars written as plain JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def json_default(o):
+    """``json.dumps`` hook: arrays to lists, numpy scalars to Python numbers."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_json(path: Path, obj) -> None:
+    """Write ``obj`` as indented JSON (numpy values allowed) with a final newline."""
+    Path(path).write_text(json.dumps(obj, indent=2, default=json_default) + "\n")
