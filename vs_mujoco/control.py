@@ -4,8 +4,6 @@
   (``D`` the pixel-length gradient; the paper's ``L^+ (s - s*)`` with the rows weighted so that
   the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.estimation`). The twist
   ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV axes).
-* :func:`interaction_with_planes`: L^ from measured (or planned) ellipses with the plane/depth
-  parameters of a reference projection (the plan's, since depth is not measured).
 * :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian, the arm's 7th
   degree of freedom used in the null space to stay away from joint limits, and the whole
   command scaled (so the camera's direction of motion is kept) to the joint velocity,
@@ -19,24 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .features import FeatureLayout, interaction_matrix
-from .projection import Ellipse, Projection
+from .features import FeatureLayout
 
 #: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
 SINGULAR_REGION = 0.04
 MAX_DAMPING = 0.04
-
-
-def interaction_with_planes(ellipses: list[Ellipse], reference: list[Projection],
-                            layout: FeatureLayout) -> np.ndarray:
-    """Interaction matrix (F, 6) of the features of ``ellipses`` (normalised), with each
-    target's plane (a, b, c) taken from ``reference`` and 1/z = a Xbar + b Ybar + c."""
-    rows = []
-    for e, p, k in zip(ellipses, reference, layout.kinds, strict=True):
-        a, b, c = p.plane
-        rows.append(interaction_matrix(Projection(p.conic, e, p.plane, a * e.xc + b * e.yc + c),
-                                       k))
-    return np.vstack(rows)
 
 
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,

@@ -46,11 +46,11 @@ from scipy.spatial.transform import Rotation
 
 from .camera import Intrinsics
 from .exceptions import EstimationError, ProjectionError
-from .features import FeatureLayout, interaction_matrix
-from .frames import invert_transform, make_transform, matrix_to_rotvec, pose_error, se3_exp
+from .features import FeatureLayout
+from .frames import invert_transform, make_transform, pose_error, se3_exp
 from .projection import Projection
 from .scene import Circle, EstimationConfig, Sphere, Target
-from .targets import project_targets, stacked_features
+from .targets import interaction_with_planes, project_targets, stacked_features
 
 STOP_THRESHOLD = "threshold"
 STOP_STATIONARY = "stationary"
@@ -164,7 +164,7 @@ def perturb_model(targets: tuple[Target, ...], sigma_m: float,
 
 def _desired_L(projs: list[Projection], s_des: np.ndarray, layout: FeatureLayout) -> np.ndarray:
     """L of the desired ellipses, with each target's plane from the current projection."""
-    rows = []
+    ells = []
     for i, (p, k) in enumerate(zip(projs, layout.kinds, strict=True)):
         sd = s_des[layout.target_index == i]
         e = p.ellipse
@@ -178,10 +178,8 @@ def _desired_L(projs: list[Projection], s_des: np.ndarray, layout: FeatureLayout
                             e.units)
         else:
             e_des = e
-        a, b, c = p.plane
-        rows.append(interaction_matrix(
-            Projection(p.conic, e_des, p.plane, a * e_des.xc + b * e_des.yc + c), k))
-    return np.vstack(rows)
+        ells.append(e_des)
+    return interaction_with_planes(ells, projs, layout)
 
 
 def servo(model: tuple[Target, ...], s_desired: np.ndarray, layout: FeatureLayout,
@@ -322,8 +320,3 @@ def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
 def _same_pose(A: np.ndarray, B: np.ndarray) -> bool:
     dt, da = pose_error(A, B)
     return dt < SAME_POSE_M and da < SAME_POSE_RAD
-
-
-def displacement_dict(T: np.ndarray) -> dict:
-    """Rotation vector [rad] and translation [m] of a displacement (for JSON)."""
-    return {"rotation_vector": matrix_to_rotvec(T[:3, :3]), "translation_m": T[:3, 3].copy()}

@@ -34,15 +34,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import ellipse_gap_px
-from .control import JointCommand, ibvs_twist, interaction_with_planes
+from .control import JointCommand, ibvs_twist
 from .exceptions import ProjectionError
 from .extraction import STATUSES, Detection, detect_targets, measured_features
-from .features import FeatureLayout, add_uniform_noise, interaction_matrix
+from .features import FeatureLayout, add_uniform_noise
 from .projection import Projection
 from .robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from .scene import Scene, Target
 from .simulation import Simulation
-from .targets import project_targets, stacked_features
+from .targets import (
+    ellipse_margin_px,
+    interaction_with_planes,
+    project_targets,
+    stacked_features,
+)
 
 CONVERGED = "converged"
 TARGET_LOST = "target_lost"
@@ -143,17 +148,12 @@ def measured_margins(dets: list[Detection], intr, kinds: list[str]) -> tuple[flo
     ok = [d for d in dets if d.ellipse_px is not None]
     if not ok:
         return float("nan"), float("nan")
-    fov = min(_margin_px(d.ellipse_px, intr) for d in ok)
+    fov = min(ellipse_margin_px(d.ellipse_px, intr) for d in ok)
     sph = [d.ellipse_px for d, k in zip(dets, kinds, strict=True)
            if k == "sphere" and d.ellipse_px is not None]
     gap = min((ellipse_gap_px(sph[a], sph[b], 90) for a in range(len(sph))
                for b in range(a)), default=float("nan"))
     return fov, gap
-
-
-def _margin_px(e, intr) -> float:
-    xmax, ymax, xmin, ymin = e.extremes
-    return float(min(xmin + 0.5, intr.width - 0.5 - xmax, ymin + 0.5, intr.height - 0.5 - ymax))
 
 
 def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
@@ -267,13 +267,10 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
 
 def _interaction(which: str, dets: list[Detection], ref_projs: list[Projection],
                  layout: FeatureLayout, intr) -> np.ndarray:
-    if which == "desired":
-        return np.vstack([interaction_matrix(p, k) for p, k in zip(ref_projs, layout.kinds,
-                                                                   strict=True)])
+    if which != "current":
+        L_des = stacked_features(ref_projs, layout)[1]
+        if which == "desired":
+            return L_des
     ells = [d.ellipse_px.to_normalised(intr) for d in dets]
     L_cur = interaction_with_planes(ells, ref_projs, layout)
-    if which == "current":
-        return L_cur
-    L_des = np.vstack([interaction_matrix(p, k) for p, k in zip(ref_projs, layout.kinds,
-                                                                strict=True)])
-    return 0.5 * (L_cur + L_des)
+    return L_cur if which == "current" else 0.5 * (L_cur + L_des)

@@ -52,6 +52,7 @@ from .camera import Intrinsics
 from .exceptions import PlanInfeasibleError, ProjectionError
 from .features import FeatureLayout
 from .path import PolynomialPath, chebyshev_w, scaled_rotation_transpose_apply
+from .projection import sphere_cone_gap
 from .scene import Circle, Obstacle, PlannerConfig, Target
 from .targets import default_layout, project_targets, stacked_features
 
@@ -291,12 +292,8 @@ def margins(path: PolynomialPath, prob: Problem,
         f = np.sqrt(intr.fx * intr.fy)
         if cfg.occlusion == "exact":
             for (i, a), (j, b) in _pairs(prob.model, "sphere"):
-                xa = [c / Q for c in pieces["targets"][i]["x"]]
-                xb = [c / Q for c in pieces["targets"][j]["x"]]
-                na, nb = np.sqrt(_sq(xa)), np.sqrt(_sq(xb))
-                th = np.arccos(np.clip(_dot(xa, xb) / (na * nb), -1, 1))
-                gap = th - np.arcsin(np.clip(a.radius / na, 0, 1)) - np.arcsin(
-                    np.clip(b.radius / nb, 0, 1))
+                gap = sphere_cone_gap(np.array(pieces["targets"][i]["x"]) / Q, a.radius,
+                                      np.array(pieces["targets"][j]["x"]) / Q, b.radius)
                 out[f"{a.name}|{b.name}.occlusion"] = (f * gap - cfg.occlusion_margin_px, "px")
         pair_kinds = (["sphere"] if cfg.occlusion == "paper" else []) + (
             ["circle"] if cfg.circle_separation else [])

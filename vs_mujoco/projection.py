@@ -232,3 +232,19 @@ def sphere_ellipse_closed_form(center: np.ndarray, radius: float) -> tuple[float
     B = r / np.sqrt(d)
     phi = np.arctan(yo / xo) if xo != 0 else np.pi / 2
     return xo * zo / d, yo * zo / d, float(A), float(B), float(phi)
+
+
+def sphere_cone_gap(center_a: np.ndarray, radius_a: float, center_b: np.ndarray,
+                    radius_b: float) -> np.ndarray:
+    """Angular gap [rad] between the images of two spheres: the angle between the centre rays
+    minus the half-angles asin(r / |o|) of their tangent cones. > 0 iff the images are
+    disjoint (a ray touches a sphere iff its distance to the centre is r).
+
+    Args:
+        center_a, center_b: camera-frame centres [m], (3,) or (3, N) for N poses.
+    """
+    oa, ob = np.asarray(center_a, dtype=float), np.asarray(center_b, dtype=float)
+    na, nb = np.linalg.norm(oa, axis=0), np.linalg.norm(ob, axis=0)
+    angle = np.arccos(np.clip(np.sum(oa * ob, axis=0) / (na * nb), -1.0, 1.0))
+    return (angle - np.arcsin(np.clip(radius_a / na, 0.0, 1.0))
+            - np.arcsin(np.clip(radius_b / nb, 0.0, 1.0)))

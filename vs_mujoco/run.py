@@ -19,7 +19,6 @@ from .frames import invert_transform, pose_error
 from .jsonio import write_json
 from .loop import (
     CONVERGED,
-    RECORD_FIELDS,
     STATUS_CODES,
     LoopResult,
     make_reference,
@@ -229,9 +228,3 @@ def _servo_figures(scene, res: LoopResult, fig: Path) -> None:
     image_tracks_figure({f"servoed ({res.status})": ells}, intr, scene.targets,
                         f"{scene.name}: image trajectories during servoing (true pose)",
                         fig / "servo_image.png", every=max(1, len(ells) // 10))
-
-
-def record_schema() -> dict[str, str]:
-    """trajectory.npz arrays and their meaning (also in the README)."""
-    return {**RECORD_FIELDS, "feature_names": "(F,) '<target>.<feature>'",
-            "target_names": "(M,)", "status_codes": "target_status code -> status string"}

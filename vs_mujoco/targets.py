@@ -8,7 +8,7 @@ from .camera import Intrinsics
 from .exceptions import ProjectionError
 from .features import DEFAULT_KIND, FeatureLayout, feature_values, interaction_matrix
 from .frames import invert_transform
-from .projection import Projection, project_circle, project_sphere
+from .projection import Ellipse, Projection, project_circle, project_sphere
 from .scene import Circle, Target
 
 
@@ -53,7 +53,25 @@ def stacked_features(projections: list[Projection],
     return s, L
 
 
+def interaction_with_planes(ellipses: list[Ellipse], reference: list[Projection],
+                            layout: FeatureLayout) -> np.ndarray:
+    """Interaction matrix (F, 6) of the features of ``ellipses`` (normalised), with each
+    target's plane (a, b, c) taken from ``reference`` and 1/z = a Xbar + b Ybar + c."""
+    rows = []
+    for e, p, k in zip(ellipses, reference, layout.kinds, strict=True):
+        a, b, c = p.plane
+        rows.append(interaction_matrix(Projection(p.conic, e, p.plane, a * e.xc + b * e.yc + c),
+                                       k))
+    return np.vstack(rows)
+
+
 def fov_margin_px(projection: Projection, intr: Intrinsics) -> float:
     """Smallest distance [px] from the ellipse's extremes to the image border (< 0: cut)."""
-    xmax, ymax, xmin, ymin = projection.ellipse.to_pixels(intr).extremes
+    return ellipse_margin_px(projection.ellipse.to_pixels(intr), intr)
+
+
+def ellipse_margin_px(e_px: Ellipse, intr: Intrinsics) -> float:
+    """Smallest distance [px] from a pixel ellipse's extremes to the border of ``intr``'s
+    image (its outer pixel edges, -0.5 and size - 0.5; < 0: cut)."""
+    xmax, ymax, xmin, ymin = e_px.extremes
     return float(min(xmin + 0.5, intr.width - 0.5 - xmax, ymin + 0.5, intr.height - 0.5 - ymax))

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exceptions import ProjectionError, SceneError, UnreachablePoseError
+from .frames import invert_transform
+from .projection import sphere_cone_gap
 from .robot import Kinematics
 from .scene import Scene
 from .targets import fov_margin_px, project_targets
@@ -34,8 +36,6 @@ class Views:
     @property
     def T_initial_desired(self) -> np.ndarray:
         """The true displacement {R, t}: desired camera pose in the initial camera frame."""
-        from .frames import invert_transform
-
         return invert_transform(self.T_world_initial) @ self.T_world_desired
 
 
@@ -66,14 +66,12 @@ def check_targets_in_view(scene: Scene, T_world_camera: np.ndarray, which: str,
                              "move it or change the view")
         margins.append(m)
     spheres = [(t, p) for t, p in zip(scene.targets, projs, strict=True) if t.kind == "sphere"]
-    T_cw = np.linalg.inv(T_world_camera)
+    T_cw = invert_transform(T_world_camera)
     for i, (a, _) in enumerate(spheres):
         for b, _ in spheres[:i]:
             oa = T_cw[:3, :3] @ a.center + T_cw[:3, 3]
             ob = T_cw[:3, :3] @ b.center + T_cw[:3, 3]
-            ang = np.arccos(np.clip(oa @ ob / np.linalg.norm(oa) / np.linalg.norm(ob), -1, 1))
-            if ang <= np.arcsin(a.radius / np.linalg.norm(oa)) + np.arcsin(
-                    b.radius / np.linalg.norm(ob)):
+            if sphere_cone_gap(oa, a.radius, ob, b.radius) <= 0:
                 raise SceneError(str(scene.path), fld,
                                  f"spheres {b.name!r} and {a.name!r} overlap in the {which} "
                                  "view (one occludes the other); change the view or move them")
