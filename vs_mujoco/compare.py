@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from .exceptions import ProjectionError
 from .jsonio import write_json
 from .robot import Kinematics
@@ -25,10 +23,9 @@ def _row(label: str, outcome) -> dict:
            "min_occlusion_gap_px": None, "time_to_converge_s": None, "path_length_m": None}
     if lp is not None and lp.frames:
         m = r["min_margins"]
-        pos = lp.record["T_world_camera"][:, :3, 3]
         row.update(min_fov_px=m["fov_px"], min_occlusion_gap_px=m["occlusion_gap_px"],
                    time_to_converge_s=r["simulated_time_s"] if r["converged"] else None,
-                   path_length_m=float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1))))
+                   path_length_m=r["executed_path_length_m"])
     return row
 
 

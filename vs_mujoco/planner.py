@@ -136,6 +136,13 @@ class Plan:
             return bad
         return sorted(self.constraints, key=lambda c: c.margin_min / _unit_scale(c.unit))[:3]
 
+    def infeasibility(self) -> str:
+        """Why the plan is not feasible: g*, the binding constraints, the notes."""
+        worst = ", ".join(f"{c.name} ({c.margin_min:.3g} {c.unit} at w = {c.w_margin:.2f})"
+                          for c in self.binding)
+        return (f"no feasible path (g* = {self.g_star:.3g}); binding: {worst}"
+                + "".join(f"; {n}" for n in self.notes))
+
     def to_dict(self, intr: Intrinsics) -> dict:
         """The plan.json record (planned features in px of ``intr``)."""
         return {
@@ -459,8 +466,5 @@ def _finish(path, prob, g, feasible, results, t0, n_eval, straight, seg_len) -> 
 def require_feasible(plan: Plan) -> Plan:
     """The plan, or PlanInfeasibleError naming the binding constraints."""
     if not plan.feasible:
-        worst = ", ".join(f"{c.name} (min {c.margin_min:.3g} {c.unit} at w = {c.w_margin:.2f})"
-                          for c in plan.binding)
-        raise PlanInfeasibleError(f"no feasible path found (g* = {plan.g_star:.3g}); binding "
-                                  f"constraints: {worst}")
+        raise PlanInfeasibleError(plan.infeasibility())
     return plan

@@ -95,11 +95,7 @@ def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *, no_plan
                                                                      views).obstacles,
                              straight, plan, intr_est, out / "figures")
                 if not plan.feasible:
-                    worst = ", ".join(f"{c.name} ({c.margin_min:.3g} {c.unit} at w = "
-                                      f"{c.w_margin:.2f})" for c in plan.binding)
-                    result.update(status=INFEASIBLE_PLAN, message=(
-                        f"no feasible path (g* = {plan.g_star:.3g}); binding: {worst}"
-                        + "".join(f"; {n}" for n in plan.notes)))
+                    result.update(status=INFEASIBLE_PLAN, message=plan.infeasibility())
                     return RunOutcome(result, None)
                 ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
             sim.reset(views.q_initial)
@@ -185,6 +181,8 @@ def _write_run(scene: Scene, views: Views, res: LoopResult, result: dict, out: P
     sim_t = float(r["t"][-1]) if len(r["t"]) else 0.0
     result.update({
         "frames": res.frames, "simulated_time_s": sim_t, "loop_wall_time_s": res.wall_time_s,
+        "executed_path_length_m": float(np.sum(np.linalg.norm(
+            np.diff(r["T_world_camera"][:, :3, 3], axis=0), axis=1))),
         "loop_rate_hz": res.frames / res.wall_time_s if res.wall_time_s > 0 else None,
         "stage_ms_per_frame": {k: 1000 * v / max(res.frames, 1)
                                for k, v in res.stage_time_s.items()},

@@ -85,12 +85,7 @@ def run_task(task: Task) -> list[dict]:
         except VsMujocoError as e:  # a fault outside the loop: recorded, not fatal
             r = {"status": "error", "message": str(e)}
         ok, why = _success(r) if "min_margins" in r else (False, r["status"])
-        length = None
-        traj = d / "trajectory.npz"
-        if traj.is_file():
-            with np.load(traj) as z:
-                p = z["T_world_camera"][:, :3, 3]
-                length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+        length = r.get("executed_path_length_m")
         pe = r.get("final_pose_error") or {}
         m = r.get("min_margins") or {}
         rows.append({
