@@ -105,3 +105,17 @@ def test_targets_are_flat_coloured(spheres_sim):
         assert n > 200
     grey = np.abs(img - img.mean(-1, keepdims=True)).max(-1) < 8
     assert grey.mean() > 0.8
+
+
+def test_actuator_limits_are_the_urdf_limits_pinocchio_loads(circles_sim):
+    """MuJoCo's servo control and force ranges equal Pinocchio's velocity and effort limits
+    (both read from the same URDF, by different parsers)."""
+    from vs_mujoco.robot import Kinematics
+
+    sim, scene = circles_sim
+    kin = Kinematics(scene.camera.T_hand_camera)
+    ctrl = sim.model.actuator_ctrlrange[sim.actuator_ids]
+    force = sim.model.actuator_forcerange[sim.actuator_ids]
+    np.testing.assert_allclose(ctrl[:, 1], kin.v_max)
+    np.testing.assert_allclose(ctrl[:, 0], -kin.v_max)
+    np.testing.assert_allclose(force[:, 1], kin.model.effortLimit)

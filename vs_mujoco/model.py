@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
-from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_text
+from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
 from .scene import Circle, Scene
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -80,12 +80,7 @@ def build_spec(scene: Scene):
                                         EXTERNAL_RESOLUTION[1], 600)
     spec.visual.quality.offsamples = 4 if scene.camera.multisample else 0
 
-    urdf_effort = {"panda_joint1": 87, "panda_joint2": 87, "panda_joint3": 87,
-                   "panda_joint4": 87, "panda_joint5": 12, "panda_joint6": 12,
-                   "panda_joint7": 12}
-    from .robot import Kinematics
-
-    kin = Kinematics(scene.camera.T_hand_camera)
+    limits = urdf_joint_limits()
     for i, name in enumerate(ARM_JOINTS):
         act = spec.add_actuator()
         act.name = f"{name}_velocity"
@@ -93,9 +88,9 @@ def build_spec(scene: Scene):
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
         act.set_to_velocity(kv=float(SERVO_KV[i]))
         act.ctrllimited = 1
-        act.ctrlrange = [-kin.v_max[i], kin.v_max[i]]
+        act.ctrlrange = [-limits[name]["velocity"], limits[name]["velocity"]]
         act.forcelimited = 1
-        act.forcerange = [-urdf_effort[name], urdf_effort[name]]
+        act.forcerange = [-limits[name]["effort"], limits[name]["effort"]]
 
     # The hand camera: OpenCV pose from the scene, converted to MuJoCo's axes here, once.
     T = scene.camera.T_hand_camera

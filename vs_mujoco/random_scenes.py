@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .exceptions import SceneError, VsMujocoError
-from .frames import make_transform, matrix_to_rotvec
+from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
 from .robot import Kinematics
 from .scene import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, load_scene
 from .views import resolve_views
@@ -171,8 +171,8 @@ def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([seed, 0 if kind == "spheres" else 1])
-    kin = Kinematics(np.eye(4) @ make_transform(
-        Rotation.from_rotvec(DEFAULT_HAND_EYE_ROTVEC).as_matrix(), DEFAULT_HAND_EYE_TRANSLATION))
+    # the scenes are written with the default hand-eye pose (no [camera.hand_eye] table)
+    kin = Kinematics(transform_from_rotvec(DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION))
     name = f"{kind}_{seed:05d}"
     path = out_dir / f"{name}.toml"
     last = ""

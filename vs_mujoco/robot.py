@@ -66,6 +66,25 @@ def urdf_text() -> str:
     return files.urdf.read_text().replace("package://example-robot-data/", f"{files.share}/")
 
 
+@lru_cache(maxsize=1)
+def urdf_joint_limits() -> dict[str, dict[str, float]]:
+    """Per arm joint, the URDF's ``<limit>``: lower, upper [rad], velocity [rad/s], effort
+    [N m] (read once; the same values Pinocchio loads)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(urdf_text())
+    out = {}
+    for j in root.iter("joint"):
+        name = j.get("name")
+        lim = j.find("limit")
+        if name in ARM_JOINTS and lim is not None:
+            out[name] = {k: float(lim.get(k)) for k in ("lower", "upper", "velocity", "effort")}
+    missing = [n for n in ARM_JOINTS if n not in out]
+    if missing:
+        raise DependencyError(f"the Panda URDF has no <limit> for {missing}")
+    return out
+
+
 class Kinematics:
     """Pinocchio model of the 7-joint arm (fingers locked closed) with a ``camera`` frame.
 
