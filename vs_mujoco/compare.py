@@ -78,7 +78,6 @@ def _figure(scene: Scene, outcomes: dict, png: Path) -> None:
                 continue
         tracks[f"{label}: {oc.status}"] = ells
     if tracks:
-        n = max(len(v) for v in tracks.values())
         image_tracks_figure(tracks, intr, scene.targets,
                             f"{scene.name}: planned vs classical IBVS (true poses)", png,
-                            every=max(1, n // 10))
+                            every=None)

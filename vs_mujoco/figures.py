@@ -122,15 +122,17 @@ def path_3d_figure(poses: np.ndarray, targets, title: str, png: Path, frame_ever
 
 
 def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics, targets,
-                        title: str, png: Path, every: int = 10) -> Path:
+                        title: str, png: Path, every: int | None = 10) -> Path:
     """Ellipse tracks in the image [px]: ``tracks`` maps a label (one panel each) to a list,
-    per pose, of the targets' ellipses in pixels. Centroid tracks dotted, every ``every``-th
+    per pose, of the targets' ellipses in pixels (``every=None``: a tenth of each panel's
+    poses). Centroid tracks dotted, every ``every``-th
     outline thin, the first dashed and the last thick; the image border in black."""
     n = len(tracks)
     fig, axes = plt.subplots(1, n, figsize=(7 * n, 5.6), squeeze=False)
     for ax, (lab, ells) in zip(axes[0], tracks.items(), strict=True):
         ax.add_patch(plt.Rectangle((-0.5, -0.5), intr.width, intr.height, fill=False, lw=2,
                                    color="k"))
+        step = every or max(1, len(ells) // 10)
         lo = np.array([-0.5, -0.5])
         hi = np.array([intr.width - 0.5, intr.height - 0.5])
         for k, g in enumerate(targets):
@@ -138,7 +140,7 @@ def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics
             ax.plot(cen[:, 0], cen[:, 1], color=g.color, lw=1, ls=":", label=f"{g.name}")
             for i, es in enumerate(ells):
                 last = i == len(ells) - 1
-                if i % every == 0 or last:
+                if i % step == 0 or last:
                     b = es[k].boundary(120)
                     lo, hi = np.minimum(lo, b.min(0)), np.maximum(hi, b.max(0))
                     ax.plot(*np.vstack([b, b[:1]]).T, color=g.color,
