@@ -92,11 +92,65 @@ def test_position_limits_are_never_crossed(spheres_scene):
         assert np.all(q >= kin.q_lower + cmd.limit_margin - 1e-9)
 
 
-def test_non_finite_twist_gives_zero_command(spheres_scene):
+def test_non_finite_twist_is_refused_not_zeroed(spheres_scene):
+    """A NaN twist is a fault (issue 12, item 10): it raises, and the command history (what
+    the arm was last sent) is unchanged, so the loop can brake from it."""
+    from vs_mujoco.exceptions import ControlError
+
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     q = spheres_scene.initial_q
-    qd = _command(kin)(kin.camera_jacobian(q), np.full(6, np.nan), q, 1 / 30)
-    assert np.all(qd == 0)
+    cmd = _command(kin)
+    J = kin.camera_jacobian(q)
+    v1 = cmd(J, np.array([0.02, 0, 0, 0, 0, 0.05]), q, 1 / 30)
+    with pytest.raises(ControlError, match="twist"):
+        cmd(J, np.full(6, np.nan), q, 1 / 30)
+    with pytest.raises(ControlError, match="Jacobian"):
+        cmd(np.full((6, 7), np.nan), np.zeros(6), q, 1 / 30)
+    np.testing.assert_array_equal(cmd._prev_v, v1)
+
+
+def test_nan_in_the_interaction_matrix_raises_control_error(spheres_scene):
+    """Item 9: a NaN in L gives a ControlError naming the matrix, not a LinAlgError."""
+    from vs_mujoco.control import ibvs_twist
+    from vs_mujoco.exceptions import ControlError
+
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    intr = spheres_scene.camera.intrinsics_estimate
+    s, L = stacked_features(project_targets(model, np.eye(4)), lay)
+    L = L.copy()
+    L[2, 3] = np.nan
+    with pytest.raises(ControlError, match="interaction matrix"):
+        ibvs_twist(s, s, L, 1.0, lay, intr)
+
+
+@pytest.mark.parametrize("dt", [0.032, 0.034, 1 / 30])
+def test_brake_reaches_rest_within_the_acceleration_and_jerk_limits(spheres_scene, dt):
+    """From a fast command, repeated brake() calls reach exactly zero, each change within
+    a_max dt and the jerk limit, and every command a positive multiple of the first (the
+    camera keeps its direction while it slows)."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    cmd = _command(kin)
+    v0 = np.array([1.5, -1.0, 0.8, 1.2, -2.0, 2.4, -2.5])
+    cmd.reset(v0)
+    seq = [v0]
+    for _ in range(200):
+        seq.append(cmd.brake(dt))
+        if not np.any(seq[-1]):
+            break
+    seq = np.array(seq)
+    assert not np.any(seq[-1]), "did not reach rest"
+    acc = np.diff(seq, axis=0) / dt
+    assert np.all(np.abs(acc) <= PANDA_ACCELERATION_LIMITS * (1 + 1e-9))
+    jerk = np.diff(np.vstack([np.zeros(7), acc]), axis=0) / dt
+    assert np.all(np.abs(jerk) <= PANDA_JERK_LIMITS * (1 + 1e-9))
+    ratio = seq[:, 0] / v0[0]
+    np.testing.assert_allclose(seq, ratio[:, None] * v0, atol=1e-12)
+    assert np.all(np.diff(ratio) <= 0)
+    # it brakes as hard as allowed: the tightest joint is at its limit on every full step
+    full = acc[:-1]
+    assert np.all(np.max(np.abs(full) / PANDA_ACCELERATION_LIMITS, axis=1) > 1 - 1e-9)
 
 
 def test_ibvs_step_decreases_the_error_exponentially(spheres_scene):

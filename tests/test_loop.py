@@ -83,7 +83,7 @@ def test_classical_ibvs_on_spheres_loses_a_target_and_stops_the_arm(spheres_sim)
     assert res.status == TARGET_LOST
     assert "occluded" in res.message and f"frame {res.frame}" in res.message
     r = res.record
-    assert np.any(r["target_status"][-1] == STATUS_CODES.index("occluded"))
+    assert np.any(r["target_status"][res.frame] == STATUS_CODES.index("occluded"))
     assert np.all(r["qdot_cmd"][-1] == 0)
     sim.step(np.zeros(7), 0.3)
     assert np.abs(sim.qdot).max() < 1e-2  # the arm has stopped
@@ -100,7 +100,7 @@ def test_classical_ibvs_on_circles_is_reported_with_margins(circles_sim):
         assert np.nanmin(r["fov_margin_px"]) > 0
     else:
         assert res.status == TARGET_LOST
-        assert np.any(r["target_status"][-1] != STATUS_CODES.index("ok"))
+        assert np.any(r["target_status"][res.frame] != STATUS_CODES.index("ok"))
 
 
 def test_time_limit_ends_the_run_with_timeout(spheres_sim):
@@ -111,5 +111,5 @@ def test_time_limit_ends_the_run_with_timeout(spheres_sim):
                                                                       time_limit=0.3))
     res, views, ref = _run(sim, short)
     assert res.status == "timeout" and "time limit" in res.message
-    assert res.record["t"][-1] < 0.3 + 1e-9
+    assert res.record["t"][res.frame] < 0.3 + 1e-9
     assert np.all(np.isfinite(res.record["qdot_cmd"]))

@@ -97,12 +97,13 @@ def test_broken_scene_exits_2_and_writes_nothing(tmp_path, capsys):
 
 
 def test_run_into_scene_folder_keeps_other_outputs(tmp_path):
+    """Another command's output folder inside the run's folder is kept as it was."""
     out = tmp_path / "scene"
-    (out / "plan").mkdir(parents=True)
-    (out / "plan" / "plan.json").write_text("{}")
+    assert main(["model", str(SCENES / "infeasible.toml"), "--out", str(out / "model")]) == 0
+    xml = (out / "model" / "scene.xml").read_text()
     assert main(["run", str(SCENES / "infeasible.toml"), "--out", str(out), "--quiet",
                  "--no-video"]) == 1
-    assert (out / "plan" / "plan.json").read_text() == "{}"
+    assert (out / "model" / "scene.xml").read_text() == xml
     assert (out / "result.json").is_file()
 
 

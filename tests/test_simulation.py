@@ -76,7 +76,9 @@ def test_nan_command_is_refused(circles_sim):
     """A NaN never reaches the actuators."""
     sim, _ = circles_sim
     before = sim.data.ctrl.copy()
-    with pytest.raises(ValueError):
+    from vs_mujoco.exceptions import ControlError
+
+    with pytest.raises(ControlError):
         sim.step(np.full(7, np.nan), 0.01)
     np.testing.assert_array_equal(sim.data.ctrl, before)
 

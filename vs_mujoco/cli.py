@@ -2,78 +2,52 @@
 
 Each subcommand runs one stage of the pipeline and writes JSON beside its pictures (schemas in
 the README). Exit status: 0 success, 1 a run that ended without success, 2 bad input.
-Outputs are written to a temporary folder and moved into place only when complete, so an error
-never leaves a half-written DIR and never touches an existing one.
+Outputs are written to a temporary folder and moved into place only when complete; a folder
+that holds anything vs-mujoco did not write is never touched (:mod:`vs_mujoco.outdir`).
+SIGINT/SIGTERM end a command with 128 + the signal number (:mod:`vs_mujoco.signals`).
 """
 
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .exceptions import DependencyError, SceneError, VsMujocoError
+from .exceptions import DependencyError, OutputError, SceneError, VsMujocoError
 from .jsonio import write_json
 
 
-class _Output:
-    """A folder filled in a temporary sibling and renamed over ``out`` on success.
-
-    With ``merge``, the new files replace only their namesakes in an existing ``out`` (so
-    ``vs-mujoco run`` into ``out/<scene>/`` keeps the other commands' subfolders there).
-    Use as a context manager: the folder is committed when the block ends, and discarded if
-    it raises, unless ``keep_on_error`` (a run that fails part-way keeps what it wrote).
-    """
-
-    def __init__(self, out: Path, merge: bool = False, keep_on_error: bool = False):
-        self.out = out
-        self.merge = merge
-        self.keep_on_error = keep_on_error
-        out.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-
-    def __enter__(self) -> _Output:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None or self.keep_on_error:
-            self.commit()
-        else:
-            self.discard()
-
-    def commit(self) -> None:
-        if self.merge and self.out.is_dir():
-            for p in self.tmp.iterdir():
-                dst = self.out / p.name
-                if dst.is_dir():
-                    shutil.rmtree(dst)
-                elif dst.exists():
-                    dst.unlink()
-                p.rename(dst)
-            self.tmp.rmdir()
-            return
-        if self.out.exists():
-            shutil.rmtree(self.out)
-        self.tmp.rename(self.out)
-
-    def discard(self) -> None:
-        shutil.rmtree(self.tmp, ignore_errors=True)
-
-
-def _setup(scene_path: str):
-    from .robot import Kinematics
+def _load(args):
+    """The validated scene, and the output folder checked before any work is done."""
+    from .outdir import check_output_path
     from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    check_output_path(Path(args.out), scene.path)
+    return scene
+
+
+def _views(scene):
+    from .robot import Kinematics
     from .views import resolve_views
 
-    scene = load_scene(scene_path)
     kin = Kinematics(scene.camera.T_hand_camera)
-    views = resolve_views(scene, kin)
-    return scene, kin, views
+    return kin, resolve_views(scene, kin)
+
+
+def _setup(args):
+    scene = _load(args)
+    return (scene, *_views(scene))
+
+
+def _output(args, scene, keep_on_error: bool = False):
+    """The command's output folder (:class:`~vs_mujoco.outdir.OutputFolder`)."""
+    from .outdir import OutputFolder
+
+    return OutputFolder(Path(args.out), args.command, scene.path, keep_on_error=keep_on_error)
 
 
 def cmd_render(args) -> int:
@@ -82,8 +56,8 @@ def cmd_render(args) -> int:
 
     from .simulation import Simulation
 
-    scene, kin, views = _setup(args.scene)
-    with _Output(Path(args.out)) as out:
+    scene, kin, views = _setup(args)
+    with _output(args, scene) as out:
         with Simulation(scene) as sim:
             record = {"scene": scene.name, "resolution": [scene.camera.intrinsics.width,
                                                           scene.camera.intrinsics.height],
@@ -111,10 +85,10 @@ def cmd_features(args) -> int:
     from .simulation import Simulation
     from .targets import project_targets
 
-    scene, kin, views = _setup(args.scene)
+    scene, kin, views = _setup(args)
     intr, intr_est = scene.camera.intrinsics, scene.camera.intrinsics_estimate
     record = {"scene": scene.name, "views": {}}
-    with _Output(Path(args.out)) as out:
+    with _output(args, scene) as out:
         with Simulation(scene) as sim:
             for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
                 sim.set_q(q)
@@ -168,10 +142,9 @@ def _features_px(s, kind, intr):
 def cmd_model(args) -> int:
     """Write the compiled MJCF of a scene."""
     from .model import build_spec
-    from .scene import load_scene
 
-    scene = load_scene(args.scene)
-    with _Output(Path(args.out)) as out:
+    scene = _load(args)
+    with _output(args, scene) as out:
         spec = build_spec(scene)
         spec.compile()
         (out.tmp / "scene.xml").write_text(spec.to_xml())
@@ -185,8 +158,8 @@ def cmd_estimate(args) -> int:
     from .pipeline import estimate_scene
     from .simulation import Simulation
 
-    scene, kin, views = _setup(args.scene)
-    with _Output(Path(args.out)) as out:
+    scene, kin, views = _setup(args)
+    with _output(args, scene) as out:
         with Simulation(scene) as sim:
             rep = estimate_scene(scene, sim, views, noise_px=args.noise, seed=args.seed,
                                  intrinsics="true" if args.true_intrinsics else "estimate")
@@ -239,8 +212,8 @@ def cmd_plan(args) -> int:
     from .pipeline import plan_scene, planning_problem
     from .simulation import Simulation
 
-    scene, kin, views = _setup(args.scene)
-    with _Output(Path(args.out)) as out:
+    scene, kin, views = _setup(args)
+    with _output(args, scene) as out:
         with Simulation(scene) as sim:
             T_end, model, rep = _estimate_or_truth(args, scene, sim, views)
         straight, plan = plan_scene(scene, model, views, T_end, kin)
@@ -282,18 +255,33 @@ def cmd_run(args) -> int:
     """The whole pipeline on a scene: estimate, plan, servo; result files, video, figures."""
     from .run import run_scene
 
-    scene, kin, views = _setup(args.scene)
+    scene, kin, views = _setup(args)
     # a run that fails part-way keeps what it wrote
-    with _Output(Path(args.out), merge=True, keep_on_error=True) as out:
+    with _output(args, scene, keep_on_error=True) as out:
         outcome = run_scene(scene, kin, views, out.tmp, no_plan=args.no_plan, seed=args.seed,
-                            video=not args.no_video, progress=not args.quiet)
+                            video=not args.no_video, progress=_progress(args))
     _print_result(outcome.result, out.out)
-    return 0 if outcome.status == "converged" else 1
+    return _exit_code(outcome.status == "converged")
+
+
+def _progress(args) -> bool:
+    """A progress bar only on a terminal (a log file gets no carriage-return updates)."""
+    return not args.quiet and sys.stderr.isatty()
+
+
+def _exit_code(success: bool) -> int:
+    """0 success, 1 a run that ended without success, 128 + N after signal N."""
+    from .signals import received
+
+    sig = received()
+    return 128 + sig if sig is not None else (0 if success else 1)
 
 
 def _print_result(r: dict, out: Path) -> None:
     print(f"{r['scene']}{' (no plan)' if r['no_plan'] else ''}: {r['status']}"
           + (f" -- {r['message']}" if r["message"] else ""))
+    for w in r.get("warnings", []):
+        print(f"  warning: {w}")
     if r.get("estimate"):
         e = r["estimate"]["difference"]
         print(f"  estimate error {100 * e['translation_error_m']:.2f} cm, "
@@ -307,7 +295,9 @@ def _print_result(r: dict, out: Path) -> None:
         gap = m["occlusion_gap_px"]
         print(f"  {r['frames']} frames, {r['simulated_time_s']:.2f} s simulated, "
               f"{r['loop_wall_time_s']:.1f} s wall ({r['loop_rate_hz']:.1f} Hz)")
-        print(f"  final error {r['final_error_px']:.2f} px; pose error "
+        fe = r["final_error_px"]
+        print("  final error " + (f"{fe:.2f} px at frame {r['final_error_frame']}"
+                                  if fe is not None else "n/a") + "; pose error "
               f"{100 * pe['translation_m']:.2f} cm ({pe['translation_m']:.4f} m), "
               f"{np.rad2deg(pe['rotation_rad']):.2f} deg")
         print(f"  min margins: FOV {m['fov_px']:.1f} px, occlusion gap "
@@ -323,15 +313,15 @@ def cmd_compare(args) -> int:
     """Planned run and the classical IBVS baseline on the same scene and seed."""
     from .compare import compare_runs
 
-    scene, kin, views = _setup(args.scene)
-    with _Output(Path(args.out), keep_on_error=True) as out:
+    scene, kin, views = _setup(args)
+    with _output(args, scene, keep_on_error=True) as out:
         rows = compare_runs(scene, kin, views, out.tmp, seed=args.seed,
-                            video=not args.no_video, progress=not args.quiet)
+                            video=not args.no_video, progress=_progress(args))
     from .compare import format_table
 
     print(format_table(rows))
     print(f"wrote {out.out}/compare.json, compare.png, planned/, baseline/")
-    return 0 if rows[0]["status"] == "converged" else 1
+    return _exit_code(rows[0]["status"] == "converged")
 
 
 def cmd_sweep(args) -> int:
@@ -351,6 +341,40 @@ def cmd_sweep(args) -> int:
     print(f"wrote {args.out}/sweep.csv, summary.json, summary.md "
           f"({s['skipped_finished']} scenes were already finished)")
     return 0
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}; e.g. 0")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    v = _nonneg_int(text)
+    if v == 0:
+        raise argparse.ArgumentTypeError("must be an integer >= 1, got 0")
+    return v
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}") from None
+    if not np.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}; e.g. 1.0")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = _nonneg_float(text)
+    if v == 0:
+        raise argparse.ArgumentTypeError("must be > 0, got 0")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -375,10 +399,10 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--no-plan", action="store_true",
                             help="classical IBVS straight to the desired features (baseline)")
         if name in ("estimate", "plan", "run", "compare"):
-            sp.add_argument("--seed", type=int, default=None,
+            sp.add_argument("--seed", type=_nonneg_int, default=None,
                             help="noise seed (default: the scene's)")
         if name == "estimate":
-            sp.add_argument("--noise", type=float, default=None,
+            sp.add_argument("--noise", type=_nonneg_float, default=None,
                             help="feature noise half-width [px] (default: the scene's)")
             sp.add_argument("--true-intrinsics", action="store_true",
                             help="normalise with the true K instead of the scene's estimate")
@@ -388,11 +412,12 @@ def build_parser() -> argparse.ArgumentParser:
         sp.set_defaults(func=fn)
     sw = sub.add_parser("sweep", help="random scenes: planned vs classical IBVS (resumable)")
     sw.add_argument("--kind", choices=("spheres", "circles"), default="spheres")
-    sw.add_argument("--n", type=int, default=20, help="number of scenes")
-    sw.add_argument("--seed", type=int, default=0, help="first scene seed")
-    sw.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    sw.add_argument("--n", type=_positive_int, default=20, help="number of scenes")
+    sw.add_argument("--seed", type=_nonneg_int, default=0, help="first scene seed")
+    sw.add_argument("--jobs", type=_positive_int, default=1, help="parallel worker processes")
     sw.add_argument("--resolution", default="320x240", help="camera resolution WxH")
-    sw.add_argument("--time-limit", type=float, default=30.0, help="simulated s per run")
+    sw.add_argument("--time-limit", type=_positive_float, default=30.0,
+                    help="simulated s per run")
     sw.add_argument("--dask", default=None, metavar="ADDRESS",
                     help="run the scenes on a Dask cluster (scheduler address)")
     sw.add_argument("--quiet", action="store_true")
@@ -411,17 +436,21 @@ def main(argv: list[str] | None = None) -> int:
         sub = {"run": "no_plan" if getattr(args, "no_plan", False) else None}.get(
             args.command, args.command)
         args.out = str(Path("out") / stem / sub) if sub else str(Path("out") / stem)
-    try:
-        return args.func(args)
-    except SceneError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except DependencyError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except VsMujocoError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    from .signals import Interrupted, handling_signals
+
+    with handling_signals():
+        try:
+            return args.func(args)
+        except (SceneError, DependencyError, OutputError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        except VsMujocoError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        except Interrupted as e:
+            print(f"vs-mujoco: {e}; {args.command} stopped (nothing half-written is left)",
+                  file=sys.stderr)
+            return e.exit_code
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from .exceptions import ProjectionError
 from .jsonio import write_json
+from .outdir import write_marker
 from .robot import Kinematics
 from .run import run_scene
 from .scene import Scene
@@ -39,6 +40,7 @@ def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
         (out / label).mkdir(parents=True, exist_ok=True)
         outcomes[label] = run_scene(scene, kin, views, out / label, no_plan=no_plan, seed=seed,
                                     video=video, progress=progress)
+        write_marker(out / label, "run")
     rows = [_row(k, v) for k, v in outcomes.items()]
     write_json(out / "compare.json", {"scene": scene.name, "seed": seed, "rows": rows,
                                  "path_length": "executed camera path length (true poses)"})

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
+from .exceptions import ControlError
 from .features import FeatureLayout
 
 #: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
@@ -32,10 +33,28 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
         s, s_star: (F,) current and desired features, normalised with ``intr``.
         L: (F, 6) the interaction matrix L^ (normalised).
         gain: lambda [1/s].
+
+    Raises:
+        ControlError: the error or L is not finite, or the least squares fails (nothing is
+            commanded; the loop ends the run as ``diverged`` with the message).
     """
     err = layout.pixel_error(s, s_star, intr)
-    Lpx = layout.pixel_length_gradient(s, intr)[:, None] * L
-    return -gain * np.linalg.lstsq(Lpx, err, rcond=None)[0], err
+    if not np.all(np.isfinite(err)):
+        raise ControlError(f"feature error is not finite ({_bad(err)})")
+    Lpx = layout.pixel_length_gradient(s, intr)[:, None] * np.asarray(L, dtype=float)
+    if not np.all(np.isfinite(Lpx)):
+        raise ControlError(f"interaction matrix is not finite ({_bad(Lpx)})")
+    try:
+        v = -gain * np.linalg.lstsq(Lpx, err, rcond=None)[0]
+    except np.linalg.LinAlgError as e:
+        raise ControlError(f"IBVS least squares failed: {e}") from None
+    return v, err
+
+
+def _bad(a: np.ndarray) -> str:
+    """Where an array is not finite, in words."""
+    idx = np.argwhere(~np.isfinite(np.atleast_1d(a)))
+    return f"{len(idx)} non-finite entries, first at index {tuple(int(i) for i in idx[0])}"
 
 
 @dataclass
@@ -74,6 +93,11 @@ class JointCommand:
         sigma_min the smallest singular value of J, lambda^2 = damping^2 + (1 - (sigma_min /
         SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION.
         """
+        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
+                and np.all(np.isfinite(q))):
+            which = "Jacobian" if not np.all(np.isfinite(J)) else (
+                "camera twist" if not np.all(np.isfinite(twist)) else "joint state")
+            raise ControlError(f"non-finite {which}; nothing was commanded")
         smin = np.linalg.svd(J, compute_uv=False)[-1]
         lam2 = self.damping**2
         if smin < SINGULAR_REGION:
@@ -86,30 +110,37 @@ class JointCommand:
         z = -self.null_gain * (q - mid) / (rng**2) * np.mean(rng**2)
         return J_pinv @ twist + (np.eye(7) - J_pinv @ J) @ z
 
-    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
-                 dt: float) -> np.ndarray:
-        """Joint velocities (7,) [rad/s] for the camera twist over the next ``dt`` seconds.
+    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float,
+                 dt_prev: float | None = None) -> np.ndarray:
+        """Joint velocities (7,) [rad/s] for the camera twist, held for the next ``dt`` s.
+
+        Args:
+            dt: how long the command will be held [s] (the position limits must hold after it).
+            dt_prev: time since the previous command [s] (default ``dt``): the acceleration
+                and jerk of the command are its changes over this interval.
 
         The raw command is multiplied by one factor alpha in [0, 1], the largest that keeps
         every joint within its velocity limit, its acceleration and jerk limits (relative to
         the previous command) and its position limits after dt. If no alpha meets the
         acceleration and jerk bounds (the command reverses faster than the arm may brake),
         each joint is rate-limited to the acceleration bound towards the velocity- and
-        position-limited command. Never returns a non-finite value.
+        position-limited command.
+
+        Raises:
+            ControlError: J, the twist or q is not finite, or the command came out non-finite.
         """
+        dp = dt if dt_prev is None else dt_prev
         qd = self.raw(J, twist, q)
         if not np.all(np.isfinite(qd)):
-            qd = np.zeros(7)
+            raise ControlError("the joint command came out non-finite (singular damped "
+                               "least squares); nothing was commanded")
         bounds = [(0.0, 1.0)]
         bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
         lo_q = (self.q_lower + self.limit_margin - q) / dt
         hi_q = (self.q_upper - self.limit_margin - q) / dt
         bounds += _alpha_bounds(qd, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
         hard = _intersect(bounds)
-        soft = bounds + _alpha_bounds(qd, self._prev_v - self.a_max * dt,
-                                      self._prev_v + self.a_max * dt)
-        soft += _alpha_bounds(qd, self._prev_v + (self._prev_a - self.j_max * dt) * dt,
-                              self._prev_v + (self._prev_a + self.j_max * dt) * dt)
+        soft = bounds + self._rate_bounds(qd, dp)
         lo, hi = _intersect(soft)
         if lo <= hi:
             alpha = float(np.clip(hi, 0.0, 1.0))
@@ -119,13 +150,38 @@ class JointCommand:
             # arm may brake): rate-limit each joint towards the hard-limited command instead;
             # the direction is then kept only approximately, for this frame
             alpha = float(np.clip(hard[1], 0.0, 1.0)) if hard[0] <= hard[1] else 0.0
-            da = self.a_max * dt
+            da = self.a_max * dp
             out = self._prev_v + np.clip(alpha * qd - self._prev_v, -da, da)
             out = np.clip(out, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
             out = np.clip(out, -self.v_max, self.v_max)
-        self.last_scale = alpha
+        return self._emit(out, alpha, dp)
+
+    def brake(self, dt_prev: float) -> np.ndarray:
+        """The next command of a stop (7,) [rad/s]: the previous command scaled down by one
+        factor (so the camera keeps its direction while it slows), as hard as the
+        acceleration and jerk limits allow over ``dt_prev`` seconds; zero once they allow it.
+        Repeated each frame, it brings the arm to rest within the limits."""
+        v = self._prev_v
+        if not np.any(v):
+            return self._emit(np.zeros(7), 0.0, dt_prev)
+        lo, hi = _intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
+        if lo > hi:  # the jerk bound cannot be met as well: acceleration alone
+            lo = _intersect([(0.0, 1.0), *_alpha_bounds(
+                v, self._prev_v - self.a_max * dt_prev, self._prev_v + self.a_max * dt_prev)])[0]
+        beta = float(np.clip(lo, 0.0, 1.0))
+        return self._emit(beta * v if beta > 0.0 else np.zeros(7), beta, dt_prev)
+
+    def _rate_bounds(self, qd: np.ndarray, dt: float) -> list[tuple[float, float]]:
+        """Bounds on alpha from the acceleration and jerk limits over dt (vs the last command)."""
+        v, a = self._prev_v, self._prev_a
+        out = _alpha_bounds(qd, v - self.a_max * dt, v + self.a_max * dt)
+        out += _alpha_bounds(qd, v + (a - self.j_max * dt) * dt, v + (a + self.j_max * dt) * dt)
+        return out
+
+    def _emit(self, out: np.ndarray, scale: float, dt: float) -> np.ndarray:
+        self.last_scale = scale
         self._prev_a = (out - self._prev_v) / dt
-        self._prev_v = out
+        self._prev_v = out.copy()
         return out
 
 

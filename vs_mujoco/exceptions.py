@@ -49,3 +49,17 @@ class EstimationError(VsMujocoError):
 
 class PlanInfeasibleError(VsMujocoError):
     """No path satisfying every constraint was found."""
+
+
+class OutputError(VsMujocoError):
+    """An output folder may not be written (it holds files vs-mujoco did not write, it is the
+    current folder, it is locked by another run, ...). The message says what to do."""
+
+
+class ControlError(VsMujocoError):
+    """The controller met a non-finite or singular quantity (interaction matrix, Jacobian,
+    twist) and sent nothing; the loop ends the run as ``diverged`` with this message."""
+
+
+class InvalidArgumentError(VsMujocoError, ValueError):
+    """A public function was called with an argument outside its domain (also a ValueError)."""

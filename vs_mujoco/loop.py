@@ -18,14 +18,19 @@ L^ (``controller.interaction``): ``current`` (default) -- the measured ellipses 
 and depths of the plan at the current segment; ``desired`` -- L at the planned features of the
 current segment; ``mean`` -- their mean.
 
-Faults end the run safely, the arm commanded to zero velocity: ``target_lost`` (a target not
-cleanly visible: not visible, cut by the border, occluded, too small), ``timeout``
-(``controller.time_limit`` of simulated time), ``diverged`` (the error grew past
-``DIVERGENCE_PX`` or a command was not finite).
+Every end is safe: the status is decided at one frame (``LoopResult.frame``), then the arm
+brakes to rest within its acceleration and jerk limits, still rendered and recorded (the
+record's ``braking`` frames), and the last recorded command is zero. Statuses:
+``converged``; ``target_lost`` (a target not cleanly visible: not visible, cut by the border,
+occluded, too small); ``timeout`` (``controller.time_limit`` of simulated time); ``diverged``
+(the error grew past ``DIVERGENCE_PX``, or the error, the interaction matrix, the Jacobian or
+the command was not finite: nothing non-finite is ever sent); ``interrupted`` (SIGINT or
+SIGTERM); ``error`` (an unexpected exception inside a frame; the message names it).
 """
 
 from __future__ import annotations
 
+import signal
 import time
 from collections import deque
 from collections.abc import Callable
@@ -33,9 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import signals
 from .analysis import ellipse_gap_px
 from .control import JointCommand, ibvs_twist
-from .exceptions import ProjectionError
+from .exceptions import ControlError, ProjectionError
 from .extraction import STATUSES, Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
 from .projection import Projection
@@ -53,6 +59,8 @@ CONVERGED = "converged"
 TARGET_LOST = "target_lost"
 TIMEOUT = "timeout"
 DIVERGED = "diverged"
+INTERRUPTED = "interrupted"
+ERROR = "error"
 DIVERGENCE_PX = 400.0
 
 #: ``target_status`` codes in the record: index into this tuple.
@@ -101,9 +109,10 @@ class LoopResult:
     """The outcome of a closed-loop run.
 
     Attributes:
-        status: ``converged``, ``target_lost``, ``timeout`` or ``diverged``.
+        status: ``converged``, ``target_lost``, ``timeout``, ``diverged``, ``interrupted`` or
+            ``error``.
         message: what happened (target, status, frame) when it did not converge.
-        frame: the frame where the run ended.
+        frame: the frame where the status was decided; the braking frames follow it.
         record: per-frame arrays (see :data:`RECORD_FIELDS`).
         wall_time_s: wall time of the loop.
         stage_time_s: wall time per stage: render, extract, control (features, L, IBVS,
@@ -140,6 +149,7 @@ RECORD_FIELDS = {
     "twist": "(N, 6) commanded camera twist [v (m/s), omega (rad/s)], camera frame",
     "joint_limit_margin": "(N,) smallest distance to a joint limit [rad]",
     "command_scale": "(N,) factor the joint command was scaled by to meet the limits",
+    "braking": "(N,) True once the run has ended and the arm brakes to rest",
 }
 
 
@@ -163,6 +173,13 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
                progress: Callable[[int, int], None] | None = None) -> LoopResult:
     """Run the closed loop from the simulation's current state until convergence or a fault.
 
+    Every way the loop ends (convergence, a fault, the time limit, SIGINT/SIGTERM noted by
+    :mod:`vs_mujoco.signals`, an exception inside a frame) decides the status at one frame and
+    then brakes the arm to rest within its acceleration and jerk limits
+    (:meth:`JointCommand.brake`), still rendering and recording; the record's last command is
+    zero. Each command is what was sent for the interval to the next frame, whose length is a
+    whole number of physics steps (the controller uses the real spacing, not 1 / rate).
+
     Args:
         ref: the features to follow (:func:`make_reference`).
         layout: the feature layout of the scene's targets (their order).
@@ -170,20 +187,28 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         on_frame: called each frame with (frame, image, detections, frame record) (video).
         progress: called with (segment, num_seg) each frame.
     """
+    with signals.deferred():
+        return _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
+
+
+def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress) -> LoopResult:
     cfg = scene.controller
     intr_est, intr_true = scene.camera.intrinsics_estimate, scene.camera.intrinsics
     noise = scene.camera.feature_noise_px if noise_px is None else noise_px
-    dt = 1.0 / cfg.camera_rate_hz
+    period = 1.0 / cfg.camera_rate_hz
     cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
                        PANDA_JERK_LIMITS, damping=cfg.damping)
     kinds = [t.kind for t in scene.targets]
-    rec = {k: [] for k in RECORD_FIELDS}
+    rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
     seg = 1 if ref.num_seg >= 1 else 0
-    status, message = TIMEOUT, ""
+    status, message, end_frame = None, "", -1
     stage = dict.fromkeys(("render", "extract", "control", "physics", "record", "video"), 0.0)
     t_start = time.perf_counter()
     t_sim0 = sim.time
+    t_prev_cmd = None  # simulated time of the previous command
+    # braking lasts at most max(v_max / a_max) plus a few frames; bound it in any case
+    max_brake = int(np.ceil(np.max(kin.v_max / PANDA_ACCELERATION_LIMITS) / period)) + 5
     frame = 0
     while True:
         t0 = time.perf_counter()
@@ -192,24 +217,43 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         t1 = time.perf_counter()
         dets = detect_targets(img, scene.targets)
         t2 = time.perf_counter()
+        now = sim.time - t_sim0
+        n_steps = sim.steps_for(t_sim0 + (frame + 1) * period - sim.time)
+        dt_next = n_steps * sim.timestep
+        dt_prev = dt_next if t_prev_cmd is None else sim.time - t_prev_cmd
         lost = [d for d in dets if not d.ok]
         s = np.full(layout.size, np.nan)
-        twist, qd, err = np.zeros(6), np.zeros(7), np.full(layout.size, np.nan)
-        if not lost:
-            s = add_uniform_noise(measured_features(dets, layout, intr_est), layout, intr_est,
-                                  noise, rng)
-            err = layout.pixel_error(s, ref.features[seg], intr_est)
-            while seg < ref.num_seg and np.max(np.abs(err)) < cfg.segment_threshold_px:
-                seg += 1
-                window.clear()
+        err = np.full(layout.size, np.nan)
+        twist = np.zeros(6)
+        qd = None
+        try:
+            if not lost:
+                s = add_uniform_noise(measured_features(dets, layout, intr_est), layout,
+                                      intr_est, noise, rng)
                 err = layout.pixel_error(s, ref.features[seg], intr_est)
-            if seg == ref.num_seg:
-                window.append(err)
-            L = _interaction(cfg.interaction, dets, ref.projections[seg], layout, intr_est)
-            twist, err = ibvs_twist(s, ref.features[seg], L, cfg.gain, layout, intr_est)
-            qd = cmd(kin.camera_jacobian(q), twist, q, dt)
+            if status is None:
+                status, message, twist, qd, seg = _control(
+                    frame, now, lost, s, err, seg, window, ref, layout, dets, q, kin, cmd,
+                    cfg, intr_est, dt_next, dt_prev)
+                if status is None and (signum := signals.poll()) is not None:
+                    status = INTERRUPTED
+                    message = (f"{signal.Signals(signum).name} at frame {frame} "
+                               f"(t = {now:.2f} s)")
+                    qd = None
+                if status is not None:
+                    end_frame = frame
+                if qd is None or status is not None:
+                    twist = np.zeros(6)
+        except Exception as e:  # a fault inside the frame: end the run, keep the record
+            if status is None:
+                status, end_frame = ERROR, frame
+                message = f"frame {frame}: {type(e).__name__}: {e}"
+            qd, twist = None, np.zeros(6)
+        braking = status is not None
+        if braking:
+            qd = cmd.brake(dt_prev)
         t3 = time.perf_counter()
-        emax = float(np.max(np.abs(err))) if not lost else float("nan")
+        emax = float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else float("nan")
         # --- the record (ground truth for evaluation only)
         T_true = sim.camera_pose()
         try:
@@ -218,51 +262,82 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         except ProjectionError:
             s_true_px = np.full(layout.size, np.nan)
         fov, gap = measured_margins(dets, intr_true, kinds)
-        row = {"t": sim.time - t_sim0, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
+        row = {"t": now, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
                "features_measured_px": layout.to_pixels(s, intr_est),
                "features_true_px": s_true_px,
                "features_desired_px": layout.to_pixels(ref.features[seg], intr_est),
                "segment": seg, "target_status": [STATUS_CODES.index(d.status) for d in dets],
                "error_px": emax, "fov_margin_px": fov, "occlusion_gap_px": gap,
                "twist": twist, "joint_limit_margin": kin.limit_margin(q),
-               "command_scale": cmd.last_scale if not lost else 0.0}
+               "command_scale": cmd.last_scale, "braking": braking}
         for k, v in row.items():
             rec[k].append(v)
         t4 = time.perf_counter()
-        if on_frame is not None:
-            on_frame(frame, img, dets, row)
-        if progress is not None:
-            progress(seg, ref.num_seg)
+        try:
+            if on_frame is not None:
+                on_frame(frame, img, dets, row)
+            if progress is not None:
+                progress(seg, ref.num_seg)
+        except Exception as e:  # the video or progress display failed: end the run safely
+            if status is None:
+                status, end_frame = ERROR, frame
+                message = f"frame {frame}: output failed: {type(e).__name__}: {e}"
         stage["render"] += t1 - t0
         stage["extract"] += t2 - t1
         stage["control"] += t3 - t2
         stage["record"] += t4 - t3
         stage["video"] += time.perf_counter() - t4
-        # --- end conditions
-        if lost:
-            status = TARGET_LOST
-            message = (f"frame {frame} (t = {sim.time - t_sim0:.2f} s): " + ", ".join(
-                f"target {d.name!r} {d.status}" for d in lost))
-            break
-        if not np.all(np.isfinite(qd)) or emax > DIVERGENCE_PX:
-            status = DIVERGED
-            message = f"frame {frame}: feature error {emax:.1f} px"
-            break
-        if seg == ref.num_seg and len(window) == window.maxlen and \
-                np.max(np.abs(np.mean(window, axis=0))) < cfg.threshold_px:
-            status = CONVERGED
-            break
-        if sim.time - t_sim0 + 0.5 * dt >= cfg.time_limit:
-            status, message = TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}"
+        if braking and (not np.any(qd) or frame - end_frame >= max_brake):
             break
         t5 = time.perf_counter()
-        # to the next camera instant (the physics steps are rounded; the schedule is not)
-        sim.step(qd, t_sim0 + (frame + 1) * dt - sim.time)
+        try:
+            sim.step(qd, nstep=n_steps)
+        except Exception as e:  # the physics failed: nothing more can be commanded
+            if status is None:
+                status, end_frame = ERROR, frame
+            message += f"; physics failed at frame {frame}: {type(e).__name__}: {e}"
+            break
+        t_prev_cmd = sim.time - dt_next
         stage["physics"] += time.perf_counter() - t5
         frame += 1
     sim.stop()
     record = {k: np.array(v) for k, v in rec.items()}
-    return LoopResult(status, message, frame, record, time.perf_counter() - t_start, stage)
+    if record["qdot_cmd"].size and np.any(record["qdot_cmd"][-1]):
+        message += "; the arm was stopped with the last recorded command not yet zero"
+    return LoopResult(status, message, end_frame, record, time.perf_counter() - t_start, stage)
+
+
+def _control(frame, now, lost, s, err, seg, window, ref, layout, dets, q, kin, cmd, cfg,
+             intr_est, dt_next, dt_prev):
+    """One frame of the law: (status or None, message, twist, joint command or None, seg)."""
+    if lost:
+        return TARGET_LOST, (f"frame {frame} (t = {now:.2f} s): " + ", ".join(
+            f"target {d.name!r} {d.status}" for d in lost)), np.zeros(6), None, seg
+    if not np.all(np.isfinite(err)):
+        return (DIVERGED, f"frame {frame}: the feature error is not finite", np.zeros(6),
+                None, seg)
+    while seg < ref.num_seg and np.max(np.abs(err)) < cfg.segment_threshold_px:
+        seg += 1
+        window.clear()
+        err[:] = layout.pixel_error(s, ref.features[seg], intr_est)
+    if seg == ref.num_seg:
+        window.append(err.copy())
+    emax = float(np.max(np.abs(err)))
+    if emax > DIVERGENCE_PX:
+        return DIVERGED, f"frame {frame}: feature error {emax:.1f} px", np.zeros(6), None, seg
+    if seg == ref.num_seg and len(window) == window.maxlen and \
+            np.max(np.abs(np.mean(window, axis=0))) < cfg.threshold_px:
+        return CONVERGED, "", np.zeros(6), None, seg
+    if now + 0.5 * dt_next >= cfg.time_limit:
+        return (TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}",
+                np.zeros(6), None, seg)
+    try:
+        L = _interaction(cfg.interaction, dets, ref.projections[seg], layout, intr_est)
+        twist, _ = ibvs_twist(s, ref.features[seg], L, cfg.gain, layout, intr_est)
+        qd = cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)
+    except ControlError as e:
+        return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, seg
+    return None, "", twist, qd, seg
 
 
 def _interaction(which: str, dets: list[Detection], ref_projs: list[Projection],

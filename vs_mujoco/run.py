@@ -13,12 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .exceptions import EstimationError, TargetNotVisibleError
+from . import __version__, signals
+from .exceptions import EstimationError, InvalidArgumentError, TargetNotVisibleError
 from .frames import invert_transform, pose_error
 from .jsonio import write_json
 from .loop import (
     CONVERGED,
+    ERROR,
+    INTERRUPTED,
     STATUS_CODES,
     LoopResult,
     make_reference,
@@ -57,56 +59,110 @@ def _nanmin(a) -> float | None:
 
 def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *, no_plan: bool = False,
               seed: int | None = None, video: bool = True, progress: bool = True) -> RunOutcome:
-    """Run the scenario and write its outputs into ``out`` (an existing, empty folder)."""
+    """Run the scenario and write its outputs into ``out`` (an existing, empty folder).
+
+    Every way the run can end leaves ``result.json`` with a status and a message, and, once
+    the loop has started, ``trajectory.npz`` up to the last frame: a stage's own failure
+    (``estimation_failed``, ``infeasible_plan``), a loop fault, SIGINT/SIGTERM
+    (``interrupted``; see :mod:`vs_mujoco.signals`) or an unexpected exception (``error``,
+    the message names it). Figures are drawn last; one that fails is listed in ``warnings``.
+    """
     t_wall = time.perf_counter()
     seed = scene.camera.seed if seed is None else seed
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidArgumentError(f"seed must be an integer >= 0, got {seed!r}")
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    intr_est = scene.camera.intrinsics_estimate
     result = {"scene": scene.name, "scene_file": str(scene.path), "scene_sha256": scene.sha256,
               "version": __version__, "seed": seed, "no_plan": no_plan, "status": None,
-              "message": "", "estimate": None, "plan": None}
-    loop_res = None
-    with Simulation(scene) as sim:
+              "message": "", "stage": None, "estimate": None, "plan": None, "warnings": []}
+    ctx: dict = {"loop": None}
+    try:
+        with Simulation(scene) as sim:
+            _run_stages(scene, kin, views, sim, out, no_plan, seed, video, progress,
+                        result, ctx)
+    except signals.Interrupted as e:
+        result.update(status=INTERRUPTED, message=f"{e} during {result['stage']}")
+    except Exception as e:  # never a status-less result.json
+        result.update(status=ERROR, message=f"{type(e).__name__} during {result['stage']}: {e}")
+    finally:
+        with signals.deferred():
+            _finish(scene, views, ctx, result, out, t_wall)
+    return RunOutcome(result, ctx["loop"])
+
+
+def _run_stages(scene, kin, views, sim, out, no_plan, seed, video, progress, result,
+                ctx) -> None:
+    """estimate -> plan -> servo, filling ``result`` (and ``ctx["loop"]``) as it goes."""
+    intr_est = scene.camera.intrinsics_estimate
+    result["stage"] = "estimation"
+    try:
+        rep = estimate_scene(scene, sim, views, seed=seed)
+    except (EstimationError, TargetNotVisibleError) as e:
+        result.update(status=ESTIMATION_FAILED, message=str(e))
+        return
+    result["estimate"] = {k: v for k, v in rep.to_dict().items() if k != "starts"}
+    write_json(out / "estimate.json", {"scene": scene.name, **rep.to_dict()})
+    ctx["figures"] = [("estimate", lambda: _estimate_figures(scene, rep, intr_est, out))]
+    rng = np.random.default_rng(seed + 1)
+    if no_plan:
+        ref = make_reference(np.array([np.eye(4), rep.estimate.T]), np.array([0.0, 1.0]),
+                             rep.model, rep.layout, rep.s_desired)
+    else:
+        result["stage"] = "planning"
+        straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+        result["plan"] = _plan_summary(plan)
+        write_json(out / "plan.json", {"scene": scene.name, **plan.to_dict(intr_est),
+                                       "straight": {"g_star": straight.g_star,
+                                                    "feasible": straight.feasible}})
+        ctx["figures"].append(("plan", lambda: _plan_figures(scene, rep, views, straight,
+                                                             plan, intr_est, out)))
+        if not plan.feasible:
+            result.update(status=INFEASIBLE_PLAN, message=plan.infeasibility())
+            return
+        ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
+    result["stage"] = "servoing"
+    sim.reset(views.q_initial)
+    ctx["loop"] = _servo(sim, scene, kin, ref, rep, rng, out, video, progress)
+    result.update(status=ctx["loop"].status, message=ctx["loop"].message)
+    ctx["figures"].append(("servo", lambda: _servo_figures(scene, ctx["loop"],
+                                                           out / "figures")))
+
+
+def _estimate_figures(scene, rep, intr_est, out) -> None:
+    from .figures import estimate_figures
+
+    estimate_figures(scene.name, rep, intr_est, out / "figures")
+
+
+def _plan_figures(scene, rep, views, straight, plan, intr_est, out) -> None:
+    from .figures import plan_figures
+
+    plan_figures(scene.name, rep.model, planning_problem(scene, rep.model, views).obstacles,
+                 straight, plan, intr_est, out / "figures")
+
+
+def _finish(scene, views, ctx, result, out, t_wall) -> None:
+    """Write trajectory.npz and result.json (first), then the figures (last, guarded; a
+    signal while they are drawn skips the rest)."""
+    loop_res = ctx["loop"]
+    if loop_res is not None:
         try:
-            try:
-                rep = estimate_scene(scene, sim, views, seed=seed)
-            except (EstimationError, TargetNotVisibleError) as e:
-                result.update(status=ESTIMATION_FAILED, message=str(e))
-                return RunOutcome(result, None)
-            result["estimate"] = {k: v for k, v in rep.to_dict().items() if k != "starts"}
-            write_json(out / "estimate.json", {"scene": scene.name, **rep.to_dict()})
-            from .figures import estimate_figures
-
-            estimate_figures(scene.name, rep, intr_est, out / "figures")
-            rng = np.random.default_rng(seed + 1)
-            if no_plan:
-                ref = make_reference(np.array([np.eye(4), rep.estimate.T]), np.array([0.0, 1.0]),
-                                     rep.model, rep.layout, rep.s_desired)
-            else:
-                straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
-                result["plan"] = _plan_summary(plan)
-                write_json(out / "plan.json", {"scene": scene.name, **plan.to_dict(intr_est),
-                                          "straight": {"g_star": straight.g_star,
-                                                       "feasible": straight.feasible}})
-                from .figures import plan_figures
-
-                plan_figures(scene.name, rep.model, planning_problem(scene, rep.model,
-                                                                     views).obstacles,
-                             straight, plan, intr_est, out / "figures")
-                if not plan.feasible:
-                    result.update(status=INFEASIBLE_PLAN, message=plan.infeasibility())
-                    return RunOutcome(result, None)
-                ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
-            sim.reset(views.q_initial)
-            loop_res = _servo(sim, scene, kin, ref, rep, rng, out, video, progress)
-            result.update(status=loop_res.status, message=loop_res.message)
-            return RunOutcome(result, loop_res)
-        finally:
-            if loop_res is not None:
-                _write_run(scene, views, loop_res, result, out, t_wall)
-            result["wall_time_s"] = time.perf_counter() - t_wall
-            write_json(out / "result.json", result)
+            _write_run(scene, views, loop_res, result, out)
+        except Exception as e:
+            result["warnings"].append(f"trajectory.npz: {type(e).__name__}: {e}")
+    result["wall_time_s"] = time.perf_counter() - t_wall
+    write_json(out / "result.json", result)
+    for name, draw in ctx.get("figures", []):
+        if signals.poll() is not None:
+            result["warnings"].append(f"{name} figures skipped: interrupted")
+            continue
+        try:
+            draw()
+        except Exception as e:
+            result["warnings"].append(f"{name} figures: {type(e).__name__}: {e}")
+    if result["warnings"]:
+        write_json(out / "result.json", result)
 
 
 def _servo(sim, scene, kin, ref, rep, rng, out, video, progress) -> LoopResult:
@@ -159,8 +215,7 @@ def _plan_summary(plan) -> dict:
             "binding": [c.name for c in plan.binding], "notes": plan.notes}
 
 
-def _write_run(scene: Scene, views: Views, res: LoopResult, result: dict, out: Path,
-               t_wall: float) -> None:
+def _write_run(scene: Scene, views: Views, res: LoopResult, result: dict, out: Path) -> None:
     r = res.record
     names = [t.name for t in scene.targets]
     from .targets import default_layout
@@ -187,6 +242,7 @@ def _write_run(scene: Scene, views: Views, res: LoopResult, result: dict, out: P
         "stage_ms_per_frame": {k: 1000 * v / max(res.frames, 1)
                                for k, v in res.stage_time_s.items()},
         "final_error_px": _last_finite(r["error_px"]),
+        "final_error_frame": _last_finite_index(r["error_px"]),
         "final_pose_error": {"translation_m": dt, "rotation_rad": dr},
         "min_margins": {"fov_px": _nanmin(r["fov_margin_px"]),
                         "occlusion_gap_px": _nanmin(r["occlusion_gap_px"]),
@@ -194,8 +250,14 @@ def _write_run(scene: Scene, views: Views, res: LoopResult, result: dict, out: P
                         "obstacle_distance_m": min(obst) if obst else None,
                         "joint_limit_rad": _nanmin(r["joint_limit_margin"])},
         "converged": res.status == CONVERGED, "end_frame": res.frame,
+        "braking_frames": int(np.sum(r["braking"])),
+        "last_command_rad_s": r["qdot_cmd"][-1] if len(r["qdot_cmd"]) else None,
     })
-    _servo_figures(scene, res, out / "figures")
+
+
+def _last_finite_index(a) -> int | None:
+    idx = np.flatnonzero(np.isfinite(np.asarray(a, dtype=float)))
+    return int(idx[-1]) if idx.size else None
 
 
 def _last_finite(a) -> float | None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .exceptions import DependencyError
+from .exceptions import ControlError, DependencyError
 from .frames import R_MJCAM_CVCAM, make_transform
 from .model import CAMERA_NAME, EXTERNAL_CAMERA, EXTERNAL_RESOLUTION, build_model
 from .robot import ARM_JOINTS
@@ -93,18 +93,33 @@ class Simulation:
         return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, self.data.cam_xpos[self.camera_id])
 
     # -- actuation -------------------------------------------------------------------------
-    def step(self, qdot_cmd: np.ndarray, duration: float) -> None:
-        """Hold the joint-velocity command qdot_cmd [rad/s] (7,) for ``duration`` seconds.
+    @property
+    def timestep(self) -> float:
+        """Physics time step [s]."""
+        return float(self.model.opt.timestep)
+
+    def steps_for(self, duration: float) -> int:
+        """Number of physics steps (>= 1) that best approximates ``duration`` [s]."""
+        return max(1, int(round(duration / self.model.opt.timestep)))
+
+    def step(self, qdot_cmd: np.ndarray, duration: float | None = None, *,
+             nstep: int | None = None) -> None:
+        """Hold the joint-velocity command qdot_cmd [rad/s] (7,) for ``duration`` seconds
+        (rounded to whole physics steps, at least one) or for exactly ``nstep`` steps.
 
         Raises:
-            ValueError: the command is not finite (nothing is sent to the actuators).
+            ControlError: the command is not 7 finite numbers (nothing is sent).
         """
         cmd = np.asarray(qdot_cmd, dtype=float)
         if cmd.shape != (7,) or not np.all(np.isfinite(cmd)):
-            raise ValueError(f"joint velocity command must be 7 finite numbers, got {cmd}")
+            raise ControlError(f"joint velocity command must be 7 finite numbers, got {cmd}; "
+                               "nothing was sent to the actuators")
+        if nstep is None:
+            if duration is None:
+                raise TypeError("give duration or nstep")
+            nstep = self.steps_for(duration)
         self.data.ctrl[self.actuator_ids] = cmd
-        n = max(1, int(round(duration / self.model.opt.timestep)))
-        self._mj.mj_step(self.model, self.data, nstep=n)
+        self._mj.mj_step(self.model, self.data, nstep=int(nstep))
 
     def stop(self) -> None:
         """Command zero joint velocity."""

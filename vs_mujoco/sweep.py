@@ -24,7 +24,10 @@ import numpy as np
 
 from .exceptions import DependencyError, VsMujocoError
 from .jsonio import write_json
+from .outdir import FolderLock, check_output_path, write_marker
 
+#: what a sweep writes into its folder (its marker lists these)
+SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md")
 CSV_FIELDS = ("name", "kind", "seed", "run", "status", "success", "failure", "final_error_px",
               "pose_error_m", "pose_error_deg", "time_to_converge_s", "path_length_m",
               "straight_length_m", "path_ratio", "min_fov_px", "min_occlusion_gap_px",
@@ -84,6 +87,7 @@ def run_task(task: Task) -> list[dict]:
                           progress=False).result
         except VsMujocoError as e:  # a fault outside the loop: recorded, not fatal
             r = {"status": "error", "message": str(e)}
+        write_marker(d, "run")
         ok, why = _success(r) if "min_margins" in r else (False, r["status"])
         length = r.get("executed_path_length_m")
         pe = r.get("final_pose_error") or {}
@@ -110,8 +114,15 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
               dask_address: str | None = None, progress: bool = True) -> dict:
     """Run (or resume) a sweep of ``n`` scenes with seeds ``seed .. seed + n - 1``; write
     ``sweep.csv``, ``summary.json``, ``summary.md`` into ``out`` and return the summary."""
-    out = Path(out)
+    out = check_output_path(Path(out))
     out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out):
+        write_marker(out, "sweep", list(SWEEP_ENTRIES))
+        return _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address,
+                          progress)
+
+
+def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, progress):
     tasks = [Task(kind, s, str(out), tuple(resolution), time_limit)
              for s in range(seed, seed + n)]
     skipped = sum((out / "runs" / f"{kind}_{t.seed:05d}" / "row.json").is_file() for t in tasks)
