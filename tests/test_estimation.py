@@ -8,6 +8,7 @@ from reference import fit_conic, project
 from scipy.spatial.transform import Rotation
 
 from vs_mujoco.camera import Intrinsics
+from vs_mujoco.config import EstimationConfig
 from vs_mujoco.estimation import (
     STOP_SINGULAR,
     estimate_displacement,
@@ -17,7 +18,7 @@ from vs_mujoco.estimation import (
 from vs_mujoco.exceptions import EstimationError, TargetNotVisibleError
 from vs_mujoco.frames import invert_transform, make_transform, pose_error
 from vs_mujoco.pipeline import estimate_scene, measure
-from vs_mujoco.scene import Circle, EstimationConfig, Sphere
+from vs_mujoco.primitives import Circle, Sphere
 from vs_mujoco.targets import default_layout, project_targets, stacked_features
 from vs_mujoco.views import resolve_views
 

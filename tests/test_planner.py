@@ -21,7 +21,7 @@ from vs_mujoco.planner import (
     poly_min,
     require_feasible,
 )
-from vs_mujoco.scene import Obstacle
+from vs_mujoco.primitives import Obstacle
 from vs_mujoco.targets import fov_margin_px, project_targets
 from vs_mujoco.views import resolve_views
 

@@ -23,7 +23,7 @@ CASES = [
     ("wrong length", _edit(r"^resolution = \[800, 600\]", "resolution = [800]"),
      "camera.resolution", "list of 2"),
     ("non-positive radius", _edit(r"^radius = 0.0716", "radius = -0.1"), "targets[0].radius",
-     "> 0"),
+     "in (0, 10] m, got -0.1"),
     ("zero normal", _edit(r"^normal = \[0.655935, -0.753046, -0.0516835\]", "normal = [0, 0, 0]"),
      "targets[0].normal", "non-zero"),
     ("bad kind", _edit(r'^kind = "circle"', 'kind = "cube"'), "targets[0].kind", "circle"),
@@ -59,10 +59,10 @@ VIEW_CASES = [
      "unreachable"),
     ("target behind camera", _edit(r"^center = \[0.45706, 0.61551, 0.318486\]",
                                    "center = [0.45706, -0.61551, 0.318486]"),
-     "robot.initial_q", "view"),
+     "targets[0]", "initial view (set by robot.initial_q)"),
     ("target outside image", _edit(r"^center = \[0.481676, 0.644866, 0.319564\]",
                                    "center = [0.481676, 0.644866, 0.919564]"),
-     "robot.initial_q", "image"),
+     "targets[1]", "px outside it"),
 ]
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from vs_mujoco.camera import Intrinsics
 from vs_mujoco.frames import invert_transform
-from vs_mujoco.scene import Sphere
+from vs_mujoco.primitives import Sphere
 
 
 @pytest.fixture(scope="module")

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .config import Scene
 from .exceptions import ProjectionError
 from .jsonio import write_json
 from .outdir import write_marker
 from .robot import Kinematics
 from .run import run_scene
-from .scene import Scene
 from .targets import project_targets
 from .views import Views
 

@@ -45,11 +45,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .camera import Intrinsics
+from .config import EstimationConfig
 from .exceptions import EstimationError, ProjectionError
 from .features import FeatureLayout
 from .frames import invert_transform, make_transform, pose_error, se3_exp
+from .primitives import Circle, Sphere, Target
 from .projection import Projection
-from .scene import Circle, EstimationConfig, Sphere, Target
 from .targets import interaction_with_planes, project_targets, stacked_features
 
 STOP_THRESHOLD = "threshold"

@@ -23,8 +23,8 @@ import numpy as np  # noqa: E402
 
 from .camera import Intrinsics  # noqa: E402
 from .frames import matrix_to_rotvec  # noqa: E402
+from .primitives import Circle, Target  # noqa: E402
 from .projection import Ellipse  # noqa: E402
-from .scene import Circle, Target  # noqa: E402
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 

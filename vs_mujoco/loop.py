@@ -40,13 +40,14 @@ import numpy as np
 
 from . import signals
 from .analysis import ellipse_gap_px
+from .config import Scene
 from .control import JointCommand, ibvs_twist
 from .exceptions import ControlError, ProjectionError
 from .extraction import STATUSES, Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
+from .primitives import Target
 from .projection import Projection
 from .robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
-from .scene import Scene, Target
 from .simulation import Simulation
 from .targets import (
     ellipse_margin_px,

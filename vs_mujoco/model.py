@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import Scene
 from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
+from .primitives import Circle
 from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
-from .scene import Circle, Scene
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 SCENE_BASE = "scene_base.xml"

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Intrinsics
+from .config import Scene
 from .estimation import Estimate, estimate_displacement, perturb_model, targets_in_frame
 from .exceptions import UnreachablePoseError
 from .extraction import Detection, detect_targets, measured_features
@@ -19,8 +20,8 @@ from .features import FeatureLayout, add_uniform_noise
 from .frames import invert_transform, matrix_to_rotvec, pose_error
 from .path import PolynomialPath
 from .planner import Plan, Problem, evaluate_path, plan_path
+from .primitives import Obstacle, Target
 from .robot import Kinematics
-from .scene import Obstacle, Scene, Target
 from .simulation import Simulation
 from .targets import default_layout
 from .views import Views

@@ -49,11 +49,12 @@ from numpy.polynomial import Chebyshev
 from scipy.optimize import minimize, minimize_scalar
 
 from .camera import Intrinsics
+from .config import MAX_SEGMENTS, PlannerConfig
 from .exceptions import PlanInfeasibleError, ProjectionError
 from .features import FeatureLayout
 from .path import PolynomialPath, chebyshev_w, scaled_rotation_transpose_apply
+from .primitives import Circle, Obstacle, Target
 from .projection import sphere_cone_gap
-from .scene import Circle, Obstacle, PlannerConfig, Target
 from .targets import default_layout, project_targets, stacked_features
 
 PX_SCALE = 100.0
@@ -447,6 +448,10 @@ def evaluate_path(path: PolynomialPath, prob: Problem,
 
 def _finish(path, prob, g, feasible, results, t0, n_eval, straight, seg_len) -> Plan:
     length = path.length()
+    if not length / seg_len <= MAX_SEGMENTS:
+        raise PlanInfeasibleError(f"the {length:.4g} m path would be cut into "
+                                  f"{length / seg_len:.3g} segments of {seg_len:g} m, more "
+                                  f"than {MAX_SEGMENTS}; use a longer planner.segment_length")
     num_seg = max(1, int(round(length / seg_len)))
     ws = np.arange(num_seg + 1) / num_seg
     poses = path.poses(ws)

@@ -208,6 +208,10 @@ def project_sphere(center: np.ndarray, radius: float) -> Projection:
         ProjectionError: the sphere is not entirely in front of the camera.
     """
     center = np.asarray(center, dtype=float)
+    dist = float(np.linalg.norm(center))
+    if dist <= radius:
+        raise ProjectionError(f"the camera is inside the sphere (its centre is {dist:.3g} m "
+                              f"away, radius {radius:.3g} m)")
     if center[2] <= radius + 1e-9:
         raise ProjectionError(f"sphere is not in front of the camera (zo = {center[2]:.3g} m, "
                               f"r = {radius:.3g} m)")

@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION
 from .exceptions import SceneError, VsMujocoError
 from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
 from .robot import Kinematics
-from .scene import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, load_scene
+from .scene import load_scene
 from .views import resolve_views
 
 #: initial arm configurations the draws start from (the paper scenes').

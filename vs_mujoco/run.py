@@ -14,7 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, signals
-from .exceptions import EstimationError, InvalidArgumentError, TargetNotVisibleError
+from .config import Scene
+from .exceptions import (
+    EstimationError,
+    InvalidArgumentError,
+    PlanInfeasibleError,
+    TargetNotVisibleError,
+)
 from .frames import invert_transform, pose_error
 from .jsonio import write_json
 from .loop import (
@@ -28,7 +34,6 @@ from .loop import (
 )
 from .pipeline import estimate_scene, plan_scene, planning_problem
 from .robot import Kinematics
-from .scene import Scene
 from .simulation import Simulation
 from .targets import project_targets
 from .views import Views
@@ -110,7 +115,11 @@ def _run_stages(scene, kin, views, sim, out, no_plan, seed, video, progress, res
                              rep.model, rep.layout, rep.s_desired)
     else:
         result["stage"] = "planning"
-        straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+        try:
+            straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+        except PlanInfeasibleError as e:
+            result.update(status=INFEASIBLE_PLAN, message=str(e))
+            return
         result["plan"] = _plan_summary(plan)
         write_json(out / "plan.json", {"scene": scene.name, **plan.to_dict(intr_est),
                                        "straight": {"g_star": straight.g_star,

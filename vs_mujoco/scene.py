@@ -11,207 +11,76 @@ See the README section "Scene format" for the documented schema.
 from __future__ import annotations
 
 import hashlib
+import math
+import stat
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .camera import Intrinsics
+from .config import (
+    DEFAULT_HAND_EYE_ROTVEC,
+    DEFAULT_HAND_EYE_TRANSLATION,
+    MAX_FRAMES,
+    CameraConfig,
+    ControllerConfig,
+    DesiredConfig,
+    EstimationConfig,
+    PlannerConfig,
+    Scene,
+)
 from .exceptions import SceneError
 from .frames import transform_from_rotvec
+from .primitives import Circle, Obstacle, Sphere, Target
 
-#: Default hand-eye pose: camera in ``panda_hand``, OpenCV axes, optical axis along the hand's
-#: +z (out of the gripper), level with the fingertips and 5 cm beside them, so that neither
-#: the hand nor the fingers are in view.
-DEFAULT_HAND_EYE_TRANSLATION = (0.05, 0.0, 0.11)
-DEFAULT_HAND_EYE_ROTVEC = (0.0, 0.0, 0.0)
+__all__ = ["MAX_TARGETS", "Circle", "ControllerConfig", "EstimationConfig", "Obstacle",
+           "PlannerConfig", "Scene", "Sphere", "Target", "load_scene", "toml_value"]
 
-
-@dataclass(frozen=True)
-class Circle:
-    """A planar circle target (world frame), drawn as a flat ring whose *outer* edge is the
-    circle. ``normal`` is unit; ``radius`` and ring ``width`` in metres (width = radius draws a
-    full disc)."""
-
-    name: str
-    center: np.ndarray  # (3,) m
-    normal: np.ndarray  # (3,) unit
-    radius: float  # m
-    color: tuple[float, float, float]
-    width: float = 0.0  # m
-    kind: str = "circle"
+#: most targets a scene may hold: each needs its own saturated colour (channels 0 or 1, not
+#: all equal), and there are six such colours
+MAX_TARGETS = 6
+#: largest target radius, obstacle distance and |centre| accepted [m]
+MAX_SIZE_M = 10.0
+MAX_DISTANCE_M = 100.0
+#: a circle's normal is normalised when its norm is within this of 1, else rejected
+NORMAL_TOLERANCE = 1e-2
+#: largest scene file read [bytes]
+MAX_SCENE_BYTES = 1_000_000
 
 
-@dataclass(frozen=True)
-class Sphere:
-    """A sphere target (world frame), radius in metres."""
-
-    name: str
-    center: np.ndarray  # (3,) m
-    radius: float  # m
-    color: tuple[float, float, float]
-    kind: str = "sphere"
-
-
-Target = Circle | Sphere
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """A point obstacle (the paper's l_obs) the camera keeps ``safe_distance`` (m) away from.
-
-    ``radius`` (m) is only the drawn size.
-    """
-
-    center: np.ndarray
-    safe_distance: float
-    radius: float
+def toml_value(v: Any, digits: int = 6) -> str:
+    """A value as it is written in TOML (numbers plain, lists in brackets, strings quoted):
+    messages quote what the user wrote, and fixes can be pasted."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        if math.isnan(f):
+            return "nan"
+        if math.isinf(f):
+            return "inf" if f > 0 else "-inf"
+        return f"{f:.{digits}g}" if f != round(f) or abs(f) >= 1e15 else f"{f:.1f}"
+    if isinstance(v, list | tuple | np.ndarray):
+        return "[" + ", ".join(toml_value(x, digits) for x in v) + "]"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x, digits)}" for k, x in v.items()) + " }"
+    return repr(v)
 
 
-@dataclass(frozen=True)
-class CameraConfig:
-    """Camera of the scene.
-
-    Attributes:
-        intrinsics: the true K used to render.
-        intrinsics_estimate: the K that estimation, planning and control believe.
-        T_hand_camera: camera pose in ``panda_hand`` (OpenCV camera axes), 4x4.
-        feature_noise_px: half-width a of the uniform noise [-a, a] px added to each feature.
-        seed: seed of the noise generator.
-        multisample: render with 4x multisampling (slower, antialiased edges).
-    """
-
-    intrinsics: Intrinsics
-    intrinsics_estimate: Intrinsics
-    T_hand_camera: np.ndarray
-    feature_noise_px: float
-    seed: int
-    multisample: bool
-
-
-@dataclass(frozen=True)
-class DesiredConfig:
-    """The desired view: joint angles, or the camera displacement from the initial camera frame."""
-
-    q: np.ndarray | None
-    rotation_vector: np.ndarray | None  # rad, R = exp([r]x), initial camera frame
-    translation: np.ndarray | None  # m, initial camera frame
-
-    @property
-    def T_initial_desired(self) -> np.ndarray | None:
-        """Desired camera pose in the initial camera frame (4x4), if given as a displacement."""
-        if self.rotation_vector is None:
-            return None
-        return transform_from_rotvec(self.rotation_vector, self.translation)
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """Path-planner settings (Section 4 of the paper). Lengths in metres.
-
-    Attributes:
-        sigma, tau: degrees of q(w) and t(w).
-        straight_line: keep d = 0 (only the rotation is planned; the paper's first scene).
-        segment_length: path length per tracked segment (Sect. 4.3) [m].
-        fov_margin_px: targets' ellipses stay this far inside the image border [px].
-        depth_margin: targets' nearest depth stays this far beyond their radius [m].
-        occlusion: sphere-pair condition: ``exact`` (cone test), ``paper`` (eq. 47, sampled
-            only) or ``none``.
-        occlusion_margin_px: smallest gap between sphere images [px].
-        circle_separation: also keep circle images apart (eq. 47 form, sampled only).
-        g_star_margin: g* must exceed this for a plan to be feasible.
-        g_star_target: the optimiser stops improving g* past this (keeps paths short).
-        max_restarts: random restarts of the optimiser when a start fails.
-        check_ik: check that the arm reaches every segment end (joint limits included).
-    """
-
-    sigma: int = 2
-    tau: int = 2
-    straight_line: bool = False
-    segment_length: float = 0.02
-    fov_margin_px: float = 10.0
-    depth_margin: float = 0.05
-    occlusion: str = "exact"
-    occlusion_margin_px: float = 2.0
-    circle_separation: bool = False
-    g_star_margin: float = 1e-3
-    g_star_target: float = 0.1
-    max_restarts: int = 8
-    check_ik: bool = True
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """IBVS tracking settings (Section 4.3). Gain in 1/s, rate in Hz, times in s.
-
-    Attributes:
-        gain: lambda of eq. (56).
-        threshold_px: the final view is reached when the mean error of the last
-            ``converge_frames`` frames is below this in every feature [px].
-        segment_threshold_px: an intermediate s_i* is passed when the largest error is below
-            this [px] (the paper uses 1 px for all; noise makes that slow mid-path).
-        converge_frames: frames averaged for the final convergence test.
-        camera_rate_hz: frames per simulated second; the physics steps in between.
-        time_limit: simulated time before the run ends with ``timeout``.
-        interaction: L^ of the controller (``current``, ``desired`` or ``mean``).
-        damping: damped-least-squares damping of the Jacobian inverse.
-    """
-
-    gain: float = 2.0
-    threshold_px: float = 1.0
-    segment_threshold_px: float = 3.0
-    converge_frames: int = 5
-    camera_rate_hz: float = 30.0
-    time_limit: float = 60.0
-    interaction: str = "current"
-    damping: float = 1e-3
-
-
-@dataclass(frozen=True)
-class EstimationConfig:
-    """Virtual visual servoing settings (Section 3).
-
-    Attributes:
-        gain: lambda of eq. (12) per iteration (the virtual camera moves by exp(T) each step).
-        max_iterations: per start.
-        threshold_px: the paper's stop: largest feature error below this [px].
-        interaction: which L^ (``current``, ``desired`` or ``mean``).
-        prior_noise_m: std [m] of the Gaussian perturbation of the target model's centres and
-            radii (the paper's "approximately known" model); 0 uses the true model.
-        restarts: extra starts from random poses about the targets, to detect ambiguity.
-        refine: after the threshold is met, go on with Gauss-Newton steps to the
-            least-squares optimum (more accurate than stopping at 1 px).
-        accept_px: a start whose final largest residual is above this is not converged.
-    """
-
-    gain: float = 0.5
-    max_iterations: int = 500
-    threshold_px: float = 1.0
-    interaction: str = "current"
-    prior_noise_m: float = 0.0
-    restarts: int = 8
-    refine: bool = True
-    accept_px: float = 2.0
-
-
-@dataclass(frozen=True)
-class Scene:
-    """A validated scene. Immutable; arrays are copies owned by the scene."""
-
-    path: Path
-    name: str
-    description: str
-    camera: CameraConfig
-    targets: tuple[Target, ...]
-    obstacles: tuple[Obstacle, ...]
-    initial_q: np.ndarray
-    desired: DesiredConfig
-    planner: PlannerConfig
-    controller: ControllerConfig
-    estimation: EstimationConfig
-    sha256: str = field(default="")
+def _range_text(lo, hi, lo_open: bool, unit: str) -> str:
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}]{u}"
+    if lo is not None:
+        return f"{'>' if lo_open else '>='} {lo:g}{u}"
+    return f"<= {hi:g}{u}"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -243,23 +112,31 @@ class _Ctx:
                            f"unknown key; allowed keys here: {', '.join(sorted(allowed))}")
 
     def number(self, t: dict, key: str, where: str, *, default: Any = None,
-               positive: bool = False, nonneg: bool = False, integer: bool = False) -> Any:
+               lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+               integer: bool = False, unit: str = "") -> Any:
+        """A number in [lo, hi] (``lo_open``: (lo, hi]); the message states the range, the
+        value as written and, when there is a default, a line that can be pasted."""
         fld = f"{where}.{key}" if where else key
         if key not in t:
             if default is None:
-                raise self.err(fld, "missing; it is required")
+                raise self.err(fld, "missing; it is required "
+                               f"({_range_text(lo, hi, lo_open, unit)})")
             return default
         v = t[key]
+        rng = _range_text(lo, hi, lo_open, unit) if (lo is not None or hi is not None) else ""
+        fix = f"; e.g. {key} = {toml_value(default)}" if default is not None else ""
+        what = "an integer" if integer else "a number"
         if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self.err(fld, f"must be a number, got {v!r}")
+            raise self.err(fld, f"must be {what}{' ' + rng if rng else ''}, got "
+                           f"{toml_value(v)}{fix}")
         if integer and not isinstance(v, int):
-            raise self.err(fld, f"must be an integer, got {v!r}")
-        if not np.isfinite(v):
-            raise self.err(fld, f"must be finite, got {v!r}")
-        if positive and v <= 0:
-            raise self.err(fld, f"must be > 0, got {v!r}")
-        if nonneg and v < 0:
-            raise self.err(fld, f"must be >= 0, got {v!r}")
+            raise self.err(fld, f"must be an integer{' ' + rng if rng else ''}, got "
+                           f"{toml_value(v)}{fix}")
+        if not math.isfinite(v):
+            raise self.err(fld, f"must be a finite number{' ' + rng if rng else ''}, got "
+                           f"{toml_value(v)}{fix}")
+        if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi):
+            raise self.err(fld, f"must be {rng}, got {toml_value(v)}{fix}")
         return int(v) if integer else float(v)
 
     def vector(self, t: dict, key: str, where: str, n: int, *, default: Any = None) -> np.ndarray:
@@ -270,26 +147,27 @@ class _Ctx:
             return np.array(default, dtype=float)
         v = t[key]
         if not isinstance(v, list) or len(v) != n:
-            got = f"a list of length {len(v)}" if isinstance(v, list) else repr(v)
+            got = f"a list of length {len(v)}" if isinstance(v, list) else toml_value(v)
             raise self.err(fld, f"must be a list of {n} numbers, got {got}")
         if any(isinstance(x, bool) or not isinstance(x, int | float) for x in v):
-            raise self.err(fld, f"must contain only numbers, got {v!r}")
+            raise self.err(fld, f"must contain only numbers, got {toml_value(v)}")
         arr = np.array(v, dtype=float)
         if not np.all(np.isfinite(arr)):
-            raise self.err(fld, f"must be finite, got {v!r}")
+            raise self.err(fld, f"must contain only finite numbers, got {toml_value(v)}")
         return arr
 
     def boolean(self, t: dict, key: str, where: str, default: bool) -> bool:
         if key not in t:
             return default
         if not isinstance(t[key], bool):
-            raise self.err(f"{where}.{key}", f"must be true or false, got {t[key]!r}")
+            raise self.err(f"{where}.{key}", f"must be true or false, got {toml_value(t[key])}")
         return t[key]
 
     def choice(self, t: dict, key: str, where: str, options: tuple[str, ...], default: str) -> str:
         v = t.get(key, default)
         if v not in options:
-            raise self.err(f"{where}.{key}", f"must be one of {', '.join(options)}; got {v!r}")
+            raise self.err(f"{where}.{key}", f"must be one of {', '.join(map(toml_value, options))}"
+                           f"; got {toml_value(v)}")
         return v
 
     def intrinsics(self, t: dict, key: str, where: str, res: tuple[int, int],
@@ -304,13 +182,31 @@ class _Ctx:
             isinstance(r, list) and len(r) == 3 and all(
                 isinstance(x, int | float) and not isinstance(x, bool) for x in r) for r in K)
         if not ok:
-            raise self.err(fld, f"must be a 3x3 list of numbers, got {K!r}")
-        K = np.array(K, dtype=float)
-        if K[0, 1] != 0 or K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-            raise self.err(fld, "must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]] (no skew)")
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise self.err(fld, f"focal lengths must be > 0, got fx={K[0, 0]}, fy={K[1, 1]}")
-        return Intrinsics.from_matrix(K, *res)
+            raise self.err(fld, f"must be a 3x3 list of numbers, got {toml_value(K)}")
+        Km = np.array(K, dtype=float)
+        if not np.all(np.isfinite(Km)):
+            raise self.err(fld, f"must contain only finite numbers, got {toml_value(K)}")
+        if Km[0, 1] != 0 or Km[1, 0] != 0 or Km[2, 0] != 0 or Km[2, 1] != 0 or Km[2, 2] != 1:
+            raise self.err(fld, "must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]] (no skew), got "
+                           f"{toml_value(K)}")
+        w, h = res
+        size = max(w, h)
+        # fx >= 0.05 max(W, H): a field of view under ~170 deg; fx <= 100 max(W, H): over ~0.6
+        flo, fhi = 0.05 * size, 100.0 * size
+        for name, f in (("fx", Km[0, 0]), ("fy", Km[1, 1])):
+            if not flo <= f <= fhi:
+                raise self.err(fld, f"focal length {name} = {toml_value(f)} px is outside "
+                               f"[{toml_value(flo)}, {toml_value(fhi)}] px for a {w} x {h} image "
+                               "(a field of view between about 0.6 and 170 deg); e.g. "
+                               f"{name} = {toml_value(round(0.9 * size, 1))}")
+        cx, cy = Km[0, 2], Km[1, 2]
+        if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+            raise self.err(fld, f"principal point (cx, cy) = ({toml_value(cx)}, {toml_value(cy)}) "
+                           f"px is outside the {w} x {h} image (cx in [-0.5, {w - 0.5}], cy in "
+                           f"[-0.5, {h - 0.5}]); the image centre is ({(w - 1) / 2}, "
+                           f"{(h - 1) / 2}). If K was calibrated at another resolution, scale "
+                           "fx, cx by the width ratio and fy, cy by the height ratio")
+        return Intrinsics.from_matrix(Km, *res)
 
 
 _COLORS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 0.0),
@@ -318,28 +214,24 @@ _COLORS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 0.0),
 
 
 def _dataclass_table(ctx: _Ctx, data: dict, key: str, cls: type, choices: dict) -> Any:
-    """Parse a flat table of scalars into a config dataclass, with the dataclass defaults."""
+    """Parse a flat table of scalars into a config dataclass: its defaults, and each number
+    within the range declared on its field (:func:`vs_mujoco.config.bounded`)."""
     defaults = cls()
-    names = set(cls.__dataclass_fields__)
-    t = ctx.table(data, key, names, required=False)
+    names = {f.name: f for f in fields(cls)}
+    t = ctx.table(data, key, set(names), required=False)
     kwargs = {}
-    for name in names:
+    for name, f in names.items():
         d = getattr(defaults, name)
+        m = f.metadata
         if name in choices:
             kwargs[name] = ctx.choice(t, name, key, choices[name], d)
         elif isinstance(d, bool):
             kwargs[name] = ctx.boolean(t, name, key, d)
-        elif isinstance(d, int):
-            kwargs[name] = ctx.number(t, name, key, default=d, integer=True, nonneg=True)
         else:
-            kwargs[name] = ctx.number(t, name, key, default=d, nonneg=True)
+            kwargs[name] = ctx.number(t, name, key, default=d, integer=isinstance(d, int),
+                                      lo=m.get("lo"), hi=m.get("hi"),
+                                      lo_open=m.get("lo_open", False), unit=m.get("unit", ""))
     return cls(**kwargs)
-
-
-def _positive_fields(ctx: _Ctx, cfg: Any, key: str, names: tuple[str, ...]) -> None:
-    for n in names:
-        if getattr(cfg, n) <= 0:
-            raise ctx.err(f"{key}.{n}", f"must be > 0, got {getattr(cfg, n)!r}")
 
 
 def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
@@ -348,33 +240,40 @@ def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
         raise ctx.err(where, "each [[targets]] entry must be a table")
     kind = t.get("kind")
     if kind not in ("circle", "sphere"):
-        raise ctx.err(f"{where}.kind", f"must be \"circle\" or \"sphere\", got {kind!r}")
+        raise ctx.err(f"{where}.kind", 'must be "circle" or "sphere", got '
+                      f"{toml_value(kind) if kind is not None else 'nothing'}; e.g. "
+                      'kind = "sphere"')
     allowed = {"kind", "name", "center", "radius", "color"} | (
         {"normal", "width"} if kind == "circle" else set())
     ctx.no_unknown(t, allowed, where)
     name = t.get("name", f"{kind}{i}")
     if not isinstance(name, str) or not name:
-        raise ctx.err(f"{where}.name", f"must be a non-empty string, got {name!r}")
+        raise ctx.err(f"{where}.name", f"must be a non-empty string, got {toml_value(name)}; "
+                      f'e.g. name = "{kind}{i}"')
     center = ctx.vector(t, "center", where, 3)
-    radius = ctx.number(t, "radius", where, positive=True)
+    if np.linalg.norm(center) > MAX_DISTANCE_M:
+        raise ctx.err(f"{where}.center", f"is {np.linalg.norm(center):.4g} m from the robot "
+                      f"base; targets must lie within {MAX_DISTANCE_M:g} m (the Panda reaches "
+                      "about 0.85 m)")
+    radius = ctx.number(t, "radius", where, lo=0.0, hi=MAX_SIZE_M, lo_open=True, unit="m")
     color = tuple(ctx.vector(t, "color", where, 3, default=_COLORS[i % len(_COLORS)]))
     if not all(c in (0.0, 1.0) for c in color) or len(set(color)) == 1:
-        raise ctx.err(f"{where}.color", f"got {list(color)}: each component must be 0 or 1, not "
-                      "all equal (a saturated colour that renders flat and that no grey of the "
-                      "scene can match), e.g. [1, 0, 0] or [0, 1, 1]")
+        raise ctx.err(f"{where}.color", f"got {toml_value(list(color))}: each component must be "
+                      "0 or 1, not all equal (a saturated colour that renders flat and that no "
+                      "grey of the scene can match); e.g. color = [1, 0, 0] or [0, 1, 1]")
     if kind == "sphere":
         return Sphere(name, center, radius, color)
     normal = ctx.vector(t, "normal", where, 3)
-    nn = np.linalg.norm(normal)
+    nn = float(np.linalg.norm(normal))
     if nn < 1e-9:
-        raise ctx.err(f"{where}.normal", "must be a non-zero vector (the circle's plane normal)")
-    if abs(nn - 1.0) > 1e-4:
+        raise ctx.err(f"{where}.normal", "must be a non-zero vector (the circle's plane normal), "
+                      f"got {toml_value(t['normal'])}")
+    if abs(nn - 1.0) > NORMAL_TOLERANCE:
         raise ctx.err(f"{where}.normal",
-                      f"must be a unit vector, got norm {nn:.6g}; use {list(normal / nn)}")
-    width = ctx.number(t, "width", where, default=0.25 * radius, positive=True)
-    if width > radius:
-        raise ctx.err(f"{where}.width", f"ring width {width} m exceeds the radius {radius} m; "
-                      "use width <= radius (width = radius draws a full disc)")
+                      f"must be a unit vector (norm within {NORMAL_TOLERANCE:g} of 1), got norm "
+                      f"{nn:.6g}; use normal = {toml_value(list(normal / nn))}")
+    width = ctx.number(t, "width", where, default=0.25 * radius, lo=0.0, hi=radius, lo_open=True,
+                       unit="m (at most the radius; width = radius draws a full disc)")
     return Circle(name, center, normal / nn, radius, color, width)
 
 
@@ -387,12 +286,27 @@ def load_scene(path: str | Path) -> Scene:
     path = Path(path)
     ctx = _Ctx(path)
     try:
+        st = path.stat()
+    except OSError as e:
+        raise SceneError(str(path), "file", f"cannot be read: {e.strerror}") from None
+    if not stat.S_ISREG(st.st_mode):
+        what = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file (a pipe or device?)"
+        raise SceneError(str(path), "file", f"is {what}; give a scene file (.toml), e.g. "
+                         "scenes/quick.toml")
+    if st.st_size > MAX_SCENE_BYTES:
+        raise SceneError(str(path), "file", f"is {st.st_size} bytes; a scene file is at most "
+                         f"{MAX_SCENE_BYTES} bytes")
+    try:
         raw = path.read_bytes()
     except OSError as e:
         raise SceneError(str(path), "file", f"cannot be read: {e.strerror}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        # utf-8-sig: a byte-order mark, as some editors write, is skipped
+        data = tomllib.loads(raw.decode("utf-8-sig"))
+    except UnicodeDecodeError as e:
+        raise SceneError(str(path), "file", f"is not UTF-8 text (byte {e.start}); save it as "
+                         "UTF-8") from None
+    except tomllib.TOMLDecodeError as e:
         raise SceneError(str(path), "file", f"is not valid TOML: {e}") from None
 
     ctx.no_unknown(data, {"name", "description", "camera", "targets", "obstacles", "robot",
@@ -409,7 +323,8 @@ def load_scene(path: str | Path) -> Scene:
                     required=True)
     res = ctx.vector(cam, "resolution", "camera", 2)
     if np.any(res < 16) or np.any(res > 4096) or np.any(res != np.round(res)):
-        raise ctx.err("camera.resolution", f"must be two integers in [16, 4096], got {list(res)}")
+        raise ctx.err("camera.resolution", "must be two integers in [16, 4096], got "
+                      f"{toml_value(cam['resolution'])}; e.g. resolution = [800, 600]")
     res_i = (int(res[0]), int(res[1]))
     K_true = ctx.intrinsics(cam, "intrinsics", "camera", res_i)
     K_est = ctx.intrinsics(cam, "intrinsics_estimate", "camera", res_i, default=K_true)
@@ -422,22 +337,35 @@ def load_scene(path: str | Path) -> Scene:
         ctx.vector(he, "translation", "camera.hand_eye", 3, default=DEFAULT_HAND_EYE_TRANSLATION))
     camera = CameraConfig(
         intrinsics=K_true, intrinsics_estimate=K_est, T_hand_camera=T_hand_camera,
-        feature_noise_px=ctx.number(cam, "feature_noise_px", "camera", default=0.0, nonneg=True),
-        seed=ctx.number(cam, "seed", "camera", default=0, integer=True, nonneg=True),
+        feature_noise_px=ctx.number(cam, "feature_noise_px", "camera", default=0.0, lo=0.0,
+                                    hi=100.0, unit="px"),
+        seed=ctx.number(cam, "seed", "camera", default=0, integer=True, lo=0, hi=2**63 - 1),
         multisample=ctx.boolean(cam, "multisample", "camera", False))
 
     tl = data.get("targets")
     if not isinstance(tl, list) or not tl:
         raise ctx.err("targets", "missing; add at least one [[targets]] table (circle or sphere)")
+    if len(tl) > MAX_TARGETS:
+        raise ctx.err("targets", f"{len(tl)} targets given; at most {MAX_TARGETS} are supported "
+                      "(each is found in the image by its own saturated colour, channels 0 or "
+                      "1 and not all equal, and there are six such colours): remove "
+                      f"{len(tl) - MAX_TARGETS}")
     targets = tuple(_parse_target(ctx, t, i) for i, t in enumerate(tl))
     names = [t.name for t in targets]
-    if len(set(names)) != len(names):
-        raise ctx.err("targets", f"target names must be unique, got {names}")
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            raise ctx.err(f"targets[{i}].name", f"{toml_value(n)} is already the name of "
+                          f"targets[{names.index(n)}]; names must be unique")
     colors = [t.color for t in targets]
     for i, c in enumerate(colors):
         if c in colors[:i]:
-            raise ctx.err(f"targets[{i}].color", f"{list(c)} is already used by "
-                          f"targets[{colors.index(c)}]; each target needs its own colour")
+            j = colors.index(c)
+            free = [toml_value(list(x)) for x in _COLORS if x not in colors]
+            given = "color" in tl[i]
+            raise ctx.err(f"targets[{i}].color", f"{toml_value(list(c))} "
+                          f"{'' if given else '(the default for this target) '}is already used "
+                          f"by targets[{j}]; each target needs its own colour"
+                          + (f": e.g. color = {free[0]}" if free else ""))
 
     obstacles = []
     for i, o in enumerate(data.get("obstacles", [])):
@@ -445,10 +373,10 @@ def load_scene(path: str | Path) -> Scene:
         if not isinstance(o, dict):
             raise ctx.err(where, "each [[obstacles]] entry must be a table")
         ctx.no_unknown(o, {"center", "safe_distance", "radius"}, where)
-        sd = ctx.number(o, "safe_distance", where, positive=True)
+        sd = ctx.number(o, "safe_distance", where, lo=0.0, hi=MAX_SIZE_M, lo_open=True, unit="m")
         obstacles.append(Obstacle(ctx.vector(o, "center", where, 3), sd,
-                                  ctx.number(o, "radius", where, default=0.3 * sd,
-                                             positive=True)))
+                                  ctx.number(o, "radius", where, default=0.3 * sd, lo=0.0,
+                                             hi=MAX_SIZE_M, lo_open=True, unit="m")))
 
     rob = ctx.table(data, "robot", {"initial_q"}, required=True)
     initial_q = ctx.vector(rob, "initial_q", "robot", 7)
@@ -466,20 +394,31 @@ def load_scene(path: str | Path) -> Scene:
         ctx.no_unknown(disp, {"rotation_vector", "translation"}, "desired.displacement")
         rv = ctx.vector(disp, "rotation_vector", "desired.displacement", 3)
         if np.linalg.norm(rv) >= np.pi:
-            raise ctx.err("desired.displacement.rotation_vector", "norm must be < pi rad")
+            raise ctx.err("desired.displacement.rotation_vector", "norm must be < pi rad (a "
+                          f"rotation of less than 180 deg), got {np.linalg.norm(rv):.6g} rad")
         desired = DesiredConfig(None, rv, ctx.vector(disp, "translation",
                                                      "desired.displacement", 3))
 
     planner = _dataclass_table(ctx, data, "planner", PlannerConfig,
                                {"occlusion": ("exact", "paper", "none")})
-    _positive_fields(ctx, planner, "planner", ("sigma", "tau", "segment_length"))
     controller = _dataclass_table(ctx, data, "controller", ControllerConfig,
                                   {"interaction": ("current", "desired", "mean")})
-    _positive_fields(ctx, controller, "controller",
-                     ("gain", "threshold_px", "camera_rate_hz", "time_limit"))
+    if controller.segment_threshold_px < controller.threshold_px:
+        raise ctx.err("controller.segment_threshold_px",
+                      f"is {toml_value(controller.segment_threshold_px)} px, below threshold_px = "
+                      f"{toml_value(controller.threshold_px)} px: an intermediate segment would "
+                      "have to be reached more closely than the final view (with feature noise "
+                      "it may never be); use segment_threshold_px >= threshold_px, e.g. "
+                      f"segment_threshold_px = {toml_value(max(3.0, controller.threshold_px))}")
+    frames = controller.time_limit * controller.camera_rate_hz
+    if frames > MAX_FRAMES:
+        raise ctx.err("controller.time_limit",
+                      f"time_limit x camera_rate_hz = {frames:.6g} frames, more than the "
+                      f"{MAX_FRAMES} a run may take; use time_limit <= "
+                      f"{toml_value(MAX_FRAMES / controller.camera_rate_hz)} s at "
+                      f"{toml_value(controller.camera_rate_hz)} Hz")
     estimation = _dataclass_table(ctx, data, "estimation", EstimationConfig,
                                   {"interaction": ("current", "desired", "mean")})
-    _positive_fields(ctx, estimation, "estimation", ("gain", "max_iterations", "threshold_px"))
 
     return Scene(path=path, name=name.strip(), description=description, camera=camera,
                  targets=targets, obstacles=tuple(obstacles), initial_q=initial_q,

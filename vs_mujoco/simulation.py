@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .config import Scene
 from .exceptions import ControlError, DependencyError
 from .frames import R_MJCAM_CVCAM, make_transform
 from .model import CAMERA_NAME, EXTERNAL_CAMERA, EXTERNAL_RESOLUTION, build_model
 from .robot import ARM_JOINTS
-from .scene import Scene
 
 
 def _make_renderer(model, height: int, width: int):

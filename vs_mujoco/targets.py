@@ -8,8 +8,8 @@ from .camera import Intrinsics
 from .exceptions import ProjectionError
 from .features import DEFAULT_KIND, FeatureLayout, feature_values, interaction_matrix
 from .frames import invert_transform
+from .primitives import Circle, Target
 from .projection import Ellipse, Projection, project_circle, project_sphere
-from .scene import Circle, Target
 
 
 def project_target(target: Target, T_camera_world: np.ndarray) -> Projection:

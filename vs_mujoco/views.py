@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import MAX_SEGMENTS, Scene
 from .exceptions import ProjectionError, SceneError, UnreachablePoseError
 from .frames import invert_transform
 from .projection import sphere_cone_gap
 from .robot import Kinematics
-from .scene import Scene
 from .targets import fov_margin_px, project_targets
 
 
@@ -49,33 +49,65 @@ def _check_limits(scene: Scene, kin: Kinematics, q: np.ndarray, fld: str) -> Non
 
 def check_targets_in_view(scene: Scene, T_world_camera: np.ndarray, which: str,
                           fld: str) -> list[float]:
-    """Every target in front of the camera and inside the image (true K); margins in px."""
+    """Every target in front of the camera and inside the image (true K); margins in px.
+
+    ``fld`` is the scene field that sets this view (``robot.initial_q``, ``desired.q`` or
+    ``desired.displacement``); errors are reported on the target's field and name both.
+
+    Raises:
+        SceneError: a target has no image (behind the camera, the camera inside a sphere, ...),
+            is not entirely inside the image, or two sphere images overlap.
+    """
     intr = scene.camera.intrinsics
-    try:
-        projs = project_targets(scene.targets, T_world_camera)
-    except ProjectionError as e:
-        raise SceneError(str(scene.path), fld, f"in the {which} view, {e}; move the target "
-                         "or the camera so that it is in front of the camera") from None
     margins = []
-    for t, p in zip(scene.targets, projs, strict=True):
+    projs = []
+    for i, t in enumerate(scene.targets):
+        try:
+            p = project_targets([t], T_world_camera)[0]
+        except ProjectionError as e:
+            raise SceneError(str(scene.path), f"targets[{i}]",
+                             f"in the {which} view (set by {fld}), {e}; move the target "
+                             f"(targets[{i}].center, .radius) or change {fld}") from None
         m = fov_margin_px(p, intr)
-        if m < 0:
-            raise SceneError(str(scene.path), fld,
-                             f"target {t.name!r} is not entirely inside the {intr.width}x"
-                             f"{intr.height} image in the {which} view ({-m:.1f} px outside); "
-                             "move it or change the view")
+        if not np.isfinite(m) or m < 0:
+            out = "is not in the image" if not np.isfinite(m) else f"is {-m:.1f} px outside it"
+            raise SceneError(str(scene.path), f"targets[{i}]",
+                             f"target {t.name!r} {out}: it must lie entirely inside the "
+                             f"{intr.width} x {intr.height} image in the {which} view (set by "
+                             f"{fld}); move the target, change {fld}, or check "
+                             "camera.intrinsics and camera.resolution")
         margins.append(m)
-    spheres = [(t, p) for t, p in zip(scene.targets, projs, strict=True) if t.kind == "sphere"]
+        projs.append(p)
+    spheres = [(i, t) for i, t in enumerate(scene.targets) if t.kind == "sphere"]
     T_cw = invert_transform(T_world_camera)
-    for i, (a, _) in enumerate(spheres):
-        for b, _ in spheres[:i]:
+    for k, (i, a) in enumerate(spheres):
+        for j, b in spheres[:k]:
             oa = T_cw[:3, :3] @ a.center + T_cw[:3, 3]
             ob = T_cw[:3, :3] @ b.center + T_cw[:3, 3]
             if sphere_cone_gap(oa, a.radius, ob, b.radius) <= 0:
-                raise SceneError(str(scene.path), fld,
-                                 f"spheres {b.name!r} and {a.name!r} overlap in the {which} "
-                                 "view (one occludes the other); change the view or move them")
+                raise SceneError(str(scene.path), f"targets[{i}]",
+                                 f"spheres {b.name!r} (targets[{j}]) and {a.name!r} overlap in "
+                                 f"the {which} view (one occludes the other); move them or "
+                                 f"change {fld}")
     return margins
+
+
+def check_budget(scene: Scene, views: Views) -> None:
+    """Reject, before any work, a scene whose path would be cut into an absurd number of
+    tracked segments: the straight path alone (the shortest) gives
+    ``length / planner.segment_length`` of them, at most :data:`~vs_mujoco.config.MAX_SEGMENTS`.
+
+    Raises:
+        SceneError: on ``planner.segment_length``, with the smallest usable value.
+    """
+    length = float(np.linalg.norm(views.T_initial_desired[:3, 3]))
+    seg = length / scene.planner.segment_length
+    if seg > MAX_SEGMENTS:
+        raise SceneError(str(scene.path), "planner.segment_length",
+                         f"{scene.planner.segment_length:g} m cuts the {length:.4g} m path into "
+                         f"{seg:.3g} segments, more than the {MAX_SEGMENTS} allowed; use "
+                         f"segment_length >= {length / MAX_SEGMENTS:.3g} m, e.g. "
+                         "segment_length = 0.02")
 
 
 def resolve_views(scene: Scene, kin: Kinematics | None = None) -> Views:
@@ -83,7 +115,8 @@ def resolve_views(scene: Scene, kin: Kinematics | None = None) -> Views:
 
     Raises:
         SceneError: a joint angle is outside the limits, the desired displacement cannot be
-            reached (the message gives the IK residual), or a target is not fully in view.
+            reached (the message gives the IK residual), a target is not fully in view, or the
+            path would have more segments than the run has frames.
     """
     kin = kin or Kinematics(scene.camera.T_hand_camera)
     _check_limits(scene, kin, scene.initial_q, "robot.initial_q")
@@ -104,4 +137,6 @@ def resolve_views(scene: Scene, kin: Kinematics | None = None) -> Views:
     T_wd = kin.camera_pose(q_des)
     check_targets_in_view(scene, T_wi, "initial", "robot.initial_q")
     check_targets_in_view(scene, T_wd, "desired", fld)
-    return Views(scene.initial_q.copy(), q_des, T_wi, T_wd)
+    views = Views(scene.initial_q.copy(), q_des, T_wi, T_wd)
+    check_budget(scene, views)
+    return views

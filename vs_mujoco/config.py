@@ -1,0 +1,190 @@
+"""A validated scene and its settings: camera, desired view, planner, controller, estimation.
+
+Plain frozen records (SI units; the units of each field are on it). Every number field of the
+planner, controller and estimation settings declares its admissible range in its metadata
+(:func:`bounded`); :mod:`vs_mujoco.scene` enforces them when it reads a scene file, and its
+messages state the range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .camera import Intrinsics
+from .frames import transform_from_rotvec
+from .primitives import Obstacle, Target
+
+__all__ = ["DEFAULT_HAND_EYE_ROTVEC", "DEFAULT_HAND_EYE_TRANSLATION", "CameraConfig",
+           "ControllerConfig", "DesiredConfig", "EstimationConfig", "MAX_FRAMES", "MAX_SEGMENTS",
+           "PHYSICS_RATE_HZ", "PlannerConfig", "Scene", "bounded"]
+
+#: Default hand-eye pose: camera in ``panda_hand``, OpenCV axes, optical axis along the hand's
+#: +z (out of the gripper), level with the fingertips and 5 cm beside them, so that neither
+#: the hand nor the fingers are in view.
+DEFAULT_HAND_EYE_TRANSLATION = (0.05, 0.0, 0.11)
+DEFAULT_HAND_EYE_ROTVEC = (0.0, 0.0, 0.0)
+#: the physics rate of the simulation (``model.opt.timestep`` = 2 ms); a camera cannot be faster
+PHYSICS_RATE_HZ = 500.0
+#: most camera frames a run may take (time_limit x camera_rate_hz): beyond this a run is
+#: rejected before it starts
+MAX_FRAMES = 100_000
+#: most segments a path may be cut into (``planner.segment_length`` against the path length)
+MAX_SEGMENTS = 20_000
+
+
+def bounded(default: Any, lo: float | None = None, hi: float | None = None, *,
+            lo_open: bool = False, unit: str = "") -> Any:
+    """A dataclass field with a default and an admissible range [lo, hi] (``lo_open``: (lo,
+    hi]); ``unit`` is printed after the range in messages."""
+    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open,
+                                            "unit": unit})
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Camera of the scene.
+
+    Attributes:
+        intrinsics: the true K used to render.
+        intrinsics_estimate: the K that estimation, planning and control believe.
+        T_hand_camera: camera pose in ``panda_hand`` (OpenCV camera axes), 4x4.
+        feature_noise_px: half-width a of the uniform noise [-a, a] px added to each feature.
+        seed: seed of the noise generator.
+        multisample: render with 4x multisampling (slower, antialiased edges).
+    """
+
+    intrinsics: Intrinsics
+    intrinsics_estimate: Intrinsics
+    T_hand_camera: np.ndarray
+    feature_noise_px: float
+    seed: int
+    multisample: bool
+
+
+@dataclass(frozen=True)
+class DesiredConfig:
+    """The desired view: joint angles, or the camera displacement from the initial camera frame."""
+
+    q: np.ndarray | None
+    rotation_vector: np.ndarray | None  # rad, R = exp([r]x), initial camera frame
+    translation: np.ndarray | None  # m, initial camera frame
+
+    @property
+    def T_initial_desired(self) -> np.ndarray | None:
+        """Desired camera pose in the initial camera frame (4x4), if given as a displacement."""
+        if self.rotation_vector is None:
+            return None
+        return transform_from_rotvec(self.rotation_vector, self.translation)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Path-planner settings (Section 4 of the paper). Lengths in metres.
+
+    Attributes:
+        sigma, tau: degrees of q(w) and t(w).
+        straight_line: keep d = 0 (only the rotation is planned; the paper's first scene).
+        segment_length: path length per tracked segment (Sect. 4.3) [m].
+        fov_margin_px: targets' ellipses stay this far inside the image border [px].
+        depth_margin: targets' nearest depth stays this far beyond their radius [m].
+        occlusion: sphere-pair condition: ``exact`` (cone test), ``paper`` (eq. 47, sampled
+            only) or ``none``.
+        occlusion_margin_px: smallest gap between sphere images [px].
+        circle_separation: also keep circle images apart (eq. 47 form, sampled only).
+        g_star_margin: g* must exceed this for a plan to be feasible.
+        g_star_target: the optimiser stops improving g* past this (keeps paths short).
+        max_restarts: random restarts of the optimiser when a start fails.
+        check_ik: check that the arm reaches every segment end (joint limits included).
+    """
+
+    sigma: int = bounded(2, 1, 6)
+    tau: int = bounded(2, 1, 6)
+    straight_line: bool = False
+    segment_length: float = bounded(0.02, 1e-4, 1.0, unit="m")
+    fov_margin_px: float = bounded(10.0, 0.0, 1000.0, unit="px")
+    depth_margin: float = bounded(0.05, 0.0, 10.0, unit="m")
+    occlusion: str = "exact"
+    occlusion_margin_px: float = bounded(2.0, 0.0, 1000.0, unit="px")
+    circle_separation: bool = False
+    g_star_margin: float = bounded(1e-3, 0.0, 1.0)
+    g_star_target: float = bounded(0.1, 0.0, 10.0)
+    max_restarts: int = bounded(8, 0, 1000)
+    check_ik: bool = True
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """IBVS tracking settings (Section 4.3). Gain in 1/s, rate in Hz, times in s.
+
+    Attributes:
+        gain: lambda of eq. (56).
+        threshold_px: the final view is reached when the mean error of the last
+            ``converge_frames`` frames is below this in every feature [px].
+        segment_threshold_px: an intermediate s_i* is passed when the largest error is below
+            this [px] (the paper uses 1 px for all; noise makes that slow mid-path); at least
+            ``threshold_px``.
+        converge_frames: frames averaged for the final convergence test.
+        camera_rate_hz: frames per simulated second, at most the physics rate (500 Hz); the
+            physics steps in between. ``time_limit x camera_rate_hz`` is at most MAX_FRAMES.
+        time_limit: simulated time before the run ends with ``timeout``.
+        interaction: L^ of the controller (``current``, ``desired`` or ``mean``).
+        damping: damped-least-squares damping of the Jacobian inverse.
+    """
+
+    gain: float = bounded(2.0, 0.0, 100.0, lo_open=True, unit="1/s")
+    threshold_px: float = bounded(1.0, 0.0, 1000.0, lo_open=True, unit="px")
+    segment_threshold_px: float = bounded(3.0, 0.0, 1000.0, lo_open=True, unit="px")
+    converge_frames: int = bounded(5, 1, 10_000)
+    camera_rate_hz: float = bounded(30.0, 1.0, PHYSICS_RATE_HZ, unit="Hz")
+    time_limit: float = bounded(60.0, 0.0, 3600.0, lo_open=True, unit="s")
+    interaction: str = "current"
+    damping: float = bounded(1e-3, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class EstimationConfig:
+    """Virtual visual servoing settings (Section 3).
+
+    Attributes:
+        gain: lambda of eq. (12) per iteration (the virtual camera moves by exp(T) each step).
+        max_iterations: per start.
+        threshold_px: the paper's stop: largest feature error below this [px].
+        interaction: which L^ (``current``, ``desired`` or ``mean``).
+        prior_noise_m: std [m] of the Gaussian perturbation of the target model's centres and
+            radii (the paper's "approximately known" model); 0 uses the true model.
+        restarts: extra starts from random poses about the targets, to detect ambiguity.
+        refine: after the threshold is met, go on with Gauss-Newton steps to the
+            least-squares optimum (more accurate than stopping at 1 px).
+        accept_px: a start whose final largest residual is above this is not converged.
+    """
+
+    gain: float = bounded(0.5, 0.0, 2.0, lo_open=True)
+    max_iterations: int = bounded(500, 1, 1_000_000)
+    threshold_px: float = bounded(1.0, 0.0, 1000.0, lo_open=True, unit="px")
+    interaction: str = "current"
+    prior_noise_m: float = bounded(0.0, 0.0, 1.0, unit="m")
+    restarts: int = bounded(8, 0, 1000)
+    refine: bool = True
+    accept_px: float = bounded(2.0, 0.0, 1000.0, lo_open=True, unit="px")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene. Immutable; arrays are copies owned by the scene."""
+
+    path: Path
+    name: str
+    description: str
+    camera: CameraConfig
+    targets: tuple[Target, ...]
+    obstacles: tuple[Obstacle, ...]
+    initial_q: np.ndarray
+    desired: DesiredConfig
+    planner: PlannerConfig
+    controller: ControllerConfig
+    estimation: EstimationConfig
+    sha256: str = field(default="")
