@@ -37,6 +37,18 @@ def circles_sim(circles_scene):
 
 
 @pytest.fixture(scope="session")
+def quick_sim():
+    """The quick scene (320 x 240, three spheres) and a simulation of it."""
+    from vs_mujoco.scene import load_scene
+    from vs_mujoco.simulation import Simulation
+
+    scene = load_scene(SCENES / "quick.toml")
+    sim = Simulation(scene)
+    yield sim, scene
+    sim.close()
+
+
+@pytest.fixture(scope="session")
 def spheres_sim(spheres_scene):
     from vs_mujoco.simulation import Simulation
 

@@ -7,10 +7,20 @@ from conftest import SCENES
 from vs_mujoco.frames import pose_error
 from vs_mujoco.loop import CONVERGED, STATUS_CODES, TARGET_LOST, make_reference, servo_loop
 from vs_mujoco.pipeline import estimate_scene, plan_scene
-from vs_mujoco.robot import Kinematics
+from vs_mujoco.robot import PANDA_ACCELERATION_LIMITS, Kinematics
 from vs_mujoco.scene import load_scene
 from vs_mujoco.simulation import Simulation
 from vs_mujoco.views import resolve_views
+
+
+def accel_ratio(record) -> float:
+    """Largest |change of the joint command| / (real time between the two commands) over
+    the acceleration limit, on every frame (the first: from rest, over its own interval)."""
+    v, t = record["qdot_cmd"], record["t"]
+    dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)
+    dt = np.diff(t)
+    dt = np.concatenate([[dt[0]], dt]) if len(dt) else np.array([1.0 / 30])
+    return float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS))
 
 
 def _run(sim, scene, no_plan=False, seed=0):
@@ -48,6 +58,9 @@ def test_short_closed_loop_converges_on_rendered_images(quick):
     dt, dr = pose_error(r["T_world_camera"][-1], views.T_world_desired)
     assert dt < 5e-3 and np.rad2deg(dr) < 1.0, (dt, np.rad2deg(dr))
     assert r["segment"][-1] == ref.num_seg
+    # item 12: the record ends with the command that was sent last: zero
+    assert np.all(r["qdot_cmd"][-1] == 0) and r["braking"][-1]
+    assert accel_ratio(r) <= 1.0 + 1e-9
 
 
 def test_record_is_complete_and_consistent(quick):
@@ -85,6 +98,12 @@ def test_classical_ibvs_on_spheres_loses_a_target_and_stops_the_arm(spheres_sim)
     r = res.record
     assert np.any(r["target_status"][res.frame] == STATUS_CODES.index("occluded"))
     assert np.all(r["qdot_cmd"][-1] == 0)
+    # item 11: the stop brakes within the acceleration limits (it used to jump to zero at
+    # 3.84x the limit), measured with the real frame spacing, on every frame
+    assert r["braking"][res.frame:].all() and not r["braking"][:res.frame].any()
+    assert len(r["t"]) > res.frame + 1  # braking took frames
+    assert accel_ratio(r) <= 1.0 + 1e-9
+    assert set(np.round(np.diff(r["t"]), 6)) <= {0.032, 0.034}  # 16 or 17 physics steps
     sim.step(np.zeros(7), 0.3)
     assert np.abs(sim.qdot).max() < 1e-2  # the arm has stopped
 
@@ -113,3 +132,70 @@ def test_time_limit_ends_the_run_with_timeout(spheres_sim):
     assert res.status == "timeout" and "time limit" in res.message
     assert res.record["t"][res.frame] < 0.3 + 1e-9
     assert np.all(np.isfinite(res.record["qdot_cmd"]))
+    # item 12: the last recorded command is what was sent: zero, after braking
+    assert np.all(res.record["qdot_cmd"][-1] == 0)
+    assert accel_ratio(res.record) <= 1.0 + 1e-9
+
+
+def _faulty_run(sim, scene, monkeypatch, target, replacement):
+    import vs_mujoco.loop as loop
+
+    monkeypatch.setattr(loop if target.startswith("_") else loop.JointCommand,
+                        target.split(".")[-1], replacement)
+    return _run(sim, scene)[0]
+
+
+def test_nan_in_the_interaction_matrix_ends_the_run_as_diverged(quick_sim, monkeypatch):
+    """Item 9: a NaN in L at frame 5 ends the run at once as diverged with the cause; the
+    record up to that frame is kept, and nothing non-finite was sent."""
+    import vs_mujoco.loop as loop
+
+    sim, scene = quick_sim
+    real = loop._interaction
+    calls = {"n": 0}
+
+    def nan_after_5(*a, **kw):
+        calls["n"] += 1
+        L = real(*a, **kw)
+        return L * np.nan if calls["n"] > 5 else L
+
+    res = _faulty_run(sim, scene, monkeypatch, "_interaction", nan_after_5)
+    assert res.status == "diverged" and "interaction matrix" in res.message, res.message
+    assert res.frame == 5 and f"frame {res.frame}" in res.message
+    r = res.record
+    assert np.all(np.isfinite(r["qdot_cmd"])) and np.all(r["qdot_cmd"][-1] == 0)
+    assert accel_ratio(r) <= 1.0 + 1e-9
+
+
+def test_non_finite_joint_command_ends_the_run_as_diverged(quick_sim, monkeypatch):
+    """Item 10: a non-finite command used to become zero silently and idle the arm until
+    the timeout; now the run ends at once as diverged."""
+    sim, scene = quick_sim
+    res = _faulty_run(sim, scene, monkeypatch, "JointCommand.raw",
+                      lambda self, J, twist, q: np.full(7, np.nan))
+    assert res.status == "diverged" and "non-finite" in res.message, res.message
+    assert res.frame == 0
+    assert np.all(res.record["qdot_cmd"] == 0)
+
+
+def test_exception_inside_a_frame_ends_the_run_with_error_and_the_record(quick_sim,
+                                                                        monkeypatch):
+    """An unexpected exception at frame 3 ends the run with status error and its message;
+    the frames so far are kept and the arm is braked to rest."""
+    import vs_mujoco.loop as loop
+
+    sim, scene = quick_sim
+    monkeypatch.setattr(loop, "_control", _raise_at(loop._control, 3))
+    res = _run(sim, scene)[0]
+    assert res.status == "error" and "ZeroDivisionError: injected" in res.message
+    assert res.frame == 3 and len(res.record["t"]) > 3
+    assert np.all(res.record["qdot_cmd"][-1] == 0)
+
+
+def _raise_at(fn, frame):
+    def wrapped(k, *a, **kw):
+        if k == frame:
+            raise ZeroDivisionError("injected")
+        return fn(k, *a, **kw)
+
+    return wrapped

@@ -48,7 +48,10 @@ def test_result_and_trajectory_follow_the_schema_and_agree(quick_run):
         assert z["features_measured_px"].shape == (n, F)
         assert z["target_status"].shape == (n, len(z["target_names"]))
         assert z["t"][-1] == pytest.approx(r["simulated_time_s"])
-        assert z["error_px"][-1] == pytest.approx(r["final_error_px"])
+        k = r["final_error_frame"]
+        assert z["error_px"][k] == pytest.approx(r["final_error_px"])
+        assert np.all(np.isnan(z["error_px"][k + 1:]))
+        assert r["last_command_rad_s"] == [0.0] * 7 and r["braking_frames"] >= 1
         assert np.nanmin(z["fov_margin_px"]) == pytest.approx(r["min_margins"]["fov_px"])
         assert list(z["status_codes"]).index("ok") == 0
     p = json.loads((out / "plan.json").read_text())
@@ -75,13 +78,37 @@ def test_infeasible_scene_exits_1_with_a_report(tmp_path):
     assert (out / "plan.json").is_file() and not (out / "trajectory.npz").exists()
 
 
+def test_exception_in_a_stage_leaves_a_status_and_exit_1(tmp_path, monkeypatch):
+    """Every exception inside a run ends in result.json with a status and a message."""
+    import vs_mujoco.run as run
+
+    def broken(*a, **kw):
+        raise ZeroDivisionError("injected in planning")
+
+    monkeypatch.setattr(run, "plan_scene", broken)
+    out = tmp_path / "o"
+    assert main(["run", str(SCENES / "quick.toml"), "--out", str(out), "--quiet",
+                 "--no-video"]) == 1
+    r = json.loads((out / "result.json").read_text())
+    assert r["status"] == "error" and r["stage"] == "planning"
+    assert "ZeroDivisionError" in r["message"] and "injected" in r["message"]
+    assert (out / "estimate.json").is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]
+
+
 def test_run_failing_part_way_keeps_its_record(tmp_path):
-    """Classical IBVS on the three spheres loses a target: exit 1, record and video kept."""
+    """Classical IBVS on the three spheres loses a target: exit 1, record and video kept;
+    item 13: the final error is that of a stated frame."""
     out = tmp_path / "base"
     assert main(["run", str(SCENES / "three_spheres.toml"), "--no-plan", "--out", str(out),
                  "--quiet"]) == 1
     r = json.loads((out / "result.json").read_text())
     assert r["status"] == "target_lost"
+    with np.load(out / "trajectory.npz") as z:
+        k = r["final_error_frame"]
+        assert k is not None and k < r["end_frame"]  # lost at end_frame: measured before
+        assert z["error_px"][k] == pytest.approx(r["final_error_px"])
+        assert np.all(np.isnan(z["error_px"][k + 1:]))
     with np.load(out / "trajectory.npz") as z:
         assert len(z["t"]) == r["frames"] > 0
     assert (out / "video.mp4").stat().st_size > 0

@@ -51,7 +51,7 @@ NORMAL_TOLERANCE = 1e-2
 MAX_SCENE_BYTES = 1_000_000
 
 
-def toml_value(v: Any, digits: int = 6) -> str:
+def toml_value(v: Any, digits: int = 12) -> str:
     """A value as it is written in TOML (numbers plain, lists in brackets, strings quoted):
     messages quote what the user wrote, and fixes can be pasted."""
     if isinstance(v, bool):
@@ -64,7 +64,7 @@ def toml_value(v: Any, digits: int = 6) -> str:
             return "nan"
         if math.isinf(f):
             return "inf" if f > 0 else "-inf"
-        return f"{f:.{digits}g}" if f != round(f) or abs(f) >= 1e15 else f"{f:.1f}"
+        return f"{f:.{digits}g}"
     if isinstance(v, list | tuple | np.ndarray):
         return "[" + ", ".join(toml_value(x, digits) for x in v) + "]"
     if isinstance(v, str):
@@ -271,7 +271,7 @@ def _parse_target(ctx: _Ctx, t: Any, i: int) -> Target:
     if abs(nn - 1.0) > NORMAL_TOLERANCE:
         raise ctx.err(f"{where}.normal",
                       f"must be a unit vector (norm within {NORMAL_TOLERANCE:g} of 1), got norm "
-                      f"{nn:.6g}; use normal = {toml_value(list(normal / nn))}")
+                      f"{nn:.6g}; use normal = {toml_value(list(normal / nn), 6)}")
     width = ctx.number(t, "width", where, default=0.25 * radius, lo=0.0, hi=radius, lo_open=True,
                        unit="m (at most the radius; width = radius draws a full disc)")
     return Circle(name, center, normal / nn, radius, color, width)
