@@ -190,7 +190,7 @@ def test_unwritable_parent_is_an_output_error(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     assert main(["model", str(SCENES / "quick.toml"), "--out", str(f / "o")]) == 2
-    assert "cannot write" in capsys.readouterr().err
+    assert "which is a file" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 

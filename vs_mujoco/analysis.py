@@ -7,27 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from .path import path_pose
-from .projection import Ellipse
+from .projection import ellipse_gap_px
 from .scene import load_scene
 from .targets import fov_margin_px, project_targets
 from .views import resolve_views
 
-
-def ellipse_gap_px(e1: Ellipse, e2: Ellipse, n: int = 360) -> float:
-    """Signed gap [px] between two ellipses: the smallest distance between their outlines if
-    they are apart, minus the deepest penetration of one outline into the other if not (dense
-    sampling of both outlines)."""
-    b1, b2 = e1.boundary(n), e2.boundary(n)
-
-    def inside_depth(b, e):
-        d = b - e.centroid
-        rho = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(e.shape_matrix), d))
-        return (1.0 - rho) * np.linalg.norm(d, axis=1) / np.maximum(rho, 1e-12)
-
-    pen = max(inside_depth(b1, e2).max(), inside_depth(b2, e1).max())
-    if pen > 0:
-        return -float(pen)
-    return float(np.min(np.linalg.norm(b1[:, None, :] - b2[None, :, :], axis=-1)))
+__all__ = ["ellipse_gap_px", "straight_path_report"]  # ellipse_gap_px: from projection
 
 
 def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int = 101) -> dict:

@@ -26,7 +26,7 @@ def _load(args):
     from .scene import load_scene
 
     scene = load_scene(args.scene)
-    check_output_path(Path(args.out), scene.path)
+    check_output_path(args.out, scene.path)
     return scene
 
 
@@ -47,7 +47,7 @@ def _output(args, scene, keep_on_error: bool = False):
     """The command's output folder (:class:`~vs_mujoco.outdir.OutputFolder`)."""
     from .outdir import OutputFolder
 
-    return OutputFolder(Path(args.out), args.command, scene.path, keep_on_error=keep_on_error)
+    return OutputFolder(args.out, args.command, scene.path, keep_on_error=keep_on_error)
 
 
 def cmd_render(args) -> int:

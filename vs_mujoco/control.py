@@ -38,6 +38,21 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
         ControlError: the error or L is not finite, or the least squares fails (nothing is
             commanded; the loop ends the run as ``diverged`` with the message).
     """
+    x, err, _ = pixel_weighted_solve(L, s, s_star, layout, intr)
+    return -gain * x, err
+
+
+def pixel_weighted_solve(L: np.ndarray, s: np.ndarray, s_star: np.ndarray,
+                         layout: FeatureLayout, intr: Intrinsics
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The least-squares step of eqs. (12) and (56) with every row in pixels: x (6,)
+    minimising ``|D L x - e|``, with e (F,) the pixel error ``s - s_star`` and D the
+    pixel-length gradient (so that the areas' 1/m00 do not drown the positions). Returns
+    (x, e, D L). The IBVS twist is ``-lambda x``; VVS moves its virtual camera by the same.
+
+    Raises:
+        ControlError: the error or L is not finite, or the least squares fails.
+    """
     err = layout.pixel_error(s, s_star, intr)
     if not np.all(np.isfinite(err)):
         raise ControlError(f"feature error is not finite ({_bad(err)})")
@@ -45,10 +60,10 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
     if not np.all(np.isfinite(Lpx)):
         raise ControlError(f"interaction matrix is not finite ({_bad(Lpx)})")
     try:
-        v = -gain * np.linalg.lstsq(Lpx, err, rcond=None)[0]
+        x = np.linalg.lstsq(Lpx, err, rcond=None)[0]
     except np.linalg.LinAlgError as e:
         raise ControlError(f"IBVS least squares failed: {e}") from None
-    return v, err
+    return x, err, Lpx
 
 
 def _bad(a: np.ndarray) -> str:

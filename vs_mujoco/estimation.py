@@ -46,12 +46,20 @@ from scipy.spatial.transform import Rotation
 
 from .camera import Intrinsics
 from .config import EstimationConfig
-from .exceptions import EstimationError, ProjectionError
+from .control import pixel_weighted_solve
+from .exceptions import ControlError, EstimationError, ProjectionError
 from .features import FeatureLayout
-from .frames import invert_transform, make_transform, pose_error, se3_exp
-from .primitives import Circle, Sphere, Target
+from .frames import make_transform, pose_error, se3_exp
+from .primitives import Target
 from .projection import Projection
-from .targets import interaction_with_planes, project_targets, stacked_features
+from .targets import (  # noqa: F401 -- targets_in_frame, perturb_model: moved to targets
+    choose_interaction,
+    interaction_with_planes,
+    perturb_model,
+    project_targets,
+    stacked_features,
+    targets_in_frame,
+)
 
 STOP_THRESHOLD = "threshold"
 STOP_STATIONARY = "stationary"
@@ -132,37 +140,6 @@ class Estimate:
         return len(self.candidates) > 1
 
 
-def targets_in_frame(targets: tuple[Target, ...] | list[Target],
-                     T_world_frame: np.ndarray) -> tuple[Target, ...]:
-    """The targets expressed in another frame (``T_world_frame``: that frame in the world)."""
-    T = invert_transform(T_world_frame)
-    R, t = T[:3, :3], T[:3, 3]
-    out = []
-    for g in targets:
-        c = R @ g.center + t
-        if isinstance(g, Circle):
-            out.append(Circle(g.name, c, R @ g.normal, g.radius, g.color, g.width))
-        else:
-            out.append(Sphere(g.name, c, g.radius, g.color))
-    return tuple(out)
-
-
-def perturb_model(targets: tuple[Target, ...], sigma_m: float,
-                  rng: np.random.Generator) -> tuple[Target, ...]:
-    """The "approximately known" model: centres and radii with Gaussian noise of std sigma_m."""
-    if sigma_m <= 0:
-        return tuple(targets)
-    out = []
-    for g in targets:
-        c = g.center + rng.normal(0.0, sigma_m, 3)
-        r = max(g.radius + rng.normal(0.0, sigma_m), 0.2 * g.radius)
-        if isinstance(g, Circle):
-            out.append(Circle(g.name, c, g.normal, r, g.color, g.width))
-        else:
-            out.append(Sphere(g.name, c, r, g.color))
-    return tuple(out)
-
-
 def _desired_L(projs: list[Projection], s_des: np.ndarray, layout: FeatureLayout) -> np.ndarray:
     """L of the desired ellipses, with each target's plane from the current projection."""
     ells = []
@@ -223,13 +200,14 @@ def servo(model: tuple[Target, ...], s_desired: np.ndarray, layout: FeatureLayou
                 break
         if it == config.max_iterations:
             break
-        if config.interaction == "current":
-            L = L_cur
-        else:
-            L_des = _desired_L(projs, s_desired, layout)
-            L = L_des if config.interaction == "desired" else 0.5 * (L_cur + L_des)
-        sv = np.linalg.svd(layout.pixel_length_gradient(s, intr)[:, None] * L,
-                           compute_uv=False)
+        L = choose_interaction(config.interaction, lambda L_cur=L_cur: L_cur,
+                               lambda projs=projs: _desired_L(projs, s_desired, layout))
+        try:
+            step, _, Lpx = pixel_weighted_solve(L, s, s_desired, layout, intr)
+        except ControlError as e:
+            stop, message = STOP_DIVERGED, f"iteration {it}: {e}"
+            break
+        sv = np.linalg.svd(Lpx, compute_uv=False)
         if len(sv) < 6 or sv[5] <= sv[0] / MAX_CONDITION:
             stop = STOP_SINGULAR
             message = (f"iteration {it}: interaction matrix of rank < 6 (singular values "
@@ -237,8 +215,7 @@ def servo(model: tuple[Target, ...], s_desired: np.ndarray, layout: FeatureLayou
             break
         gain = 1.0 if within else config.gain
         # eq. (12) with every row in px (pixel lengths): see the module docstring
-        Lpx = layout.pixel_length_gradient(s, intr)[:, None] * L
-        twist = -gain * np.linalg.lstsq(Lpx, err, rcond=None)[0]
+        twist = -gain * step
         T = T @ se3_exp(twist)
         if np.linalg.norm(twist[:3]) < 1e-9 * gain and np.linalg.norm(twist[3:]) < 1e-9 * gain:
             stop = STOP_STATIONARY  # (with refine, or a local minimum above the threshold)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Intrinsics
+from .exceptions import InvalidArgumentError
 from .projection import Projection
 
 KIND_TYPES: dict[str, tuple[str, ...]] = {
@@ -89,7 +90,7 @@ def feature_values(p: Projection, kind: str) -> np.ndarray:
         return np.array([e.xc, e.yc, e.mu20, e.mu11, e.mu02])
     if kind == "sphere_moments":
         return np.array([e.xc, e.yc, 0.5 * (e.mu20 + e.mu02)])
-    raise ValueError(f"unknown feature kind {kind!r}; known: {', '.join(KIND_TYPES)}")
+    raise InvalidArgumentError(f"unknown feature kind {kind!r}; known: {', '.join(KIND_TYPES)}")
 
 
 def interaction_matrix(p: Projection, kind: str) -> np.ndarray:
@@ -108,7 +109,7 @@ def interaction_matrix(p: Projection, kind: str) -> np.ndarray:
     if kind == "sphere_moments":
         Lm = moment_rows(p)
         return np.vstack([Lc, 0.5 * (Lm[0] + Lm[2])])
-    raise ValueError(f"unknown feature kind {kind!r}; known: {', '.join(KIND_TYPES)}")
+    raise InvalidArgumentError(f"unknown feature kind {kind!r}; known: {', '.join(KIND_TYPES)}")
 
 
 @dataclass(frozen=True)

@@ -39,17 +39,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import signals
-from .analysis import ellipse_gap_px
 from .config import Scene
 from .control import JointCommand, ibvs_twist
 from .exceptions import ControlError, ProjectionError
 from .extraction import STATUSES, Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
 from .primitives import Target
-from .projection import Projection
+from .projection import Projection, ellipse_gap_px
 from .robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from .simulation import Simulation
 from .targets import (
+    choose_interaction,
     ellipse_margin_px,
     interaction_with_planes,
     project_targets,
@@ -343,10 +343,10 @@ def _control(frame, now, lost, s, err, seg, window, ref, layout, dets, q, kin, c
 
 def _interaction(which: str, dets: list[Detection], ref_projs: list[Projection],
                  layout: FeatureLayout, intr) -> np.ndarray:
-    if which != "current":
-        L_des = stacked_features(ref_projs, layout)[1]
-        if which == "desired":
-            return L_des
-    ells = [d.ellipse_px.to_normalised(intr) for d in dets]
-    L_cur = interaction_with_planes(ells, ref_projs, layout)
-    return L_cur if which == "current" else 0.5 * (L_cur + L_des)
+    """L^ of the controller: the measured ellipses (normalised with ``intr``) with the
+    reference's planes, the reference's own L, or their mean."""
+    return choose_interaction(
+        which,
+        lambda: interaction_with_planes([d.ellipse_px.to_normalised(intr) for d in dets
+                                         if d.ellipse_px is not None], ref_projs, layout),
+        lambda: stacked_features(ref_projs, layout)[1])

@@ -96,17 +96,22 @@ def _is_our_scratch(p: Path) -> bool:
     return ".tmp-" in p.name and p.name.startswith(".") and is_marked(p)
 
 
-def check_output_path(out: Path, scene_file: Path | None = None) -> Path:
+def check_output_path(out: str | Path, scene_file: Path | None = None) -> Path:
     """Check that ``out`` may be written (see the module docstring); returns it resolved.
 
     Raises:
         OutputError: the folder is refused; the message says why and what to do.
     """
     raw = str(out)
-    out = Path(out).expanduser()
     if raw.strip() == "":
         raise OutputError("--out is empty; give a folder name, e.g. --out out/run1")
-    res = out.resolve()
+    res = Path(raw).expanduser().resolve()
+    for anc in res.parents:
+        if anc.exists():
+            if not anc.is_dir():
+                raise OutputError(f"--out {raw!r} lies inside {anc}, which is a file, not a "
+                                  "folder; choose another --out")
+            break
     cwd = Path.cwd().resolve()
     if _within(cwd, res):
         what = "the current folder" if res == cwd else "an ancestor of the current folder"
@@ -202,7 +207,7 @@ class OutputFolder:
         tmp: the temporary folder to write into.
     """
 
-    def __init__(self, out: Path, command: str, scene_file: Path | None = None,
+    def __init__(self, out: str | Path, command: str, scene_file: Path | None = None,
                  keep_on_error: bool = False):
         self.out = check_output_path(out, scene_file)
         self.command = command

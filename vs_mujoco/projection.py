@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Intrinsics
-from .exceptions import ProjectionError
+from .exceptions import InvalidArgumentError, ProjectionError
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ class Ellipse:
     def to_pixels(self, intr: Intrinsics) -> Ellipse:
         """The same ellipse in pixels through K."""
         if self.units != "normalised":
-            raise ValueError(f"ellipse is already in {self.units}")
+            raise InvalidArgumentError(f"ellipse is already in {self.units}")
         fx, fy = intr.fx, intr.fy
         return Ellipse(fx * self.xc + intr.cx, fy * self.yc + intr.cy, fx * fx * self.mu20,
                        fx * fy * self.mu11, fy * fy * self.mu02, "px")
@@ -97,7 +97,7 @@ class Ellipse:
     def to_normalised(self, intr: Intrinsics) -> Ellipse:
         """The same ellipse in normalised coordinates through K^-1."""
         if self.units != "px":
-            raise ValueError(f"ellipse is already in {self.units}")
+            raise InvalidArgumentError(f"ellipse is already in {self.units}")
         fx, fy = intr.fx, intr.fy
         return Ellipse((self.xc - intr.cx) / fx, (self.yc - intr.cy) / fy, self.mu20 / fx**2,
                        self.mu11 / (fx * fy), self.mu02 / fy**2, "normalised")
@@ -252,3 +252,20 @@ def sphere_cone_gap(center_a: np.ndarray, radius_a: float, center_b: np.ndarray,
     angle = np.arccos(np.clip(np.sum(oa * ob, axis=0) / (na * nb), -1.0, 1.0))
     return (angle - np.arcsin(np.clip(radius_a / na, 0.0, 1.0))
             - np.arcsin(np.clip(radius_b / nb, 0.0, 1.0)))
+
+
+def ellipse_gap_px(e1: Ellipse, e2: Ellipse, n: int = 360) -> float:
+    """Signed gap [px] between two ellipses: the smallest distance between their outlines if
+    they are apart, minus the deepest penetration of one outline into the other if not (dense
+    sampling of both outlines)."""
+    b1, b2 = e1.boundary(n), e2.boundary(n)
+
+    def inside_depth(b, e):
+        d = b - e.centroid
+        rho = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(e.shape_matrix), d))
+        return (1.0 - rho) * np.linalg.norm(d, axis=1) / np.maximum(rho, 1e-12)
+
+    pen = max(inside_depth(b1, e2).max(), inside_depth(b2, e1).max())
+    if pen > 0:
+        return -float(pen)
+    return float(np.min(np.linalg.norm(b1[:, None, :] - b2[None, :, :], axis=-1)))

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION
-from .exceptions import SceneError, VsMujocoError
+from .exceptions import InvalidArgumentError, SceneError, VsMujocoError
 from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
 from .robot import Kinematics
 from .scene import load_scene
@@ -168,7 +168,7 @@ def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int
         SceneError: no valid scene in ``attempts`` draws (message says what failed last).
     """
     if kind not in ("spheres", "circles"):
-        raise ValueError(f"kind must be 'spheres' or 'circles', got {kind!r}")
+        raise InvalidArgumentError(f"kind must be 'spheres' or 'circles', got {kind!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([seed, 0 if kind == "spheres" else 1])

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .camera import Intrinsics
-from .exceptions import ProjectionError
+from .exceptions import InvalidArgumentError, ProjectionError
 from .features import DEFAULT_KIND, FeatureLayout, feature_values, interaction_matrix
 from .frames import invert_transform
-from .primitives import Circle, Target
+from .primitives import Circle, Sphere, Target
 from .projection import Ellipse, Projection, project_circle, project_sphere
 
 
@@ -75,3 +77,64 @@ def ellipse_margin_px(e_px: Ellipse, intr: Intrinsics) -> float:
     image (its outer pixel edges, -0.5 and size - 0.5; < 0: cut)."""
     xmax, ymax, xmin, ymin = e_px.extremes
     return float(min(xmin + 0.5, intr.width - 0.5 - xmax, ymin + 0.5, intr.height - 0.5 - ymax))
+
+
+def targets_in_frame(targets: tuple[Target, ...] | list[Target],
+                     T_world_frame: np.ndarray) -> tuple[Target, ...]:
+    """The targets expressed in another frame (``T_world_frame``: that frame in the world)."""
+    T = invert_transform(T_world_frame)
+    R, t = T[:3, :3], T[:3, 3]
+    out = []
+    for g in targets:
+        c = R @ g.center + t
+        if isinstance(g, Circle):
+            out.append(Circle(g.name, c, R @ g.normal, g.radius, g.color, g.width))
+        else:
+            out.append(Sphere(g.name, c, g.radius, g.color))
+    return tuple(out)
+
+
+def perturb_model(targets: tuple[Target, ...], sigma_m: float,
+                  rng: np.random.Generator) -> tuple[Target, ...]:
+    """The "approximately known" model: centres and radii with Gaussian noise of std sigma_m."""
+    if sigma_m <= 0:
+        return tuple(targets)
+    out = []
+    for g in targets:
+        c = g.center + rng.normal(0.0, sigma_m, 3)
+        r = max(g.radius + rng.normal(0.0, sigma_m), 0.2 * g.radius)
+        if isinstance(g, Circle):
+            out.append(Circle(g.name, c, g.normal, r, g.color, g.width))
+        else:
+            out.append(Sphere(g.name, c, r, g.color))
+    return tuple(out)
+
+
+def ellipses_along(targets: tuple[Target, ...] | list[Target], T_world_cameras: np.ndarray,
+                   intr: Intrinsics) -> list[list[Ellipse] | None]:
+    """Each target's image ellipse (pixels of ``intr``) from each camera pose of
+    ``T_world_cameras`` (N, 4, 4), or None for a pose where a target has no elliptical image."""
+    out: list[list[Ellipse] | None] = []
+    for T in T_world_cameras:
+        try:
+            out.append([p.ellipse.to_pixels(intr) for p in project_targets(targets, T)])
+        except ProjectionError:
+            out.append(None)
+    return out
+
+
+def choose_interaction(which: str, current: Callable[[], np.ndarray],
+                       desired: Callable[[], np.ndarray]) -> np.ndarray:
+    """L^ as the scene asks (``controller.interaction`` / ``estimation.interaction``): the
+    ``current`` one, the ``desired`` one, or their ``mean`` (each computed only if needed).
+
+    Raises:
+        InvalidArgumentError: ``which`` is none of these.
+    """
+    if which == "current":
+        return current()
+    if which == "desired":
+        return desired()
+    if which == "mean":
+        return 0.5 * (current() + desired())
+    raise InvalidArgumentError(f"interaction must be current, desired or mean; got {which!r}")
