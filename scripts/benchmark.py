@@ -26,16 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from vs_mujoco.camera import Intrinsics
-from vs_mujoco.estimation import targets_in_frame
 from vs_mujoco.extraction import detect_targets
-from vs_mujoco.loop import make_reference, servo_loop
-from vs_mujoco.pipeline import estimate_scene, plan_scene, planning_problem
+from vs_mujoco.pipeline import estimate_scene, planning_problem, run_pipeline
 from vs_mujoco.planner import plan_path
 from vs_mujoco.random_scenes import random_scene
 from vs_mujoco.robot import Kinematics
 from vs_mujoco.scene import load_scene
 from vs_mujoco.simulation import Simulation
-from vs_mujoco.targets import project_targets
+from vs_mujoco.targets import project_targets, targets_in_frame
 from vs_mujoco.views import resolve_views
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,11 +56,10 @@ def loop_cost(scene, frames: int) -> dict:
     scene = dataclasses.replace(scene, controller=dataclasses.replace(
         scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
     with Simulation(scene) as sim:
-        rep = estimate_scene(scene, sim, views)
-        _, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
-        ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
-        sim.reset(views.q_initial)
-        res = servo_loop(sim, scene, kin, ref, rep.layout, np.random.default_rng(0))
+        result = run_pipeline(scene, kin=kin, views=views, sim=sim)
+        res = result.loop
+        if res is None:
+            raise SystemExit(f"{scene.name}: the loop did not run: {result.record.message}")
         # the render alone, same poses, same renderer
         qs = res.record["q"]
         t0 = time.perf_counter()

@@ -10,19 +10,13 @@ Example:
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
+from _common import SCENES, poses_between
 
 
 def main() -> None:
-    from conftest import _poses_between
-
     from vs_mujoco.extraction import STATUS_OK, detect_targets
     from vs_mujoco.scene import load_scene
     from vs_mujoco.simulation import Simulation
@@ -32,13 +26,13 @@ def main() -> None:
     p.add_argument("--poses", type=int, default=50, help="random poses per scene")
     args = p.parse_args()
     for name in ("two_circles", "three_spheres"):
-        scene = load_scene(ROOT / "scenes" / f"{name}.toml")
+        scene = load_scene(SCENES / f"{name}.toml")
         intr = scene.camera.intrinsics
         cen, ext, area, n, n_ok, t_r, t_x = [], [], [], 0, 0, [], []
         with Simulation(scene) as sim:
             # warm-up (first-call costs: lazy imports, render buffers), not timed
             detect_targets(sim.render_camera(), scene.targets)
-            for q in _poses_between(scene, args.poses, 0):
+            for q in poses_between(scene, args.poses, 0):
                 sim.set_q(q)
                 t0 = time.perf_counter()
                 img = sim.render_camera()

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.estimation import targets_in_frame
 from vs_mujoco.path import PolynomialPath
 from vs_mujoco.pipeline import planning_problem
 from vs_mujoco.planner import evaluate_path, plan_path
 from vs_mujoco.scene import load_scene
+from vs_mujoco.targets import targets_in_frame
 from vs_mujoco.views import resolve_views
 
 ROOT = Path(__file__).resolve().parent.parent

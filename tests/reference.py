@@ -83,24 +83,38 @@ def move_camera(twist, h):
     return Rs[-1], t
 
 
-def numeric_interaction(f, twist_dim=6, h=1e-4):
-    """Central-difference Jacobian (F, 6) of f(R, t) -> (F,) with respect to the camera twist.
+def central_difference(f, x, h=1e-6, richardson=False):
+    """Central-difference Jacobian (F, n) of a vector function f: (n,) -> (F,) at x (n,).
 
-    ``f(R, t)`` evaluates features of the scene seen from the camera displaced by (R, t);
-    column j is d f / d twist_j at zero, with Richardson extrapolation (h and h/2).
+    ``h`` is the step, a scalar or one per coordinate (n,). With ``richardson``, each column
+    is extrapolated from the steps h and h/2, ``(4 D(h/2) - D(h)) / 3`` (error O(h^4)).
+    This is the tests' one finite-difference helper; :func:`numeric_interaction` uses it for
+    functions of a camera twist.
     """
+    x = np.asarray(x, dtype=float)
+    hs = np.broadcast_to(np.asarray(h, dtype=float), x.shape)
     cols = []
-    for j in range(twist_dim):
-        e = np.zeros(6)
+    for j in range(x.size):
+        e = np.zeros_like(x)
         e[j] = 1.0
 
         def d(hh, e=e):
-            Rp, tp = move_camera(e, hh)
-            Rm, tm = move_camera(-e, hh)
-            return (f(Rp, tp) - f(Rm, tm)) / (2 * hh)
+            return (np.asarray(f(x + hh * e), float) - np.asarray(f(x - hh * e), float)) / (
+                2 * hh)
 
-        cols.append((4 * d(h / 2) - d(h)) / 3)
+        cols.append((4 * d(hs[j] / 2) - d(hs[j])) / 3 if richardson else d(hs[j]))
     return np.stack(cols, -1)
+
+
+def numeric_interaction(f, h=1e-4):
+    """Central-difference Jacobian (F, 6) of f(R, t) -> (F,) with respect to the camera twist.
+
+    ``f(R, t)`` evaluates features of the scene seen from the camera displaced by (R, t);
+    column j is d f / d twist_j at zero: :func:`central_difference` (with Richardson
+    extrapolation) of f after the exactly integrated motion :func:`move_camera` of the twist.
+    """
+    return central_difference(lambda xi: f(*move_camera(xi, 1.0)), np.zeros(6), h,
+                              richardson=True)
 
 
 def random_circle(rng, oblique=False):
@@ -114,7 +128,7 @@ def random_circle(rng, oblique=False):
         cos_view = abs(n @ c) / np.linalg.norm(c)
         lo = 0.08 if oblique else 0.3
         # seen from the camera at an angle, and entirely in front of it
-        if cos_view > lo and c[2] - r * np.linalg.norm([1 - n[2] ** 2]) > 0.05 and (
+        if cos_view > lo and c[2] - r * np.sqrt(1 - n[2] ** 2) > 0.05 and (
                 not oblique or cos_view < 0.3):
             return c, n, r
 

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from vs_mujoco.control import JointCommand, ibvs_twist
-from vs_mujoco.estimation import targets_in_frame
 from vs_mujoco.frames import invert_transform, matrix_to_rotvec, se3_exp
 from vs_mujoco.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from vs_mujoco.targets import (
@@ -12,6 +11,7 @@ from vs_mujoco.targets import (
     interaction_with_planes,
     project_targets,
     stacked_features,
+    targets_in_frame,
 )
 from vs_mujoco.views import resolve_views
 

@@ -4,22 +4,17 @@ import dataclasses
 
 import numpy as np
 import pytest
-from reference import fit_conic, project
+from reference import central_difference, fit_conic, project
 from scipy.spatial.transform import Rotation
 
 from vs_mujoco.camera import Intrinsics
 from vs_mujoco.config import EstimationConfig
-from vs_mujoco.estimation import (
-    STOP_SINGULAR,
-    estimate_displacement,
-    servo,
-    targets_in_frame,
-)
+from vs_mujoco.estimation import STOP_SINGULAR, estimate_displacement, servo
 from vs_mujoco.exceptions import EstimationError, TargetNotVisibleError
 from vs_mujoco.frames import invert_transform, make_transform, pose_error
 from vs_mujoco.pipeline import estimate_scene, measure
 from vs_mujoco.primitives import Circle, Sphere
-from vs_mujoco.targets import default_layout, project_targets, stacked_features
+from vs_mujoco.targets import default_layout, project_targets, stacked_features, targets_in_frame
 from vs_mujoco.views import resolve_views
 
 INTR = Intrinsics(450.0, 455.0, 401.0, 299.0, 800, 600)
@@ -179,10 +174,8 @@ def test_pixel_length_gradient_matches_finite_differences(spheres_scene):
     views = resolve_views(spheres_scene)
     s, _ = stacked_features(project_targets(spheres_scene.targets, views.T_world_initial), lay)
     g = lay.pixel_length_gradient(s, INTR)
-    h = 1e-7 * np.maximum(np.abs(s), 1e-3)
-    for j in range(lay.size):
-        e = np.zeros_like(s)
-        e[j] = h[j]
-        num = (lay.pixel_lengths(lay.to_pixels(s + e, INTR))[j]
-               - lay.pixel_lengths(lay.to_pixels(s - e, INTR))[j]) / (2 * h[j])
-        assert abs(num - g[j]) <= 1e-5 * abs(g[j])
+    J = central_difference(lambda x: lay.pixel_lengths(lay.to_pixels(x, INTR)), s,
+                           1e-7 * np.maximum(np.abs(s), 1e-3))
+    # each pixel length depends on its own feature only: the Jacobian is diag(g)
+    np.testing.assert_allclose(np.diag(J), g, rtol=1e-5)
+    assert np.abs(J - np.diag(np.diag(J))).max() == 0.0

@@ -2,12 +2,12 @@
 
 import numpy as np
 
+from vs_mujoco.cracks import ellipse_from_cv
 from vs_mujoco.extraction import (
     STATUS_CUT,
     STATUS_NOT_VISIBLE,
     STATUS_OCCLUDED,
     STATUS_OK,
-    _ellipse_from_cv,
     colour_masks,
     detect_targets,
 )
@@ -24,7 +24,7 @@ def test_opencv_rotated_rect_convention():
     for ang in (0.0, 0.3, 1.2, -0.7, 1.5707):
         e = Ellipse.from_axes(300.0, 200.0, 80.0, 30.0, ang, "px")
         box = cv2.fitEllipseDirect(e.boundary(400).astype(np.float32))
-        f = _ellipse_from_cv(box)
+        f = ellipse_from_cv(box)
         np.testing.assert_allclose([f.xc, f.yc, f.mu20, f.mu11, f.mu02],
                                    [e.xc, e.yc, e.mu20, e.mu11, e.mu02], rtol=1e-4, atol=1e-2)
 

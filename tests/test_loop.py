@@ -5,8 +5,8 @@ import pytest
 from conftest import SCENES
 
 from vs_mujoco.frames import pose_error
-from vs_mujoco.loop import CONVERGED, STATUS_CODES, TARGET_LOST, make_reference, servo_loop
-from vs_mujoco.pipeline import estimate_scene, plan_scene
+from vs_mujoco.loop import CONVERGED, STATUS_CODES, TARGET_LOST
+from vs_mujoco.pipeline import run_pipeline
 from vs_mujoco.robot import PANDA_ACCELERATION_LIMITS, Kinematics
 from vs_mujoco.scene import load_scene
 from vs_mujoco.simulation import Simulation
@@ -24,20 +24,18 @@ def accel_ratio(record) -> float:
 
 
 def _run(sim, scene, no_plan=False, seed=0):
+    """The pipeline as every caller runs it (pipeline.run_pipeline), on a shared simulation."""
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
-    sim.set_q(views.q_initial)
-    rep = estimate_scene(scene, sim, views, seed=seed)
-    if no_plan:
-        ref = make_reference(np.array([np.eye(4), rep.estimate.T]), np.array([0.0, 1.0]),
-                             rep.model, rep.layout, rep.s_desired)
-    else:
-        _, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
-        assert plan.feasible
-        ref = make_reference(plan.poses, plan.w, rep.model, rep.layout, rep.s_desired)
-    sim.reset(views.q_initial)
-    res = servo_loop(sim, scene, kin, ref, rep.layout, np.random.default_rng(seed + 1))
-    return res, views, ref
+    result = run_pipeline(scene, strategy="ibvs" if no_plan else "planned", seed=seed,
+                          kin=kin, views=views, sim=sim)
+    assert result.loop is not None, result.record.message
+    if not no_plan:
+        assert result.plan.feasible
+        # the loop tracks the plan's own features (nothing re-projected)
+        np.testing.assert_array_equal(result.reference.features[:-1],
+                                      result.plan.features[:-1])
+    return result.loop, views, result.reference
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ from reference import circle_points, project
 
 from vs_mujoco.analysis import ellipse_gap_px
 from vs_mujoco.camera import Intrinsics
-from vs_mujoco.estimation import targets_in_frame
 from vs_mujoco.exceptions import PlanInfeasibleError, ProjectionError
 from vs_mujoco.frames import invert_transform
 from vs_mujoco.path import PolynomialPath
@@ -22,7 +21,7 @@ from vs_mujoco.planner import (
     require_feasible,
 )
 from vs_mujoco.primitives import Obstacle
-from vs_mujoco.targets import fov_margin_px, project_targets
+from vs_mujoco.targets import fov_margin_px, project_targets, targets_in_frame
 from vs_mujoco.views import resolve_views
 
 INTR = Intrinsics(448.0, 453.0, 399.0, 302.0, 800, 600)

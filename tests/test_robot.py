@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from reference import central_difference
 
 from vs_mujoco.frames import invert_transform, matrix_to_rotvec, pose_error
 from vs_mujoco.robot import Kinematics, find_panda_files
@@ -40,18 +41,15 @@ def test_ik_reaches_paper_displacements(request, scene_fixture):
 
 def test_camera_jacobian_matches_finite_differences(circles_scene):
     """Pinocchio's camera Jacobian (LOCAL) vs central differences of the camera pose."""
-    from vs_mujoco.frames import matrix_to_rotvec as log
-
     kin = Kinematics(circles_scene.camera.T_hand_camera)
     q = circles_scene.initial_q
     J = kin.camera_jacobian(q)
     T0 = kin.camera_pose(q)
-    h = 1e-6
-    for j in range(7):
-        dq = np.zeros(7)
-        dq[j] = h
-        Tp, Tm = kin.camera_pose(q + dq), kin.camera_pose(q - dq)
-        # body-frame velocity: R0^T dp/dq and log(R0^T R)/dq
-        v = T0[:3, :3].T @ (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
-        w = (log(T0[:3, :3].T @ Tp[:3, :3]) - log(T0[:3, :3].T @ Tm[:3, :3])) / (2 * h)
-        np.testing.assert_allclose(J[:, j], np.r_[v, w], atol=1e-6)
+
+    def body_offset(qq):
+        # the pose at qq seen from the pose at q: R0^T (p - p0) and log(R0^T R)
+        T = kin.camera_pose(qq)
+        return np.r_[T0[:3, :3].T @ (T[:3, 3] - T0[:3, 3]),
+                     matrix_to_rotvec(T0[:3, :3].T @ T[:3, :3])]
+
+    np.testing.assert_allclose(J, central_difference(body_offset, q, 1e-6), atol=1e-6)

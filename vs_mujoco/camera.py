@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["Intrinsics"]
+
 
 @dataclass(frozen=True)
 class Intrinsics:

@@ -18,6 +18,10 @@ import numpy as np
 from . import __version__
 from .exceptions import DependencyError, OutputError, SceneError, VsMujocoError
 from .jsonio import write_json
+from .report import print_estimate, print_plan, print_result
+
+__all__ = ["build_parser", "cmd_compare", "cmd_estimate", "cmd_features", "cmd_model", "cmd_plan",
+           "cmd_render", "cmd_run", "cmd_sweep", "main"]
 
 
 def _load(args):
@@ -156,6 +160,7 @@ def cmd_estimate(args) -> int:
     """Estimate the displacement between the views by VVS; compare with the truth."""
     from .figures import estimate_figures
     from .pipeline import estimate_scene
+    from .run import write_estimate
     from .simulation import Simulation
 
     scene, kin, views = _setup(args)
@@ -163,41 +168,21 @@ def cmd_estimate(args) -> int:
         with Simulation(scene) as sim:
             rep = estimate_scene(scene, sim, views, noise_px=args.noise, seed=args.seed,
                                  intrinsics="true" if args.true_intrinsics else "estimate")
+        write_estimate(out.tmp / "estimate.json", scene, rep)
         rec = {"scene": scene.name, **rep.to_dict()}
-        write_json(out.tmp / "estimate.json", rec)
         intr = (scene.camera.intrinsics if args.true_intrinsics
                 else scene.camera.intrinsics_estimate)
         estimate_figures(scene.name, rep, intr, out.tmp / "figures")
-    _print_estimate(scene.name, rec)
+    print_estimate(scene.name, rec)
     print(f"wrote {out.out}/estimate.json and figures/vvs_pose.png, vvs_path_3d.png, "
           "vvs_image.png")
     return 0 if rec["converged"] else 1
 
 
-def _print_estimate(name: str, rec: dict) -> None:
-    e, t, d = rec["estimated"], rec["true"], rec["difference"]
-
-    def vec(v, fmt="{:9.4f}"):
-        return "(" + ", ".join(fmt.format(x) for x in np.asarray(v)) + ")"
-
-    print(f"{name}: VVS {rec['stop']} after {rec['iterations']} iterations, final residual "
-          f"{rec['final_residual_px']:.3f} px (noise +-{rec['noise_px']} px, seed {rec['seed']}, "
-          f"{rec['intrinsics']} K)")
-    print(f"  r estimated {vec(e['rotation_vector'])} rad   true {vec(t['rotation_vector'])}")
-    print(f"  t estimated {vec(e['translation_cm'])} cm    true {vec(t['translation_cm'])}")
-    print(f"  error: {100 * d['translation_error_m']:.3f} cm ({d['translation_error_m']:.5f} m), "
-          f"{d['rotation_error_deg']:.3f} deg")
-    if rec["ambiguous"]:
-        print(f"  AMBIGUOUS: {len(rec['candidates'])} distinct poses explain the desired view:")
-        for c in rec["candidates"]:
-            print(f"    r {vec(c['rotation_vector'])} t {vec(100 * np.asarray(c['translation_m']))}"
-                  f" cm, residual {c['residual_px']:.3f} px")
-
-
 def _estimate_or_truth(args, scene, sim, views):
     """(T_end, model, estimate report or None): the VVS estimate, or the true displacement."""
-    from .estimation import targets_in_frame
     from .pipeline import estimate_scene
+    from .targets import targets_in_frame
 
     if getattr(args, "true_displacement", False):
         return views.T_initial_desired, targets_in_frame(scene.targets,
@@ -210,6 +195,7 @@ def cmd_plan(args) -> int:
     """Estimate the displacement, plan the path, report the constraints, draw Figs. 5/8."""
     from .figures import plan_figures
     from .pipeline import plan_scene, planning_problem
+    from .run import write_plan
     from .simulation import Simulation
 
     scene, kin, views = _setup(args)
@@ -218,37 +204,15 @@ def cmd_plan(args) -> int:
             T_end, model, rep = _estimate_or_truth(args, scene, sim, views)
         straight, plan = plan_scene(scene, model, views, T_end, kin)
         intr = scene.camera.intrinsics_estimate
-        rec = {"scene": scene.name, "displacement_from": "truth" if rep is None else "estimate",
-               **plan.to_dict(intr),
-               "straight": {"g_star": straight.g_star, "feasible": straight.feasible,
-                            "binding": [c.to_dict() for c in straight.binding],
-                            "path_length_m": straight.length_m}}
-        write_json(out.tmp / "plan.json", rec)
+        write_plan(out.tmp / "plan.json", scene, plan, straight, intr,
+                   displacement_from="truth" if rep is None else "estimate")
         prob = planning_problem(scene, model, views)
         plan_figures(scene.name, model, prob.obstacles, straight, plan, intr,
                      out.tmp / "figures")
-    _print_plan(scene.name, straight, plan)
+    print_plan(scene.name, straight, plan)
     print(f"wrote {out.out}/plan.json and figures/plan_path_3d.png, plan_image.png, "
           "plan_pose.png")
     return 0 if plan.feasible else 1
-
-
-def _print_plan(name, straight, plan) -> None:
-    def worst(p):
-        return ", ".join(f"{c.name} {c.margin_min:.3g} {c.unit} at w = {c.w_margin:.2f}"
-                         for c in p.binding if c.poly_min is None)
-
-    print(f"{name}: straight path g* = {straight.g_star:.4f} "
-          f"({'feasible' if straight.feasible else 'INFEASIBLE'}); tightest: {worst(straight)}")
-    print(f"  planned: g* = {plan.g_star:.4f} ({'feasible' if plan.feasible else 'INFEASIBLE'}) "
-          f"in {plan.planning_time_s:.2f} s, {plan.evaluations} evaluations; tightest: "
-          f"{worst(plan)}")
-    print(f"  b = {np.array2string(plan.path.b.ravel(), precision=4)}, d = "
-          f"{np.array2string(plan.path.d.ravel(), precision=4)} m")
-    print(f"  path length {100 * plan.length_m:.2f} cm ({plan.length_m:.4f} m), num_seg "
-          f"{plan.num_seg}")
-    for n in plan.notes:
-        print(f"  note: {n}")
 
 
 def cmd_run(args) -> int:
@@ -258,10 +222,10 @@ def cmd_run(args) -> int:
     scene, kin, views = _setup(args)
     # a run that fails part-way keeps what it wrote
     with _output(args, scene, keep_on_error=True) as out:
-        outcome = run_scene(scene, kin, views, out.tmp, no_plan=args.no_plan, seed=args.seed,
-                            video=not args.no_video, progress=_progress(args))
-    _print_result(outcome.result, out.out)
-    return _exit_code(outcome.status == "converged")
+        result = run_scene(scene, kin, views, out.tmp, no_plan=args.no_plan, seed=args.seed,
+                           video=not args.no_video, progress=_progress(args))
+    print_result(result.record, out.out)
+    return _exit_code(result.record.success)
 
 
 def _progress(args) -> bool:
@@ -275,38 +239,6 @@ def _exit_code(success: bool) -> int:
 
     sig = received()
     return 128 + sig if sig is not None else (0 if success else 1)
-
-
-def _print_result(r: dict, out: Path) -> None:
-    print(f"{r['scene']}{' (no plan)' if r['no_plan'] else ''}: {r['status']}"
-          + (f" -- {r['message']}" if r["message"] else ""))
-    for w in r.get("warnings", []):
-        print(f"  warning: {w}")
-    if r.get("estimate"):
-        e = r["estimate"]["difference"]
-        print(f"  estimate error {100 * e['translation_error_m']:.2f} cm, "
-              f"{e['rotation_error_deg']:.2f} deg")
-    if r.get("plan"):
-        p = r["plan"]
-        print(f"  plan: g* = {p['g_star']:.4f}, length {100 * p['path_length_m']:.2f} cm, "
-              f"{p['num_seg']} segments, {p['planning_time_s']:.2f} s")
-    if r.get("frames"):
-        m, pe = r["min_margins"], r["final_pose_error"]
-        gap = m["occlusion_gap_px"]
-        print(f"  {r['frames']} frames, {r['simulated_time_s']:.2f} s simulated, "
-              f"{r['loop_wall_time_s']:.1f} s wall ({r['loop_rate_hz']:.1f} Hz)")
-        fe = r["final_error_px"]
-        print("  final error " + (f"{fe:.2f} px at frame {r['final_error_frame']}"
-                                  if fe is not None else "n/a") + "; pose error "
-              f"{100 * pe['translation_m']:.2f} cm ({pe['translation_m']:.4f} m), "
-              f"{np.rad2deg(pe['rotation_rad']):.2f} deg")
-        print(f"  min margins: FOV {m['fov_px']:.1f} px, occlusion gap "
-              + (f"{gap:.1f} px" if gap is not None else "n/a")
-              + f", target depth {m['target_depth_m']:.3f} m, joint limit "
-              f"{m['joint_limit_rad']:.3f} rad"
-              + (f", obstacle {m['obstacle_distance_m']:.3f} m"
-                 if m["obstacle_distance_m"] is not None else ""))
-    print(f"  wrote {out}/")
 
 
 def cmd_compare(args) -> int:

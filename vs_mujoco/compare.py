@@ -5,29 +5,29 @@ from __future__ import annotations
 from pathlib import Path
 
 from .config import Scene
-from .exceptions import ProjectionError
 from .jsonio import write_json
 from .outdir import write_marker
+from .pipeline import RunResult
+from .records import Margins
 from .robot import Kinematics
 from .run import run_scene
-from .targets import project_targets
+from .targets import ellipses_along
 from .views import Views
+
+__all__ = ["COLUMNS", "compare_runs", "format_table"]
 
 COLUMNS = ("run", "status", "final_error_px", "min_fov_px", "min_occlusion_gap_px",
            "time_to_converge_s", "path_length_m")
 
 
-def _row(label: str, outcome) -> dict:
-    r, lp = outcome.result, outcome.loop
-    row = {"run": label, "status": r["status"], "message": r["message"],
-           "final_error_px": r.get("final_error_px"), "min_fov_px": None,
-           "min_occlusion_gap_px": None, "time_to_converge_s": None, "path_length_m": None}
-    if lp is not None and lp.frames:
-        m = r["min_margins"]
-        row.update(min_fov_px=m["fov_px"], min_occlusion_gap_px=m["occlusion_gap_px"],
-                   time_to_converge_s=r["simulated_time_s"] if r["converged"] else None,
-                   path_length_m=r["executed_path_length_m"])
-    return row
+def _row(label: str, result: RunResult) -> dict:
+    r = result.record
+    m = r.min_margins or Margins()
+    return {"run": label, "status": str(r.status), "message": r.message,
+            "final_error_px": r.final_error_px, "min_fov_px": m.fov_px,
+            "min_occlusion_gap_px": m.occlusion_gap_px,
+            "time_to_converge_s": r.simulated_time_s if r.converged else None,
+            "path_length_m": r.executed_path_length_m}
 
 
 def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
@@ -68,17 +68,12 @@ def _figure(scene: Scene, outcomes: dict, png: Path) -> None:
 
     intr = scene.camera.intrinsics
     tracks = {}
-    for label, oc in outcomes.items():
-        if oc.loop is None or not oc.loop.frames:
+    for label, res in outcomes.items():
+        if res.loop is None or not res.loop.frames:
             continue
-        ells = []
-        for T in oc.loop.record["T_world_camera"]:
-            try:
-                ells.append([p.ellipse.to_pixels(intr)
-                             for p in project_targets(scene.targets, T)])
-            except ProjectionError:
-                continue
-        tracks[f"{label}: {oc.status}"] = ells
+        tracks[f"{label}: {res.status}"] = [
+            e for e in ellipses_along(scene.targets, res.loop.record["T_world_camera"], intr)
+            if e is not None]
     if tracks:
         image_tracks_figure(tracks, intr, scene.targets,
                             f"{scene.name}: planned vs classical IBVS (true poses)", png,

@@ -76,7 +76,7 @@ class DesiredConfig:
     @property
     def T_initial_desired(self) -> np.ndarray | None:
         """Desired camera pose in the initial camera frame (4x4), if given as a displacement."""
-        if self.rotation_vector is None:
+        if self.rotation_vector is None or self.translation is None:
             return None
         return transform_from_rotvec(self.rotation_vector, self.translation)
 

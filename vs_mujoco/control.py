@@ -20,6 +20,8 @@ from .camera import Intrinsics
 from .exceptions import ControlError
 from .features import FeatureLayout
 
+__all__ = ["MAX_DAMPING", "SINGULAR_REGION", "JointCommand", "ibvs_twist", "pixel_weighted_solve"]
+
 #: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
 SINGULAR_REGION = 0.04
 MAX_DAMPING = 0.04

@@ -6,6 +6,8 @@ import numpy as np
 
 from .projection import Ellipse
 
+__all__ = ["draw_ellipse", "draw_extremes", "put_text"]
+
 _SHIFT = 4  # sub-pixel bits for cv2 drawing
 
 

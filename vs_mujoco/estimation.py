@@ -39,6 +39,7 @@ than one cluster is reported as ambiguous, with every candidate.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,14 +53,16 @@ from .features import FeatureLayout
 from .frames import make_transform, pose_error, se3_exp
 from .primitives import Target
 from .projection import Projection
-from .targets import (  # noqa: F401 -- targets_in_frame, perturb_model: moved to targets
+from .targets import (
     choose_interaction,
     interaction_with_planes,
-    perturb_model,
     project_targets,
     stacked_features,
-    targets_in_frame,
 )
+
+__all__ = ["MAX_CONDITION", "SAME_POSE_M", "SAME_POSE_RAD", "STOP_DIVERGED", "STOP_MAX_ITERATIONS",
+           "STOP_SINGULAR", "STOP_STATIONARY", "STOP_THRESHOLD", "Estimate", "VvsRun",
+           "estimate_displacement", "random_starts", "servo"]
 
 STOP_THRESHOLD = "threshold"
 STOP_STATIONARY = "stationary"
@@ -140,6 +143,15 @@ class Estimate:
         return len(self.candidates) > 1
 
 
+def _const(a: np.ndarray) -> Callable[[], np.ndarray]:
+    return lambda: a
+
+
+def _desired_L_of(projs: list[Projection], s_des: np.ndarray,
+                  layout: FeatureLayout) -> Callable[[], np.ndarray]:
+    return lambda: _desired_L(projs, s_des, layout)
+
+
 def _desired_L(projs: list[Projection], s_des: np.ndarray, layout: FeatureLayout) -> np.ndarray:
     """L of the desired ellipses, with each target's plane from the current projection."""
     ells = []
@@ -200,8 +212,8 @@ def servo(model: tuple[Target, ...], s_desired: np.ndarray, layout: FeatureLayou
                 break
         if it == config.max_iterations:
             break
-        L = choose_interaction(config.interaction, lambda L_cur=L_cur: L_cur,
-                               lambda projs=projs: _desired_L(projs, s_desired, layout))
+        L = choose_interaction(config.interaction, _const(L_cur),
+                               _desired_L_of(projs, s_desired, layout))
         try:
             step, _, Lpx = pixel_weighted_solve(L, s, s_desired, layout, intr)
         except ControlError as e:

@@ -5,6 +5,10 @@ Messages say what was expected, what was got, and where (file and field for scen
 
 from __future__ import annotations
 
+__all__ = ["ControlError", "DependencyError", "EstimationError", "InvalidArgumentError",
+           "OutputError", "PlanInfeasibleError", "ProjectionError", "SceneError",
+           "TargetNotVisibleError", "UnreachablePoseError", "VsMujocoError"]
+
 
 class VsMujocoError(Exception):
     """Root of every error raised on purpose by vs_mujoco."""

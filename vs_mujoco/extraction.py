@@ -13,7 +13,7 @@ its hole), and a crack on another target's inner edge is never taken for a targe
 even where that outline runs within a pixel of it, hidden under the front ring's band. The fit
 is ``cv2.fitEllipseDirect`` (Fitzgibbon's direct least squares; always an ellipse). OpenCV
 returns *full* axis lengths and the angle, in degrees, of its first axis from +u towards +v;
-:func:`_ellipse_from_cv` converts (tested in tests/test_extraction.py).
+:func:`vs_mujoco.cracks.ellipse_from_cv` converts (tested in tests/test_extraction.py).
 
 Cost: the colour test is the only full-image pass (one ``cv2.inRange`` per target); the rest is
 done in the bounding box of the target pixels, and each target's cracks in its own padded box.
@@ -22,13 +22,25 @@ done in the bounding box of the target pixels, and each target's cracks in its o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .camera import Intrinsics
+from .cracks import (
+    CrackCandidates,
+    fit_ellipse,
+    outline_coverage,
+    same_selection,
+    target_cracks,
+)
 from .exceptions import TargetNotVisibleError
 from .features import FeatureLayout, feature_values
 from .projection import Ellipse, Projection
+
+__all__ = ["MAX_OCCLUDED_FRACTION", "MIN_AREA_PX", "MIN_COVERAGE", "STATUSES", "STATUS_CUT",
+           "STATUS_NOT_VISIBLE", "STATUS_OCCLUDED", "STATUS_OK", "STATUS_TOO_SMALL", "Detection",
+           "colour_masks", "detect_targets", "measured_features", "measured_projections"]
 
 STATUS_OK = "ok"
 STATUS_NOT_VISIBLE = "not_visible"
@@ -37,14 +49,10 @@ STATUS_TOO_SMALL = "too_small"
 STATUS_OCCLUDED = "occluded"
 STATUSES = (STATUS_OK, STATUS_NOT_VISIBLE, STATUS_CUT, STATUS_TOO_SMALL, STATUS_OCCLUDED)
 
-MIN_EDGE_POINTS = 24
 #: Smallest share of the fitted outline that must be backed by image edges (else the ellipse is
 #: extrapolated from too short an arc: "occluded beyond recovery").
 MIN_COVERAGE = 0.5
 MIN_AREA_PX = 40
-#: Farthest [px] from a ring's fitted outline that a crack towards background enclosed by the
-#: targets (seen through a ring's hole) is taken for a point of that outline.
-ENCLOSED_MAX_PX = 3.0
 #: Largest share of a target's outline that may be hidden by other targets (circles: the
 #: intersecting discs of the paper's first scene hide each other; spheres: any overlap is an
 #: occlusion, the event the planner must avoid).
@@ -112,149 +120,6 @@ def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) ->
     return labels
 
 
-def _ellipse_from_cv(box) -> Ellipse:
-    """OpenCV RotatedRect ((cx, cy), (full_w, full_h), angle_deg) -> Ellipse in px."""
-    (cx, cy), (w, h), ang = box
-    return Ellipse.from_axes(float(cx), float(cy), 0.5 * float(w), 0.5 * float(h),
-                             np.deg2rad(float(ang)), units="px")
-
-
-def _cracks(labels: np.ndarray, i: int, origin: tuple[int, int], sides) -> dict:
-    """Cracks between the pixels of label i and their 4-neighbours of each label in
-    ``sides``: {label: (midpoints (N, 2) [px], unit steps (N, 2) from the i pixel)}.
-
-    ``origin`` (x, y) is the image position of ``labels[0, 0]`` (labels may be a crop).
-    """
-    x0, y0 = origin
-    m = labels == i
-    groups = []  # (x, y, step x, step y, label across) for the four directions
-    for a, b, other, dx in ((m[:, :-1], m[:, 1:], labels[:, 1:], 1.0),
-                            (m[:, 1:], m[:, :-1], labels[:, :-1], -1.0)):
-        ys, xs = np.nonzero(a & ~b)
-        groups.append(((xs + x0) + 0.5, (ys + y0).astype(float), dx, 0.0, other[ys, xs]))
-    for a, b, other, dy in ((m[:-1, :], m[1:, :], labels[1:, :], 1.0),
-                            (m[1:, :], m[:-1, :], labels[:-1, :], -1.0)):
-        ys, xs = np.nonzero(a & ~b)
-        groups.append(((xs + x0).astype(float), (ys + y0) + 0.5, 0.0, dy, other[ys, xs]))
-    out = {}
-    for v in sides:
-        pts, dirs = [], []
-        for x, y, sx, sy, other in groups:
-            k = other == v
-            nk = int(np.count_nonzero(k))
-            p = np.empty((nk, 2))
-            p[:, 0], p[:, 1] = x[k], y[k]
-            d = np.empty((nk, 2))
-            d[:, 0], d[:, 1] = sx, sy
-            pts.append(p)
-            dirs.append(d)
-        out[v] = (np.concatenate(pts), np.concatenate(dirs))
-    return out
-
-
-def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray):
-    """The gradient (gx, gy) = M^-1 (p - c) of ellipse e's quadratic form at points (x, y),
-    and their approximate distance [px] to its outline (radial, scaled); NaN distances for a
-    degenerate ellipse."""
-    det = e.mu20 * e.mu02 - e.mu11 * e.mu11
-    if not det > 0:
-        nan = np.full(len(x), np.nan)
-        return nan, nan, nan
-    i00, i01, i11 = e.mu02 / det, -e.mu11 / det, e.mu20 / det
-    dx = x - e.xc
-    dy = y - e.yc
-    gx = dx * i00 + dy * i01
-    gy = dx * i01 + dy * i11
-    rho = np.sqrt(dx * gx + dy * gy)
-    dist = np.abs(rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9)
-    return gx, gy, dist
-
-
-class _Candidates:
-    """A target's cracks that may lie on its outline or on its inner edge (a ring's hole):
-    those towards enclosed background, then those towards each other target (one segment per
-    other target), with the unit steps from the target's pixel to the other side."""
-
-    def __init__(self, enclosed: tuple[np.ndarray, np.ndarray]):
-        self._pts, self._dirs = [enclosed[0]], [enclosed[1]]
-        self.n_enclosed = len(enclosed[0])
-        self.segments: dict[int, tuple[int, int]] = {}  # other target -> slice bounds
-        self.n = self.n_enclosed
-        #: (other target j, bounds here, bounds of the same cracks in j's candidates)
-        self.pairs: list[tuple[int, int, int, int, int]] = []
-
-    def add_pair(self, j: int, pts: np.ndarray, dirs: np.ndarray) -> None:
-        self._pts.append(pts)
-        self._dirs.append(dirs)
-        self.segments[j] = (self.n, self.n + len(pts))
-        self.n += len(pts)
-
-    def freeze(self) -> None:
-        self.pts = np.concatenate(self._pts)
-        dirs = np.concatenate(self._dirs)
-        self.x, self.y = self.pts[:, 0].copy(), self.pts[:, 1].copy()
-        self.sx, self.sy = dirs[:, 0].copy(), dirs[:, 1].copy()
-        self.n_pair = self.n - self.n_enclosed
-
-    def _dot_dist(self, e: Ellipse):
-        """Steps along the gradient of e's form (sign), and distances [px] to e's outline."""
-        gx, gy, dist = _radial(e, self.x, self.y)
-        return gx * self.sx + gy * self.sy, dist
-
-    def classify(self, outer: Ellipse | None, inner: Ellipse | None, tol: float):
-        """Cracks on the outline ``outer`` with the target inside (stepping outwards, so that
-        a ring's inner edge never counts), and cracks on the inner edge ``inner`` with the
-        target outside it (stepping into the hole; while no inner edge is fitted yet, the
-        cracks towards enclosed background that step inwards).
-
-        Cracks towards other targets count within ``tol`` of an edge. A crack towards
-        background is always on one of the target's own edges: once the inner edge is fitted,
-        it is taken for the outline where it steps outwards and lies nearer to the outline than
-        to the inner edge (and within ``ENCLOSED_MAX_PX``), so that an outline first fitted
-        short of its true extent (say at the tip of a ring seen nearly edge-on through another
-        ring's hole) still gains its points; before that, within ``min(tol, 1)`` of it.
-        """
-        ne, t_bg = self.n_enclosed, min(tol, 1.0)
-        on = np.zeros(self.n, dtype=bool)
-        hole = np.zeros(self.n, dtype=bool)
-        if outer is not None:
-            dot_o, dist_o = self._dot_dist(outer)
-            on[:ne] = (dot_o[:ne] > 0) & (dist_o[:ne] < t_bg)
-            on[ne:] = (dot_o[ne:] > 0) & (dist_o[ne:] < tol)
-            if inner is None:
-                hole[:ne] = dot_o[:ne] < 0
-        if inner is not None:
-            dot_i, dist_i = self._dot_dist(inner)
-            hole[:ne] = (dot_i[:ne] < 0) & (dist_i[:ne] < t_bg)
-            hole[ne:] = (dot_i[ne:] < 0) & (dist_i[ne:] < tol)
-            if outer is not None:
-                on[:ne] = (dot_o[:ne] > 0) & (dist_o[:ne] < np.minimum(dist_i[:ne],
-                                                                       ENCLOSED_MAX_PX))
-        return on, hole
-
-
-def _same(a: np.ndarray | None, b: np.ndarray | None) -> bool:
-    return a is not None and b is not None and np.array_equal(a, b)
-
-
-def _fit(pts: np.ndarray) -> Ellipse | None:
-    import cv2
-
-    if len(pts) < MIN_EDGE_POINTS:
-        return None
-    return _ellipse_from_cv(cv2.fitEllipseDirect(pts.astype(np.float32)))
-
-
-def _coverage(e: Ellipse, support: np.ndarray) -> float:
-    """Share of the fitted outline (256 samples) within 1.5 px of a point used in the fit."""
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(support).query(e.boundary(256), k=1, distance_upper_bound=1.6)
-    return float(np.mean(d <= 1.5))
-
-
-#: Labels, in the padded label crop of detect_targets, of the pixels beyond the image border
-#: and of the background enclosed by the targets (a ring's hole).
 _OFF_IMAGE = -2
 _ENCLOSED = -3
 
@@ -308,7 +173,7 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
     H, W = image.shape[:2]
     n = len(targets)
     labels, (ox, oy), boxes = _label_crop(image, targets)
-    info: list[dict | None] = [None] * n
+    info: list[Any] = [None] * n
     pair = {}
     if labels is not None:
         # Free outline: cracks towards background *outside* the filled union of all targets,
@@ -331,7 +196,7 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
             touches = bool(y0 == 0 or x0 == 0 or y0 + bh == H or x0 + bw == W)
             roi = labels[by - 1:by + bh + 1, bx - 1:bx + bw + 1]
             others = [j for j in range(i) if info[j] is not None]
-            cr = _cracks(roi, i, (x0 - 1, y0 - 1), [-1, _ENCLOSED, *others])
+            cr = target_cracks(roi, i, (x0 - 1, y0 - 1), [-1, _ENCLOSED, *others])
             info[i] = {"area": int(np.count_nonzero(roi == i)), "touches": touches,
                        "own": cr[-1][0],
                        # towards enclosed background: a ring's inner edge, or its outline seen
@@ -342,10 +207,11 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
             for j in others:
                 if len(cr[j][0]):
                     pair[(i, j)] = cr[j]
-    ells = [None if inf is None else _fit(inf["own"]) for inf in info]
+    ells: list[Any] = [None if inf is None else fit_ellipse(inf["own"]) for inf in info]
     # Each target's candidate cracks (towards enclosed background, then towards each other
     # target in the order of ``pair``), with the steps from the target to the other side.
-    cand = [_Candidates(inf["enclosed"]) if inf is not None else None for inf in info]
+    cand: list[Any] = [CrackCandidates(inf["enclosed"]) if inf is not None else None
+                       for inf in info]
     for (i, j), (c, dirs) in pair.items():
         cand[i].add_pair(j, c, dirs)
         cand[j].add_pair(i, c, -dirs)
@@ -358,18 +224,20 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
     n_it = refine_iterations if any(cd is not None and cd.n for cd in cand) else 0
     # inner edges (a ring's hole): fitted so that a crack on another ring's inner edge (this
     # target seen through that ring's hole) is not taken for this target's outline
-    inner: list[Ellipse | None] = [None] * n
-    out_sel: list[np.ndarray | None] = [None] * n
-    prev = ([None] * n, [None] * n)
-    prev_tol = None
+    inner: list[Any] = [None] * n
+    out_sel: list[Any] = [None] * n
+    prev: tuple[list[Any], list[Any]] = ([None] * n, [None] * n)
+    prev_tol: float | None = None
     it = 0
     while it < n_it:
         tol = 1.5 if it < n_it - 2 else 0.8
-        on, hole = [None] * n, [None] * n
+        on: list[Any] = [None] * n
+        hole: list[Any] = [None] * n
         for i, cd in enumerate(cand):
             if cd is not None and cd.n:
                 on[i], hole[i] = cd.classify(ells[i], inner[i], tol)
-        sel, hsel = [None] * n, [None] * n
+        sel: list[Any] = [None] * n
+        hsel: list[Any] = [None] * n
         for i, cd in enumerate(cand):
             if cd is None or not cd.n:
                 continue
@@ -383,8 +251,8 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
         # deterministic); when nothing changes, the iterations at this tolerance are at a
         # fixed point and are skipped.
         same = [(True, True) if sel[i] is None else
-                (tol == prev_tol and _same(sel[i], prev[0][i]),
-                 tol == prev_tol and _same(hsel[i], prev[1][i])) for i in range(n)]
+                (tol == prev_tol and same_selection(sel[i], prev[0][i]),
+                 tol == prev_tol and same_selection(hsel[i], prev[1][i])) for i in range(n)]
         if all(a and b for a, b in same):
             if it < n_it - 2:
                 it = n_it - 2
@@ -394,9 +262,9 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
             if cd is None or not cd.n:
                 continue
             if not same[i][0]:
-                ells[i] = _fit(np.concatenate([info[i]["own"], cd.pts[sel[i]]]))
+                ells[i] = fit_ellipse(np.concatenate([info[i]["own"], cd.pts[sel[i]]]))
             if not same[i][1]:
-                inner[i] = _fit(cd.pts[hsel[i]])
+                inner[i] = fit_ellipse(cd.pts[hsel[i]])
         out_sel = sel
         prev, prev_tol = (sel, hsel), tol
         it += 1
@@ -417,7 +285,7 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
         elif inf["touches"]:
             status = STATUS_CUT
         elif occ > MAX_OCCLUDED_FRACTION.get(t.kind, 0.0) or (
-                t.kind == "sphere" and touching_other) or _coverage(
+                t.kind == "sphere" and touching_other) or outline_coverage(
                 ells[i], support) < MIN_COVERAGE:
             status = STATUS_OCCLUDED
         else:
@@ -437,6 +305,7 @@ def measured_projections(detections: list[Detection], intr: Intrinsics) -> list[
     for d in detections:
         if not d.ok:
             raise TargetNotVisibleError(f"target {d.name!r} is {d.status}")
+        assert d.ellipse_px is not None  # an ok detection has its ellipse
         out.append(Projection(np.full(6, np.nan), d.ellipse_px.to_normalised(intr),
                               np.full(3, np.nan), float("nan")))
     return out

@@ -32,6 +32,9 @@ from .camera import Intrinsics
 from .exceptions import InvalidArgumentError
 from .projection import Projection
 
+__all__ = ["DEFAULT_KIND", "KIND_NAMES", "KIND_TYPES", "FeatureLayout", "add_uniform_noise",
+           "centroid_rows", "feature_values", "interaction_matrix", "inv_area_row", "moment_rows"]
+
 KIND_TYPES: dict[str, tuple[str, ...]] = {
     "circle": ("x", "y", "x", "y", "x", "y"),
     "sphere": ("x", "y", "inv_m00"),
@@ -132,7 +135,9 @@ class FeatureLayout:
     def build(cls, target_names: list[str] | tuple[str, ...],
               kinds: list[str] | tuple[str, ...]) -> FeatureLayout:
         """Layout for targets of the given names and feature kinds, in order."""
-        types, names, idx = [], [], []
+        types: list[str] = []
+        names: list[str] = []
+        idx: list[int] = []
         for i, (tn, k) in enumerate(zip(target_names, kinds, strict=True)):
             types += KIND_TYPES[k]
             names += [f"{tn}.{n}" for n in KIND_NAMES[k]]

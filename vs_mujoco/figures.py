@@ -26,6 +26,9 @@ from .frames import matrix_to_rotvec  # noqa: E402
 from .primitives import Circle, Target  # noqa: E402
 from .projection import Ellipse  # noqa: E402
 
+__all__ = ["AXIS_COLOURS", "estimate_figures", "image_tracks_figure", "path_3d_figure",
+           "plan_figures", "pose_curves_figure"]
+
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 

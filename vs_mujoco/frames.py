@@ -5,7 +5,7 @@ Conventions (used everywhere in vs_mujoco):
 * ``T_a_b`` is a 4x4 homogeneous transform giving the pose of frame ``b`` in frame ``a``:
   ``p_a = T_a_b @ p_b``. Rotations ``R_a_b`` likewise.
 * The *camera frame* is the paper's and OpenCV's: x right, y down, z forward (optical axis).
-* MuJoCo cameras look along their -z axis with y up. ``R_CV_FROM_MJ`` converts: a MuJoCo camera
+* MuJoCo cameras look along their -z axis with y up. ``R_MJCAM_CVCAM`` converts: a MuJoCo camera
   frame and the OpenCV frame at the same pose differ by a rotation of pi about x.
 * Twists are ``[v, omega]`` (m/s, rad/s) expressed in the frame they move.
 """
@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+__all__ = ["R_MJCAM_CVCAM", "invert_transform", "make_transform", "matrix_to_rotvec", "pose_error",
+           "quat_wxyz_from_matrix", "rotvec_to_matrix", "se3_exp", "skew", "transform_from_rotvec"]
 
 #: Rotation from MuJoCo camera axes (x right, y up, -z forward) to OpenCV axes (x right,
 #: y down, z forward) at the same pose: ``R_mjcam_cvcam`` (its own inverse).

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["json_default", "write_json"]
+
 
 def json_default(o):
     """``json.dumps`` hook: arrays to lists, numpy scalars to Python numbers."""

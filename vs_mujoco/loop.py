@@ -34,18 +34,19 @@ import signal
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from . import signals
 from .config import Scene
 from .control import JointCommand, ibvs_twist
-from .exceptions import ControlError, ProjectionError
+from .exceptions import ControlError, InvalidArgumentError, ProjectionError
 from .extraction import STATUSES, Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
 from .primitives import Target
 from .projection import Projection, ellipse_gap_px
+from .records import Status
 from .robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from .simulation import Simulation
 from .targets import (
@@ -56,12 +57,16 @@ from .targets import (
     stacked_features,
 )
 
-CONVERGED = "converged"
-TARGET_LOST = "target_lost"
-TIMEOUT = "timeout"
-DIVERGED = "diverged"
-INTERRUPTED = "interrupted"
-ERROR = "error"
+__all__ = ["CONVERGED", "DIVERGED", "DIVERGENCE_PX", "ERROR", "INTERRUPTED", "RECORD_FIELDS",
+           "STATUS_CODES", "TARGET_LOST", "TIMEOUT", "LoopResult", "Reference", "make_reference",
+           "measured_margins", "servo_loop"]
+
+CONVERGED = Status.CONVERGED
+TARGET_LOST = Status.TARGET_LOST
+TIMEOUT = Status.TIMEOUT
+DIVERGED = Status.DIVERGED
+INTERRUPTED = Status.INTERRUPTED
+ERROR = Status.ERROR
 DIVERGENCE_PX = 400.0
 
 #: ``target_status`` codes in the record: index into this tuple.
@@ -77,15 +82,45 @@ class Reference:
             row S the measured desired features.
         projections: per row, the model's projections at the planned pose (planes, depths).
         w: (S + 1,) path abscissae of the rows.
+        layout: the layout of the features (None: the caller's).
     """
 
     features: np.ndarray
     projections: list[list[Projection]]
     w: np.ndarray
+    layout: FeatureLayout | None = None
 
     @property
     def num_seg(self) -> int:
         return len(self.features) - 1
+
+    @classmethod
+    def from_plan(cls, plan, s_desired: np.ndarray) -> Reference:
+        """Track a plan's own segment features and projections (nothing is re-projected);
+        the last row's features are the measured desired ones (the desired view itself).
+
+        Raises:
+            InvalidArgumentError: the plan has a segment end without an image (an infeasible
+                plan), or ``s_desired`` does not fit its layout.
+        """
+        if any(p is None for p in plan.projections) or len(plan.projections) != len(plan.w):
+            raise InvalidArgumentError("the plan has segment ends where a target has no image "
+                                       "(an infeasible plan cannot be tracked)")
+        if np.shape(s_desired) != (plan.layout.size,):
+            raise InvalidArgumentError(f"s_desired has shape {np.shape(s_desired)}, the plan's "
+                                       f"layout {plan.layout.size} features")
+        feats = np.array(plan.features, dtype=float)
+        feats[-1] = s_desired
+        return cls(feats, [list(p) for p in plan.projections], np.asarray(plan.w, dtype=float),
+                   plan.layout)
+
+    @classmethod
+    def straight(cls, T_end: np.ndarray, model: tuple[Target, ...], layout: FeatureLayout,
+                 s_desired: np.ndarray) -> Reference:
+        """Classical IBVS: from the start straight to the measured desired features, with the
+        model projected at the estimated end pose (for the planes and depths of L)."""
+        return replace(make_reference(np.array([np.eye(4), T_end]), np.array([0.0, 1.0]),
+                                      model, layout, s_desired), layout=layout)
 
 
 def make_reference(poses: np.ndarray, w: np.ndarray, model: tuple[Target, ...],
@@ -95,12 +130,8 @@ def make_reference(poses: np.ndarray, w: np.ndarray, model: tuple[Target, ...],
 
     For classical IBVS (no plan) pass the two ends only: ``poses = [I, T_estimate]``.
     """
-    projs, feats = [], []
-    for T in poses:
-        p = project_targets(model, T)
-        projs.append(p)
-        feats.append(stacked_features(p, layout)[0])
-    feats = np.array(feats)
+    projs = [project_targets(model, T) for T in poses]
+    feats = np.array([stacked_features(p, layout)[0] for p in projs])
     feats[-1] = s_desired
     return Reference(feats, projs, np.asarray(w, dtype=float))
 
@@ -121,7 +152,7 @@ class LoopResult:
             evaluation), video (the on_frame callback).
     """
 
-    status: str
+    status: Status
     message: str
     frame: int
     record: dict[str, np.ndarray]
@@ -159,7 +190,7 @@ def measured_margins(dets: list[Detection], intr, kinds: list[str]) -> tuple[flo
     ok = [d for d in dets if d.ellipse_px is not None]
     if not ok:
         return float("nan"), float("nan")
-    fov = min(ellipse_margin_px(d.ellipse_px, intr) for d in ok)
+    fov = min(ellipse_margin_px(d.ellipse_px, intr) for d in ok if d.ellipse_px is not None)
     sph = [d.ellipse_px for d, k in zip(dets, kinds, strict=True)
            if k == "sphere" and d.ellipse_px is not None]
     gap = min((ellipse_gap_px(sph[a], sph[b], 90) for a in range(len(sph))
@@ -203,7 +234,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
     seg = 1 if ref.num_seg >= 1 else 0
-    status, message, end_frame = None, "", -1
+    status: Status | None = None
+    message, end_frame = "", -1
     stage = dict.fromkeys(("render", "extract", "control", "physics", "record", "video"), 0.0)
     t_start = time.perf_counter()
     t_sim0 = sim.time
@@ -305,6 +337,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     record = {k: np.array(v) for k, v in rec.items()}
     if record["qdot_cmd"].size and np.any(record["qdot_cmd"][-1]):
         message += "; the arm was stopped with the last recorded command not yet zero"
+    assert status is not None  # the loop only ends with a status
     return LoopResult(status, message, end_frame, record, time.perf_counter() - t_start, stage)
 
 

@@ -20,6 +20,10 @@ from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from .primitives import Circle
 from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
 
+__all__ = ["CAMERA_NAME", "DISC_HALF_THICKNESS", "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION",
+           "JOINT_ARMATURE", "MODELS_DIR", "RING_SEGMENTS", "SCENE_BASE", "SERVO_KV",
+           "annulus_mesh", "build_model", "build_spec", "principal_pixel_offset"]
+
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 SCENE_BASE = "scene_base.xml"
 CAMERA_NAME = "hand_camera"
@@ -148,11 +152,12 @@ def annulus_mesh(r_out: float, r_in: float, half_thickness: float,
                  n: int = RING_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
     """A flat ring (annulus) in the z = 0 plane as a closed triangle mesh.
 
-    The outline is a regular ``n``-gon whose vertices lie at radius ``r (pi/n) / sin(pi/n)``,
-    so that the polygon's mean radius equals r (off a true circle by < 2e-5 r for n = 512).
-    Returns vertices (4n, 3) and faces (8n, 3).
+    The outline is a regular ``n``-gon whose vertices lie at radius ``r (pi/n) / sin(pi/n)``:
+    the distance from the centre averaged along the polygon's edges (over the edge's angle,
+    ``R sin(pi/n) / (pi/n)`` for the chord) then equals r, and the outline is off a true
+    circle by < 2e-5 r for n = 512. Every face is wound outwards (counter-clockwise seen from
+    outside the material). Returns vertices (4n, 3) and faces (8n, 3).
     """
-    # vertices at radius R with R * (mean of cos over an edge) = r: R = r * (pi/n) / sin(pi/n)
     k = (np.pi / n) / np.sin(np.pi / n)
     a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     ring = np.stack([np.cos(a), np.sin(a)], -1)
@@ -164,12 +169,14 @@ def annulus_mesh(r_out: float, r_in: float, half_thickness: float,
     ot, ob, it, ib = (np.arange(n) + j * n for j in range(4))
     nx = lambda x: np.roll(x, -1)  # noqa: E731
     faces = []
-    for p0, p1, q0, q1 in ((ot, nx(ot), it, nx(it)),  # top face
-                           (ob, nx(ob), ib, nx(ib)),  # bottom face
-                           (ot, nx(ot), ob, nx(ob)),  # outer wall
-                           (it, nx(it), ib, nx(ib))):  # inner wall
-        faces.append(np.stack([p0, p1, q1], -1))
-        faces.append(np.stack([p0, q1, q0], -1))
+    for p0, p1, q0, q1, out in ((ot, nx(ot), it, nx(it), True),  # top face, +z
+                                (ob, nx(ob), ib, nx(ib), False),  # bottom face, -z
+                                (ot, nx(ot), ob, nx(ob), False),  # outer wall, away from axis
+                                (it, nx(it), ib, nx(ib), True)):  # inner wall, to the axis
+        if out:
+            faces += [np.stack([p0, p1, q1], -1), np.stack([p0, q1, q0], -1)]
+        else:
+            faces += [np.stack([p0, q1, p1], -1), np.stack([p0, q0, q1], -1)]
     return V, np.concatenate(faces).astype(np.int32)
 
 

@@ -231,8 +231,9 @@ class OutputFolder:
         self._lock_obj.acquire()
 
     def _unlock(self) -> None:
-        if getattr(self, "_lock_obj", None) is not None:
-            self._lock_obj.release()
+        lock = getattr(self, "_lock_obj", None)
+        if lock is not None:
+            lock.release()
             self._lock_obj = None
 
     def _remove_stale_tmp(self) -> None:

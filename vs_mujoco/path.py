@@ -21,11 +21,14 @@ on [0, 1], where ``*`` is the convolution of eq. 25 in the Chebyshev basis).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.polynomial import Chebyshev
 from scipy.spatial.transform import Rotation
+
+__all__ = ["E4", "PolynomialPath", "chebyshev_w", "end_quaternion", "path_pose",
+           "scaled_rotation_transpose_apply"]
 
 E4 = np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -51,8 +54,9 @@ class PolynomialPath:
     T_end: np.ndarray
     sigma: int = 2
     tau: int = 2
-    b: np.ndarray | None = None
-    d: np.ndarray | None = None
+    b: np.ndarray = None  # type: ignore[assignment]  # None: zeros (set in __post_init__)
+    d: np.ndarray = None  # type: ignore[assignment]
+    q_end: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         b = np.zeros((self.sigma - 1, 4)) if self.b is None else np.asarray(self.b, float)
@@ -114,7 +118,8 @@ class PolynomialPath:
         return self.poses(np.array([w]))[0]
 
     def length(self, n: int = 2001) -> float:
-        """Arc length of the translation t(w) over [0, 1] [m] (trapezoid on n points)."""
+        """Arc length of the translation t(w) over [0, 1] [m]: the sum of the chords of an
+        n-point polyline (a slight under-estimate)."""
         p = self.poses(np.linspace(0.0, 1.0, n))[:, :3, 3]
         return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
 
@@ -139,4 +144,4 @@ def scaled_rotation_transpose_apply(q, p):
 def path_pose(T_initial_desired: np.ndarray, w: float, b: np.ndarray | None = None,
               d: np.ndarray | None = None) -> np.ndarray:
     """Camera pose (4, 4) at abscissa w in [0, 1] of the sigma = tau = 2 path, in F0."""
-    return PolynomialPath(T_initial_desired, 2, 2, b, d).pose(w)
+    return PolynomialPath(T_initial_desired, 2, 2, b, d).pose(w)  # type: ignore[arg-type]

@@ -1,206 +1,230 @@
-"""The stages of a scene's task, chained: measure the views, estimate the displacement, plan.
+"""The whole task, once: scene -> estimate -> plan -> servo -> :class:`RunResult`, with no
+file I/O (:func:`run_pipeline`). The CLI, the sweep, the tests and the benchmarks all run it;
+:mod:`vs_mujoco.run` writes its result to files.
 
-Each function is one arrow of the data flow and can be called alone; the CLI and the scripts
-use them. Ground truth (the simulation's poses) is used only for reporting, never as input to
-the estimate, the plan or the controller.
+The stages themselves live in :mod:`vs_mujoco.stages` (re-exported here).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from .camera import Intrinsics
+from . import __version__, signals
 from .config import Scene
-from .estimation import Estimate, estimate_displacement, perturb_model, targets_in_frame
-from .exceptions import UnreachablePoseError
-from .extraction import Detection, detect_targets, measured_features
-from .features import FeatureLayout, add_uniform_noise
-from .frames import invert_transform, matrix_to_rotvec, pose_error
-from .path import PolynomialPath
-from .planner import Plan, Problem, evaluate_path, plan_path
-from .primitives import Obstacle, Target
+from .exceptions import (
+    EstimationError,
+    InvalidArgumentError,
+    PlanInfeasibleError,
+    TargetNotVisibleError,
+)
+from .extraction import Detection
+from .features import FeatureLayout
+from .frames import invert_transform, pose_error
+from .loop import LoopResult, Reference, servo_loop
+from .planner import Plan
+from .records import Margins, PoseError, RunRecord, Status
 from .robot import Kinematics
 from .simulation import Simulation
-from .targets import default_layout
-from .views import Views
+from .stages import (
+    EstimateReport,
+    Measurement,
+    check_reachable,
+    estimate_scene,
+    measure,
+    plan_scene,
+    planning_problem,
+)
+from .views import Views, resolve_views
+
+__all__ = ["STRATEGIES", "EstimateReport", "LoopObserver", "Measurement", "RunResult",
+           "check_reachable", "estimate_scene", "loop_summary", "measure", "plan_scene",
+           "planning_problem", "run_pipeline"]
+
+#: the strategies :func:`run_pipeline` runs: the paper's planned path, or classical IBVS
+#: straight to the desired features (the baseline)
+STRATEGIES = ("planned", "ibvs")
 
 
-@dataclass
-class Measurement:
-    """Features measured in one rendered image.
+class LoopObserver(Protocol):
+    """Watches the servo loop (the video and the progress bar of :mod:`vs_mujoco.run`)."""
 
-    Attributes:
-        image: (H, W, 3) uint8 render.
-        detections: per target.
-        features: (F,) normalised with the *estimated* intrinsics, noise included.
-    """
+    def start(self, sim: Simulation, ref: Reference) -> None: ...
 
-    image: np.ndarray
-    detections: list[Detection]
-    features: np.ndarray
+    def frame(self, k: int, image: np.ndarray, detections: list[Detection],
+              row: dict) -> None: ...
+
+    def progress(self, segment: int, num_seg: int) -> None: ...
+
+    def close(self) -> None: ...
 
 
-def measure(sim: Simulation, scene: Scene, layout: FeatureLayout, rng: np.random.Generator,
-            noise_px: float | None = None, intr: Intrinsics | None = None) -> Measurement:
-    """Render the hand camera at the simulation's current state and measure the features.
-
-    Args:
-        noise_px: half-width of the uniform feature noise [px] (default: the scene's).
-        intr: intrinsics that normalise the features (default: the scene's estimate).
-
-    Raises:
-        TargetNotVisibleError: a target is not cleanly visible (the message says which/why).
-    """
-    img = sim.render_camera()
-    dets = detect_targets(img, scene.targets)
-    intr = intr or scene.camera.intrinsics_estimate
-    s = measured_features(dets, layout, intr)
-    a = scene.camera.feature_noise_px if noise_px is None else noise_px
-    return Measurement(img, dets, add_uniform_noise(s, layout, intr, a, rng))
-
-
-@dataclass
-class EstimateReport:
-    """The estimate of a scene's displacement, with the truth for comparison.
+@dataclass(frozen=True)
+class RunResult:
+    """Everything a run produced, in memory (:func:`run_pipeline`); the writers of
+    :mod:`vs_mujoco.run` turn it into files.
 
     Attributes:
-        estimate: the VVS result (virtual path, candidates).
-        model: the target model used, in the initial camera frame.
-        layout: its feature layout.
-        s_desired: (F,) features measured in the desired image (normalised, estimated K).
-        T_true: (4, 4) the true displacement (from the simulation; for reporting only).
-        noise_px, seed: the feature noise and seed used.
-        intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
+        record: the typed result.json record (status, margins, ...).
+        estimate: the VVS estimate (None if estimation failed before it).
+        straight, plan: the straight-path evaluation and the planned path (None for the
+            ``ibvs`` strategy or if not reached).
+        reference: what the loop tracked (None if the loop did not start).
+        loop: the loop's result and per-frame record (None if the loop did not start).
     """
 
-    estimate: Estimate
-    model: tuple[Target, ...]
-    layout: FeatureLayout
-    s_desired: np.ndarray
-    T_true: np.ndarray
-    noise_px: float
-    seed: int
-    intrinsics: str = "estimate"
+    record: RunRecord
+    estimate: EstimateReport | None = None
+    straight: Plan | None = None
+    plan: Plan | None = None
+    reference: Reference | None = None
+    loop: LoopResult | None = None
 
     @property
-    def error(self) -> tuple[float, float]:
-        """(translation error [m], rotation error [rad]) of the estimate."""
-        return pose_error(self.estimate.T, self.T_true)
+    def status(self) -> Status:
+        return self.record.status
 
-    def to_dict(self) -> dict:
-        """The estimate.json record."""
-        est, T, Tt = self.estimate, self.estimate.T, self.T_true
-        dt, dr = self.error
-        b = est.best
-        return {
-            "estimated": {"rotation_vector": matrix_to_rotvec(T[:3, :3]),
-                          "translation_m": T[:3, 3], "translation_cm": 100 * T[:3, 3]},
-            "true": {"rotation_vector": matrix_to_rotvec(Tt[:3, :3]),
-                     "translation_m": Tt[:3, 3], "translation_cm": 100 * Tt[:3, 3]},
-            "difference": {
-                "rotation_vector": matrix_to_rotvec(T[:3, :3]) - matrix_to_rotvec(Tt[:3, :3]),
-                "translation_m": T[:3, 3] - Tt[:3, 3],
-                "translation_error_m": dt, "rotation_error_rad": dr,
-                "rotation_error_deg": float(np.rad2deg(dr))},
-            "iterations": b.iterations, "converged": b.converged, "stop": b.stop,
-            "final_residual_px": b.residual_px, "noise_px": self.noise_px, "seed": self.seed,
-            "intrinsics": self.intrinsics,
-            "ambiguous": est.ambiguous,
-            "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
-                            "translation_m": c[:3, 3], "residual_px": r,
-                            "error_to_true": dict(zip(("translation_m", "rotation_rad"),
-                                                      pose_error(c, Tt), strict=True))}
-                           for c, r in est.candidates],
-            "starts": [{"stop": r.stop, "iterations": r.iterations,
-                        "residual_px": r.residual_px, "converged": r.converged}
-                       for r in est.runs],
-        }
+    @property
+    def layout(self) -> FeatureLayout | None:
+        return self.estimate.layout if self.estimate is not None else None
 
 
-def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: float | None = None,
-                   seed: int | None = None, intrinsics: str = "estimate") -> EstimateReport:
-    """Render the desired view, measure its features and estimate the displacement by VVS.
+def run_pipeline(scene: Scene, *, strategy: str = "planned", seed: int | None = None,
+                 kin: Kinematics | None = None, views: Views | None = None,
+                 sim: Simulation | None = None,
+                 observer: LoopObserver | None = None) -> RunResult:
+    """Run the scene's task: estimate the displacement, plan (``strategy="planned"``) or not
+    (``"ibvs"``), and servo the simulated arm; no file is read or written.
 
-    The target model is the scene's targets in the true initial camera frame, perturbed by
-    ``scene.estimation.prior_noise_m``; features use the estimated intrinsics (or, with
-    ``intrinsics="true"``, the true ones: the accuracy of the method alone).
+    Every way the run can end gives a :class:`RunResult` with a status: the stages' own
+    failures (``estimation_failed``, ``infeasible_plan``), the loop's statuses, SIGINT/SIGTERM
+    (``interrupted``) and any unexpected exception (``error``, named in the message).
+
+    Args:
+        seed: the noise seed (default: the scene's); the loop's noise uses ``seed + 1``.
+        kin, views: the robot model and the resolved views (built if not given).
+        sim: a simulation of this scene to reuse (made and closed here if not given).
+        observer: watches the loop (video, progress).
 
     Raises:
-        TargetNotVisibleError: a target is not cleanly visible in the desired image.
-        EstimationError: VVS did not converge from any start.
+        InvalidArgumentError: an unknown strategy or a negative seed (checked first).
     """
+    if strategy not in STRATEGIES:
+        raise InvalidArgumentError(f"strategy must be one of {', '.join(STRATEGIES)}; got "
+                                   f"{strategy!r}")
     seed = scene.camera.seed if seed is None else seed
-    rng = np.random.default_rng(seed)
-    noise = scene.camera.feature_noise_px if noise_px is None else noise_px
-    model = perturb_model(targets_in_frame(scene.targets, views.T_world_initial),
-                          scene.estimation.prior_noise_m, rng)
-    layout = default_layout(model)
-    q_before = sim.q
-    sim.set_q(views.q_desired)
-    if intrinsics not in ("estimate", "true"):
-        raise ValueError(f"intrinsics must be 'estimate' or 'true', got {intrinsics!r}")
-    intr = scene.camera.intrinsics if intrinsics == "true" else scene.camera.intrinsics_estimate
-    meas = measure(sim, scene, layout, rng, noise, intr)
-    sim.set_q(q_before)
-    est = estimate_displacement(model, meas.features, layout, intr, scene.estimation, rng)
-    return EstimateReport(est, model, layout, meas.features, views.T_initial_desired, noise,
-                          seed, intrinsics)
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidArgumentError(f"seed must be an integer >= 0, got {seed!r}")
+    t_wall = time.perf_counter()
+    kin = kin or Kinematics(scene.camera.T_hand_camera)
+    views = views or resolve_views(scene, kin)
+    no_plan = strategy == "ibvs"
+    rec = RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed), no_plan,
+                    Status.ERROR)
+    parts: dict = {"record": rec}  # filled in as the stages go, so a fault keeps what ran
+    own_sim = sim is None
+    try:
+        if own_sim:
+            sim = Simulation(scene)
+        _stages(scene, kin, views, sim, no_plan, int(seed), observer, parts)
+    except signals.Interrupted as e:
+        rec = parts["record"]
+        parts["record"] = rec.replace(status=Status.INTERRUPTED,
+                                      message=f"{e} during {rec.stage}")
+    except Exception as e:  # never a run without a status
+        rec = parts["record"]
+        parts["record"] = rec.replace(status=Status.ERROR,
+                                      message=f"{type(e).__name__} during {rec.stage}: {e}")
+    finally:
+        if own_sim and sim is not None:
+            sim.close()
+    rec = parts.pop("record")
+    if parts.get("loop") is not None:
+        rec = rec.replace(**loop_summary(scene, views, parts["loop"]))
+    rec = rec.replace(wall_time_s=time.perf_counter() - t_wall)
+    return RunResult(rec, **parts)
 
 
-def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> Problem:
-    """The planner's input: the model in F0, the scene's obstacles moved into F0 (from the
-    initial camera pose, as the model is), the estimated intrinsics, the planner settings."""
-    T = invert_transform(views.T_world_initial)
-    obstacles = tuple(Obstacle(T[:3, :3] @ o.center + T[:3, 3], o.safe_distance, o.radius)
-                      for o in scene.obstacles)
-    return Problem(tuple(model), obstacles, scene.camera.intrinsics_estimate, scene.planner)
+def _stages(scene, kin, views, sim, no_plan, seed, observer, parts) -> None:
+    """estimate -> plan -> servo; each stage's output goes into ``parts`` as soon as it
+    exists, and ``parts["record"]`` says how far the run got."""
+    def update(**kw) -> None:
+        parts["record"] = parts["record"].replace(**kw)
+
+    update(stage="estimation")
+    try:
+        rep = estimate_scene(scene, sim, views, seed=seed)
+    except (EstimationError, TargetNotVisibleError) as e:
+        return update(status=Status.ESTIMATION_FAILED, message=str(e))
+    parts["estimate"] = rep
+    update(estimate={k: v for k, v in rep.to_dict().items() if k != "starts"})
+    if no_plan:
+        ref = Reference.straight(rep.estimate.T, rep.model, rep.layout, rep.s_desired)
+    else:
+        update(stage="planning")
+        try:
+            straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+        except PlanInfeasibleError as e:
+            return update(status=Status.INFEASIBLE_PLAN, message=str(e))
+        parts.update(straight=straight, plan=plan)
+        update(plan=plan.summary())
+        if not plan.feasible:
+            return update(status=Status.INFEASIBLE_PLAN, message=plan.infeasibility())
+        ref = Reference.from_plan(plan, rep.s_desired)
+    parts["reference"] = ref
+    update(stage="servoing")
+    sim.reset(views.q_initial)
+    rng = np.random.default_rng(seed + 1)
+    if observer is not None:
+        observer.start(sim, ref)
+    try:
+        res = servo_loop(sim, scene, kin, ref, ref.layout or rep.layout, rng,
+                         on_frame=observer.frame if observer is not None else None,
+                         progress=observer.progress if observer is not None else None)
+    finally:
+        if observer is not None:
+            observer.close()
+    parts["loop"] = res
+    update(status=Status(res.status), message=res.message)
 
 
-def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
-                    limit_margin: float = 0.02) -> tuple[bool, str]:
-    """Whether the arm reaches the planned camera poses: IK at up to ``max_checks`` evenly
-    spaced segment ends before the last, ``limit_margin`` inside the joint limits (the
-    controller's margin). Each is seeded by the previous solution (the branch the arm will
-    follow), then, if that fails, by the initial configuration and the middle of the joint
-    ranges."""
-    # the last end is left out: the desired view was taken by the arm, so it is reachable, and
-    # the planned end is only the *estimate* of it (which can sit just past a joint limit)
-    idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
-                    .astype(int))[:-1]
-    q = views.q_initial
-    mid = 0.5 * (kin.q_lower + kin.q_upper)
-    for i in idx:
-        T = views.T_world_initial @ plan.poses[i]
-        err = None
-        for seed in (q, views.q_initial, mid):
-            try:
-                q = kin.solve_ik(T, seed, limit_margin=limit_margin)
-                break
-            except UnreachablePoseError as e:
-                err = e
-        else:
-            return False, f"segment end {i} (w = {plan.w[i]:.3f}): {err}"
-    return True, ""
+def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:
+    """The result.json fields of a loop (:data:`~vs_mujoco.records.LOOP_FIELDS`): timing,
+    final error and the frame it was measured at, the true final pose error, and the smallest
+    margins over every executed frame (true target depths and obstacle distances from the
+    logged true poses: evaluation only)."""
+    r = res.record
+    T = r["T_world_camera"]
+    n = len(r["t"])
+    dt, dr = pose_error(T[-1], views.T_world_desired) if n else (float("nan"),) * 2
+    depth = [min((invert_transform(Tk)[:3, :3] @ g.center + invert_transform(Tk)[:3, 3])[2]
+                 - g.radius for g in scene.targets) for Tk in T]
+    obst = [float(np.min(np.linalg.norm(T[:, :3, 3] - o.center, axis=1)))
+            for o in scene.obstacles] if n else []
+    err = np.asarray(r["error_px"], dtype=float)
+    fin = np.flatnonzero(np.isfinite(err))
+    return {
+        "frames": n, "simulated_time_s": float(r["t"][-1]) if n else 0.0,
+        "loop_wall_time_s": res.wall_time_s,
+        "executed_path_length_m": float(np.sum(np.linalg.norm(np.diff(T[:, :3, 3], axis=0),
+                                                              axis=1))) if n else 0.0,
+        "loop_rate_hz": n / res.wall_time_s if res.wall_time_s > 0 else None,
+        "stage_ms_per_frame": {k: 1000 * v / max(n, 1) for k, v in res.stage_time_s.items()},
+        "final_error_px": float(err[fin[-1]]) if fin.size else None,
+        "final_error_frame": int(fin[-1]) if fin.size else None,
+        "final_pose_error": PoseError(dt, dr) if n else None,
+        "min_margins": Margins(_nanmin(r["fov_margin_px"]), _nanmin(r["occlusion_gap_px"]),
+                               float(np.min(depth)) if depth else None,
+                               min(obst) if obst else None, _nanmin(r["joint_limit_margin"])),
+        "converged": res.status == Status.CONVERGED, "end_frame": res.frame,
+        "braking_frames": int(np.sum(r["braking"])) if n else 0,
+        "last_command_rad_s": tuple(float(x) for x in r["qdot_cmd"][-1]) if n else None,
+    }
 
 
-def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate: np.ndarray,
-               kin: Kinematics | None = None,
-               rng: np.random.Generator | None = None) -> tuple[Plan, Plan]:
-    """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
-
-    The IK check (``planner.check_ik``) marks a plan the arm cannot follow infeasible, with a
-    note saying where.
-    """
-    prob = planning_problem(scene, model, views)
-    straight = evaluate_path(PolynomialPath(T_estimate, scene.planner.sigma,
-                                            1 if scene.planner.straight_line else
-                                            scene.planner.tau), prob)
-    plan = plan_path(T_estimate, prob, rng)
-    if scene.planner.check_ik and kin is not None and plan.feasible:
-        ok, why = check_reachable(plan, kin, views)
-        if not ok:
-            plan.feasible = False
-            plan.notes.append(f"unreachable by the arm: {why}")
-    return straight, plan
+def _nanmin(a) -> float | None:
+    a = np.asarray(a, dtype=float)
+    return float(np.nanmin(a)) if a.size and np.any(np.isfinite(a)) else None

@@ -30,6 +30,10 @@ import numpy as np
 from .camera import Intrinsics
 from .exceptions import InvalidArgumentError, ProjectionError
 
+__all__ = ["Ellipse", "Projection", "conic_circle", "conic_sphere", "ellipse_from_conic",
+           "ellipse_gap_px", "project_circle", "project_sphere", "sphere_cone_gap",
+           "sphere_ellipse_closed_form"]
+
 
 @dataclass(frozen=True)
 class Ellipse:

@@ -24,6 +24,8 @@ from .robot import Kinematics
 from .scene import load_scene
 from .views import resolve_views
 
+__all__ = ["BASE_Q", "COLORS", "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX", "random_scene"]
+
 #: initial arm configurations the draws start from (the paper scenes').
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
           np.array([0.334, -0.614, 0.807, -1.495, 0.545, 1.761, -0.213]))
@@ -119,10 +121,10 @@ def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
 
 def _end_margins(scene, views) -> list[str]:
     """The planner's constraints violated at either end of the task (no path can fix those)."""
-    from .estimation import targets_in_frame
     from .path import PolynomialPath
     from .pipeline import planning_problem
     from .planner import margins
+    from .targets import targets_in_frame
 
     prob = planning_problem(scene, targets_in_frame(scene.targets, views.T_world_initial),
                             views)
@@ -173,7 +175,8 @@ def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([seed, 0 if kind == "spheres" else 1])
     # the scenes are written with the default hand-eye pose (no [camera.hand_eye] table)
-    kin = Kinematics(transform_from_rotvec(DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION))
+    kin = Kinematics(transform_from_rotvec(np.array(DEFAULT_HAND_EYE_ROTVEC),
+                                           np.array(DEFAULT_HAND_EYE_TRANSLATION)))
     name = f"{kind}_{seed:05d}"
     path = out_dir / f"{name}.toml"
     last = ""

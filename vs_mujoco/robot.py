@@ -16,6 +16,10 @@ import numpy as np
 
 from .exceptions import DependencyError, UnreachablePoseError
 
+__all__ = ["ARM_JOINTS", "CAMERA_FRAME", "FINGER_JOINTS", "HAND_FRAME", "PANDA_ACCELERATION_LIMITS",
+           "PANDA_JERK_LIMITS", "Kinematics", "RobotFiles", "find_panda_files", "urdf_joint_limits",
+           "urdf_text"]
+
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 HAND_FRAME = "panda_hand"
@@ -52,7 +56,7 @@ def find_panda_files() -> RobotFiles:
             "URDF. Install it with: pip install example-robot-data") from None
     for f in dist.files or ():
         if str(f).replace("\\", "/").endswith(_URDF_SUFFIX):
-            urdf = Path(dist.locate_file(f)).resolve()
+            urdf = Path(str(dist.locate_file(f))).resolve()
             if urdf.is_file():
                 return RobotFiles(urdf=urdf, share=urdf.parents[3])
     raise DependencyError(
@@ -78,7 +82,8 @@ def urdf_joint_limits() -> dict[str, dict[str, float]]:
         name = j.get("name")
         lim = j.find("limit")
         if name in ARM_JOINTS and lim is not None:
-            out[name] = {k: float(lim.get(k)) for k in ("lower", "upper", "velocity", "effort")}
+            out[name] = {k: float(lim.get(k, "nan"))
+                         for k in ("lower", "upper", "velocity", "effort")}
     missing = [n for n in ARM_JOINTS if n not in out]
     if missing:
         raise DependencyError(f"the Panda URDF has no <limit> for {missing}")

@@ -17,10 +17,11 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from typing import Any
 
 __all__ = ["Interrupted", "deferred", "handling_signals", "poll", "received"]
 
-_state = {"depth": 0, "pending": None, "received": None, "active": False}
+_state: dict[str, Any] = {"depth": 0, "pending": None, "received": None, "active": False}
 
 
 class Interrupted(BaseException):  # noqa: N818 -- like KeyboardInterrupt, not an error

@@ -7,6 +7,8 @@ stepped at its own rate (``model.opt.timestep``) between camera frames.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .config import Scene
@@ -14,6 +16,8 @@ from .exceptions import ControlError, DependencyError
 from .frames import R_MJCAM_CVCAM, make_transform
 from .model import CAMERA_NAME, EXTERNAL_CAMERA, EXTERNAL_RESOLUTION, build_model
 from .robot import ARM_JOINTS
+
+__all__ = ["Simulation"]
 
 
 def _make_renderer(model, height: int, width: int):
@@ -56,7 +60,7 @@ class Simulation:
         self.external_id = self.model.camera(EXTERNAL_CAMERA).id
         intr = scene.camera.intrinsics
         self._renderer = _make_renderer(self.model, intr.height, intr.width)
-        self._ext_renderer = None
+        self._ext_renderer: dict[tuple[int, int], Any] | None = None
         self.set_q(scene.initial_q)
 
     # -- state -----------------------------------------------------------------------------
@@ -139,7 +143,8 @@ class Simulation:
             self._ext_renderer = {}
         r = self._ext_renderer.get(size)
         if r is None:
-            r = self._ext_renderer[size] = _make_renderer(self.model, size[1], size[0])
+            r = _make_renderer(self.model, size[1], size[0])
+            self._ext_renderer[size] = r
         r.update_scene(self.data, camera=self.external_id)
         return r.render()
 

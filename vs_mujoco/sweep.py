@@ -19,12 +19,17 @@ import json
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .exceptions import DependencyError, VsMujocoError
+from .exceptions import DependencyError
 from .jsonio import write_json
 from .outdir import FolderLock, check_output_path, write_marker
+from .records import Margins, RunRecord
+
+__all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Task", "run_sweep", "run_task", "summarise",
+           "summary_markdown"]
 
 #: what a sweep writes into its folder (its marker lists these)
 SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md")
@@ -45,15 +50,16 @@ class Task:
     time_limit: float
 
 
-def _success(r: dict) -> tuple[bool, str]:
-    if r["status"] != "converged":
-        return False, r["status"]
-    m = r["min_margins"]
-    if m["fov_px"] is not None and m["fov_px"] < 0:
+def _success(r: RunRecord) -> tuple[bool, str]:
+    """Converged with every margin kept on every frame; else False and the cause."""
+    if not r.success or r.min_margins is None:
+        return False, str(r.status)
+    m = r.min_margins
+    if m.fov_px is not None and m.fov_px < 0:
         return False, "fov_violated"
-    if m["occlusion_gap_px"] is not None and m["occlusion_gap_px"] < 0:
+    if m.occlusion_gap_px is not None and m.occlusion_gap_px < 0:
         return False, "occlusion"
-    if m["joint_limit_rad"] is not None and m["joint_limit_rad"] < 0:
+    if m.joint_limit_rad is not None and m.joint_limit_rad < 0:
         return False, "joint_limit"
     return True, ""
 
@@ -82,29 +88,26 @@ def run_task(task: Task) -> list[dict]:
     for label, no_plan in (("planned", False), ("baseline", True)):
         d = out / "runs" / name / label
         d.mkdir(parents=True, exist_ok=True)
-        try:
-            r = run_scene(scene, kin, views, d, no_plan=no_plan, video=False,
-                          progress=False).result
-        except VsMujocoError as e:  # a fault outside the loop: recorded, not fatal
-            r = {"status": "error", "message": str(e)}
+        r = run_scene(scene, kin, views, d, no_plan=no_plan, video=False,
+                      progress=False).record
         write_marker(d, "run")
-        ok, why = _success(r) if "min_margins" in r else (False, r["status"])
-        length = r.get("executed_path_length_m")
-        pe = r.get("final_pose_error") or {}
-        m = r.get("min_margins") or {}
+        ok, why = _success(r)
+        length = r.executed_path_length_m
+        pe = r.final_pose_error
+        m = r.min_margins or Margins()
         rows.append({
             "name": name, "kind": task.kind, "seed": task.seed, "run": label,
-            "status": r["status"], "success": ok, "failure": why,
-            "final_error_px": r.get("final_error_px"),
-            "pose_error_m": pe.get("translation_m"),
-            "pose_error_deg": np.rad2deg(pe["rotation_rad"]) if pe else None,
-            "time_to_converge_s": r.get("simulated_time_s") if ok else None,
+            "status": str(r.status), "success": ok, "failure": why,
+            "final_error_px": r.final_error_px,
+            "pose_error_m": pe.translation_m if pe else None,
+            "pose_error_deg": pe.rotation_deg if pe else None,
+            "time_to_converge_s": r.simulated_time_s if ok else None,
             "path_length_m": length, "straight_length_m": chord,
             "path_ratio": length / chord if length and chord > 0 else None,
-            "min_fov_px": m.get("fov_px"), "min_occlusion_gap_px": m.get("occlusion_gap_px"),
-            "min_joint_limit_rad": m.get("joint_limit_rad"),
-            "planning_time_s": (r.get("plan") or {}).get("planning_time_s"),
-            "frames": r.get("frames"), "loop_wall_s": r.get("loop_wall_time_s")})
+            "min_fov_px": m.fov_px, "min_occlusion_gap_px": m.occlusion_gap_px,
+            "min_joint_limit_rad": m.joint_limit_rad,
+            "planning_time_s": (r.plan or {}).get("planning_time_s"),
+            "frames": r.frames, "loop_wall_s": r.loop_wall_time_s})
     write_json(done, rows)
     return json.loads(done.read_text())  # the same plain types as a resumed scene's
 
@@ -173,7 +176,7 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
 
 def summarise(rows: list[dict], kind: str, n: int, seed: int) -> dict:
     """Success rate, failures by cause and medians, per strategy."""
-    out = {"kind": kind, "n": n, "seed": seed, "runs": {}}
+    out: dict[str, Any] = {"kind": kind, "n": n, "seed": seed, "runs": {}}
     for label in ("planned", "baseline"):
         rs = [r for r in rows if r["run"] == label]
         ok = [r for r in rs if r["success"]]

@@ -13,6 +13,10 @@ from .frames import invert_transform
 from .primitives import Circle, Sphere, Target
 from .projection import Ellipse, Projection, project_circle, project_sphere
 
+__all__ = ["choose_interaction", "default_layout", "ellipse_margin_px", "ellipses_along",
+           "fov_margin_px", "interaction_with_planes", "perturb_model", "project_target",
+           "project_targets", "stacked_features", "targets_in_frame"]
+
 
 def project_target(target: Target, T_camera_world: np.ndarray) -> Projection:
     """Projection of a world-frame target seen by a camera at ``inv(T_camera_world)``."""
@@ -58,11 +62,13 @@ def stacked_features(projections: list[Projection],
 def interaction_with_planes(ellipses: list[Ellipse], reference: list[Projection],
                             layout: FeatureLayout) -> np.ndarray:
     """Interaction matrix (F, 6) of the features of ``ellipses`` (normalised), with each
-    target's plane (a, b, c) taken from ``reference`` and 1/z = a Xbar + b Ybar + c."""
+    target's plane (a, b, c) taken from ``reference`` and 1/z = a Xbar + b Ybar + c. (The
+    conic of these ellipses is not known: it is left NaN, and L does not use it.)"""
     rows = []
+    no_conic = np.full(6, np.nan)
     for e, p, k in zip(ellipses, reference, layout.kinds, strict=True):
         a, b, c = p.plane
-        rows.append(interaction_matrix(Projection(p.conic, e, p.plane, a * e.xc + b * e.yc + c),
+        rows.append(interaction_matrix(Projection(no_conic, e, p.plane, a * e.xc + b * e.yc + c),
                                        k))
     return np.vstack(rows)
 
@@ -84,7 +90,7 @@ def targets_in_frame(targets: tuple[Target, ...] | list[Target],
     """The targets expressed in another frame (``T_world_frame``: that frame in the world)."""
     T = invert_transform(T_world_frame)
     R, t = T[:3, :3], T[:3, 3]
-    out = []
+    out: list[Target] = []
     for g in targets:
         c = R @ g.center + t
         if isinstance(g, Circle):
@@ -99,7 +105,7 @@ def perturb_model(targets: tuple[Target, ...], sigma_m: float,
     """The "approximately known" model: centres and radii with Gaussian noise of std sigma_m."""
     if sigma_m <= 0:
         return tuple(targets)
-    out = []
+    out: list[Target] = []
     for g in targets:
         c = g.center + rng.normal(0.0, sigma_m, 3)
         r = max(g.radius + rng.normal(0.0, sigma_m), 0.2 * g.radius)

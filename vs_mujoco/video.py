@@ -15,6 +15,8 @@ import numpy as np
 from .drawing import draw_ellipse, put_text
 from .projection import Ellipse
 
+__all__ = ["VIDEO_HEIGHT", "RunVideo", "external_size"]
+
 #: video frame height [px]: the camera image is scaled to it, the external view rendered at it.
 VIDEO_HEIGHT = 400
 
@@ -50,9 +52,9 @@ class RunVideo:
             cv2.polylines(img, [np.round(tr).astype(np.int32)], False, col, 1, cv2.LINE_AA)
         for e in desired:
             draw_ellipse(img, e, (255, 255, 255), 1)
-        for e in measured:
-            if e is not None:
-                draw_ellipse(img, e, (0, 0, 0), 2)
+        for m in measured:
+            if m is not None:
+                draw_ellipse(img, m, (0, 0, 0), 2)
         h = self.height
         ext = external
         if ext.shape[0] != h:

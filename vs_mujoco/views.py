@@ -18,6 +18,8 @@ from .projection import sphere_cone_gap
 from .robot import Kinematics
 from .targets import fov_margin_px, project_targets
 
+__all__ = ["Views", "check_budget", "check_targets_in_view", "resolve_views"]
+
 
 @dataclass(frozen=True)
 class Views:

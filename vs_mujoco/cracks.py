@@ -1,0 +1,170 @@
+"""Boundary cracks of a target's pixels and the ellipse fits on them (the geometry under
+:func:`vs_mujoco.extraction.detect_targets`).
+
+A *crack* is the edge between a target pixel and a 4-neighbour that is not the target; its
+midpoint is a boundary point. Pixels: OpenCV's convention, origin at the centre of the
+top-left pixel, u right, v down. ``cv2.fitEllipseDirect`` returns *full* axis lengths and the
+angle, in degrees, of its first axis from +u towards +v; :func:`ellipse_from_cv` converts
+(tested in tests/test_extraction.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .projection import Ellipse
+
+__all__ = ["ENCLOSED_MAX_PX", "MIN_EDGE_POINTS", "CrackCandidates", "ellipse_from_cv",
+           "fit_ellipse",
+           "outline_coverage", "same_selection", "target_cracks"]
+
+#: Fewest boundary points an ellipse is fitted to.
+MIN_EDGE_POINTS = 24
+#: Farthest [px] from a ring's fitted outline that a crack towards background enclosed by the
+#: targets (seen through a ring's hole) is taken for a point of that outline.
+ENCLOSED_MAX_PX = 3.0
+
+
+def ellipse_from_cv(box) -> Ellipse:
+    """OpenCV RotatedRect ((cx, cy), (full_w, full_h), angle_deg) -> Ellipse in px."""
+    (cx, cy), (w, h), ang = box
+    return Ellipse.from_axes(float(cx), float(cy), 0.5 * float(w), 0.5 * float(h),
+                             np.deg2rad(float(ang)), units="px")
+
+
+def target_cracks(labels: np.ndarray, i: int, origin: tuple[int, int], sides) -> dict:
+    """Cracks between the pixels of label i and their 4-neighbours of each label in
+    ``sides``: {label: (midpoints (N, 2) [px], unit steps (N, 2) from the i pixel)}.
+
+    ``origin`` (x, y) is the image position of ``labels[0, 0]`` (labels may be a crop).
+    """
+    x0, y0 = origin
+    m = labels == i
+    groups = []  # (x, y, step x, step y, label across) for the four directions
+    for a, b, other, dx in ((m[:, :-1], m[:, 1:], labels[:, 1:], 1.0),
+                            (m[:, 1:], m[:, :-1], labels[:, :-1], -1.0)):
+        ys, xs = np.nonzero(a & ~b)
+        groups.append(((xs + x0) + 0.5, (ys + y0).astype(float), dx, 0.0, other[ys, xs]))
+    for a, b, other, dy in ((m[:-1, :], m[1:, :], labels[1:, :], 1.0),
+                            (m[1:, :], m[:-1, :], labels[:-1, :], -1.0)):
+        ys, xs = np.nonzero(a & ~b)
+        groups.append(((xs + x0).astype(float), (ys + y0) + 0.5, 0.0, dy, other[ys, xs]))
+    out = {}
+    for v in sides:
+        pts, dirs = [], []
+        for x, y, sx, sy, other in groups:
+            k = other == v
+            nk = int(np.count_nonzero(k))
+            p = np.empty((nk, 2))
+            p[:, 0], p[:, 1] = x[k], y[k]
+            d = np.empty((nk, 2))
+            d[:, 0], d[:, 1] = sx, sy
+            pts.append(p)
+            dirs.append(d)
+        out[v] = (np.concatenate(pts), np.concatenate(dirs))
+    return out
+
+
+def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray):
+    """The gradient (gx, gy) = M^-1 (p - c) of ellipse e's quadratic form at points (x, y),
+    and their approximate distance [px] to its outline (radial, scaled); NaN distances for a
+    degenerate ellipse."""
+    det = e.mu20 * e.mu02 - e.mu11 * e.mu11
+    if not det > 0:
+        nan = np.full(len(x), np.nan)
+        return nan, nan, nan
+    i00, i01, i11 = e.mu02 / det, -e.mu11 / det, e.mu20 / det
+    dx = x - e.xc
+    dy = y - e.yc
+    gx = dx * i00 + dy * i01
+    gy = dx * i01 + dy * i11
+    rho = np.sqrt(dx * gx + dy * gy)
+    dist = np.abs(rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9)
+    return gx, gy, dist
+
+
+class CrackCandidates:
+    """A target's cracks that may lie on its outline or on its inner edge (a ring's hole):
+    those towards enclosed background, then those towards each other target (one segment per
+    other target), with the unit steps from the target's pixel to the other side."""
+
+    def __init__(self, enclosed: tuple[np.ndarray, np.ndarray]):
+        self._pts, self._dirs = [enclosed[0]], [enclosed[1]]
+        self.n_enclosed = len(enclosed[0])
+        self.segments: dict[int, tuple[int, int]] = {}  # other target -> slice bounds
+        self.n = self.n_enclosed
+        #: (other target j, bounds here, bounds of the same cracks in j's candidates)
+        self.pairs: list[tuple[int, int, int, int, int]] = []
+
+    def add_pair(self, j: int, pts: np.ndarray, dirs: np.ndarray) -> None:
+        self._pts.append(pts)
+        self._dirs.append(dirs)
+        self.segments[j] = (self.n, self.n + len(pts))
+        self.n += len(pts)
+
+    def freeze(self) -> None:
+        self.pts = np.concatenate(self._pts)
+        dirs = np.concatenate(self._dirs)
+        self.x, self.y = self.pts[:, 0].copy(), self.pts[:, 1].copy()
+        self.sx, self.sy = dirs[:, 0].copy(), dirs[:, 1].copy()
+        self.n_pair = self.n - self.n_enclosed
+
+    def _dot_dist(self, e: Ellipse):
+        """Steps along the gradient of e's form (sign), and distances [px] to e's outline."""
+        gx, gy, dist = _radial(e, self.x, self.y)
+        return gx * self.sx + gy * self.sy, dist
+
+    def classify(self, outer: Ellipse | None, inner: Ellipse | None, tol: float):
+        """Cracks on the outline ``outer`` with the target inside (stepping outwards, so that
+        a ring's inner edge never counts), and cracks on the inner edge ``inner`` with the
+        target outside it (stepping into the hole; while no inner edge is fitted yet, the
+        cracks towards enclosed background that step inwards).
+
+        Cracks towards other targets count within ``tol`` of an edge. A crack towards
+        background is always on one of the target's own edges: once the inner edge is fitted,
+        it is taken for the outline where it steps outwards and lies nearer to the outline than
+        to the inner edge (and within ``ENCLOSED_MAX_PX``), so that an outline first fitted
+        short of its true extent (say at the tip of a ring seen nearly edge-on through another
+        ring's hole) still gains its points; before that, within ``min(tol, 1)`` of it.
+        """
+        ne, t_bg = self.n_enclosed, min(tol, 1.0)
+        on = np.zeros(self.n, dtype=bool)
+        hole = np.zeros(self.n, dtype=bool)
+        if outer is not None:
+            dot_o, dist_o = self._dot_dist(outer)
+            on[:ne] = (dot_o[:ne] > 0) & (dist_o[:ne] < t_bg)
+            on[ne:] = (dot_o[ne:] > 0) & (dist_o[ne:] < tol)
+            if inner is None:
+                hole[:ne] = dot_o[:ne] < 0
+        if inner is not None:
+            dot_i, dist_i = self._dot_dist(inner)
+            hole[:ne] = (dot_i[:ne] < 0) & (dist_i[:ne] < t_bg)
+            hole[ne:] = (dot_i[ne:] < 0) & (dist_i[ne:] < tol)
+            if outer is not None:
+                on[:ne] = (dot_o[:ne] > 0) & (dist_o[:ne] < np.minimum(dist_i[:ne],
+                                                                       ENCLOSED_MAX_PX))
+        return on, hole
+
+
+def same_selection(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    return a is not None and b is not None and np.array_equal(a, b)
+
+
+def fit_ellipse(pts: np.ndarray) -> Ellipse | None:
+    import cv2
+
+    if len(pts) < MIN_EDGE_POINTS:
+        return None
+    return ellipse_from_cv(cv2.fitEllipseDirect(pts.astype(np.float32)))
+
+
+def outline_coverage(e: Ellipse, support: np.ndarray) -> float:
+    """Share of the fitted outline (256 samples) within 1.5 px of a point used in the fit."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(support).query(e.boundary(256), k=1, distance_upper_bound=1.6)
+    return float(np.mean(d <= 1.5))
+
+
+#: Labels, in the padded label crop of detect_targets, of the pixels beyond the image border
+#: and of the background enclosed by the targets (a ring's hole).

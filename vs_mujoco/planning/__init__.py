@@ -1,0 +1,79 @@
+"""Polynomial path planning with depth, obstacle, field-of-view and occlusion constraints
+(the paper's Sections 4.1-4.2).
+
+Every constraint is a polynomial in the path abscissa w that must stay positive on [0, 1]
+(eq. 44). They are built with + - * from the path's q(w) and t(w) (:mod:`vs_mujoco.path`):
+as exact ``numpy.polynomial.Chebyshev`` polynomials on [0, 1] (the products are convolutions
+in the Chebyshev basis, well conditioned where the paper's monomial coefficients reach 1e35),
+or, by the very same code, as values at sample points.
+
+One module per constraint kind, each a :class:`~.constraint.Constraint` that gives both its
+polynomial(s) and its sampled geometric margin:
+
+* :mod:`.depth`: ``g1 = Q (z_o - r - margin)``;
+* :mod:`.fov`: g5..g8 with the sign conditions h5..h8 and g_d;
+* :mod:`.obstacle`: ``g2 = |l - t(w)|^2 - S^2``;
+* :mod:`.occlusion`: the exact sphere cone test ``P1 P2 - s^2`` and the paper's eq. (47)
+  (sampled only);
+* :mod:`.separation`: circle pairs by eq. (47) (sampled only).
+
+The rest: :mod:`.terms` (the shared q(w), t(w), conics and ellipse terms), :mod:`.problem`
+(:class:`Problem` and its constraints), :mod:`.certify` (margins, g*, exact minima),
+:mod:`.optimize` (Nelder-Mead on g*), :mod:`.plan` (:class:`Plan`, segmentation, plan.json).
+
+Corrections to the paper (../shared/notes/seed-math.md, checked in tests/test_planner.py):
+
+* |q(w)| != 1. With ``Q = |q(w)|^2`` (degree 2 sigma) the camera-frame centre and normal built
+  from eq. (25) are ``Q x`` and ``Q n``; the radius terms are scaled to match (``r Q``,
+  ``r^2 Q^2``), so each polynomial is a positive multiple of the true-geometry condition:
+  depth ``g1 = Q (z_o - r - margin)``, circle conic ``k = Q^4 delta^2 K(eq. 7)``, sphere conic
+  ``k = -Q^2 K(eq. 9)`` (sign flipped to the positive-definite convention), and the obstacle
+  ``g2 = |l - t(w)|^2 - S^2`` needs no rotation at all.
+* Field of view: the true image box (principal point where it is, not at the centre, eq. 36)
+  shrunk by ``fov_margin_px``, and with each ``g5..g8 = g_d^3 ((zeta - Xbar)^2 - mu20)`` the
+  sign condition ``h5..h8`` (the centroid on the right side of the border) and ``g_d > 0`` (a
+  real ellipse), without which g5 > 0 also holds for an ellipse entirely outside the image.
+* Sphere occlusion, exact (``occlusion = "exact"``): the images of two spheres are disjoint
+  iff the angle between the centre rays exceeds the sum of the half-angles of their cones
+  (:mod:`.occlusion`). The pixel margin ``occlusion_margin_px`` is checked on the samples. The
+  paper's eq. (47) (necessary, not sufficient) is offered as ``occlusion = "paper"``, on samples
+  only.
+
+The objective. Each constraint also has a geometric margin in its own unit (px in the image,
+m in space), computed on a dense grid of w. ``g*`` is the smallest margin over constraints and
+w, each divided by its unit scale (100 px; 0.1 m): dimensionless, > 0 iff every margin holds.
+The free coefficients (b, d) are chosen by Nelder-Mead to raise g* (:mod:`.optimize`). A plan
+is feasible when g* > ``g_star_margin`` on the grid *and* every polynomial's exact minimum on
+[0, 1] is positive (:func:`poly_min`).
+"""
+
+from ..config import MAX_SEGMENTS
+from .certify import GRID, constraint_polynomials, evaluate, g_star, margins, poly_min
+from .constraint import (
+    INVALID_PX,
+    M_SCALE,
+    PX_SCALE,
+    Constraint,
+    TargetPair,
+    pairs,
+    unit_scale,
+)
+from .depth import Depth
+from .fov import FieldOfView
+from .obstacle import ObstacleClearance
+from .occlusion import Eq47Separation, SphereOcclusion, eq47_gap_px
+from .optimize import LENGTH_WEIGHT, OPT_GRID, evaluate_path, plan_path
+from .plan import ConstraintResult, Plan, require_feasible
+from .problem import Problem
+from .separation import CircleSeparation
+from .terms import build_terms, ellipse_moments, path_terms
+
+__all__ = [
+    "GRID", "INVALID_PX", "LENGTH_WEIGHT", "MAX_SEGMENTS", "M_SCALE", "OPT_GRID", "PX_SCALE",
+    "CircleSeparation", "Constraint", "ConstraintResult", "Depth", "Eq47Separation",
+    "FieldOfView", "ObstacleClearance", "Plan", "Problem", "SphereOcclusion", "TargetPair",
+    "build_terms",
+    "constraint_polynomials", "ellipse_moments", "eq47_gap_px", "evaluate", "evaluate_path",
+    "g_star", "margins", "pairs", "path_terms", "plan_path", "poly_min", "require_feasible",
+    "unit_scale",
+]

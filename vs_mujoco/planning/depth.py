@@ -1,0 +1,44 @@
+"""Depth constraint g1 (the paper's eq. 30): each target stays in front of the camera.
+
+Polynomial ``g1 = Q (z_o - r - margin)`` (a positive multiple, Q = |q(w)|^2, of the true
+condition); margin [m] ``z_o - r - margin``, the same expression divided by Q. ``z_o`` is the
+depth of the target's centre in the camera frame, ``r`` its radius, ``margin`` the planner's
+``depth_margin``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..primitives import Target
+from .constraint import Constraint
+
+__all__ = ["Depth"]
+
+
+@dataclass(frozen=True)
+class Depth(Constraint):
+    """Target ``index`` of the model, ``depth_margin`` [m] beyond its radius in front of the
+    camera."""
+
+    index: int
+    target: Target
+    depth_margin: float
+    unit = "m"
+
+    @property
+    def name(self) -> str:
+        return f"{self.target.name}.depth"
+
+    def _value(self, terms: dict):
+        """``Q (z_o - r - margin)``: a polynomial or (N,) values, as ``terms``."""
+        x = terms["targets"][self.index]["x"]
+        return x[2] - (self.target.radius + self.depth_margin) * terms["Q"]
+
+    def polynomials(self, terms: dict) -> dict:
+        return {self.name: self._value(terms)}
+
+    def _margin(self, terms: dict) -> np.ndarray:
+        return self._value(terms) / terms["Q"]

@@ -1,0 +1,211 @@
+"""The stages of a scene's task, each one arrow of the data flow, callable alone: measure a
+view, estimate the displacement (VVS), plan the path (with the arm's reachability).
+
+:func:`vs_mujoco.pipeline.run_pipeline` chains them with the servo loop; the CLI's
+``estimate`` and ``plan`` commands call them directly. Ground truth (the simulation's poses) is
+used only for reporting, never as input to the estimate, the plan or the controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .camera import Intrinsics
+from .config import Scene
+from .estimation import Estimate, estimate_displacement
+from .exceptions import InvalidArgumentError, UnreachablePoseError
+from .extraction import Detection, detect_targets, measured_features
+from .features import FeatureLayout, add_uniform_noise
+from .frames import invert_transform, matrix_to_rotvec, pose_error
+from .path import PolynomialPath
+from .planner import Plan, Problem, evaluate_path, plan_path
+from .primitives import Obstacle, Target
+from .robot import Kinematics
+from .simulation import Simulation
+from .targets import default_layout, perturb_model, targets_in_frame
+from .views import Views
+
+__all__ = ["EstimateReport", "Measurement", "check_reachable", "estimate_scene", "measure",
+           "plan_scene", "planning_problem"]
+
+
+@dataclass
+class Measurement:
+    """Features measured in one rendered image.
+
+    Attributes:
+        image: (H, W, 3) uint8 render.
+        detections: per target.
+        features: (F,) normalised with the *estimated* intrinsics, noise included.
+    """
+
+    image: np.ndarray
+    detections: list[Detection]
+    features: np.ndarray
+
+
+def measure(sim: Simulation, scene: Scene, layout: FeatureLayout, rng: np.random.Generator,
+            noise_px: float | None = None, intr: Intrinsics | None = None) -> Measurement:
+    """Render the hand camera at the simulation's current state and measure the features.
+
+    Args:
+        noise_px: half-width of the uniform feature noise [px] (default: the scene's).
+        intr: intrinsics that normalise the features (default: the scene's estimate).
+
+    Raises:
+        TargetNotVisibleError: a target is not cleanly visible (the message says which/why).
+    """
+    img = sim.render_camera()
+    dets = detect_targets(img, scene.targets)
+    intr = intr or scene.camera.intrinsics_estimate
+    s = measured_features(dets, layout, intr)
+    a = scene.camera.feature_noise_px if noise_px is None else noise_px
+    return Measurement(img, dets, add_uniform_noise(s, layout, intr, a, rng))
+
+
+@dataclass
+class EstimateReport:
+    """The estimate of a scene's displacement, with the truth for comparison.
+
+    Attributes:
+        estimate: the VVS result (virtual path, candidates).
+        model: the target model used, in the initial camera frame.
+        layout: its feature layout.
+        s_desired: (F,) features measured in the desired image (normalised, estimated K).
+        T_true: (4, 4) the true displacement (from the simulation; for reporting only).
+        noise_px, seed: the feature noise and seed used.
+        intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
+    """
+
+    estimate: Estimate
+    model: tuple[Target, ...]
+    layout: FeatureLayout
+    s_desired: np.ndarray
+    T_true: np.ndarray
+    noise_px: float
+    seed: int
+    intrinsics: str = "estimate"
+
+    @property
+    def error(self) -> tuple[float, float]:
+        """(translation error [m], rotation error [rad]) of the estimate."""
+        return pose_error(self.estimate.T, self.T_true)
+
+    def to_dict(self) -> dict:
+        """The estimate.json record."""
+        est, T, Tt = self.estimate, self.estimate.T, self.T_true
+        dt, dr = self.error
+        b = est.best
+        return {
+            "estimated": {"rotation_vector": matrix_to_rotvec(T[:3, :3]),
+                          "translation_m": T[:3, 3], "translation_cm": 100 * T[:3, 3]},
+            "true": {"rotation_vector": matrix_to_rotvec(Tt[:3, :3]),
+                     "translation_m": Tt[:3, 3], "translation_cm": 100 * Tt[:3, 3]},
+            "difference": {
+                "rotation_vector": matrix_to_rotvec(T[:3, :3]) - matrix_to_rotvec(Tt[:3, :3]),
+                "translation_m": T[:3, 3] - Tt[:3, 3],
+                "translation_error_m": dt, "rotation_error_rad": dr,
+                "rotation_error_deg": float(np.rad2deg(dr))},
+            "iterations": b.iterations, "converged": b.converged, "stop": b.stop,
+            "final_residual_px": b.residual_px, "noise_px": self.noise_px, "seed": self.seed,
+            "intrinsics": self.intrinsics,
+            "ambiguous": est.ambiguous,
+            "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
+                            "translation_m": c[:3, 3], "residual_px": r,
+                            "error_to_true": dict(zip(("translation_m", "rotation_rad"),
+                                                      pose_error(c, Tt), strict=True))}
+                           for c, r in est.candidates],
+            "starts": [{"stop": r.stop, "iterations": r.iterations,
+                        "residual_px": r.residual_px, "converged": r.converged}
+                       for r in est.runs],
+        }
+
+
+def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: float | None = None,
+                   seed: int | None = None, intrinsics: str = "estimate") -> EstimateReport:
+    """Render the desired view, measure its features and estimate the displacement by VVS.
+
+    The target model is the scene's targets in the true initial camera frame, perturbed by
+    ``scene.estimation.prior_noise_m``; features use the estimated intrinsics (or, with
+    ``intrinsics="true"``, the true ones: the accuracy of the method alone).
+
+    Raises:
+        TargetNotVisibleError: a target is not cleanly visible in the desired image.
+        EstimationError: VVS did not converge from any start.
+    """
+    seed = scene.camera.seed if seed is None else seed
+    rng = np.random.default_rng(seed)
+    noise = scene.camera.feature_noise_px if noise_px is None else noise_px
+    model = perturb_model(targets_in_frame(scene.targets, views.T_world_initial),
+                          scene.estimation.prior_noise_m, rng)
+    layout = default_layout(model)
+    if intrinsics not in ("estimate", "true"):
+        raise InvalidArgumentError(f"intrinsics must be 'estimate' or 'true', got "
+                                   f"{intrinsics!r}")
+    q_before = sim.q
+    sim.set_q(views.q_desired)
+    intr = scene.camera.intrinsics if intrinsics == "true" else scene.camera.intrinsics_estimate
+    meas = measure(sim, scene, layout, rng, noise, intr)
+    sim.set_q(q_before)
+    est = estimate_displacement(model, meas.features, layout, intr, scene.estimation, rng)
+    return EstimateReport(est, model, layout, meas.features, views.T_initial_desired, noise,
+                          seed, intrinsics)
+
+
+def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> Problem:
+    """The planner's input: the model in F0, the scene's obstacles moved into F0 (from the
+    initial camera pose, as the model is), the estimated intrinsics, the planner settings."""
+    T = invert_transform(views.T_world_initial)
+    obstacles = tuple(Obstacle(T[:3, :3] @ o.center + T[:3, 3], o.safe_distance, o.radius)
+                      for o in scene.obstacles)
+    return Problem(tuple(model), obstacles, scene.camera.intrinsics_estimate, scene.planner)
+
+
+def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
+                    limit_margin: float = 0.02) -> tuple[bool, str]:
+    """Whether the arm reaches the planned camera poses: IK at up to ``max_checks`` evenly
+    spaced segment ends before the last, ``limit_margin`` inside the joint limits (the
+    controller's margin). Each is seeded by the previous solution (the branch the arm will
+    follow), then, if that fails, by the initial configuration and the middle of the joint
+    ranges."""
+    # the last end is left out: the desired view was taken by the arm, so it is reachable, and
+    # the planned end is only the *estimate* of it (which can sit just past a joint limit)
+    idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
+                    .astype(int))[:-1]
+    q = views.q_initial
+    mid = 0.5 * (kin.q_lower + kin.q_upper)
+    for i in idx:
+        T = views.T_world_initial @ plan.poses[i]
+        err = None
+        for seed in (q, views.q_initial, mid):
+            try:
+                q = kin.solve_ik(T, seed, limit_margin=limit_margin)
+                break
+            except UnreachablePoseError as e:
+                err = e
+        else:
+            return False, f"segment end {i} (w = {plan.w[i]:.3f}): {err}"
+    return True, ""
+
+
+def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate: np.ndarray,
+               kin: Kinematics | None = None,
+               rng: np.random.Generator | None = None) -> tuple[Plan, Plan]:
+    """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
+
+    The IK check (``planner.check_ik``) marks a plan the arm cannot follow infeasible, with a
+    note saying where.
+    """
+    prob = planning_problem(scene, model, views)
+    straight = evaluate_path(PolynomialPath(T_estimate, scene.planner.sigma,
+                                            1 if scene.planner.straight_line else
+                                            scene.planner.tau), prob)
+    plan = plan_path(T_estimate, prob, rng)
+    if scene.planner.check_ik and kin is not None and plan.feasible:
+        ok, why = check_reachable(plan, kin, views)
+        if not ok:
+            plan = replace(plan, feasible=False,
+                           notes=(*plan.notes, f"unreachable by the arm: {why}"))
+    return straight, plan
