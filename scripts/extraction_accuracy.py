@@ -11,9 +11,13 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
-from _common import SCENES, poses_between
+
+from vs_mujoco.analysis import poses_between
+
+SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
 
 def main() -> None:

@@ -1,4 +1,5 @@
-"""Checks of a scene's geometry along a camera path (analytic projections, true K)."""
+"""Checks of a scene's geometry along a camera path (analytic projections, true K), and poses
+sampled near a scene's path (for the tests and the accuracy scripts)."""
 
 from __future__ import annotations
 
@@ -6,13 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import Scene
+from .exceptions import ProjectionError
 from .path import path_pose
-from .projection import ellipse_gap_px
+from .projection import Projection, ellipse_gap_px
+from .robot import Kinematics
 from .scene import load_scene
 from .targets import fov_margin_px, project_targets
 from .views import resolve_views
 
-__all__ = ["ellipse_gap_px", "straight_path_report"]  # ellipse_gap_px: from projection
+# ellipse_gap_px is from projection (re-exported)
+__all__ = ["ellipse_gap_px", "poses_between", "spheres_apart", "straight_path_report"]
 
 
 def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int = 101) -> dict:
@@ -72,3 +77,43 @@ def _plot(scene, ells, intr, png: Path, rep: dict) -> None:
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=90, bbox_inches="tight")
     plt.close(fig)
+
+
+def poses_between(scene: Scene, n: int, seed: int,
+                  min_margin_px: float = 3.0) -> list[np.ndarray]:
+    """``n`` random joint configurations near the straight joint path between the scene's two
+    views (uniform along it, N(0, 0.05 rad) about it) that keep every target fully in view
+    (``min_margin_px`` from the border, true K) and, for spheres, their images apart.
+
+    The same (scene, n, seed) always gives the same poses (those of the tests' fixtures
+    ``circle_poses``/``sphere_poses`` for seeds 0/1).
+    """
+    kin = Kinematics(scene.camera.T_hand_camera)
+    v = resolve_views(scene, kin)
+    rng = np.random.default_rng(seed)
+    out: list[np.ndarray] = []
+    while len(out) < n:
+        a = rng.uniform(0, 1)
+        q = (1 - a) * v.q_initial + a * v.q_desired + rng.normal(scale=0.05, size=7)
+        try:
+            projs = project_targets(scene.targets, kin.camera_pose(q))
+        except ProjectionError:
+            continue
+        if min(fov_margin_px(p, scene.camera.intrinsics) for p in projs) < min_margin_px:
+            continue
+        if scene.targets[0].kind == "sphere" and not spheres_apart(projs):
+            continue
+        out.append(q)
+    return out
+
+
+def spheres_apart(projs: list[Projection], gap: float = 3e-3) -> bool:
+    """Whether the images of every pair are apart by ``gap`` (normalised units) beyond the
+    sum of their semi-major axes (a cheap, conservative test)."""
+    for i in range(len(projs)):
+        for j in range(i):
+            ei, ej = projs[i].ellipse, projs[j].ellipse
+            d = np.hypot(ei.xc - ej.xc, ei.yc - ej.yc)
+            if d < ei.semi_axes[0] + ej.semi_axes[0] + gap:
+                return False
+    return True

@@ -275,38 +275,27 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}; e.g. 0")
-    return v
+def _number(kind: type, lo: float, lo_open: bool = False):
+    """An argparse type: a finite ``kind`` (int or float) >= lo (> lo with ``lo_open``)."""
+    what = "an integer" if kind is int else "a finite number"
+    bound = f"{'>' if lo_open else '>='} {lo:g}"
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what} {bound}, got {text!r}") from None
+        if not np.isfinite(v) or v < lo or (lo_open and v == lo):
+            raise argparse.ArgumentTypeError(f"must be {what} {bound}, got {text}")
+        return v
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    v = _nonneg_int(text)
-    if v == 0:
-        raise argparse.ArgumentTypeError("must be an integer >= 1, got 0")
-    return v
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}") from None
-    if not np.isfinite(v) or v < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}; e.g. 1.0")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    v = _nonneg_float(text)
-    if v == 0:
-        raise argparse.ArgumentTypeError("must be > 0, got 0")
-    return v
+_nonneg_int = _number(int, 0)
+_positive_int = _number(int, 1)
+_nonneg_float = _number(float, 0.0)
+_positive_float = _number(float, 0.0, lo_open=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
