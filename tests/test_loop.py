@@ -32,9 +32,14 @@ def _run(sim, scene, no_plan=False, seed=0):
     assert result.loop is not None, result.record.message
     if not no_plan:
         assert result.plan.feasible
-        # the loop tracks the plan's own features (nothing re-projected)
-        np.testing.assert_array_equal(result.reference.features[:-1],
-                                      result.plan.features[:-1])
+        if scene.controller.tracking == "segments":
+            # the loop tracks the plan's own features (nothing re-projected)
+            np.testing.assert_array_equal(result.reference.features[:-1],
+                                          result.plan.features[:-1])
+        else:  # the time-parametrised path: it starts on the plan and ends at the desired view
+            ref = result.reference
+            assert ref.t is not None and ref.rates.shape == ref.features.shape
+            np.testing.assert_allclose(ref.features[0], result.plan.features[0], atol=1e-12)
     return result.loop, views, result.reference
 
 

@@ -150,7 +150,8 @@ def test_compare_writes_table_and_figure(tmp_path, capsys):
     assert main(["compare", str(SCENES / "quick.toml"), "--out", str(out), "--quiet",
                  "--no-video"]) == 0
     c = json.loads((out / "compare.json").read_text())
-    assert [r["run"] for r in c["rows"]] == ["planned", "baseline"]
+    assert [r["run"] for r in c["rows"]] == ["planned", "baseline", "straight"]
+    assert [r["strategy"] for r in c["rows"]] == ["planned", "ibvs", "straight"]
     assert (out / "compare.png").is_file()
     assert (out / "planned" / "result.json").is_file()
     assert "min_fov_px" in capsys.readouterr().out

@@ -222,10 +222,20 @@ def cmd_run(args) -> int:
     scene, kin, views = _setup(args)
     # a run that fails part-way keeps what it wrote
     with _output(args, scene, keep_on_error=True) as out:
-        result = run_scene(scene, kin, views, out.tmp, no_plan=args.no_plan, seed=args.seed,
+        result = run_scene(scene, kin, views, out.tmp, strategy=_strategy(args), seed=args.seed,
                            video=not args.no_video, progress=_progress(args))
     print_result(result.record, out.out)
     return _exit_code(result.record.success)
+
+
+def _strategy(args) -> str:
+    """--strategy, with --no-plan as an alias of ibvs (exit 2 if they disagree)."""
+    s = getattr(args, "strategy", None)
+    if getattr(args, "no_plan", False):
+        if s not in (None, "ibvs"):
+            raise OutputError(f"--no-plan means --strategy ibvs; it contradicts --strategy {s}")
+        return "ibvs"
+    return s or "planned"
 
 
 def _progress(args) -> bool:
@@ -252,7 +262,7 @@ def cmd_compare(args) -> int:
     from .compare import format_table
 
     print(format_table(rows))
-    print(f"wrote {out.out}/compare.json, compare.png, planned/, baseline/")
+    print(f"wrote {out.out}/compare.json, compare.png, planned/, baseline/, straight/")
     return _exit_code(rows[0]["status"] == "converged")
 
 
@@ -309,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
                             ("estimate", cmd_estimate, "VVS estimate of the displacement"),
                             ("plan", cmd_plan, "polynomial path plan (after the estimate)"),
                             ("run", cmd_run, "the whole pipeline: estimate, plan, servo"),
-                            ("compare", cmd_compare, "planned run vs classical IBVS")):
+                            ("compare", cmd_compare,
+                             "planned vs classical IBVS vs the straight path")):
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("scene", help="scene file (TOML), e.g. scenes/two_circles.toml")
         sp.add_argument("--out", default=None, help="output folder (default out/<scene>/<cmd>)")
@@ -317,8 +328,11 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--no-video", action="store_true", help="skip video.mp4")
             sp.add_argument("--quiet", action="store_true", help="no progress bar")
         if name == "run":
-            sp.add_argument("--no-plan", action="store_true",
-                            help="classical IBVS straight to the desired features (baseline)")
+            sp.add_argument("--strategy", choices=("planned", "ibvs", "straight"), default=None,
+                            help="planned (default): the planned path; ibvs: classical IBVS "
+                            "straight to the desired features; straight: the unplanned "
+                            "straight camera path (b = d = 0), tracked like the planned one")
+            sp.add_argument("--no-plan", action="store_true", help="the same as --strategy ibvs")
         if name in ("estimate", "plan", "run", "compare"):
             sp.add_argument("--seed", type=_nonneg_int, default=None,
                             help="noise seed (default: the scene's)")
@@ -354,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out = str(Path("out") / f"sweep_{args.kind}")
     if args.out is None:
         stem = Path(args.scene).stem
-        sub = {"run": "no_plan" if getattr(args, "no_plan", False) else None}.get(
+        sub = {"run": {"ibvs": "no_plan", "straight": "straight"}.get(_strategy(args))}.get(
             args.command, args.command)
         args.out = str(Path("out") / stem / sub) if sub else str(Path("out") / stem)
     from .signals import Interrupted, handling_signals

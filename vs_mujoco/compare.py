@@ -1,4 +1,5 @@
-"""Planned run vs classical IBVS (``--no-plan``) on the same scene and seed."""
+"""The three strategies on the same scene and seed: the planned path, classical IBVS
+(``baseline``) and the unplanned straight camera path (``straight``)."""
 
 from __future__ import annotations
 
@@ -17,33 +18,41 @@ from .views import Views
 __all__ = ["COLUMNS", "compare_runs", "format_table"]
 
 COLUMNS = ("run", "status", "final_error_px", "min_fov_px", "min_occlusion_gap_px",
-           "time_to_converge_s", "path_length_m")
+           "time_to_converge_s", "path_length_m", "smoothed_path_length_m", "max_deviation_m")
+#: (folder, strategy), in the table's order
+RUNS = (("planned", "planned"), ("baseline", "ibvs"), ("straight", "straight"))
 
 
 def _row(label: str, result: RunResult) -> dict:
     r = result.record
     m = r.min_margins or Margins()
-    return {"run": label, "status": str(r.status), "message": r.message,
-            "final_error_px": r.final_error_px, "min_fov_px": m.fov_px,
+    tr = r.tracking or {}
+    return {"run": label, "strategy": r.strategy, "status": str(r.status),
+            "message": r.message, "final_error_px": r.final_error_px, "min_fov_px": m.fov_px,
             "min_occlusion_gap_px": m.occlusion_gap_px,
-            "time_to_converge_s": r.simulated_time_s if r.converged else None,
-            "path_length_m": r.executed_path_length_m}
+            "time_to_converge_s": tr.get("time_to_converge_s"),
+            "path_length_m": r.executed_path_length_m,
+            "smoothed_path_length_m": tr.get("smoothed_path_length_m"),
+            "max_deviation_m": tr.get("max_deviation_m")}
 
 
 def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
                  seed: int | None = None, video: bool = True, progress: bool = True) -> list[dict]:
-    """Run both into ``out/planned`` and ``out/baseline``; write compare.json and compare.png.
-    Returns the table rows (planned first)."""
+    """Run the three strategies into ``out/planned``, ``out/baseline`` (classical IBVS) and
+    ``out/straight``; write compare.json and compare.png. Returns the table rows (planned
+    first)."""
     out = Path(out)
     outcomes = {}
-    for label, no_plan in (("planned", False), ("baseline", True)):
+    for label, strategy in RUNS:
         (out / label).mkdir(parents=True, exist_ok=True)
-        outcomes[label] = run_scene(scene, kin, views, out / label, no_plan=no_plan, seed=seed,
-                                    video=video, progress=progress)
+        outcomes[label] = run_scene(scene, kin, views, out / label, strategy=strategy,
+                                    seed=seed, video=video, progress=progress)
         write_marker(out / label, "run")
     rows = [_row(k, v) for k, v in outcomes.items()]
-    write_json(out / "compare.json", {"scene": scene.name, "seed": seed, "rows": rows,
-                                 "path_length": "executed camera path length (true poses)"})
+    write_json(out / "compare.json", {
+        "scene": scene.name, "seed": seed, "rows": rows,
+        "path_length": "executed camera path length (true poses), raw and smoothed",
+        "max_deviation": "largest distance of the camera to the path it tracked"})
     _figure(scene, outcomes, out / "compare.png")
     return rows
 
@@ -76,5 +85,6 @@ def _figure(scene: Scene, outcomes: dict, png: Path) -> None:
             if e is not None]
     if tracks:
         image_tracks_figure(tracks, intr, scene.targets,
-                            f"{scene.name}: planned vs classical IBVS (true poses)", png,
+                            f"{scene.name}: planned, classical IBVS, straight path (true "
+                            "poses)", png,
                             every=None)

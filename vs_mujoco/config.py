@@ -133,6 +133,17 @@ class ControllerConfig:
         time_limit: simulated time before the run ends with ``timeout``.
         interaction: L^ of the controller (``current``, ``desired`` or ``mean``).
         damping: damped-least-squares damping of the Jacobian inverse.
+        tracking: ``trajectory`` (default): follow s*(t) of the time-parametrised path with
+            feed-forward (:mod:`vs_mujoco.trajectory`); ``segments``: the paper's Sect. 4.3,
+            s_i* in turn.
+        max_camera_speed, max_camera_rotation_speed: the time law's camera speed limits
+            [m/s, rad/s].
+        max_camera_acceleration, max_camera_angular_acceleration: its acceleration limits
+            [m/s^2, rad/s^2].
+        joint_velocity_fraction, joint_acceleration_fraction: the time law keeps the joint
+            rates along the path within these fractions of the Panda's limits.
+        hold_error_px: trajectory mode: above this largest error the time law slows, and at
+            twice it holds (path following) [px].
     """
 
     gain: float = bounded(2.0, 0.0, 100.0, lo_open=True, unit="1/s")
@@ -143,6 +154,15 @@ class ControllerConfig:
     time_limit: float = bounded(60.0, 0.0, 3600.0, lo_open=True, unit="s")
     interaction: str = "current"
     damping: float = bounded(1e-3, 0.0, 1.0)
+    tracking: str = "trajectory"
+    max_camera_speed: float = bounded(0.1, 0.0, 2.0, lo_open=True, unit="m/s")
+    max_camera_rotation_speed: float = bounded(0.5, 0.0, 5.0, lo_open=True, unit="rad/s")
+    max_camera_acceleration: float = bounded(0.2, 0.0, 10.0, lo_open=True, unit="m/s^2")
+    max_camera_angular_acceleration: float = bounded(1.0, 0.0, 50.0, lo_open=True,
+                                                     unit="rad/s^2")
+    joint_velocity_fraction: float = bounded(0.5, 0.0, 1.0, lo_open=True)
+    joint_acceleration_fraction: float = bounded(0.3, 0.0, 1.0, lo_open=True)
+    hold_error_px: float = bounded(10.0, 0.0, 1000.0, lo_open=True, unit="px")
 
 
 @dataclass(frozen=True)

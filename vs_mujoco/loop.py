@@ -83,12 +83,17 @@ class Reference:
         projections: per row, the model's projections at the planned pose (planes, depths).
         w: (S + 1,) path abscissae of the rows.
         layout: the layout of the features (None: the caller's).
+        t: (S + 1,) times of the rows [s] for trajectory tracking
+            (:func:`vs_mujoco.trajectory.timed_reference`), or None (segments only).
+        rates: (S + 1, F) ds*/dt at the rows [1/s] (with ``t``).
     """
 
     features: np.ndarray
     projections: list[list[Projection]]
     w: np.ndarray
     layout: FeatureLayout | None = None
+    t: np.ndarray | None = None
+    rates: np.ndarray | None = None
 
     @property
     def num_seg(self) -> int:
@@ -173,7 +178,8 @@ RECORD_FIELDS = {
     "features_measured_px": "(N, F) measured features, px (NaN when a target is lost)",
     "features_true_px": "(N, F) analytic features from the true pose and true K, px",
     "features_desired_px": "(N, F) the current segment's desired features, px",
-    "segment": "(N,) index i of the current desired features s_i*",
+    "segment": "(N,) index i of the current desired features s_i* (trajectory: the nearest)",
+    "reference_time": "(N,) the trajectory reference's time tau [s] (0 in segments mode)",
     "target_status": "(N, M) extraction status code per target, index into STATUS_CODES",
     "error_px": "(N,) largest |measured - desired| feature error [px]",
     "fov_margin_px": "(N,) smallest distance of a measured ellipse to the border [px]",
@@ -233,7 +239,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     kinds = [t.kind for t in scene.targets]
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
-    seg = 1 if ref.num_seg >= 1 else 0
+    tracker = _Tracker(ref, cfg)
     status: Status | None = None
     message, end_frame = "", -1
     stage = dict.fromkeys(("render", "extract", "control", "physics", "record", "video"), 0.0)
@@ -259,15 +265,17 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         err = np.full(layout.size, np.nan)
         twist = np.zeros(6)
         qd = None
+        s_star = tracker.desired()[0]
         try:
             if not lost:
                 s = add_uniform_noise(measured_features(dets, layout, intr_est), layout,
                                       intr_est, noise, rng)
-                err = layout.pixel_error(s, ref.features[seg], intr_est)
+                err = layout.pixel_error(s, s_star, intr_est)
             if status is None:
-                status, message, twist, qd, seg = _control(
-                    frame, now, lost, s, err, seg, window, ref, layout, dets, q, kin, cmd,
+                status, message, twist, qd, err = _control(
+                    frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cmd,
                     cfg, intr_est, dt_next, dt_prev)
+                s_star = tracker.desired()[0]
                 if status is None and (signum := signals.poll()) is not None:
                     status = INTERRUPTED
                     message = (f"{signal.Signals(signum).name} at frame {frame} "
@@ -298,8 +306,9 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         row = {"t": now, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
                "features_measured_px": layout.to_pixels(s, intr_est),
                "features_true_px": s_true_px,
-               "features_desired_px": layout.to_pixels(ref.features[seg], intr_est),
-               "segment": seg, "target_status": [STATUS_CODES.index(d.status) for d in dets],
+               "features_desired_px": layout.to_pixels(s_star, intr_est),
+               "segment": tracker.desired()[2], "reference_time": tracker.tau,
+               "target_status": [STATUS_CODES.index(d.status) for d in dets],
                "error_px": emax, "fov_margin_px": fov, "occlusion_gap_px": gap,
                "twist": twist, "joint_limit_margin": kin.limit_margin(q),
                "command_scale": cmd.last_scale, "braking": braking}
@@ -310,7 +319,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
             if on_frame is not None:
                 on_frame(frame, img, dets, row)
             if progress is not None:
-                progress(seg, ref.num_seg)
+                progress(tracker.desired()[2], ref.num_seg)
         except Exception as e:  # the video or progress display failed: end the run safely
             if status is None:
                 status, end_frame = ERROR, frame
@@ -322,6 +331,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         stage["video"] += time.perf_counter() - t4
         if braking and (not np.any(qd) or frame - end_frame >= max_brake):
             break
+        if not braking:
+            tracker.advance(dt_next, emax)
         t5 = time.perf_counter()
         try:
             sim.step(qd, nstep=n_steps)
@@ -341,37 +352,99 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     return LoopResult(status, message, end_frame, record, time.perf_counter() - t_start, stage)
 
 
-def _control(frame, now, lost, s, err, seg, window, ref, layout, dets, q, kin, cmd, cfg,
+class _Tracker:
+    """Which reference row the loop tracks now.
+
+    ``segments`` (the paper's Sect. 4.3): s_i* in turn, the next once the largest error is
+    below ``segment_threshold_px``. ``trajectory``: s*(tau) and ds*/dt interpolated in the
+    reference's time ``tau``, which advances with the simulated time at the rate
+    ``r = clip(2 - e / hold_error_px, 0, 1)`` (e the largest error to s*(tau)): the time law
+    slows above ``hold_error_px`` and holds at twice it (path following), and the
+    feed-forward is scaled by r.
+    """
+
+    def __init__(self, ref: Reference, cfg):
+        self.ref, self.cfg = ref, cfg
+        self.timed = ref.t is not None and ref.rates is not None and \
+            cfg.tracking == "trajectory"
+        self.seg = 1 if ref.num_seg >= 1 else 0
+        self.tau = 0.0
+        self.rate = 1.0
+
+    @property
+    def final(self) -> bool:
+        """Tracking the last row (the desired view)."""
+        if self.timed and self.ref.t is not None:
+            return self.tau >= self.ref.t[-1]
+        return self.seg == self.ref.num_seg
+
+    def desired(self) -> tuple[np.ndarray, np.ndarray | None, int]:
+        """(s* (F,), ds*/dt (F,) or None, index of the nearest row)."""
+        ref = self.ref
+        if not self.timed or ref.t is None or ref.rates is None:
+            return ref.features[self.seg], None, self.seg
+        t = ref.t
+        if self.tau >= t[-1]:
+            return ref.features[-1], np.zeros(ref.features.shape[1]), ref.num_seg
+        i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
+        a = (self.tau - t[i]) / (t[i + 1] - t[i])
+        s = (1 - a) * ref.features[i] + a * ref.features[i + 1]
+        r = (1 - a) * ref.rates[i] + a * ref.rates[i + 1]
+        return s, r, i if a < 0.5 else i + 1
+
+    def pass_segments(self, s, err, layout, intr, window) -> np.ndarray:
+        """Segments mode: pass every s_i* already within the threshold; the error to the
+        current one."""
+        while not self.timed and self.seg < self.ref.num_seg and \
+                np.max(np.abs(err)) < self.cfg.segment_threshold_px:
+            self.seg += 1
+            window.clear()
+            err = layout.pixel_error(s, self.ref.features[self.seg], intr)
+        return err
+
+    def advance(self, dt: float, emax: float) -> None:
+        """Trajectory mode: move tau on by dt at the rate set by the error."""
+        if self.timed:
+            h = self.cfg.hold_error_px
+            self.rate = float(np.clip(2.0 - emax / h, 0.0, 1.0)) if np.isfinite(emax) else 0.0
+            self.tau += self.rate * dt
+
+
+def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cmd, cfg,
              intr_est, dt_next, dt_prev):
-    """One frame of the law: (status or None, message, twist, joint command or None, seg)."""
+    """One frame of the law: (status or None, message, twist, joint command or None, the
+    error to the current desired features)."""
     if lost:
         return TARGET_LOST, (f"frame {frame} (t = {now:.2f} s): " + ", ".join(
-            f"target {d.name!r} {d.status}" for d in lost)), np.zeros(6), None, seg
+            f"target {d.name!r} {d.status}" for d in lost)), np.zeros(6), None, err
     if not np.all(np.isfinite(err)):
         return (DIVERGED, f"frame {frame}: the feature error is not finite", np.zeros(6),
-                None, seg)
-    while seg < ref.num_seg and np.max(np.abs(err)) < cfg.segment_threshold_px:
-        seg += 1
-        window.clear()
-        err[:] = layout.pixel_error(s, ref.features[seg], intr_est)
-    if seg == ref.num_seg:
+                None, err)
+    err = tracker.pass_segments(s, err, layout, intr_est, window)
+    if tracker.final:
         window.append(err.copy())
     emax = float(np.max(np.abs(err)))
     if emax > DIVERGENCE_PX:
-        return DIVERGED, f"frame {frame}: feature error {emax:.1f} px", np.zeros(6), None, seg
-    if seg == ref.num_seg and len(window) == window.maxlen and \
+        return DIVERGED, f"frame {frame}: feature error {emax:.1f} px", np.zeros(6), None, err
+    if tracker.final and len(window) == window.maxlen and \
             np.max(np.abs(np.mean(window, axis=0))) < cfg.threshold_px:
-        return CONVERGED, "", np.zeros(6), None, seg
+        return CONVERGED, "", np.zeros(6), None, err
     if now + 0.5 * dt_next >= cfg.time_limit:
         return (TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}",
-                np.zeros(6), None, seg)
+                np.zeros(6), None, err)
+    s_star, s_rate, k = tracker.desired()
     try:
-        L = _interaction(cfg.interaction, dets, ref.projections[seg], layout, intr_est)
-        twist, _ = ibvs_twist(s, ref.features[seg], L, cfg.gain, layout, intr_est)
+        L = _interaction(cfg.interaction, dets, tracker.ref.projections[k], layout, intr_est)
+        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est)
+        if s_rate is not None and tracker.rate > 0 and np.any(s_rate):
+            # feed-forward: the camera twist that moves the features at ds*/dt
+            rate_px = layout.pixel_length_gradient(s_star, intr_est) * s_rate
+            Lpx = layout.pixel_length_gradient(s, intr_est)[:, None] * L
+            twist = twist + tracker.rate * np.linalg.lstsq(Lpx, rate_px, rcond=None)[0]
         qd = cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)
-    except ControlError as e:
-        return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, seg
-    return None, "", twist, qd, seg
+    except (ControlError, np.linalg.LinAlgError) as e:
+        return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, err
+    return None, "", twist, qd, err
 
 
 def _interaction(which: str, dets: list[Detection], ref_projs: list[Projection],

@@ -23,8 +23,9 @@ from .exceptions import (
 )
 from .extraction import Detection
 from .features import FeatureLayout
-from .frames import invert_transform, pose_error
+from .frames import invert_transform, matrix_to_rotvec, pose_error
 from .loop import LoopResult, Reference, servo_loop
+from .path import PolynomialPath
 from .planner import Plan
 from .records import Margins, PoseError, RunRecord, Status
 from .robot import Kinematics
@@ -38,15 +39,19 @@ from .stages import (
     plan_scene,
     planning_problem,
 )
+from .trajectory import time_law, timed_reference
 from .views import Views, resolve_views
 
 __all__ = ["STRATEGIES", "EstimateReport", "LoopObserver", "Measurement", "RunResult",
            "check_reachable", "estimate_scene", "loop_summary", "measure", "plan_scene",
            "planning_problem", "run_pipeline"]
 
-#: the strategies :func:`run_pipeline` runs: the paper's planned path, or classical IBVS
-#: straight to the desired features (the baseline)
-STRATEGIES = ("planned", "ibvs")
+#: the strategies :func:`run_pipeline` runs: the paper's planned path; classical IBVS straight
+#: to the desired features (the baseline); the unplanned straight camera path (b = d = 0,
+#: the paper's Figs. 5b/8b) tracked like the planned one
+STRATEGIES = ("planned", "ibvs", "straight")
+#: frames of the moving average behind ``tracking.smoothed_path_length_m`` (0.5 s at 30 Hz)
+SMOOTHING_FRAMES = 15
 
 
 class LoopObserver(Protocol):
@@ -82,6 +87,7 @@ class RunResult:
     plan: Plan | None = None
     reference: Reference | None = None
     loop: LoopResult | None = None
+    tracked_path: PolynomialPath | None = None
 
     @property
     def status(self) -> Status:
@@ -121,15 +127,14 @@ def run_pipeline(scene: Scene, *, strategy: str = "planned", seed: int | None = 
     t_wall = time.perf_counter()
     kin = kin or Kinematics(scene.camera.T_hand_camera)
     views = views or resolve_views(scene, kin)
-    no_plan = strategy == "ibvs"
-    rec = RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed), no_plan,
-                    Status.ERROR)
+    rec = RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed),
+                    strategy == "ibvs", Status.ERROR, strategy=strategy)
     parts: dict = {"record": rec}  # filled in as the stages go, so a fault keeps what ran
     own_sim = sim is None
     try:
         if own_sim:
             sim = Simulation(scene)
-        _stages(scene, kin, views, sim, no_plan, int(seed), observer, parts)
+        _stages(scene, kin, views, sim, strategy, int(seed), observer, parts)
     except signals.Interrupted as e:
         rec = parts["record"]
         parts["record"] = rec.replace(status=Status.INTERRUPTED,
@@ -143,12 +148,14 @@ def run_pipeline(scene: Scene, *, strategy: str = "planned", seed: int | None = 
             sim.close()
     rec = parts.pop("record")
     if parts.get("loop") is not None:
-        rec = rec.replace(**loop_summary(scene, views, parts["loop"]))
+        rec = rec.replace(**loop_summary(scene, views, parts["loop"]),
+                          tracking=tracking_metrics(views, parts["loop"],
+                                                    parts.get("tracked_path")))
     rec = rec.replace(wall_time_s=time.perf_counter() - t_wall)
     return RunResult(rec, **parts)
 
 
-def _stages(scene, kin, views, sim, no_plan, seed, observer, parts) -> None:
+def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
     """estimate -> plan -> servo; each stage's output goes into ``parts`` as soon as it
     exists, and ``parts["record"]`` says how far the run got."""
     def update(**kw) -> None:
@@ -161,8 +168,9 @@ def _stages(scene, kin, views, sim, no_plan, seed, observer, parts) -> None:
         return update(status=Status.ESTIMATION_FAILED, message=str(e))
     parts["estimate"] = rep
     update(estimate={k: v for k, v in rep.to_dict().items() if k != "starts"})
-    if no_plan:
+    if strategy == "ibvs":
         ref = Reference.straight(rep.estimate.T, rep.model, rep.layout, rep.s_desired)
+        parts["tracked_path"] = PolynomialPath(rep.estimate.T)
     else:
         update(stage="planning")
         try:
@@ -171,9 +179,16 @@ def _stages(scene, kin, views, sim, no_plan, seed, observer, parts) -> None:
             return update(status=Status.INFEASIBLE_PLAN, message=str(e))
         parts.update(straight=straight, plan=plan)
         update(plan=plan.summary())
-        if not plan.feasible:
+        if strategy == "planned" and not plan.feasible:
             return update(status=Status.INFEASIBLE_PLAN, message=plan.infeasibility())
-        ref = Reference.from_plan(plan, rep.s_desired)
+        tracked = plan if strategy == "planned" else straight
+        parts["tracked_path"] = tracked.path
+        if scene.controller.tracking == "trajectory":
+            law = time_law(tracked.path, scene.controller, kin, views.T_world_initial,
+                           views.q_initial)
+            ref = timed_reference(tracked.path, law, rep.model, rep.layout, rep.s_desired)
+        else:
+            ref = Reference.from_plan(tracked, rep.s_desired)
     parts["reference"] = ref
     update(stage="servoing")
     sim.reset(views.q_initial)
@@ -223,6 +238,48 @@ def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:
         "braking_frames": int(np.sum(r["braking"])) if n else 0,
         "last_command_rad_s": tuple(float(x) for x in r["qdot_cmd"][-1]) if n else None,
     }
+
+
+def tracking_metrics(views: Views, res: LoopResult, path: PolynomialPath | None,
+                     n: int = 2001) -> dict:
+    """How the executed camera path (true poses) followed the tracked one: the distance of
+    each frame's camera to the nearest of ``n`` samples of the path (placed from the true
+    initial camera pose) and the rotation to that sample's; the raw executed length and its
+    length after a ``SMOOTHING_FRAMES`` moving average; the time to converge."""
+    r = res.record
+    T = r["T_world_camera"]
+    out: dict = {"time_to_converge_s": float(r["t"][res.frame])
+                 if res.status == Status.CONVERGED else None}
+    if not len(T):
+        return out
+    p = T[:, :3, 3]
+    out["executed_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+    k = min(SMOOTHING_FRAMES, len(p))
+    # centred moving average, the ends padded with the first and last positions
+    pp = np.pad(p, ((k // 2, k - 1 - k // 2), (0, 0)), mode="edge")
+    ps = np.array([np.convolve(pp[:, j], np.ones(k) / k, mode="valid") for j in range(3)]).T
+    out["smoothed_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(ps, axis=0), axis=1)))
+    out["smoothing_frames"] = k
+    if path is None:
+        return out
+    ws = np.linspace(0.0, 1.0, n)
+    P = views.T_world_initial @ path.poses(ws)
+    d = np.linalg.norm(p[:, None, :] - P[None, :, :3, 3], axis=-1)
+    j = np.argmin(d, axis=1)
+    dev = d[np.arange(len(p)), j]
+    rot = [np.linalg.norm(matrix_to_rotvec(P[jj][:3, :3].T @ Tk[:3, :3]))
+           for jj, Tk in zip(j, T, strict=True)]
+    # the path ends at the *estimated* desired pose; moved linearly in w to the true one it is
+    # the path the tracker's reference describes (its features end at the measured desired
+    # view): the distance to that one is the tracking itself, without the estimate's error
+    shift = views.T_world_desired[:3, 3] - P[-1][:3, 3]
+    Pg = P[:, :3, 3] + ws[:, None] * shift[None, :]
+    dg = np.min(np.linalg.norm(p[:, None, :] - Pg[None, :, :], axis=-1), axis=1)
+    out.update(max_deviation_m=float(dev.max()), rms_deviation_m=float(np.sqrt(np.mean(dev**2))),
+               max_deviation_rad=float(np.max(rot)),
+               max_deviation_to_goal_path_m=float(dg.max()),
+               estimate_end_error_m=float(np.linalg.norm(shift)), path_length_m=path.length())
+    return out
 
 
 def _nanmin(a) -> float | None:

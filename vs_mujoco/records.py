@@ -88,6 +88,9 @@ class RunRecord:
         frames ... last_command_rad_s: the loop's outcome (None if the loop did not run); see
             the README's result.json table.
         wall_time_s: the whole run's wall time [s].
+        strategy: ``planned``, ``ibvs`` (``no_plan``) or ``straight``.
+        tracking: how the executed path followed the tracked one
+            (:func:`vs_mujoco.pipeline.tracking_metrics`; None if the loop did not run).
     """
 
     scene: str
@@ -117,6 +120,8 @@ class RunRecord:
     braking_frames: int | None = None
     last_command_rad_s: tuple[float, ...] | None = None
     wall_time_s: float | None = None
+    strategy: str = "planned"
+    tracking: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

@@ -51,7 +51,7 @@ def print_plan(name, straight, plan) -> None:
 
 
 def print_result(r: RunRecord, out: Path) -> None:
-    print(f"{r.scene}{' (no plan)' if r.no_plan else ''}: {r.status}"
+    print(f"{r.scene} ({r.strategy}): {r.status}"
           + (f" -- {r.message}" if r.message else ""))
     for w in r.warnings:
         print(f"  warning: {w}")
@@ -82,4 +82,16 @@ def print_result(r: RunRecord, out: Path) -> None:
               f"{f(m.joint_limit_rad, '{:.3f} rad')}"
               + (f", obstacle {m.obstacle_distance_m:.3f} m"
                  if m.obstacle_distance_m is not None else ""))
+        tr = r.tracking or {}
+        if "executed_path_length_m" in tr:
+            conv = tr.get("time_to_converge_s")
+            print(f"  tracking: converged in {f(conv, '{:.2f} s')} simulated; path "
+                  f"{100 * tr['executed_path_length_m']:.1f} cm executed (raw), "
+                  f"{100 * tr['smoothed_path_length_m']:.1f} cm smoothed"
+                  + (f", {100 * tr['path_length_m']:.1f} cm tracked path; largest deviation "
+                     f"from it {100 * tr['max_deviation_m']:.2f} cm "
+                     f"({100 * tr['max_deviation_to_goal_path_m']:.2f} cm from it moved to "
+                     f"the true goal; the estimate's end is "
+                     f"{100 * tr['estimate_end_error_m']:.2f} cm off)"
+                     if "max_deviation_m" in tr else ""))
     print(f"  wrote {out}/")

@@ -221,7 +221,8 @@ def load_scene(path: str | Path) -> Scene:
     planner = config_table(ctx, data, "planner", PlannerConfig,
                                {"occlusion": ("exact", "paper", "none")})
     controller = config_table(ctx, data, "controller", ControllerConfig,
-                                  {"interaction": ("current", "desired", "mean")})
+                              {"interaction": ("current", "desired", "mean"),
+                               "tracking": ("trajectory", "segments")})
     if controller.segment_threshold_px < controller.threshold_px:
         raise ctx.err("controller.segment_threshold_px",
                       f"is {toml_value(controller.segment_threshold_px)} px, below threshold_px = "

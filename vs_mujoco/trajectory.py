@@ -1,0 +1,159 @@
+"""The planned path in time: a time law w(t) and the time-parametrised reference s*(t), ds*/dt
+that the trajectory tracker follows (``controller.tracking = "trajectory"``).
+
+The time law is the fastest one along the path (a forward-backward pass over a dense grid of
+w) whose camera speed, rotation speed and acceleration stay within ``[controller]``'s camera
+limits, and whose joint velocities and accelerations, from the arm's Jacobian along the path
+(IK at sampled path points, ``qdot = J^+ xi wdot``), stay within the given fractions of the
+Panda's limits. It starts and ends at rest. (The curvature term of the joint acceleration,
+``q'' wdot^2``, is left out; the fractions leave room for it, and the joint command limits
+every command in any case.)
+
+The reference's features are the model's at the planned poses, shifted by ``w (s_desired -
+s(1))`` so that the last row is the measured desired view itself, and ds*/dt is their central
+difference in time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ControllerConfig
+from .exceptions import InvalidArgumentError, UnreachablePoseError
+from .features import FeatureLayout
+from .frames import matrix_to_rotvec
+from .loop import Reference
+from .path import PolynomialPath
+from .primitives import Target
+from .robot import PANDA_ACCELERATION_LIMITS, Kinematics
+from .targets import project_targets, stacked_features
+
+__all__ = ["TimeLaw", "time_law", "timed_reference"]
+
+#: grid of the time law and of the reference (samples of w)
+GRID = 400
+#: IK points along the path for the joint-rate bounds
+IK_POINTS = 25
+
+
+@dataclass(frozen=True)
+class TimeLaw:
+    """w(t) on a grid.
+
+    Attributes:
+        w: (N,) path abscissae, 0 .. 1.
+        t: (N,) times [s], 0 .. duration.
+        wdot: (N,) dw/dt [1/s] (0 at both ends).
+        v_per_w, omega_per_w: (N,) camera speed [m] and rotation speed [rad] per unit w.
+    """
+
+    w: np.ndarray
+    t: np.ndarray
+    wdot: np.ndarray
+    v_per_w: np.ndarray
+    omega_per_w: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+
+def _camera_rates(poses: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per unit w, the camera twist (N, 6) in the camera frame, by central differences."""
+    n = len(w)
+    xi = np.zeros((n, 6))
+    for i in range(n):
+        a, b = max(i - 1, 0), min(i + 1, n - 1)
+        Ta, Tb = poses[a], poses[b]
+        R = poses[i][:3, :3]
+        dw = w[b] - w[a]
+        xi[i, :3] = R.T @ (Tb[:3, 3] - Ta[:3, 3]) / dw
+        xi[i, 3:] = R.T @ (Ta[:3, :3] @ matrix_to_rotvec(Ta[:3, :3].T @ Tb[:3, :3])) / dw
+    return xi, w
+
+
+def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
+                 T_world_f0: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (each seeded by the previous),
+    J^+ xi there, interpolated (by the largest of the two neighbours) to the grid."""
+    idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
+    q = np.asarray(q0, dtype=float)
+    rates = []
+    for i in idx:
+        # an unreachable point keeps the last configuration: the plan's IK check covers
+        # reachability, this only sizes the joint rates
+        with contextlib.suppress(UnreachablePoseError):
+            q = kin.solve_ik(T_world_f0 @ poses[i], q, limit_margin=0.0)
+        J = kin.camera_jacobian(q)
+        rates.append(np.abs(np.linalg.pinv(J) @ xi[i]))
+    rates_a = np.array(rates)
+    out = np.empty((len(w), 7))
+    for j in range(7):
+        lo = np.interp(w, w[idx], rates_a[:, j])
+        # the larger neighbour on each side: conservative between the IK points
+        k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
+        out[:, j] = np.maximum(lo, np.maximum(rates_a[k - 1, j], rates_a[k, j]))
+    return out
+
+
+def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
+             T_world_f0: np.ndarray, q0: np.ndarray, n: int = GRID) -> TimeLaw:
+    """The fastest w(t) within the camera and joint limits of ``cfg`` (see the module
+    docstring). ``T_world_f0``: the initial camera pose (the path's frame F0) in the world;
+    ``q0``: the arm there.
+
+    Raises:
+        InvalidArgumentError: a non-positive limit.
+    """
+    lims = (cfg.max_camera_speed, cfg.max_camera_rotation_speed, cfg.max_camera_acceleration,
+            cfg.max_camera_angular_acceleration, cfg.joint_velocity_fraction,
+            cfg.joint_acceleration_fraction)
+    if min(lims) <= 0:
+        raise InvalidArgumentError(f"the time law's limits must be > 0, got {lims}")
+    w = np.linspace(0.0, 1.0, n)
+    poses = path.poses(w)
+    xi, _ = _camera_rates(poses, w)
+    v = np.linalg.norm(xi[:, :3], axis=1)
+    om = np.linalg.norm(xi[:, 3:], axis=1)
+    dq = _joint_rates(poses, w, xi, kin, T_world_f0, q0)
+    tiny = 1e-12
+    vmax = np.minimum(cfg.max_camera_speed / np.maximum(v, tiny),
+                      cfg.max_camera_rotation_speed / np.maximum(om, tiny))
+    vmax = np.minimum(vmax, np.min(cfg.joint_velocity_fraction * kin.v_max
+                                   / np.maximum(dq, tiny), axis=1))
+    amax = np.minimum(cfg.max_camera_acceleration / np.maximum(v, tiny),
+                      cfg.max_camera_angular_acceleration / np.maximum(om, tiny))
+    amax = np.minimum(amax, np.min(cfg.joint_acceleration_fraction * PANDA_ACCELERATION_LIMITS
+                                   / np.maximum(dq, tiny), axis=1))
+    dw = np.diff(w)
+    u = np.minimum(vmax, np.inf)
+    u[0] = 0.0
+    for i in range(n - 1):  # forward: accelerate from rest
+        u[i + 1] = min(u[i + 1], np.sqrt(u[i] ** 2 + 2.0 * min(amax[i], amax[i + 1]) * dw[i]))
+    u[-1] = 0.0
+    for i in range(n - 2, -1, -1):  # backward: brake to rest
+        u[i] = min(u[i], np.sqrt(u[i + 1] ** 2 + 2.0 * min(amax[i], amax[i + 1]) * dw[i]))
+    t = np.concatenate([[0.0], np.cumsum(2.0 * dw / np.maximum(u[:-1] + u[1:], tiny))])
+    return TimeLaw(w, t, u, v, om)
+
+
+def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...],
+                    layout: FeatureLayout, s_desired: np.ndarray) -> Reference:
+    """The reference of the trajectory tracker: rows at the time law's grid, with times
+    ``t``, features s*(t) (normalised; the last row the measured desired view) and their
+    time derivatives ``rates`` (1/s); the model's projections there give L's planes and
+    depths.
+
+    Raises:
+        ProjectionError: a target has no image somewhere on the path (an infeasible path).
+    """
+    poses = path.poses(law.w)
+    projs = [project_targets(model, T) for T in poses]
+    feats = np.array([stacked_features(p, layout)[0] for p in projs])
+    feats = feats + law.w[:, None] * (np.asarray(s_desired) - feats[-1])[None, :]
+    rates = np.gradient(feats, law.t, axis=0)
+    rates[0] = rates[-1] = 0.0  # at rest at both ends
+    return Reference(feats, projs, law.w.copy(), layout, t=law.t.copy(), rates=rates)
