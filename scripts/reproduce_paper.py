@@ -1,10 +1,11 @@
-"""Reproduce one of the paper's scenarios (Sect. 5): planned run and classical IBVS baseline,
-the paper's figure types, and the paper's numbers next to this project's.
+"""Reproduce one of the paper's scenarios (Sect. 5): the planned run, classical IBVS
+(baseline) and the unplanned straight camera path, the paper's figure types, and the paper's
+numbers next to this project's.
 
     python scripts/reproduce_paper.py two_circles   [--out out/paper] [--docs]
     python scripts/reproduce_paper.py three_spheres [--out out/paper] [--docs]
 
-Writes ``OUT/<scene>/{planned,baseline}/`` (result.json, trajectory.npz, plan.json,
+Writes ``OUT/<scene>/{planned,baseline,straight}/`` (result.json, trajectory.npz, plan.json,
 estimate.json, video.mp4, figures/) and ``OUT/<scene>/compare.{json,png}``, and prints the
 comparison. ``--docs`` also copies the README's images into ``docs/`` (a video frame and the
 main figures, shrunk).
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from vs_mujoco.compare import compare_runs, format_table
+from vs_mujoco.outdir import OutputFolder
 from vs_mujoco.robot import Kinematics
 from vs_mujoco.scene import load_scene
 from vs_mujoco.views import resolve_views
@@ -52,11 +54,11 @@ def main() -> None:
     scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml")
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
-    out = Path(a.out) / a.scene
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
-    rows = compare_runs(scene, kin, views, out, seed=a.seed)
+    # an output folder as the CLI's: it replaces only what vs-mujoco wrote there
+    with OutputFolder(Path(a.out) / a.scene, "reproduce_paper", scene.path,
+                      keep_on_error=True) as folder:
+        rows = compare_runs(scene, kin, views, folder.tmp, seed=a.seed)
+    out = folder.out
     print(format_table(rows))
     pl = json.loads((out / "planned" / "result.json").read_text())
     plan = json.loads((out / "planned" / "plan.json").read_text())

@@ -144,6 +144,9 @@ class ControllerConfig:
             rates along the path within these fractions of the Panda's limits.
         hold_error_px: trajectory mode: above this largest error the time law slows, and at
             twice it holds (path following) [px].
+        feature_filter: ``none`` (default) or ``alpha_beta``: the measured features filtered
+            in feature space by a constant-velocity alpha-beta filter before the law.
+        filter_alpha, filter_beta: its gains (position, velocity), in (0, 1].
     """
 
     gain: float = bounded(2.0, 0.0, 100.0, lo_open=True, unit="1/s")
@@ -163,6 +166,9 @@ class ControllerConfig:
     joint_velocity_fraction: float = bounded(0.5, 0.0, 1.0, lo_open=True)
     joint_acceleration_fraction: float = bounded(0.3, 0.0, 1.0, lo_open=True)
     hold_error_px: float = bounded(10.0, 0.0, 1000.0, lo_open=True, unit="px")
+    feature_filter: str = "none"
+    filter_alpha: float = bounded(0.5, 0.0, 1.0, lo_open=True)
+    filter_beta: float = bounded(0.1, 0.0, 1.0, lo_open=True)
 
 
 @dataclass(frozen=True)

@@ -58,6 +58,7 @@ from .targets import (
 )
 
 __all__ = ["CONVERGED", "DIVERGED", "DIVERGENCE_PX", "ERROR", "INTERRUPTED", "RECORD_FIELDS",
+           "AlphaBetaFilter",
            "STATUS_CODES", "TARGET_LOST", "TIMEOUT", "LoopResult", "Reference", "make_reference",
            "measured_margins", "servo_loop"]
 
@@ -240,6 +241,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
     tracker = _Tracker(ref, cfg)
+    filt = (AlphaBetaFilter(cfg.filter_alpha, cfg.filter_beta)
+            if cfg.feature_filter == "alpha_beta" else None)
     status: Status | None = None
     message, end_frame = "", -1
     stage = dict.fromkeys(("render", "extract", "control", "physics", "record", "video"), 0.0)
@@ -270,6 +273,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
             if not lost:
                 s = add_uniform_noise(measured_features(dets, layout, intr_est), layout,
                                       intr_est, noise, rng)
+                if filt is not None:
+                    s = filt(s, dt_prev)
                 err = layout.pixel_error(s, s_star, intr_est)
             if status is None:
                 status, message, twist, qd, err = _control(
@@ -350,6 +355,27 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         message += "; the arm was stopped with the last recorded command not yet zero"
     assert status is not None  # the loop only ends with a status
     return LoopResult(status, message, end_frame, record, time.perf_counter() - t_start, stage)
+
+
+class AlphaBetaFilter:
+    """A constant-velocity alpha-beta filter of the measured features (normalised units):
+    predict ``s + v dt``, then correct by ``alpha`` of the residual and the velocity by
+    ``beta / dt`` of it. The first measurement initialises it (velocity 0)."""
+
+    def __init__(self, alpha: float, beta: float):
+        self.alpha, self.beta = alpha, beta
+        self.s: np.ndarray | None = None
+        self.v: np.ndarray | None = None
+
+    def __call__(self, s: np.ndarray, dt: float) -> np.ndarray:
+        if self.s is None or self.v is None or not np.all(np.isfinite(self.s)):
+            self.s, self.v = np.array(s, dtype=float), np.zeros_like(s, dtype=float)
+            return self.s.copy()
+        pred = self.s + self.v * dt
+        r = s - pred
+        self.s = pred + self.alpha * r
+        self.v = self.v + self.beta * r / dt
+        return self.s.copy()
 
 
 class _Tracker:

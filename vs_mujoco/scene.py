@@ -222,7 +222,8 @@ def load_scene(path: str | Path) -> Scene:
                                {"occlusion": ("exact", "paper", "none")})
     controller = config_table(ctx, data, "controller", ControllerConfig,
                               {"interaction": ("current", "desired", "mean"),
-                               "tracking": ("trajectory", "segments")})
+                               "tracking": ("trajectory", "segments"),
+                               "feature_filter": ("none", "alpha_beta")})
     if controller.segment_threshold_px < controller.threshold_px:
         raise ctx.err("controller.segment_threshold_px",
                       f"is {toml_value(controller.segment_threshold_px)} px, below threshold_px = "

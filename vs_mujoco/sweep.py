@@ -35,7 +35,8 @@ __all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Task", "run_sweep", "run_task", "summ
 SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md")
 CSV_FIELDS = ("name", "kind", "seed", "run", "status", "success", "failure", "final_error_px",
               "pose_error_m", "pose_error_deg", "time_to_converge_s", "path_length_m",
-              "straight_length_m", "path_ratio", "min_fov_px", "min_occlusion_gap_px",
+              "straight_length_m", "path_ratio", "planned_length_m", "smoothed_path_length_m",
+              "max_deviation_m", "min_fov_px", "min_occlusion_gap_px",
               "min_joint_limit_rad", "planning_time_s", "frames", "loop_wall_s")
 
 
@@ -101,9 +102,12 @@ def run_task(task: Task) -> list[dict]:
             "final_error_px": r.final_error_px,
             "pose_error_m": pe.translation_m if pe else None,
             "pose_error_deg": pe.rotation_deg if pe else None,
-            "time_to_converge_s": r.simulated_time_s if ok else None,
+            "time_to_converge_s": (r.tracking or {}).get("time_to_converge_s") if ok else None,
             "path_length_m": length, "straight_length_m": chord,
             "path_ratio": length / chord if length and chord > 0 else None,
+            "planned_length_m": (r.plan or {}).get("path_length_m"),
+            "smoothed_path_length_m": (r.tracking or {}).get("smoothed_path_length_m"),
+            "max_deviation_m": (r.tracking or {}).get("max_deviation_m"),
             "min_fov_px": m.fov_px, "min_occlusion_gap_px": m.occlusion_gap_px,
             "min_joint_limit_rad": m.joint_limit_rad,
             "planning_time_s": (r.plan or {}).get("planning_time_s"),
@@ -194,12 +198,19 @@ def summarise(rows: list[dict], kind: str, n: int, seed: int) -> dict:
             "success_rate": len(ok) / len(rs) if rs else None, "failures": causes,
             "median_time_to_converge_s": med("time_to_converge_s"),
             "median_path_ratio": med("path_ratio"),
+            "long_paths": sum(1 for r in rs if _long(r)),
             "median_pose_error_m": med("pose_error_m"),
             "median_planning_time_s": med("planning_time_s", rs),
             "p90_planning_time_s": (float(np.percentile(
                 [r["planning_time_s"] for r in rs if r["planning_time_s"] is not None], 90))
                 if any(r["planning_time_s"] is not None for r in rs) else None)}
     return out
+
+
+def _long(r: dict) -> bool:
+    """The executed camera path is over twice the longer of the straight and planned ones."""
+    ref = max(r["straight_length_m"] or 0.0, r.get("planned_length_m") or 0.0)
+    return bool(r["path_length_m"] and ref > 0 and r["path_length_m"] > 2.0 * ref)
 
 
 def summary_markdown(s: dict) -> str:
@@ -209,13 +220,15 @@ def summary_markdown(s: dict) -> str:
 
     lines = [f"{s['kind']}: {s['n']} random scenes (seeds {s['seed']}..{s['seed'] + s['n'] - 1})",
              "", "| strategy | success | failures by cause | median time to converge (s) | "
-             "median path / straight | median final pose error (mm) |",
-             "|---|---|---|---|---|---|"]
+             "median path / straight | paths > 2x the straight and planned | "
+             "median final pose error (mm) |",
+             "|---|---|---|---|---|---|---|"]
     for label, r in s["runs"].items():
         causes = ", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "-"
         pe, rate = r["median_pose_error_m"], r["success_rate"]
         lines.append(f"| {label} | {r['success']}/{r['scenes']} "
                      f"({f(100 * rate if rate is not None else None, '{:.0f}')}%) | "
                      f"{causes} | {f(r['median_time_to_converge_s'])} | "
-                     f"{f(r['median_path_ratio'])} | {f(1000 * pe if pe is not None else None)} |")
+                     f"{f(r['median_path_ratio'])} | {r.get('long_paths', '-')} | "
+                     f"{f(1000 * pe if pe is not None else None)} |")
     return "\n".join(lines)

@@ -1,0 +1,119 @@
+"""The paper's scenes, every strategy, several noise seeds: how the runs end and how the
+camera followed its path (issue 14's table). Prints markdown; writes out/tracking/*.json.
+
+    python scripts/tracking_benchmark.py [--seeds 10] [--tracking trajectory|segments]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from vs_mujoco.jsonio import write_json
+from vs_mujoco.pipeline import run_pipeline
+from vs_mujoco.robot import Kinematics
+from vs_mujoco.scene import load_scene
+from vs_mujoco.simulation import Simulation
+from vs_mujoco.views import resolve_views
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def row(rec) -> dict:
+    tr = rec.tracking or {}
+    m = rec.min_margins
+    pe = rec.final_pose_error
+    return {"status": str(rec.status), "message": rec.message,
+            "time_to_converge_s": tr.get("time_to_converge_s"),
+            "raw_m": tr.get("executed_path_length_m"),
+            "smoothed_m": tr.get("smoothed_path_length_m"),
+            "path_m": tr.get("path_length_m"),
+            "max_dev_m": tr.get("max_deviation_m"),
+            "max_dev_goal_m": tr.get("max_deviation_to_goal_path_m"),
+            "final_px": rec.final_error_px,
+            "pose_cm": 100 * pe.translation_m if pe else None,
+            "pose_deg": pe.rotation_deg if pe else None,
+            "fov_px": m.fov_px if m else None, "gap_px": m.occlusion_gap_px if m else None}
+
+
+def _min(rows, k):
+    return min((r[k] for r in rows if r[k] is not None), default=None)
+
+
+def fmt(v, f="{:.2f}"):
+    return "-" if v is None else f.format(v)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10, help="noise seeds 0 .. N-1")
+    ap.add_argument("--tracking", choices=("trajectory", "segments"), default=None,
+                    help="override controller.tracking (default: the scene's)")
+    ap.add_argument("--filter", choices=("none", "alpha_beta"), default=None,
+                    help="override controller.feature_filter")
+    ap.add_argument("--scenes", default="two_circles,three_spheres")
+    ap.add_argument("--strategies", default="planned,ibvs,straight")
+    a = ap.parse_args()
+    out = ROOT / "out" / "tracking"
+    out.mkdir(parents=True, exist_ok=True)
+    allrows = {}
+    for name in a.scenes.split(","):
+        scene = load_scene(ROOT / "scenes" / f"{name}.toml")
+        over = {k: v for k, v in (("tracking", a.tracking), ("feature_filter", a.filter)) if v}
+        if over:
+            scene = dataclasses.replace(scene, controller=dataclasses.replace(
+                scene.controller, **over))
+        kin = Kinematics(scene.camera.T_hand_camera)
+        views = resolve_views(scene, kin)
+        with Simulation(scene) as sim:
+            for st in a.strategies.split(","):
+                rows = [row(run_pipeline(scene, strategy=st, seed=s, kin=kin, views=views,
+                                         sim=sim).record) for s in range(a.seeds)]
+                allrows[f"{name}/{st}"] = rows
+    write_json(out / f"tracking_{a.tracking or 'scene'}_{a.filter or 'scene'}.json", allrows)
+    print(f"tracking = {a.tracking or 'the scenes default'}, feature filter = "
+          f"{a.filter or 'the scenes default'}; seeds 0-{a.seeds - 1}; "
+          "seed 0 | median over the seeds (converged runs for times and lengths)\n")
+    print("| scene / strategy | converged | time to converge [s] | raw / planned length | "
+          "smoothed / planned | max deviation [cm] (to the path moved to the true goal) | "
+          "final error [px] | pose error [cm, deg] | min FOV [px] | min sphere gap [px] |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for key, rows in allrows.items():
+        conv = [r for r in rows if r["status"] == "converged"]
+
+        def med(k, sel=conv, rows=rows):
+            v = [r[k] for r in sel if r[k] is not None]
+            return float(np.median(v)) if v else None
+
+        def both(k, f="{:.2f}", r0=rows[0]):
+            return f"{fmt(r0[k], f)} / {fmt(med(k), f)}"
+
+        def ratio(k, r):
+            return r[k] / r["path_m"] if r[k] is not None and r["path_m"] else None
+
+        r0 = rows[0]
+        rr = [ratio("raw_m", r) for r in conv]
+        sr = [ratio("smoothed_m", r) for r in conv]
+        causes = sorted({r["message"].split(": ", 1)[-1][:40] for r in rows
+                         if r["status"] != "converged"})
+        print(f"| {key} | {len(conv)}/{len(rows)} ({r0['status']} at seed 0"
+              + (f"; {'; '.join(causes)}" if causes else "") + ") | "
+              f"{both('time_to_converge_s')} | "
+              f"{fmt(ratio('raw_m', r0))} / {fmt(np.median(rr) if rr else None)} | "
+              f"{fmt(ratio('smoothed_m', r0))} / {fmt(np.median(sr) if sr else None)} | "
+              f"{fmt(r0['max_dev_m'] and 100 * r0['max_dev_m'])} "
+              f"({fmt(r0['max_dev_goal_m'] and 100 * r0['max_dev_goal_m'])}) / "
+              f"{fmt(med('max_dev_m') and 100 * med('max_dev_m'))} "
+              f"({fmt(med('max_dev_goal_m') and 100 * med('max_dev_goal_m'))}) | "
+              f"{both('final_px')} | {fmt(r0['pose_cm'])}, {fmt(r0['pose_deg'])} / "
+              f"{fmt(med('pose_cm'))}, {fmt(med('pose_deg'))} | "
+              f"{fmt(_min(rows, 'fov_px'), '{:.1f}')} | {fmt(_min(rows, 'gap_px'), '{:.1f}')} |")
+    print(f"\nwrote {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
