@@ -32,7 +32,7 @@ def row(rec) -> dict:
             "smoothed_m": tr.get("smoothed_path_length_m"),
             "path_m": tr.get("path_length_m"),
             "max_dev_m": tr.get("max_deviation_m"),
-            "max_dev_goal_m": tr.get("max_deviation_to_goal_path_m"),
+            "end_error_m": tr.get("estimate_end_error_m"),
             "final_px": rec.final_error_px,
             "pose_cm": 100 * pe.translation_m if pe else None,
             "pose_deg": pe.rotation_deg if pe else None,
@@ -78,7 +78,7 @@ def main() -> int:
           f"{a.filter or 'the scenes default'}; seeds 0-{a.seeds - 1}; "
           "seed 0 | median over the seeds (converged runs for times and lengths)\n")
     print("| scene / strategy | converged | time to converge [s] | raw / planned length | "
-          "smoothed / planned | max deviation [cm] (to the path moved to the true goal) | "
+          "smoothed / planned | max deviation from the path [cm] (its end's error) | "
           "final error [px] | pose error [cm, deg] | min FOV [px] | min sphere gap [px] |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for key, rows in allrows.items():
@@ -105,9 +105,9 @@ def main() -> int:
               f"{fmt(ratio('raw_m', r0))} / {fmt(np.median(rr) if rr else None)} | "
               f"{fmt(ratio('smoothed_m', r0))} / {fmt(np.median(sr) if sr else None)} | "
               f"{fmt(r0['max_dev_m'] and 100 * r0['max_dev_m'])} "
-              f"({fmt(r0['max_dev_goal_m'] and 100 * r0['max_dev_goal_m'])}) / "
+              f"({fmt(r0['end_error_m'] and 100 * r0['end_error_m'])}) / "
               f"{fmt(med('max_dev_m') and 100 * med('max_dev_m'))} "
-              f"({fmt(med('max_dev_goal_m') and 100 * med('max_dev_goal_m'))}) | "
+              f"({fmt(med('end_error_m', rows) and 100 * med('end_error_m', rows))}) | "
               f"{both('final_px')} | {fmt(r0['pose_cm'])}, {fmt(r0['pose_deg'])} / "
               f"{fmt(med('pose_cm'))}, {fmt(med('pose_deg'))} | "
               f"{fmt(_min(rows, 'fov_px'), '{:.1f}')} | {fmt(_min(rows, 'gap_px'), '{:.1f}')} |")

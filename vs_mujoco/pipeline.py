@@ -269,16 +269,12 @@ def tracking_metrics(views: Views, res: LoopResult, path: PolynomialPath | None,
     dev = d[np.arange(len(p)), j]
     rot = [np.linalg.norm(matrix_to_rotvec(P[jj][:3, :3].T @ Tk[:3, :3]))
            for jj, Tk in zip(j, T, strict=True)]
-    # the path ends at the *estimated* desired pose; moved linearly in w to the true one it is
-    # the path the tracker's reference describes (its features end at the measured desired
-    # view): the distance to that one is the tracking itself, without the estimate's error
-    shift = views.T_world_desired[:3, 3] - P[-1][:3, 3]
-    Pg = P[:, :3, 3] + ws[:, None] * shift[None, :]
-    dg = np.min(np.linalg.norm(p[:, None, :] - Pg[None, :, :], axis=-1), axis=1)
+    # the path ends at the *estimated* desired pose: the last stretch, to the true one, is off
+    # it by up to the estimate's error
+    end_error = float(np.linalg.norm(views.T_world_desired[:3, 3] - P[-1][:3, 3]))
     out.update(max_deviation_m=float(dev.max()), rms_deviation_m=float(np.sqrt(np.mean(dev**2))),
-               max_deviation_rad=float(np.max(rot)),
-               max_deviation_to_goal_path_m=float(dg.max()),
-               estimate_end_error_m=float(np.linalg.norm(shift)), path_length_m=path.length())
+               max_deviation_rad=float(np.max(rot)), estimate_end_error_m=end_error,
+               path_length_m=path.length())
     return out
 
 

@@ -89,9 +89,7 @@ def print_result(r: RunRecord, out: Path) -> None:
                   f"{100 * tr['executed_path_length_m']:.1f} cm executed (raw), "
                   f"{100 * tr['smoothed_path_length_m']:.1f} cm smoothed"
                   + (f", {100 * tr['path_length_m']:.1f} cm tracked path; largest deviation "
-                     f"from it {100 * tr['max_deviation_m']:.2f} cm "
-                     f"({100 * tr['max_deviation_to_goal_path_m']:.2f} cm from it moved to "
-                     f"the true goal; the estimate's end is "
-                     f"{100 * tr['estimate_end_error_m']:.2f} cm off)"
+                     f"from it {100 * tr['max_deviation_m']:.2f} cm (its end, the estimate, "
+                     f"is {100 * tr['estimate_end_error_m']:.2f} cm off the true goal)"
                      if "max_deviation_m" in tr else ""))
     print(f"  wrote {out}/")

@@ -9,9 +9,12 @@ Panda's limits. It starts and ends at rest. (The curvature term of the joint acc
 ``q'' wdot^2``, is left out; the fractions leave room for it, and the joint command limits
 every command in any case.)
 
-The reference's features are the model's at the planned poses, shifted by ``w (s_desired -
-s(1))`` so that the last row is the measured desired view itself, and ds*/dt is their central
-difference in time.
+The reference's features are the model's at the planned poses and ds*/dt their central
+difference in time; its last row is the measured desired view itself, which the loop then
+converges to as in segments mode. (Blending the offset between the planned end and the measured
+view into the whole path, ``s + w (s_desired - s(1))``, was measured and dropped: on
+two_circles, seeds 0-3, it took the camera 1.1-2.4 cm off the planned line against 0.5-1.0 cm
+without it, for the same time to converge.)
 """
 
 from __future__ import annotations
@@ -143,9 +146,9 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
 def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...],
                     layout: FeatureLayout, s_desired: np.ndarray) -> Reference:
     """The reference of the trajectory tracker: rows at the time law's grid, with times
-    ``t``, features s*(t) (normalised; the last row the measured desired view) and their
-    time derivatives ``rates`` (1/s); the model's projections there give L's planes and
-    depths.
+    ``t``, the model's features s*(t) there (normalised; the last row replaced by the
+    measured desired view) and their time derivatives ``rates`` (1/s, zero at both ends); the
+    model's projections there give L's planes and depths.
 
     Raises:
         ProjectionError: a target has no image somewhere on the path (an infeasible path).
@@ -153,7 +156,7 @@ def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...
     poses = path.poses(law.w)
     projs = [project_targets(model, T) for T in poses]
     feats = np.array([stacked_features(p, layout)[0] for p in projs])
-    feats = feats + law.w[:, None] * (np.asarray(s_desired) - feats[-1])[None, :]
     rates = np.gradient(feats, law.t, axis=0)
     rates[0] = rates[-1] = 0.0  # at rest at both ends
+    feats[-1] = s_desired
     return Reference(feats, projs, law.w.copy(), layout, t=law.t.copy(), rates=rates)
