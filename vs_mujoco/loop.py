@@ -34,19 +34,19 @@ import signal
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import signals
 from .config import Scene
 from .control import JointCommand, ibvs_twist
-from .exceptions import ControlError, InvalidArgumentError, ProjectionError
+from .exceptions import ControlError, ProjectionError
 from .extraction import STATUSES, Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
-from .primitives import Target
 from .projection import Projection, ellipse_gap_px
 from .records import Status
+from .reference import AlphaBetaFilter, Reference, Tracker, make_reference
 from .robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from .simulation import Simulation
 from .targets import (
@@ -72,74 +72,6 @@ DIVERGENCE_PX = 400.0
 
 #: ``target_status`` codes in the record: index into this tuple.
 STATUS_CODES = STATUSES
-
-
-@dataclass
-class Reference:
-    """What the tracker follows.
-
-    Attributes:
-        features: (S + 1, F) planned features (normalised, estimated K); row 0 is the start,
-            row S the measured desired features.
-        projections: per row, the model's projections at the planned pose (planes, depths).
-        w: (S + 1,) path abscissae of the rows.
-        layout: the layout of the features (None: the caller's).
-        t: (S + 1,) times of the rows [s] for trajectory tracking
-            (:func:`vs_mujoco.trajectory.timed_reference`), or None (segments only).
-        rates: (S + 1, F) ds*/dt at the rows [1/s] (with ``t``).
-    """
-
-    features: np.ndarray
-    projections: list[list[Projection]]
-    w: np.ndarray
-    layout: FeatureLayout | None = None
-    t: np.ndarray | None = None
-    rates: np.ndarray | None = None
-
-    @property
-    def num_seg(self) -> int:
-        return len(self.features) - 1
-
-    @classmethod
-    def from_plan(cls, plan, s_desired: np.ndarray) -> Reference:
-        """Track a plan's own segment features and projections (nothing is re-projected);
-        the last row's features are the measured desired ones (the desired view itself).
-
-        Raises:
-            InvalidArgumentError: the plan has a segment end without an image (an infeasible
-                plan), or ``s_desired`` does not fit its layout.
-        """
-        if any(p is None for p in plan.projections) or len(plan.projections) != len(plan.w):
-            raise InvalidArgumentError("the plan has segment ends where a target has no image "
-                                       "(an infeasible plan cannot be tracked)")
-        if np.shape(s_desired) != (plan.layout.size,):
-            raise InvalidArgumentError(f"s_desired has shape {np.shape(s_desired)}, the plan's "
-                                       f"layout {plan.layout.size} features")
-        feats = np.array(plan.features, dtype=float)
-        feats[-1] = s_desired
-        return cls(feats, [list(p) for p in plan.projections], np.asarray(plan.w, dtype=float),
-                   plan.layout)
-
-    @classmethod
-    def straight(cls, T_end: np.ndarray, model: tuple[Target, ...], layout: FeatureLayout,
-                 s_desired: np.ndarray) -> Reference:
-        """Classical IBVS: from the start straight to the measured desired features, with the
-        model projected at the estimated end pose (for the planes and depths of L)."""
-        return replace(make_reference(np.array([np.eye(4), T_end]), np.array([0.0, 1.0]),
-                                      model, layout, s_desired), layout=layout)
-
-
-def make_reference(poses: np.ndarray, w: np.ndarray, model: tuple[Target, ...],
-                   layout: FeatureLayout, s_desired: np.ndarray) -> Reference:
-    """The reference for planned poses (S + 1, 4, 4) in F0 at abscissae w; the last row's
-    features are replaced by the measured desired ones (the desired view itself).
-
-    For classical IBVS (no plan) pass the two ends only: ``poses = [I, T_estimate]``.
-    """
-    projs = [project_targets(model, T) for T in poses]
-    feats = np.array([stacked_features(p, layout)[0] for p in projs])
-    feats[-1] = s_desired
-    return Reference(feats, projs, np.asarray(w, dtype=float))
 
 
 @dataclass
@@ -240,7 +172,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     kinds = [t.kind for t in scene.targets]
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
-    tracker = _Tracker(ref, cfg)
+    tracker = Tracker(ref, cfg)
     filt = (AlphaBetaFilter(cfg.filter_alpha, cfg.filter_beta)
             if cfg.feature_filter == "alpha_beta" else None)
     status: Status | None = None
@@ -355,85 +287,6 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         message += "; the arm was stopped with the last recorded command not yet zero"
     assert status is not None  # the loop only ends with a status
     return LoopResult(status, message, end_frame, record, time.perf_counter() - t_start, stage)
-
-
-class AlphaBetaFilter:
-    """A constant-velocity alpha-beta filter of the measured features (normalised units):
-    predict ``s + v dt``, then correct by ``alpha`` of the residual and the velocity by
-    ``beta / dt`` of it. The first measurement initialises it (velocity 0)."""
-
-    def __init__(self, alpha: float, beta: float):
-        self.alpha, self.beta = alpha, beta
-        self.s: np.ndarray | None = None
-        self.v: np.ndarray | None = None
-
-    def __call__(self, s: np.ndarray, dt: float) -> np.ndarray:
-        if self.s is None or self.v is None or not np.all(np.isfinite(self.s)):
-            self.s, self.v = np.array(s, dtype=float), np.zeros_like(s, dtype=float)
-            return self.s.copy()
-        pred = self.s + self.v * dt
-        r = s - pred
-        self.s = pred + self.alpha * r
-        self.v = self.v + self.beta * r / dt
-        return self.s.copy()
-
-
-class _Tracker:
-    """Which reference row the loop tracks now.
-
-    ``segments`` (the paper's Sect. 4.3): s_i* in turn, the next once the largest error is
-    below ``segment_threshold_px``. ``trajectory``: s*(tau) and ds*/dt interpolated in the
-    reference's time ``tau``, which advances with the simulated time at the rate
-    ``r = clip(2 - e / hold_error_px, 0, 1)`` (e the largest error to s*(tau)): the time law
-    slows above ``hold_error_px`` and holds at twice it (path following), and the
-    feed-forward is scaled by r.
-    """
-
-    def __init__(self, ref: Reference, cfg):
-        self.ref, self.cfg = ref, cfg
-        self.timed = ref.t is not None and ref.rates is not None and \
-            cfg.tracking == "trajectory"
-        self.seg = 1 if ref.num_seg >= 1 else 0
-        self.tau = 0.0
-        self.rate = 1.0
-
-    @property
-    def final(self) -> bool:
-        """Tracking the last row (the desired view)."""
-        if self.timed and self.ref.t is not None:
-            return self.tau >= self.ref.t[-1]
-        return self.seg == self.ref.num_seg
-
-    def desired(self) -> tuple[np.ndarray, np.ndarray | None, int]:
-        """(s* (F,), ds*/dt (F,) or None, index of the nearest row)."""
-        ref = self.ref
-        if not self.timed or ref.t is None or ref.rates is None:
-            return ref.features[self.seg], None, self.seg
-        t = ref.t
-        if self.tau >= t[-1]:
-            return ref.features[-1], np.zeros(ref.features.shape[1]), ref.num_seg
-        i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
-        a = (self.tau - t[i]) / (t[i + 1] - t[i])
-        s = (1 - a) * ref.features[i] + a * ref.features[i + 1]
-        r = (1 - a) * ref.rates[i] + a * ref.rates[i + 1]
-        return s, r, i if a < 0.5 else i + 1
-
-    def pass_segments(self, s, err, layout, intr, window) -> np.ndarray:
-        """Segments mode: pass every s_i* already within the threshold; the error to the
-        current one."""
-        while not self.timed and self.seg < self.ref.num_seg and \
-                np.max(np.abs(err)) < self.cfg.segment_threshold_px:
-            self.seg += 1
-            window.clear()
-            err = layout.pixel_error(s, self.ref.features[self.seg], intr)
-        return err
-
-    def advance(self, dt: float, emax: float) -> None:
-        """Trajectory mode: move tau on by dt at the rate set by the error."""
-        if self.timed:
-            h = self.cfg.hold_error_px
-            self.rate = float(np.clip(2.0 - emax / h, 0.0, 1.0)) if np.isfinite(emax) else 0.0
-            self.tau += self.rate * dt
 
 
 def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cmd, cfg,

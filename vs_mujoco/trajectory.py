@@ -28,9 +28,9 @@ from .config import ControllerConfig
 from .exceptions import InvalidArgumentError, UnreachablePoseError
 from .features import FeatureLayout
 from .frames import matrix_to_rotvec
-from .loop import Reference
 from .path import PolynomialPath
 from .primitives import Target
+from .reference import Reference
 from .robot import PANDA_ACCELERATION_LIMITS, Kinematics
 from .targets import project_targets, stacked_features
 
