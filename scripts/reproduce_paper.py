@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +58,8 @@ def main() -> None:
     # an output folder as the CLI's: it replaces only what vs-mujoco wrote there
     with OutputFolder(Path(a.out) / a.scene, "reproduce_paper", scene.path,
                       keep_on_error=True) as folder:
-        rows = compare_runs(scene, kin, views, folder.tmp, seed=a.seed)
+        rows = compare_runs(scene, kin, views, folder.tmp, seed=a.seed,
+                            progress=sys.stderr.isatty())
     out = folder.out
     print(format_table(rows))
     pl = json.loads((out / "planned" / "result.json").read_text())

@@ -49,7 +49,8 @@ def fmt(v, f="{:.2f}"):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=10, help="noise seeds 0 .. N-1")
+    ap.add_argument("--seeds", type=int, default=10, help="number of noise seeds")
+    ap.add_argument("--first-seed", type=int, default=0, help="the first noise seed")
     ap.add_argument("--tracking", choices=("trajectory", "segments"), default=None,
                     help="override controller.tracking (default: the scene's)")
     ap.add_argument("--filter", choices=("none", "alpha_beta"), default=None,
@@ -71,12 +72,15 @@ def main() -> int:
         with Simulation(scene) as sim:
             for st in a.strategies.split(","):
                 rows = [row(run_pipeline(scene, strategy=st, seed=s, kin=kin, views=views,
-                                         sim=sim).record) for s in range(a.seeds)]
+                                         sim=sim).record)
+                        for s in range(a.first_seed, a.first_seed + a.seeds)]
                 allrows[f"{name}/{st}"] = rows
-    write_json(out / f"tracking_{a.tracking or 'scene'}_{a.filter or 'scene'}.json", allrows)
+    write_json(out / f"tracking_{a.tracking or 'scene'}_{a.filter or 'scene'}_"
+                     f"{a.first_seed}.json", allrows)
     print(f"tracking = {a.tracking or 'the scenes default'}, feature filter = "
-          f"{a.filter or 'the scenes default'}; seeds 0-{a.seeds - 1}; "
-          "seed 0 | median over the seeds (converged runs for times and lengths)\n")
+          f"{a.filter or 'the scenes default'}; seeds {a.first_seed}-"
+          f"{a.first_seed + a.seeds - 1}; "
+          "the first seed | median over the seeds (converged runs for times and lengths)\n")
     print("| scene / strategy | converged | time to converge [s] | raw / planned length | "
           "smoothed / planned | max deviation from the path [cm] (its end's error) | "
           "final error [px] | pose error [cm, deg] | min FOV [px] | min sphere gap [px] |")

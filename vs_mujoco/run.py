@@ -181,8 +181,8 @@ class RunVideoObserver:
         if self.show_progress:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=ref.num_seg, desc=f"{self.scene.name} servo (segments)",
-                             unit="seg", leave=False)
+            self._bar = tqdm(total=ref.num_seg, desc=f"{self.scene.name} servo (reference)",
+                             unit="row", leave=False)
 
     def frame(self, k: int, image: np.ndarray, detections: list[Detection], row: dict) -> None:
         if self._writer is None:
