@@ -21,6 +21,8 @@ COLUMNS = ("run", "status", "final_error_px", "min_fov_px", "min_occlusion_gap_p
            "time_to_converge_s", "path_length_m", "smoothed_path_length_m", "max_deviation_m")
 #: (folder, strategy), in the table's order
 RUNS = (("planned", "planned"), ("baseline", "ibvs"), ("straight", "straight"))
+_NAMES = {"planned": "the planned path", "ibvs": "classical IBVS",
+          "straight": "the straight camera path"}
 
 
 def _row(label: str, result: RunResult) -> dict:
@@ -80,7 +82,7 @@ def _figure(scene: Scene, outcomes: dict, png: Path) -> None:
     for label, res in outcomes.items():
         if res.loop is None or not res.loop.frames:
             continue
-        tracks[f"{label}: {res.status}"] = [
+        tracks[f"{label} ({_NAMES[res.record.strategy]}): {res.status}"] = [
             e for e in ellipses_along(scene.targets, res.loop.record["T_world_camera"], intr)
             if e is not None]
     if tracks:

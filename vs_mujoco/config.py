@@ -144,8 +144,10 @@ class ControllerConfig:
             rates along the path within these fractions of the Panda's limits.
         hold_error_px: trajectory mode: above this largest error the time law slows, and at
             twice it holds (path following) [px].
-        feature_filter: ``alpha_beta`` (default): the measured features filtered in feature
-            space by a constant-velocity alpha-beta filter before the law; or ``none``.
+        feature_filter: ``none`` (default) or ``alpha_beta``: the measured features filtered
+            in feature space by a constant-velocity alpha-beta filter before the law. (On the
+            paper scenes at gain 2 it lowers the final error; on random scenes at gain 3 its
+            lag can keep the final convergence chattering: see the README.)
         filter_alpha, filter_beta: its gains (position, velocity), in (0, 1].
     """
 
@@ -166,7 +168,7 @@ class ControllerConfig:
     joint_velocity_fraction: float = bounded(0.5, 0.0, 1.0, lo_open=True)
     joint_acceleration_fraction: float = bounded(0.3, 0.0, 1.0, lo_open=True)
     hold_error_px: float = bounded(10.0, 0.0, 1000.0, lo_open=True, unit="px")
-    feature_filter: str = "alpha_beta"
+    feature_filter: str = "none"
     filter_alpha: float = bounded(0.5, 0.0, 1.0, lo_open=True)
     filter_beta: float = bounded(0.1, 0.0, 1.0, lo_open=True)
 

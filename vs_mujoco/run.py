@@ -193,8 +193,15 @@ class RunVideoObserver:
         self._writer.add(image, self._ext, [d.ellipse_px for d in detections],
                          self._desired[seg], self._tracks,
                          [t.color for t in self.scene.targets],
-                         f"frame {k}  t = {row['t']:.2f} s  segment {seg}/{self.ref.num_seg}  "
+                         f"frame {k}  t = {row['t']:.2f} s  {self._where(row)}  "
                          f"max error {row['error_px']:.1f} px")
+
+    def _where(self, row: dict) -> str:
+        """Where on the reference the loop is: its time (trajectory) or segment."""
+        t = self.ref.t
+        if t is not None and self.scene.controller.tracking == "trajectory":
+            return f"reference {min(row['reference_time'], t[-1]):.2f}/{t[-1]:.2f} s"
+        return f"segment {row['segment']}/{self.ref.num_seg}"
 
     def progress(self, segment: int, num_seg: int) -> None:
         if self._bar is not None and segment != self._bar.n:

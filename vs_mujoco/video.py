@@ -64,7 +64,7 @@ class RunVideo:
             img = cv2.resize(img, (int(round(img.shape[1] * h / img.shape[0])), h),
                              interpolation=cv2.INTER_AREA)
         put_text(img, text, (8, 18))  # after scaling, so the text stays readable
-        put_text(img, "black: measured  white: desired s_i*  thin: planned", (8, 38))
+        put_text(img, "black: measured  white: desired s*  thin: planned", (8, 38))
         frame = np.concatenate([img, ext], axis=1)
         pad = (-frame.shape[1]) % 8
         if pad:
