@@ -173,3 +173,18 @@ def test_alpha_beta_filter_tracks_a_ramp_and_reduces_noise():
     raw_err = np.std(noisy[100:] - truth[100:])
     filt_err = np.std(out[100:] - truth[100:])
     assert filt_err < 0.8 * raw_err, (filt_err, raw_err)
+
+
+def test_written_result_keeps_every_part_of_the_run(quick_sim, tmp_path):
+    """write_outputs returns the run with the writers' warnings, nothing else changed (it
+    once dropped the tracked path)."""
+    from vs_mujoco.run import write_outputs
+
+    sim, scene = quick_sim
+    views = resolve_views(scene)
+    result = run_pipeline(scene, sim=sim, views=views)
+    (tmp_path / "figures").mkdir()
+    written = write_outputs(result, scene, views, tmp_path)
+    assert written.tracked_path is result.tracked_path is not None
+    assert written.loop is result.loop and written.plan is result.plan
+    assert written.record.status == result.record.status

@@ -22,7 +22,6 @@ from .exceptions import (
     TargetNotVisibleError,
 )
 from .extraction import Detection
-from .features import FeatureLayout
 from .frames import invert_transform, matrix_to_rotvec, pose_error
 from .loop import LoopResult, Reference, servo_loop
 from .path import PolynomialPath
@@ -92,10 +91,6 @@ class RunResult:
     @property
     def status(self) -> Status:
         return self.record.status
-
-    @property
-    def layout(self) -> FeatureLayout | None:
-        return self.estimate.layout if self.estimate is not None else None
 
 
 def run_pipeline(scene: Scene, *, strategy: str = "planned", seed: int | None = None,

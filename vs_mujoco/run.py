@@ -10,6 +10,7 @@ rest).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -79,8 +80,7 @@ def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path) -> R
     if len(warnings) != len(record.warnings):
         record = record.replace(warnings=tuple(warnings))
         write_result(out / "result.json", record.to_dict())
-    return RunResult(record, result.estimate, result.straight, result.plan, result.reference,
-                     result.loop)
+    return dataclasses.replace(result, record=record)
 
 
 def write_result(path: Path, record: dict) -> None:
