@@ -28,8 +28,11 @@ MAX_DAMPING = 0.04
 
 
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
-               layout: FeatureLayout, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Camera twist (6,) of eq. (56) and the pixel error (F,) it acts on.
+               layout: FeatureLayout, intr: Intrinsics, s_star_rate: np.ndarray | None = None,
+               feed_forward: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Camera twist (6,) of eq. (56) and the pixel error (F,) it acts on; with
+    ``s_star_rate`` (ds*/dt, (F,), 1/s), plus ``feed_forward`` times the feed-forward twist
+    ``(D L^)^+ D ds*/dt`` that moves the features along a moving reference.
 
     Args:
         s, s_star: (F,) current and desired features, normalised with ``intr``.
@@ -37,11 +40,18 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
         gain: lambda [1/s].
 
     Raises:
-        ControlError: the error or L is not finite, or the least squares fails (nothing is
+        ControlError: the error or L is not finite, or a least squares fails (nothing is
             commanded; the loop ends the run as ``diverged`` with the message).
     """
-    x, err, _ = pixel_weighted_solve(L, s, s_star, layout, intr)
-    return -gain * x, err
+    x, err, Lpx = pixel_weighted_solve(L, s, s_star, layout, intr)
+    twist = -gain * x
+    if s_star_rate is not None and feed_forward > 0 and np.any(s_star_rate):
+        rate_px = layout.pixel_length_gradient(s_star, intr) * s_star_rate
+        try:
+            twist = twist + feed_forward * np.linalg.lstsq(Lpx, rate_px, rcond=None)[0]
+        except np.linalg.LinAlgError as e:
+            raise ControlError(f"feed-forward least squares failed: {e}") from None
+    return twist, err
 
 
 def pixel_weighted_solve(L: np.ndarray, s: np.ndarray, s_star: np.ndarray,

@@ -200,7 +200,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         err = np.full(layout.size, np.nan)
         twist = np.zeros(6)
         qd = None
-        s_star = tracker.desired()[0]
+        s_star, _, row_k = tracker.desired()
         try:
             if not lost:
                 s = add_uniform_noise(measured_features(dets, layout, intr_est), layout,
@@ -212,7 +212,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
                 status, message, twist, qd, err = _control(
                     frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cmd,
                     cfg, intr_est, dt_next, dt_prev)
-                s_star = tracker.desired()[0]
+                s_star, _, row_k = tracker.desired()  # after any segment passing
                 if status is None and (signum := signals.poll()) is not None:
                     status = INTERRUPTED
                     message = (f"{signal.Signals(signum).name} at frame {frame} "
@@ -244,7 +244,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
                "features_measured_px": layout.to_pixels(s, intr_est),
                "features_true_px": s_true_px,
                "features_desired_px": layout.to_pixels(s_star, intr_est),
-               "segment": tracker.desired()[2], "reference_time": tracker.tau,
+               "segment": row_k, "reference_time": tracker.tau,
                "target_status": [STATUS_CODES.index(d.status) for d in dets],
                "error_px": emax, "fov_margin_px": fov, "occlusion_gap_px": gap,
                "twist": twist, "joint_limit_margin": kin.limit_margin(q),
@@ -256,7 +256,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
             if on_frame is not None:
                 on_frame(frame, img, dets, row)
             if progress is not None:
-                progress(tracker.desired()[2], ref.num_seg)
+                progress(row_k, ref.num_seg)
         except Exception as e:  # the video or progress display failed: end the run safely
             if status is None:
                 status, end_frame = ERROR, frame
@@ -314,14 +314,9 @@ def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cm
     s_star, s_rate, k = tracker.desired()
     try:
         L = _interaction(cfg.interaction, dets, tracker.ref.projections[k], layout, intr_est)
-        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est)
-        if s_rate is not None and tracker.rate > 0 and np.any(s_rate):
-            # feed-forward: the camera twist that moves the features at ds*/dt
-            rate_px = layout.pixel_length_gradient(s_star, intr_est) * s_rate
-            Lpx = layout.pixel_length_gradient(s, intr_est)[:, None] * L
-            twist = twist + tracker.rate * np.linalg.lstsq(Lpx, rate_px, rcond=None)[0]
+        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est, s_rate, tracker.rate)
         qd = cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)
-    except (ControlError, np.linalg.LinAlgError) as e:
+    except ControlError as e:
         return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, err
     return None, "", twist, qd, err
 
