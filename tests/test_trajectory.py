@@ -188,3 +188,13 @@ def test_written_result_keeps_every_part_of_the_run(quick_sim, tmp_path):
     assert written.tracked_path is result.tracked_path is not None
     assert written.loop is result.loop and written.plan is result.plan
     assert written.record.status == result.record.status
+
+
+def test_no_plan_contradicting_strategy_without_out_writes_nothing(tmp_path, monkeypatch,
+                                                                    capsys):
+    """The same conflict with the default --out: exit 2, no traceback, no out/ folder."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(SCENES / "quick.toml"), "--no-plan", "--strategy", "straight"]) == 2
+    err = capsys.readouterr().err
+    assert "contradicts" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

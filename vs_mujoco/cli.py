@@ -222,20 +222,10 @@ def cmd_run(args) -> int:
     scene, kin, views = _setup(args)
     # a run that fails part-way keeps what it wrote
     with _output(args, scene, keep_on_error=True) as out:
-        result = run_scene(scene, kin, views, out.tmp, strategy=_strategy(args), seed=args.seed,
+        result = run_scene(scene, kin, views, out.tmp, strategy=args.strategy, seed=args.seed,
                            video=not args.no_video, progress=_progress(args))
     print_result(result.record, out.out)
     return _exit_code(result.record.success)
-
-
-def _strategy(args) -> str:
-    """--strategy, with --no-plan as an alias of ibvs (exit 2 if they disagree)."""
-    s = getattr(args, "strategy", None)
-    if getattr(args, "no_plan", False):
-        if s not in (None, "ibvs"):
-            raise OutputError(f"--no-plan means --strategy ibvs; it contradicts --strategy {s}")
-        return "ibvs"
-    return s or "planned"
 
 
 def _progress(args) -> bool:
@@ -364,11 +354,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``vs-mujoco``."""
     args = build_parser().parse_args(argv)
+    if args.command == "run":  # --no-plan is an alias of --strategy ibvs
+        if args.no_plan and args.strategy not in (None, "ibvs"):
+            print(f"error: --no-plan means --strategy ibvs; it contradicts --strategy "
+                  f"{args.strategy}", file=sys.stderr)
+            return 2
+        args.strategy = "ibvs" if args.no_plan else (args.strategy or "planned")
     if args.out is None and args.command == "sweep":
         args.out = str(Path("out") / f"sweep_{args.kind}")
     if args.out is None:
         stem = Path(args.scene).stem
-        sub = {"run": {"ibvs": "no_plan", "straight": "straight"}.get(_strategy(args))}.get(
+        sub = {"run": {"ibvs": "no_plan", "straight": "straight"}.get(
+            getattr(args, "strategy", ""))}.get(
             args.command, args.command)
         args.out = str(Path("out") / stem / sub) if sub else str(Path("out") / stem)
     from .signals import Interrupted, handling_signals

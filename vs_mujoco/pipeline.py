@@ -122,8 +122,8 @@ def run_pipeline(scene: Scene, *, strategy: str = "planned", seed: int | None = 
     t_wall = time.perf_counter()
     kin = kin or Kinematics(scene.camera.T_hand_camera)
     views = views or resolve_views(scene, kin)
-    rec = RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed),
-                    strategy == "ibvs", Status.ERROR, strategy=strategy)
+    rec = RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed), strategy,
+                    Status.ERROR)
     parts: dict = {"record": rec}  # filled in as the stages go, so a fault keeps what ran
     own_sim = sim is None
     try:

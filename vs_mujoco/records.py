@@ -79,7 +79,8 @@ class RunRecord:
     """What a run did: the ``result.json`` record, as typed fields.
 
     Attributes:
-        scene, scene_file, scene_sha256, version, seed, no_plan: what ran.
+        scene, scene_file, scene_sha256, version, seed, strategy: what ran (``no_plan`` in
+            result.json is ``strategy == "ibvs"``).
         status, message, stage: how it ended, why, and in which stage (``estimation``,
             ``planning``, ``servoing``).
         estimate: the estimate.json record without its per-start list (None if not reached).
@@ -88,7 +89,6 @@ class RunRecord:
         frames ... last_command_rad_s: the loop's outcome (None if the loop did not run); see
             the README's result.json table.
         wall_time_s: the whole run's wall time [s].
-        strategy: ``planned``, ``ibvs`` (``no_plan``) or ``straight``.
         tracking: how the executed path followed the tracked one
             (:func:`vs_mujoco.pipeline.tracking_metrics`; None if the loop did not run).
     """
@@ -98,7 +98,7 @@ class RunRecord:
     scene_sha256: str
     version: str
     seed: int
-    no_plan: bool
+    strategy: str
     status: Status
     message: str = ""
     stage: str | None = None
@@ -120,13 +120,17 @@ class RunRecord:
     braking_frames: int | None = None
     last_command_rad_s: tuple[float, ...] | None = None
     wall_time_s: float | None = None
-    strategy: str = "planned"
     tracking: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
         return Status(self.status).success
+
+    @property
+    def no_plan(self) -> bool:
+        """Classical IBVS, no plan (the ``ibvs`` strategy)."""
+        return self.strategy == "ibvs"
 
     @property
     def ran_loop(self) -> bool:
@@ -139,6 +143,7 @@ class RunRecord:
     def to_dict(self) -> dict:
         """The result.json record (plain JSON types; numpy values allowed)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
+        d["no_plan"] = self.no_plan
         d["status"] = str(self.status)
         d["warnings"] = list(self.warnings)
         d["final_pose_error"] = (dataclasses.asdict(self.final_pose_error)
@@ -156,6 +161,8 @@ class RunRecord:
         names = {f.name for f in dataclasses.fields(cls)} - {"extra"}
         kw = {k: v for k, v in d.items() if k in names}
         kw["status"] = Status(d["status"])
+        if "strategy" not in d:  # written before the strategies
+            kw["strategy"] = "ibvs" if d.get("no_plan") else "planned"
         kw["warnings"] = tuple(d.get("warnings") or ())
         if d.get("final_pose_error") is not None:
             kw["final_pose_error"] = PoseError(**d["final_pose_error"])
@@ -163,4 +170,5 @@ class RunRecord:
             kw["min_margins"] = Margins(**d["min_margins"])
         if d.get("last_command_rad_s") is not None:
             kw["last_command_rad_s"] = tuple(d["last_command_rad_s"])
-        return cls(**kw, extra={k: v for k, v in d.items() if k not in names})
+        return cls(**kw, extra={k: v for k, v in d.items()
+                                if k not in names and k != "no_plan"})

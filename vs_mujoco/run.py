@@ -41,14 +41,14 @@ EXTERNAL_EVERY = 2
 
 
 def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
-              strategy: str = "planned", no_plan: bool = False, seed: int | None = None,
-              video: bool = True, progress: bool = True) -> RunResult:
-    """Run the scenario (:func:`~vs_mujoco.pipeline.run_pipeline`; ``no_plan``: the same as
-    ``strategy="ibvs"``) and write its outputs into ``out`` (an existing, empty folder)."""
+              strategy: str = "planned", seed: int | None = None, video: bool = True,
+              progress: bool = True) -> RunResult:
+    """Run the scenario (:func:`~vs_mujoco.pipeline.run_pipeline`) and write its outputs into
+    ``out`` (an existing, empty folder)."""
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     observer = RunVideoObserver(scene, out / "video.mp4" if video else None, progress)
-    result = run_pipeline(scene, strategy="ibvs" if no_plan else strategy, seed=seed,
+    result = run_pipeline(scene, strategy=strategy, seed=seed,
                           kin=kin, views=views, observer=observer)
     with signals.deferred():
         return write_outputs(result, scene, views, out)

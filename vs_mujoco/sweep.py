@@ -86,10 +86,10 @@ def run_task(task: Task) -> list[dict]:
     views = resolve_views(scene, kin)
     chord = float(np.linalg.norm(views.T_initial_desired[:3, 3]))
     rows = []
-    for label, no_plan in (("planned", False), ("baseline", True)):
+    for label, strategy in (("planned", "planned"), ("baseline", "ibvs")):
         d = out / "runs" / name / label
         d.mkdir(parents=True, exist_ok=True)
-        r = run_scene(scene, kin, views, d, no_plan=no_plan, video=False,
+        r = run_scene(scene, kin, views, d, strategy=strategy, video=False,
                       progress=False).record
         write_marker(d, "run")
         ok, why = _success(r)
