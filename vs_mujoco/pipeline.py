@@ -210,8 +210,8 @@ def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:
     T = r["T_world_camera"]
     n = len(r["t"])
     dt, dr = pose_error(T[-1], views.T_world_desired) if n else (float("nan"),) * 2
-    depth = [min((invert_transform(Tk)[:3, :3] @ g.center + invert_transform(Tk)[:3, 3])[2]
-                 - g.radius for g in scene.targets) for Tk in T]
+    depth = [min((Tc[:3, :3] @ g.center + Tc[:3, 3])[2] - g.radius for g in scene.targets)
+             for Tc in map(invert_transform, T)]
     obst = [float(np.min(np.linalg.norm(T[:, :3, 3] - o.center, axis=1)))
             for o in scene.obstacles] if n else []
     err = np.asarray(r["error_px"], dtype=float)
@@ -219,8 +219,7 @@ def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:
     return {
         "frames": n, "simulated_time_s": float(r["t"][-1]) if n else 0.0,
         "loop_wall_time_s": res.wall_time_s,
-        "executed_path_length_m": float(np.sum(np.linalg.norm(np.diff(T[:, :3, 3], axis=0),
-                                                              axis=1))) if n else 0.0,
+        "executed_path_length_m": _polyline_length(T[:, :3, 3]) if n else 0.0,
         "loop_rate_hz": n / res.wall_time_s if res.wall_time_s > 0 else None,
         "stage_ms_per_frame": {k: 1000 * v / max(n, 1) for k, v in res.stage_time_s.items()},
         "final_error_px": float(err[fin[-1]]) if fin.size else None,
@@ -248,12 +247,12 @@ def tracking_metrics(views: Views, res: LoopResult, path: PolynomialPath | None,
     if not len(T):
         return out
     p = T[:, :3, 3]
-    out["executed_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+    out["executed_path_length_m"] = _polyline_length(p)
     k = min(SMOOTHING_FRAMES, len(p))
     # centred moving average, the ends padded with the first and last positions
     pp = np.pad(p, ((k // 2, k - 1 - k // 2), (0, 0)), mode="edge")
     ps = np.array([np.convolve(pp[:, j], np.ones(k) / k, mode="valid") for j in range(3)]).T
-    out["smoothed_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(ps, axis=0), axis=1)))
+    out["smoothed_path_length_m"] = _polyline_length(ps)
     out["smoothing_frames"] = k
     if path is None:
         return out
@@ -271,6 +270,11 @@ def tracking_metrics(views: Views, res: LoopResult, path: PolynomialPath | None,
                max_deviation_rad=float(np.max(rot)), estimate_end_error_m=end_error,
                path_length_m=path.length())
     return out
+
+
+def _polyline_length(p: np.ndarray) -> float:
+    """Length [m] of the polyline through the points p (N, 3)."""
+    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
 
 
 def _nanmin(a) -> float | None:

@@ -64,7 +64,7 @@ class TimeLaw:
         return float(self.t[-1])
 
 
-def _camera_rates(poses: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per unit w, the camera twist (N, 6) in the camera frame, by central differences."""
     n = len(w)
     xi = np.zeros((n, 6))
@@ -75,13 +75,13 @@ def _camera_rates(poses: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndar
         dw = w[b] - w[a]
         xi[i, :3] = R.T @ (Tb[:3, 3] - Ta[:3, 3]) / dw
         xi[i, 3:] = R.T @ (Ta[:3, :3] @ matrix_to_rotvec(Ta[:3, :3].T @ Tb[:3, :3])) / dw
-    return xi, w
+    return xi
 
 
 def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
                  T_world_f0: np.ndarray, q0: np.ndarray) -> np.ndarray:
     """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (each seeded by the previous),
-    J^+ xi there, interpolated (by the largest of the two neighbours) to the grid."""
+    J^+ xi there, taken to the grid as the larger of the two IK points around each sample."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     q = np.asarray(q0, dtype=float)
     rates = []
@@ -93,13 +93,9 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
         J = kin.camera_jacobian(q)
         rates.append(np.abs(np.linalg.pinv(J) @ xi[i]))
     rates_a = np.array(rates)
-    out = np.empty((len(w), 7))
-    for j in range(7):
-        lo = np.interp(w, w[idx], rates_a[:, j])
-        # the larger neighbour on each side: conservative between the IK points
-        k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
-        out[:, j] = np.maximum(lo, np.maximum(rates_a[k - 1, j], rates_a[k, j]))
-    return out
+    # conservative between the IK points (above the linear interpolation there)
+    k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
+    return np.maximum(rates_a[k - 1], rates_a[k])
 
 
 def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
@@ -118,7 +114,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
         raise InvalidArgumentError(f"the time law's limits must be > 0, got {lims}")
     w = np.linspace(0.0, 1.0, n)
     poses = path.poses(w)
-    xi, _ = _camera_rates(poses, w)
+    xi = _camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
     dq = _joint_rates(poses, w, xi, kin, T_world_f0, q0)
@@ -132,7 +128,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     amax = np.minimum(amax, np.min(cfg.joint_acceleration_fraction * PANDA_ACCELERATION_LIMITS
                                    / np.maximum(dq, tiny), axis=1))
     dw = np.diff(w)
-    u = np.minimum(vmax, np.inf)
+    u = vmax.copy()
     u[0] = 0.0
     for i in range(n - 1):  # forward: accelerate from rest
         u[i + 1] = min(u[i + 1], np.sqrt(u[i] ** 2 + 2.0 * min(amax[i], amax[i + 1]) * dw[i]))
