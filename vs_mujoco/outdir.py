@@ -212,29 +212,18 @@ class OutputFolder:
         self.out = check_output_path(out, scene_file)
         self.command = command
         self.keep_on_error = keep_on_error
-        self.committed = False
-        self._lock_obj: FolderLock | None = None
+        self._lock = FolderLock(self.out)
         parent = self.out.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
-            self._lock()
+            self._lock.acquire()
             self._remove_stale_tmp()
             self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=parent))
             write_marker(self.tmp, command, [], temporary=True)
         except OSError as e:
-            self._unlock()
+            self._lock.release()
             raise OutputError(f"cannot write into {parent}: {e.strerror or e}; choose another "
                               "--out") from None
-
-    def _lock(self) -> None:
-        self._lock_obj = FolderLock(self.out)
-        self._lock_obj.acquire()
-
-    def _unlock(self) -> None:
-        lock = getattr(self, "_lock_obj", None)
-        if lock is not None:
-            lock.release()
-            self._lock_obj = None
 
     def _remove_stale_tmp(self) -> None:
         # only our own temporary folders (marked) of this destination; we hold its lock
@@ -255,7 +244,7 @@ class OutputFolder:
                     self.commit()
             finally:
                 self.discard()
-                self._unlock()
+                self._lock.release()
 
     def commit(self) -> None:
         """Move the new entries into ``out``, replacing the previous run's entries there."""
@@ -263,7 +252,6 @@ class OutputFolder:
         if not self.out.exists():
             write_marker(self.tmp, self.command, new)
             self.tmp.rename(self.out)
-            self.committed = True
             return
         # check again at the end: the folder may have changed while we worked
         marker = read_marker(self.out)
@@ -283,7 +271,6 @@ class OutputFolder:
             for n in new:
                 (self.tmp / n).rename(self.out / n)
             write_marker(self.out, self.command, new)
-            self.committed = True
         finally:
             shutil.rmtree(trash, ignore_errors=True)
 
