@@ -5,7 +5,7 @@ current desired features from it, and the :class:`AlphaBetaFilter` of the measur
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -69,8 +69,8 @@ class Reference:
                  s_desired: np.ndarray) -> Reference:
         """Classical IBVS: from the start straight to the measured desired features, with the
         model projected at the estimated end pose (for the planes and depths of L)."""
-        return replace(make_reference(np.array([np.eye(4), T_end]), np.array([0.0, 1.0]),
-                                      model, layout, s_desired), layout=layout)
+        return make_reference(np.array([np.eye(4), T_end]), np.array([0.0, 1.0]), model, layout,
+                              s_desired)
 
 
 def make_reference(poses: np.ndarray, w: np.ndarray, model: tuple[Target, ...],
@@ -83,7 +83,7 @@ def make_reference(poses: np.ndarray, w: np.ndarray, model: tuple[Target, ...],
     projs = [project_targets(model, T) for T in poses]
     feats = np.array([stacked_features(p, layout)[0] for p in projs])
     feats[-1] = s_desired
-    return Reference(feats, projs, np.asarray(w, dtype=float))
+    return Reference(feats, projs, np.asarray(w, dtype=float), layout)
 
 
 class AlphaBetaFilter:
