@@ -188,6 +188,9 @@ def test_written_result_keeps_every_part_of_the_run(quick_sim, tmp_path):
     assert written.tracked_path is result.tracked_path is not None
     assert written.loop is result.loop and written.plan is result.plan
     assert written.record.status == result.record.status
+    from vs_mujoco.records import LOOP_FIELDS
+
+    assert all(getattr(written.record, k) is not None for k in LOOP_FIELDS)
 
 
 def test_no_plan_contradicting_strategy_without_out_writes_nothing(tmp_path, monkeypatch,

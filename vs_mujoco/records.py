@@ -132,10 +132,6 @@ class RunRecord:
         """Classical IBVS, no plan (the ``ibvs`` strategy)."""
         return self.strategy == "ibvs"
 
-    @property
-    def ran_loop(self) -> bool:
-        return self.frames is not None
-
     def replace(self, **changes) -> RunRecord:
         """A copy with some fields changed (the record is frozen)."""
         return dataclasses.replace(self, **changes)
