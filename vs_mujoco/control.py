@@ -150,8 +150,9 @@ class JointCommand:
         every joint within its velocity limit, its acceleration and jerk limits (relative to
         the previous command) and its position limits after dt. If no alpha meets the
         acceleration and jerk bounds (the command reverses faster than the arm may brake),
-        each joint is rate-limited to the acceleration bound towards the velocity- and
-        position-limited command.
+        the output steps from the previous command towards the velocity- and
+        position-limited one by one common fraction, as far as the rate limits allow (so the
+        camera's twist stays between the previous and the commanded one).
 
         Raises:
             ControlError: J, the twist or q is not finite, or the command came out non-finite.
@@ -174,13 +175,14 @@ class JointCommand:
             out = alpha * qd
         else:
             # no scaling meets the acceleration bound (the command reverses faster than the
-            # arm may brake): rate-limit each joint towards the hard-limited command instead;
-            # the direction is then kept only approximately, for this frame
+            # arm may brake): step from the previous command towards the hard-limited one,
+            # as far as the rate limits allow. A common step keeps the camera's twist on the
+            # segment between the previous twist and the commanded one (clipping each joint
+            # on its own would send the camera in a direction nobody commanded).
             alpha = float(np.clip(hard[1], 0.0, 1.0)) if hard[0] <= hard[1] else 0.0
-            da = self.a_max * dp
-            out = self._prev_v + np.clip(alpha * qd - self._prev_v, -da, da)
-            out = np.clip(out, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
-            out = np.clip(out, -self.v_max, self.v_max)
+            out, beta = self._toward(alpha * qd, dp, np.minimum(lo_q, 0.0),
+                                     np.maximum(hi_q, 0.0))
+            alpha *= beta
         return self._emit(out, alpha, dp)
 
     def brake(self, dt_prev: float) -> np.ndarray:
@@ -197,6 +199,26 @@ class JointCommand:
                 v, self._prev_v - self.a_max * dt_prev, self._prev_v + self.a_max * dt_prev)])[0]
         beta = float(np.clip(lo, 0.0, 1.0))
         return self._emit(beta * v if beta > 0.0 else np.zeros(7), beta, dt_prev)
+
+    def _toward(self, target: np.ndarray, dt: float, lo_q: np.ndarray,
+                hi_q: np.ndarray) -> tuple[np.ndarray, float]:
+        """(``prev + beta (target - prev)``, beta) with the largest beta in [0, 1] that meets the
+        acceleration, jerk, velocity and position bounds (the jerk bound dropped, then the
+        position bound clipped per joint, where no common beta meets them)."""
+        v = self._prev_v
+        delta = target - v
+        box = [(lo_q, hi_q), (-self.v_max, self.v_max)]
+        acc = (v - self.a_max * dt, v + self.a_max * dt)
+        jerk = (v + (self._prev_a - self.j_max * dt) * dt,
+                v + (self._prev_a + self.j_max * dt) * dt)
+        for sets in ([acc, jerk, *box], [acc, *box], [acc]):
+            lo, hi = _intersect([(0.0, 1.0), *(b for a, z in sets
+                                               for b in _alpha_bounds(delta, a - v, z - v))])
+            if lo <= hi:
+                break
+        beta = float(np.clip(hi, 0.0, 1.0)) if lo <= hi else 0.0
+        out = np.clip(np.clip(v + beta * delta, lo_q, hi_q), -self.v_max, self.v_max)
+        return out, beta
 
     def _rate_bounds(self, qd: np.ndarray, dt: float) -> list[tuple[float, float]]:
         """Bounds on alpha from the acceleration and jerk limits over dt (vs the last command)."""

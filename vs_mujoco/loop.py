@@ -119,7 +119,8 @@ RECORD_FIELDS = {
     "occlusion_gap_px": "(N,) smallest gap between measured sphere images [px] (NaN: < 2)",
     "twist": "(N, 6) commanded camera twist [v (m/s), omega (rad/s)], camera frame",
     "joint_limit_margin": "(N,) smallest distance to a joint limit [rad]",
-    "command_scale": "(N,) factor the joint command was scaled by to meet the limits",
+    "command_scale": "(N,) factor the joint command was scaled by to meet the limits (when "
+                     "it was blended from the previous command instead: the new one's share)",
     "braking": "(N,) True once the run has ended and the arm brakes to rest",
 }
 

@@ -5,8 +5,10 @@ its camera, and a desired camera displacement (rotation up to ``max_angle_deg``,
 to ``max_translation_m``) that keeps every target in view; the result is written as a scene
 file and validated by the normal loader and :func:`vs_mujoco.views.resolve_views` (reachable
 inside the joint limits, every target in view and, for spheres, unoccluded at both ends), and
-the planner's margins must hold at both ends (else no path could be feasible), and every
-target must be extracted cleanly from the rendered images at both ends.
+the planner's margins must hold at both ends (else no path could be feasible), both arm
+configurations must lie outside the controller's damped region around singularities
+(:data:`vs_mujoco.control.SINGULAR_REGION`: the arm cannot follow a twist precisely there), and
+every target must be extracted cleanly from the rendered images at both ends.
 The same (kind, seed, resolution) always gives the same file.
 """
 
@@ -18,6 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION
+from .control import SINGULAR_REGION
 from .exceptions import InvalidArgumentError, SceneError, VsMujocoError
 from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
 from .robot import Kinematics
@@ -130,6 +133,13 @@ def _end_margins(scene, views) -> list[str]:
                             views)
     ms = margins(PolynomialPath(views.T_initial_desired, 2, 2), prob, np.array([0.0, 1.0]))
     bad = [k for k, (v, _) in ms.items() if np.min(v) < 0]
+    # both ends outside the controller's damped region around singular configurations
+    kin = Kinematics(scene.camera.T_hand_camera)
+    for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
+        smin = float(np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1])
+        if smin < SINGULAR_REGION:
+            bad.append(f"the {which} arm configuration is near a singularity (smallest "
+                       f"singular value of the camera Jacobian {smin:.3f} < {SINGULAR_REGION})")
     # rings must be seen well enough to be extracted: not too oblique, not too small
     from .targets import project_targets
 
