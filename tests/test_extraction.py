@@ -1,6 +1,7 @@
 """Extraction from rendered images vs the analytic projection through the true K."""
 
 import numpy as np
+import pytest
 
 from vs_mujoco.cracks import ellipse_from_cv
 from vs_mujoco.extraction import (
@@ -10,6 +11,7 @@ from vs_mujoco.extraction import (
     STATUS_OK,
     colour_masks,
     detect_targets,
+    search_window,
 )
 from vs_mujoco.features import feature_values
 from vs_mujoco.targets import project_targets
@@ -179,3 +181,73 @@ def test_areas_and_border_match_full_image_labels(spheres_scene):
                                         for i in range(len(targets))]
     assert [d.status for d in dets] == [STATUS_CUT, STATUS_CUT, STATUS_OK]
     assert [d.touches_border for d in dets] == [True, True, False]
+
+
+def _same(a, b):
+    """Two detection lists are the same result (statuses, ellipses, counts)."""
+    assert [d.status for d in a] == [d.status for d in b]
+    for x, y in zip(a, b, strict=True):
+        assert (x.area_px, x.n_edge_points, x.touches_border) == \
+            (y.area_px, y.n_edge_points, y.touches_border)
+        assert x.occluded_fraction == y.occluded_fraction
+        if x.ellipse_px is None or y.ellipse_px is None:
+            assert x.ellipse_px is None and y.ellipse_px is None
+        else:
+            assert x.ellipse_px.to_dict() == y.ellipse_px.to_dict()
+
+
+@pytest.mark.parametrize("which", ["circles", "spheres"])
+def test_search_window_gives_the_whole_images_result(which, circles_sim, spheres_sim):
+    """Frames along a path between the views, each searched in the window predicted from
+    the previous frame (a tight margin, so that some frames need the fallback): every result
+    equals the whole image's, and the window was smaller than the image."""
+    sim, scene = circles_sim if which == "circles" else spheres_sim
+    from vs_mujoco.robot import Kinematics
+    from vs_mujoco.views import resolve_views
+
+    v = resolve_views(scene, Kinematics(scene.camera.T_hand_camera))
+    prev, areas = None, []
+    for margin in (1.0, 12.0):
+        for a in np.linspace(0.0, 1.0, 25):
+            sim.set_q((1 - a) * v.q_initial + a * v.q_desired)
+            img = sim.render_camera()
+            full = detect_targets(img, scene.targets)
+            win = None if prev is None else search_window(prev, img.shape, margin)
+            if win is not None:
+                areas.append((win[2] - win[0]) * (win[3] - win[1]) / (img.shape[0] * img.shape[1]))
+            _same(detect_targets(img, scene.targets, window=win), full)
+            prev = full
+    assert areas and max(areas) < 1.0
+
+
+def test_search_window_misses_fall_back_to_the_whole_image(spheres_sim):
+    """A window holding no target, one cutting a target, and one at the image border."""
+    import cv2
+
+    sim, scene = spheres_sim
+    img = np.full((600, 800, 3), 100, np.uint8)
+    colors = [tuple(int(255 * c) for c in t.color) for t in scene.targets]
+    cv2.circle(img, (10, 300), 40, colors[0], -1)  # over the left border
+    cv2.circle(img, (400, 300), 40, colors[1], -1)
+    cv2.circle(img, (600, 200), 30, colors[2], -1)
+    full = detect_targets(img, scene.targets)
+    assert [d.status for d in full] == [STATUS_CUT, STATUS_OK, STATUS_OK]
+    for win in [(100, 450, 300, 590),   # no target in it
+                (0, 250, 420, 350),     # cuts target 1, misses target 2
+                (0, 150, 650, 360),     # everything, target 0 at the image's own border
+                (0, 0, 800, 600)]:
+        _same(detect_targets(img, scene.targets, window=win), full)
+
+
+def test_search_window_bounds():
+    """The window is the ellipses' boxes plus the margin, clipped; None without ellipses."""
+    from vs_mujoco.extraction import Detection
+    from vs_mujoco.projection import Ellipse
+
+    e = Ellipse.from_axes(100.0, 50.0, 20.0, 10.0, 0.0, units="px")
+    d = Detection("a", "sphere", STATUS_OK, e, 600, 100, 0.0, False)
+    assert search_window([d], (240, 320), 5.0) == (75, 35, 126, 66)
+    assert search_window([d], (60, 110), 5.0) == (75, 35, 110, 60)
+    lost = Detection("b", "sphere", STATUS_NOT_VISIBLE, None, 0, 0, 0.0, False)
+    assert search_window([d, lost], (240, 320), 5.0) is None
+    assert search_window([d], (240, 320), float("inf")) is None

@@ -202,3 +202,29 @@ def _raise_at(fn, frame):
         return fn(k, *a, **kw)
 
     return wrapped
+
+
+def test_windowed_extraction_matches_the_whole_image_on_every_frame():
+    """The loop searches each frame in a window predicted from the previous one; without
+    feature noise, the measured features of every frame equal a whole-image extraction of
+    the same frame re-rendered from the recorded joints."""
+    import dataclasses
+
+    from vs_mujoco.extraction import detect_targets, measured_features
+    from vs_mujoco.targets import default_layout
+
+    scene = load_scene(SCENES / "quick.toml")
+    scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera,
+                                                                  feature_noise_px=0.0))
+    with Simulation(scene) as sim:
+        (res, _, _) = _run(sim, scene)
+        assert res.status == CONVERGED, res.message
+        layout = default_layout(scene.targets)
+        intr = scene.camera.intrinsics_estimate
+        r = res.record
+        for q, s_px in zip(r["q"], r["features_measured_px"], strict=True):
+            sim.set_q(q)
+            s = measured_features(detect_targets(sim.render_camera(), scene.targets), layout,
+                                  intr)
+            np.testing.assert_allclose(layout.to_pixels(s, intr), s_px, rtol=0, atol=1e-9)
+    assert len(r["q"]) > 20

@@ -72,6 +72,24 @@ def test_constant_velocity_command_is_tracked(circles_sim):
     sim.set_q(scene.initial_q)
 
 
+def test_image_and_camera_pose_after_a_step_are_those_of_the_new_joints(circles_sim):
+    """After a step, camera_pose() is Pinocchio's at the new q (not the pose before the last
+    physics substep, which mj_step leaves behind), and the image is that of set_q(q)."""
+    from vs_mujoco.robot import Kinematics
+
+    sim, scene = circles_sim
+    kin = Kinematics(scene.camera.T_hand_camera)
+    sim.reset(scene.initial_q)
+    for _ in range(3):
+        sim.step(np.array([0.3, -0.2, 0.2, 0.3, -0.3, 0.3, 0.4]), 1.0 / 30.0)
+    q = sim.q
+    np.testing.assert_allclose(sim.camera_pose(), kin.camera_pose(q), atol=1e-9)
+    img = sim.render_camera()
+    sim.set_q(q)
+    np.testing.assert_array_equal(sim.render_camera(), img)
+    sim.set_q(scene.initial_q)
+
+
 def test_nan_command_is_refused(circles_sim):
     """A NaN never reaches the actuators."""
     sim, _ = circles_sim

@@ -15,7 +15,8 @@ is ``cv2.fitEllipseDirect`` (Fitzgibbon's direct least squares; always an ellips
 returns *full* axis lengths and the angle, in degrees, of its first axis from +u towards +v;
 :func:`vs_mujoco.cracks.ellipse_from_cv` converts (tested in tests/test_extraction.py).
 
-Cost: the colour test is the only full-image pass (one ``cv2.inRange`` per target); the rest is
+Cost: the colour test is the only full-image pass (one ``cv2.inRange`` per target), or a pass
+over a search window predicted from the previous frame (:func:`search_window`); the rest is
 done in the bounding box of the target pixels, and each target's cracks in its own padded box.
 """
 
@@ -40,7 +41,8 @@ from .projection import Ellipse, Projection
 
 __all__ = ["MAX_OCCLUDED_FRACTION", "MIN_AREA_PX", "MIN_COVERAGE", "STATUSES", "STATUS_CUT",
            "STATUS_NOT_VISIBLE", "STATUS_OCCLUDED", "STATUS_OK", "STATUS_TOO_SMALL", "Detection",
-           "colour_masks", "detect_targets", "measured_features", "measured_projections"]
+           "colour_masks", "detect_targets", "measured_features", "measured_projections",
+           "search_window", "window_motion_px"]
 
 STATUS_OK = "ok"
 STATUS_NOT_VISIBLE = "not_visible"
@@ -124,41 +126,95 @@ _OFF_IMAGE = -2
 _ENCLOSED = -3
 
 
-def _label_crop(image: np.ndarray, targets):
+def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int]):
     """Labels (as colour_masks) of the bounding box of all target pixels, padded by one pixel
     (background inside the image, ``_OFF_IMAGE`` beyond it), the image position (x, y) of its
-    first pixel, and per target the box (x, y, w, h) in the crop of the pixels of its colour
-    (None if none); None labels when no pixel has a target's colour."""
+    first pixel, per target the box (x, y, w, h) in the crop of the pixels of its colour (None
+    if none), and whether some target's pixels reach an edge of ``window`` (x0, y0, x1, y1;
+    image px, half-open) that is not the image's; None labels when no pixel in the window has
+    a target's colour. Only the window is searched."""
     import cv2
 
-    masks = [cv2.inRange(image, lo, hi) for lo, hi in _colour_bounds([t.color for t in targets])]
+    H, W = image.shape[:2]
+    wx0, wy0, wx1, wy1 = window
+    sub = image[wy0:wy1, wx0:wx1]
+    masks = [cv2.inRange(sub, lo, hi) for lo, hi in _colour_bounds([t.color for t in targets])]
     boxes = [cv2.boundingRect(m) for m in masks]
     found = [b for b in boxes if b[2] > 0]
     if not found:
-        return None, (0, 0), [None] * len(boxes)
-    H, W = image.shape[:2]
-    x0, y0 = min(b[0] for b in found), min(b[1] for b in found)
+        return None, (0, 0), [None] * len(boxes), False
+    x0, y0 = min(b[0] for b in found), min(b[1] for b in found)  # window px
     x1, y1 = max(b[0] + b[2] for b in found), max(b[1] + b[3] for b in found)
+    reaches = ((x0 == 0 and wx0 > 0) or (y0 == 0 and wy0 > 0)
+               or (x1 == wx1 - wx0 and wx1 < W) or (y1 == wy1 - wy0 and wy1 < H))
     crop = np.full((y1 - y0 + 2, x1 - x0 + 2), -1, dtype=np.int8)
     for i, (m, (bx, by, bw, bh)) in enumerate(zip(masks, boxes, strict=True)):
         if bw:  # later colours win, as in colour_masks
             crop[by - y0 + 1:by - y0 + 1 + bh, bx - x0 + 1:bx - x0 + 1 + bw][
                 m[by:by + bh, bx:bx + bw] > 0] = i
-    if y0 == 0:
+    if y0 + wy0 == 0:
         crop[0] = _OFF_IMAGE
-    if y1 == H:
+    if y1 + wy0 == H:
         crop[-1] = _OFF_IMAGE
-    if x0 == 0:
+    if x0 + wx0 == 0:
         crop[:, 0] = _OFF_IMAGE
-    if x1 == W:
+    if x1 + wx0 == W:
         crop[:, -1] = _OFF_IMAGE
     crop_boxes = [(bx - x0 + 1, by - y0 + 1, bw, bh) if bw else None
                   for bx, by, bw, bh in boxes]
-    return crop, (x0 - 1, y0 - 1), crop_boxes
+    return crop, (x0 + wx0 - 1, y0 + wy0 - 1), crop_boxes, reaches
 
 
-def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) -> list[Detection]:
+def window_motion_px(previous: list[Detection], current: list[Detection]) -> float:
+    """The largest motion [px] of a detected ellipse's bounding box edge between two frames
+    (inf when a target lacks an ellipse in either)."""
+    out = 0.0
+    for a, b in zip(previous, current, strict=True):
+        if a.ellipse_px is None or b.ellipse_px is None:
+            return float("inf")
+        ea, eb = a.ellipse_px, b.ellipse_px
+        dc = np.abs([eb.xc - ea.xc, eb.yc - ea.yc])
+        dh = np.abs(np.sqrt([max(eb.mu20, 0.0), max(eb.mu02, 0.0)])
+                    - np.sqrt([max(ea.mu20, 0.0), max(ea.mu02, 0.0)]))
+        out = max(out, float(np.max(dc + dh)))
+    return out
+
+
+def search_window(detections: list[Detection], shape: tuple[int, ...], margin_px: float
+                  ) -> tuple[int, int, int, int] | None:
+    """Where to look for the targets in the next frame: the bounding box (x0, y0, x1, y1),
+    image px, half-open, clipped to the image of ``shape`` (H, W, ...), of every detected
+    ellipse grown by ``margin_px``; None (search the whole image) when a target has no
+    ellipse or is not ok."""
+    if not detections or any(not d.ok or d.ellipse_px is None for d in detections):
+        return None
+    H, W = shape[:2]
+    lo = np.array([np.inf, np.inf])
+    hi = -lo
+    for d in detections:
+        e = d.ellipse_px
+        assert e is not None
+        half = np.sqrt([max(e.mu20, 0.0), max(e.mu02, 0.0)])
+        lo = np.minimum(lo, [e.xc, e.yc] - half)
+        hi = np.maximum(hi, [e.xc, e.yc] + half)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.isfinite(margin_px)):
+        return None
+    x0, y0 = (int(v) for v in np.floor(lo - margin_px))
+    x1, y1 = (int(v) + 1 for v in np.ceil(hi + margin_px))
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
+                   window: tuple[int, int, int, int] | None = None) -> list[Detection]:
     """Find every target of the scene in an RGB image (H, W, 3) uint8 and fit its ellipse.
+
+    ``window`` (x0, y0, x1, y1; image px, half-open; e.g. from :func:`search_window`) limits
+    the search to where the targets are expected. The result is the whole image's whenever
+    every target's pixels lie inside the window without reaching one of its edges (other than
+    the image's): otherwise (a target not found, or reaching an edge) the whole image is
+    searched again. Only a second, separate blob of a target's colour outside the window could
+    be missed.
 
     Each ellipse is first fitted to the cracks between the target and the background. A crack
     between two targets lies on the outline of the one in front: it is given to the target
@@ -172,7 +228,10 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6) ->
 
     H, W = image.shape[:2]
     n = len(targets)
-    labels, (ox, oy), boxes = _label_crop(image, targets)
+    full = (0, 0, W, H)
+    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, window or full)
+    if window is not None and window != full and (reaches or any(b is None for b in boxes)):
+        labels, (ox, oy), boxes, _ = _label_crop(image, targets, full)
     info: list[Any] = [None] * n
     pair = {}
     if labels is not None:

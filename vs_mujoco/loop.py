@@ -42,7 +42,14 @@ from . import signals
 from .config import Scene
 from .control import JointCommand, ibvs_twist
 from .exceptions import ControlError, ProjectionError
-from .extraction import STATUSES, Detection, detect_targets, measured_features
+from .extraction import (
+    STATUSES,
+    Detection,
+    detect_targets,
+    measured_features,
+    search_window,
+    window_motion_px,
+)
 from .features import FeatureLayout, add_uniform_noise
 from .projection import Projection, ellipse_gap_px
 from .records import Status
@@ -72,6 +79,11 @@ DIVERGENCE_PX = 400.0
 
 #: ``target_status`` codes in the record: index into this tuple.
 STATUS_CODES = STATUSES
+#: The search window of the next frame's extraction: the ellipses' boxes grown by this many px
+#: plus WINDOW_MOTION_FACTOR times their largest motion over the last frame. A window too small
+#: costs a second, whole-image search, never a different result (extraction.detect_targets).
+WINDOW_MARGIN_PX = 12.0
+WINDOW_MOTION_FACTOR = 3.0
 
 
 @dataclass
@@ -185,12 +197,18 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     # braking lasts at most max(v_max / a_max) plus a few frames; bound it in any case
     max_brake = int(np.ceil(np.max(kin.v_max / PANDA_ACCELERATION_LIMITS) / period)) + 5
     frame = 0
+    prev_dets: list[Detection] | None = None
+    search = None  # the extraction's search window
     while True:
         t0 = time.perf_counter()
         q = sim.q
         img = sim.render_camera()
         t1 = time.perf_counter()
-        dets = detect_targets(img, scene.targets)
+        dets = detect_targets(img, scene.targets, window=search)
+        motion = 0.0 if prev_dets is None else window_motion_px(prev_dets, dets)
+        search = search_window(dets, img.shape,
+                               WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion)
+        prev_dets = dets
         t2 = time.perf_counter()
         now = sim.time - t_sim0
         n_steps = sim.steps_for(t_sim0 + (frame + 1) * period - sim.time)

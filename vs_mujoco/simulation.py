@@ -124,6 +124,10 @@ class Simulation:
             nstep = self.steps_for(duration)
         self.data.ctrl[self.actuator_ids] = cmd
         self._mj.mj_step(self.model, self.data, nstep=int(nstep))
+        # mj_step leaves the body and camera poses of the state before its last integration:
+        # bring them to the new joint angles, so the image and camera_pose() match ``q``
+        self._mj.mj_kinematics(self.model, self.data)
+        self._mj.mj_camlight(self.model, self.data)
 
     def stop(self) -> None:
         """Command zero joint velocity."""
