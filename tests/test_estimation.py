@@ -179,3 +179,34 @@ def test_pixel_length_gradient_matches_finite_differences(spheres_scene):
     # each pixel length depends on its own feature only: the Jacobian is diag(g)
     np.testing.assert_allclose(np.diag(J), g, rtol=1e-5)
     assert np.abs(J - np.diag(np.diag(J))).max() == 0.0
+
+
+def test_a_converged_wrong_minimum_from_f0_is_not_the_estimate(tmp_path):
+    """A random three-sphere scene (spheres, seed 1019) where VVS from F0 (the paper's start)
+    stops at a stationary point 1 px from the image, 0.6 m from the truth: with noiseless
+    features the estimate is the start that explains the image exactly."""
+    from vs_mujoco.estimation import TIE_PX, estimate_displacement
+    from vs_mujoco.frames import pose_error
+    from vs_mujoco.random_scenes import random_scene
+    from vs_mujoco.robot import Kinematics
+    from vs_mujoco.scene import load_scene
+    from vs_mujoco.targets import (
+        default_layout,
+        project_targets,
+        stacked_features,
+        targets_in_frame,
+    )
+    from vs_mujoco.views import resolve_views
+
+    scene = load_scene(random_scene("spheres", 1019, tmp_path, render_check=False))
+    v = resolve_views(scene, Kinematics(scene.camera.T_hand_camera))
+    model = targets_in_frame(scene.targets, v.T_world_initial)
+    layout = default_layout(model)
+    s, _ = stacked_features(project_targets(model, v.T_initial_desired), layout)
+    est = estimate_displacement(model, s, layout, scene.camera.intrinsics, scene.estimation)
+    first = est.runs[0]
+    assert first.converged and first.residual_px > 0.5
+    assert pose_error(first.T, v.T_initial_desired)[0] > 0.1
+    assert est.best.residual_px < first.residual_px - TIE_PX
+    dt, dr = pose_error(est.T, v.T_initial_desired)
+    assert dt < 1e-4 and dr < 1e-4

@@ -187,3 +187,96 @@ def test_annulus_mesh_faces_are_consistently_oriented():
     assert np.all(np.einsum("ij,ij->i", normal[outer], radial[outer]) > 0)
     assert np.all(np.einsum("ij,ij->i", normal[inner], radial[inner]) < 0)
     assert set(directed.values()) == {1}
+
+
+def _uv_sphere_outline_deviation(ns: int, nst: int, n_views: int = 200) -> float:
+    """Brute force: the largest dip of a unit latitude-longitude polyhedron's outline below
+    the unit circle, over random viewing directions (orthographic: the outline is the hull of
+    the projected vertices)."""
+    from scipy.spatial import ConvexHull
+    from scipy.spatial.transform import Rotation
+
+    th = np.linspace(0.0, np.pi, nst + 1)
+    ph = np.linspace(0.0, 2 * np.pi, ns, endpoint=False)
+    T, P = np.meshgrid(th, ph)
+    V = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], -1).reshape(-1, 3)
+    worst = 0.0
+    for R in Rotation.random(n_views, random_state=1).as_matrix():
+        xy = (V @ R.T)[:, :2]
+        hull = ConvexHull(xy)
+        # distance from the centre to each hull edge's line: the equations' offsets
+        worst = max(worst, 1.0 + float(np.max(hull.equations[:, 2])))
+    return worst
+
+
+@pytest.mark.parametrize("ns,nst", [(24, 12), (64, 32), (124, 62)])
+def test_outline_deviation_bounds_the_polyhedrons_outline(ns, nst):
+    from vs_mujoco.model import outline_deviation_px
+
+    bound = outline_deviation_px(1.0, ns, nst)
+    brute = _uv_sphere_outline_deviation(ns, nst)
+    assert brute <= bound * (1 + 1e-9)
+    assert brute >= 0.5 * bound  # and not loose
+
+
+def test_tessellation_is_the_fewest_within_tolerance():
+    from vs_mujoco.model import MIN_SLICES, outline_deviation_px, sphere_tessellation
+
+    for r in (5.0, 18.4, 60.8, 150.0, 400.0):
+        ns, nst = sphere_tessellation(r, 0.05)
+        assert nst == ns // 2
+        assert outline_deviation_px(r, ns, nst) <= 0.05
+        if ns > MIN_SLICES:
+            assert outline_deviation_px(r, ns - 2, (ns - 2) // 2) > 0.05
+
+
+def test_model_tessellation_from_the_largest_sphere_at_the_ends(spheres_sim):
+    """The compiled model's sphere tessellation is the one for the largest sphere image at
+    the task's ends (computed from the analytic projection there), grown for the path."""
+    from vs_mujoco.model import PATH_RADIUS_FACTOR, sphere_tessellation
+    from vs_mujoco.targets import project_targets
+    from vs_mujoco.views import resolve_views
+
+    sim, scene = spheres_sim
+    v = resolve_views(scene, Kinematics(scene.camera.T_hand_camera))
+    r = max(p.ellipse.to_pixels(scene.camera.intrinsics).semi_axes[0]
+            for T in (v.T_world_initial, v.T_world_desired)
+            for p in project_targets(scene.targets, T))
+    q = sim.model.vis.quality
+    assert (q.numslices, q.numstacks) == sphere_tessellation(PATH_RADIUS_FACTOR * r)
+    assert sim.sphere_radius_limit_px >= PATH_RADIUS_FACTOR * r
+
+
+def test_coarse_tessellation_shrinks_the_rendered_sphere_within_the_bound(spheres_scene):
+    """Rendered with 24 x 12 facets, each sphere's extracted outline is smaller than the
+    analytic one by a clear share of outline_deviation_px (about 0.4 of it) and by at most
+    the bound plus 0.1 px for the pixel grid: the bound holds for MuJoCo's own mesh."""
+    import warnings
+
+    import mujoco
+
+    from vs_mujoco.extraction import detect_targets
+    from vs_mujoco.model import build_spec, outline_deviation_px
+    from vs_mujoco.targets import project_targets
+
+    spec = build_spec(spheres_scene)
+    spec.visual.quality.numslices, spec.visual.quality.numstacks = 24, 12
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # MuJoCo's note on unprefixed names
+        model = spec.compile()
+    data = mujoco.MjData(model)
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    ids = [model.joint(n).id for n in ARM_JOINTS]
+    data.qpos[[model.jnt_qposadr[i] for i in ids]] = spheres_scene.initial_q
+    mujoco.mj_forward(model, data)
+    intr = spheres_scene.camera.intrinsics
+    with mujoco.Renderer(model, intr.height, intr.width) as r:
+        r.update_scene(data, camera="hand_camera")
+        dets = detect_targets(r.render(), spheres_scene.targets)
+    projs = project_targets(spheres_scene.targets, kin.camera_pose(spheres_scene.initial_q))
+    for d, p in zip(dets, projs, strict=True):
+        e_true = p.ellipse.to_pixels(intr)
+        a_true = e_true.semi_axes[0]
+        shrink = np.sqrt(e_true.m00 / np.pi) - np.sqrt(d.ellipse_px.m00 / np.pi)
+        bound = outline_deviation_px(a_true, 24, 12)
+        assert 0.2 * bound < shrink < bound + 0.1, (d.name, shrink, bound)

@@ -139,3 +139,63 @@ def test_actuator_limits_are_the_urdf_limits_pinocchio_loads(circles_sim):
     np.testing.assert_allclose(ctrl[:, 1], kin.v_max)
     np.testing.assert_allclose(ctrl[:, 0], -kin.v_max)
     np.testing.assert_allclose(force[:, 1], kin.model.effortLimit)
+
+
+def _full_render(sim):
+    """The hand camera's image with every geom group drawn (no culling)."""
+    import mujoco
+
+    sim._renderer.update_scene(sim.data, camera=sim.camera_id, scene_option=mujoco.MjvOption())
+    return sim._renderer.render()
+
+
+def _arm_less_render(sim):
+    import mujoco
+
+    from vs_mujoco.model import ARM_GROUP
+
+    opt = mujoco.MjvOption()
+    opt.geomgroup[ARM_GROUP] = 0
+    sim._renderer.update_scene(sim.data, camera=sim.camera_id, scene_option=opt)
+    return sim._renderer.render()
+
+
+def test_culled_render_is_pixel_identical_along_a_run(quick_sim):
+    """Every frame of a closed-loop run, re-rendered from its recorded joints: the hand
+    camera's image (arm culled when out of view) equals the full render."""
+    from vs_mujoco.pipeline import run_pipeline
+
+    sim, scene = quick_sim
+    res = run_pipeline(scene, sim=sim).loop
+    assert res is not None and res.frames > 20
+    culled = 0
+    for q in res.record["q"]:
+        sim.set_q(q)
+        culled += not sim.arm_may_be_in_view()
+        np.testing.assert_array_equal(sim.render_camera(), _full_render(sim))
+    assert culled == res.frames  # the arm is never in this scene's view: always culled
+    sim.set_q(scene.initial_q)
+
+
+def test_a_link_in_view_is_rendered(quick_sim):
+    """Joint configurations where some link shows in the hand camera's image (found by
+    comparing renders with and without the arm's geoms): the cull keeps the arm there."""
+    sim, scene = quick_sim
+    rng = np.random.default_rng(3)
+    from vs_mujoco.robot import ARM_JOINTS
+
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    seen = 0
+    for _ in range(300):
+        q = rng.uniform(lo, hi)
+        sim.set_q(q)
+        full = _full_render(sim)
+        if np.array_equal(full, _arm_less_render(sim)):
+            continue  # no arm pixel in this view
+        seen += 1
+        assert sim.arm_may_be_in_view()
+        np.testing.assert_array_equal(sim.render_camera(), full)
+        if seen == 5:
+            break
+    assert seen == 5
+    sim.set_q(scene.initial_q)

@@ -34,7 +34,9 @@ Ambiguity: more than one camera frame can give the same view (two coplanar circl
 identically after a half turn about the line through their centres, for example). Besides the
 start at F0, ``restarts`` starts are drawn by rotating F0 rigidly about the targets' centroid
 (which keeps the targets in front of the camera), and the converged poses are clustered; more
-than one cluster is reported as ambiguous, with every candidate.
+than one cluster is reported as ambiguous, with every candidate. The best estimate is the
+converged start with the smallest residual, or the start at F0 where it is within ``TIE_PX``
+of that.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ from .targets import (
 )
 
 __all__ = ["MAX_CONDITION", "SAME_POSE_M", "SAME_POSE_RAD", "STOP_DIVERGED", "STOP_MAX_ITERATIONS",
-           "STOP_SINGULAR", "STOP_STATIONARY", "STOP_THRESHOLD", "Estimate", "VvsRun",
+           "STOP_SINGULAR", "TIE_PX", "STOP_STATIONARY", "STOP_THRESHOLD", "Estimate", "VvsRun",
            "estimate_displacement", "random_starts", "servo"]
 
 STOP_THRESHOLD = "threshold"
@@ -72,6 +74,10 @@ STOP_SINGULAR = "singular"
 
 #: Two converged poses closer than this are the same candidate (m, rad).
 SAME_POSE_M = 5e-3
+#: The start at F0 (the paper's) is kept as the best unless another converged start explains
+#: the image better by more than this [px] (a tie, e.g. a symmetric view, goes to F0's: the
+#: smaller displacement).
+TIE_PX = 0.1
 SAME_POSE_RAD = np.deg2rad(1.0)
 #: cond(L) above this is a singular interaction matrix (the features do not fix the pose).
 MAX_CONDITION = 1e8
@@ -121,8 +127,8 @@ class Estimate:
     """The displacement estimate and its alternatives.
 
     Attributes:
-        best: the run whose pose is returned (the start at F0 when it converged, else the
-            converged run with the smallest residual).
+        best: the run whose pose is returned: the converged run with the smallest residual,
+            or the start at F0 when it converged within ``TIE_PX`` of that.
         runs: every run (the F0 start first).
         candidates: distinct converged poses (4, 4) with their residuals [px], best first: those
             whose residual is within ``threshold_px`` of the best one's.
@@ -297,7 +303,11 @@ def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
                            for i, r in enumerate(runs))
         raise EstimationError(f"virtual visual servoing did not converge from any of "
                               f"{len(runs)} starts ({detail})")
-    best = first if first.converged else min(ok, key=lambda r: r.residual_px)
+    # the best explains the image best (a wrong local minimum can also converge below the
+    # threshold: measured on random sphere scenes, 1.3 px against 0.45 px for the true pose)
+    best = min(ok, key=lambda r: r.residual_px)
+    if first.converged and first.residual_px <= best.residual_px + TIE_PX:
+        best = first
     candidates: list[tuple[np.ndarray, float]] = []
     # a candidate explains the image about as well as the best one (within the threshold)
     limit = best.residual_px + config.threshold_px

@@ -41,7 +41,8 @@ import numpy as np
 from . import signals
 from .config import Scene
 from .control import JointCommand, ibvs_twist
-from .exceptions import ControlError, ProjectionError
+from .evaluation import ellipse_rows, fov_margins_px, sphere_gaps_px, true_features_px
+from .exceptions import ControlError
 from .extraction import (
     STATUSES,
     Detection,
@@ -60,7 +61,6 @@ from .targets import (
     choose_interaction,
     ellipse_margin_px,
     interaction_with_planes,
-    project_targets,
     stacked_features,
 )
 
@@ -98,8 +98,10 @@ class LoopResult:
         record: per-frame arrays (see :data:`RECORD_FIELDS`).
         wall_time_s: wall time of the loop.
         stage_time_s: wall time per stage: render, extract, control (features, L, IBVS,
-            Jacobian, joint command), physics, record (ground truth and measured margins, for
-            evaluation), video (the on_frame callback).
+            Jacobian, joint command), physics, record (logging the frame), video (the
+            on_frame callback); and evaluation: the ground truth and measured margins
+            computed after the loop (not in the loop's wall time).
+        largest_sphere_px: the largest semi-axis [px] of a sphere's extracted ellipse.
     """
 
     status: Status
@@ -108,6 +110,7 @@ class LoopResult:
     record: dict[str, np.ndarray]
     wall_time_s: float
     stage_time_s: dict[str, float] = field(default_factory=dict)
+    largest_sphere_px: float = 0.0
 
     @property
     def frames(self) -> int:
@@ -123,6 +126,7 @@ RECORD_FIELDS = {
     "features_measured_px": "(N, F) measured features, px (NaN when a target is lost)",
     "features_true_px": "(N, F) analytic features from the true pose and true K, px",
     "features_desired_px": "(N, F) the current segment's desired features, px",
+    "ellipses_px": "(N, M, 5) measured ellipses [xc, yc, mu20, mu11, mu02], px (NaN: none)",
     "segment": "(N,) index i of the current desired features s_i* (trajectory: the nearest)",
     "reference_time": "(N,) the trajectory reference's time tau [s] (0 in segments mode)",
     "target_status": "(N, M) extraction status code per target, index into STATUS_CODES",
@@ -137,8 +141,26 @@ RECORD_FIELDS = {
 }
 
 
+#: record fields computed after the loop from the logged poses and ellipses (evaluation).
+EVALUATION_FIELDS = ("features_true_px", "fov_margin_px", "occlusion_gap_px")
+
+
+def evaluation_fields(record: dict[str, np.ndarray], scene: Scene, layout: FeatureLayout
+                      ) -> dict[str, np.ndarray]:
+    """The :data:`EVALUATION_FIELDS` of a record, from its ``T_world_camera`` and
+    ``ellipses_px`` (true K): the same values the per-frame :func:`measured_margins` and the
+    analytic projection give, over all frames at once."""
+    intr = scene.camera.intrinsics
+    E = record["ellipses_px"].reshape(len(record["t"]), len(scene.targets), 5)
+    return {"features_true_px": true_features_px(
+                record["T_world_camera"].reshape(-1, 4, 4), scene.targets, layout, intr),
+            "fov_margin_px": fov_margins_px(E, intr),
+            "occlusion_gap_px": sphere_gaps_px(E, [t.kind for t in scene.targets])}
+
+
 def measured_margins(dets: list[Detection], intr, kinds: list[str]) -> tuple[float, float]:
-    """(FOV margin [px], smallest sphere-image gap [px]) measured on the extracted ellipses."""
+    """(FOV margin [px], smallest sphere-image gap [px]) measured on the extracted ellipses of
+    one frame (the reference for :func:`evaluation_fields`)."""
     ok = [d for d in dets if d.ellipse_px is not None]
     if not ok:
         return float("nan"), float("nan")
@@ -177,12 +199,11 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
 
 def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress) -> LoopResult:
     cfg = scene.controller
-    intr_est, intr_true = scene.camera.intrinsics_estimate, scene.camera.intrinsics
+    intr_est = scene.camera.intrinsics_estimate
     noise = scene.camera.feature_noise_px if noise_px is None else noise_px
     period = 1.0 / cfg.camera_rate_hz
     cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
                        PANDA_JERK_LIMITS, damping=cfg.damping)
-    kinds = [t.kind for t in scene.targets]
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
     tracker = Tracker(ref, cfg)
@@ -199,6 +220,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     frame = 0
     prev_dets: list[Detection] | None = None
     search = None  # the extraction's search window
+    largest_sphere = 0.0
     while True:
         t0 = time.perf_counter()
         q = sim.q
@@ -209,6 +231,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         search = search_window(dets, img.shape,
                                WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion)
         prev_dets = dets
+        largest_sphere = max([largest_sphere, *(d.ellipse_px.semi_axes[0] for d in dets
+                                                if d.kind == "sphere" and d.ellipse_px)])
         t2 = time.perf_counter()
         now = sim.time - t_sim0
         n_steps = sim.steps_for(t_sim0 + (frame + 1) * period - sim.time)
@@ -251,21 +275,15 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
             qd = cmd.brake(dt_prev)
         t3 = time.perf_counter()
         emax = float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else float("nan")
-        # --- the record (ground truth for evaluation only)
-        T_true = sim.camera_pose()
-        try:
-            s_true, _ = stacked_features(project_targets(scene.targets, T_true), layout)
-            s_true_px = layout.to_pixels(s_true, intr_true)
-        except ProjectionError:
-            s_true_px = np.full(layout.size, np.nan)
-        fov, gap = measured_margins(dets, intr_true, kinds)
-        row = {"t": now, "q": q, "qdot_cmd": qd, "T_world_camera": T_true,
+        # --- the record (the true pose for evaluation only; the evaluation fields are
+        # computed from it and from the measured ellipses after the loop)
+        row = {"t": now, "q": q, "qdot_cmd": qd, "T_world_camera": sim.camera_pose(),
                "features_measured_px": layout.to_pixels(s, intr_est),
-               "features_true_px": s_true_px,
                "features_desired_px": layout.to_pixels(s_star, intr_est),
+               "ellipses_px": ellipse_rows(dets),
                "segment": row_k, "reference_time": tracker.tau,
                "target_status": [STATUS_CODES.index(d.status) for d in dets],
-               "error_px": emax, "fov_margin_px": fov, "occlusion_gap_px": gap,
+               "error_px": emax,
                "twist": twist, "joint_limit_margin": kin.limit_margin(q),
                "command_scale": cmd.last_scale, "braking": braking}
         for k, v in row.items():
@@ -301,11 +319,16 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         stage["physics"] += time.perf_counter() - t5
         frame += 1
     sim.stop()
-    record = {k: np.array(v) for k, v in rec.items()}
+    t_eval = time.perf_counter()
+    record = {k: np.array(v) for k, v in rec.items() if k not in EVALUATION_FIELDS}
+    record.update(evaluation_fields(record, scene, layout))
+    record = {k: record[k] for k in RECORD_FIELDS}
+    stage["evaluation"] = time.perf_counter() - t_eval
     if record["qdot_cmd"].size and np.any(record["qdot_cmd"][-1]):
         message += "; the arm was stopped with the last recorded command not yet zero"
     assert status is not None  # the loop only ends with a status
-    return LoopResult(status, message, end_frame, record, time.perf_counter() - t_start, stage)
+    return LoopResult(status, message, end_frame, record, t_eval - t_start, stage,
+                      largest_sphere)
 
 
 def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cmd, cfg,

@@ -20,7 +20,9 @@ from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from .primitives import Circle
 from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
 
-__all__ = ["CAMERA_NAME", "DISC_HALF_THICKNESS", "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION",
+__all__ = ["ARM_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES", "PATH_RADIUS_FACTOR",
+           "TESSELLATION_TOLERANCE_PX", "largest_sphere_radius_px", "outline_deviation_px",
+           "sphere_tessellation", "DISC_HALF_THICKNESS", "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION",
            "JOINT_ARMATURE", "MODELS_DIR", "RING_SEGMENTS", "SCENE_BASE", "SERVO_KV",
            "annulus_mesh", "build_model", "build_spec", "principal_pixel_offset"]
 
@@ -34,6 +36,20 @@ JOINT_ARMATURE = 0.1  # [kg m^2] reflected rotor inertia, typical of the Panda's
 DISC_HALF_THICKNESS = 5e-5  # [m]; its edge shows < 0.1 px at 0.3 m
 RING_SEGMENTS = 512  # polygon sides of a ring's outline
 EXTERNAL_RESOLUTION = (640, 480)
+#: Largest distance [px] of a rendered sphere's polygonal outline from the true outline.
+TESSELLATION_TOLERANCE_PX = 0.05
+#: The largest projected sphere radius at either end of the task, grown by this factor, is the
+#: radius the tessellation is chosen for (a sphere may look larger on the way; the loop
+#: reports it when one does).
+PATH_RADIUS_FACTOR = 1.25
+#: Bounds on the sphere tessellation's slices (its stacks are half as many).
+MIN_SLICES, MAX_SLICES = 24, 720
+#: The tessellation where the ends' views cannot be computed (the loader reports the scene).
+FALLBACK_TESSELLATION = (160, 96)
+#: MuJoCo geom group of the arm's geoms (the targets, obstacles and floor are in group 0).
+#: Both groups are visible by default; the hand camera's render leaves the arm's out whenever
+#: none of its geoms can be in view (:meth:`vs_mujoco.simulation.Simulation.render_camera`).
+ARM_GROUP = 1
 
 
 def _base_xml() -> str:
@@ -66,6 +82,8 @@ def build_spec(scene: Scene):
             arm.delete(j)
     for b in arm.bodies:
         b.gravcomp = 1.0
+    for g in arm.geoms:
+        g.group = ARM_GROUP
     for j in arm.joints:
         j.armature = JOINT_ARMATURE
     frame = spec.worldbody.add_frame()
@@ -84,6 +102,10 @@ def build_spec(scene: Scene):
     spec.visual.global_.offheight = max(scene.camera.intrinsics.height,
                                         EXTERNAL_RESOLUTION[1], 600)
     spec.visual.quality.offsamples = 4 if scene.camera.multisample else 0
+    r = largest_sphere_radius_px(scene)
+    ns, nst = (FALLBACK_TESSELLATION if r is None
+               else sphere_tessellation(PATH_RADIUS_FACTOR * r))
+    spec.visual.quality.numslices, spec.visual.quality.numstacks = ns, nst
 
     limits = urdf_joint_limits()
     for i, name in enumerate(ARM_JOINTS):
@@ -178,6 +200,63 @@ def annulus_mesh(r_out: float, r_in: float, half_thickness: float,
         else:
             faces += [np.stack([p0, q1, p1], -1), np.stack([p0, q0, q1], -1)]
     return V, np.concatenate(faces).astype(np.int32)
+
+
+def outline_deviation_px(radius_px: float, numslices: int, numstacks: int) -> float:
+    """Upper bound [px] on the distance between the outline of MuJoCo's tessellated sphere
+    (a latitude-longitude grid of ``numslices`` x ``numstacks`` facets, vertices on the
+    sphere) and the true outline, for a sphere whose outline has radius ``radius_px``.
+
+    The outline of the polyhedron is the hull of its projected vertices; two neighbours on it
+    are at most one facet diagonal apart, an angle of at most 2 pi / numslices in longitude
+    and pi / numstacks in latitude, and the chord between them dips below the sphere by at
+    most ``r (1 - cos(pi / numslices) cos(pi / (2 numstacks)))``.
+    """
+    return float(radius_px * (1.0 - np.cos(np.pi / numslices)
+                              * np.cos(np.pi / (2.0 * numstacks))))
+
+
+def sphere_tessellation(radius_px: float, tol_px: float = TESSELLATION_TOLERANCE_PX
+                        ) -> tuple[int, int]:
+    """The fewest (numslices, numstacks = numslices / 2) whose outline deviation for a sphere
+    of outline radius ``radius_px`` is at most ``tol_px``, within [MIN_SLICES, MAX_SLICES]."""
+    ns = MIN_SLICES
+    while ns < MAX_SLICES and outline_deviation_px(radius_px, ns, ns // 2) > tol_px:
+        ns += 2
+    return ns, ns // 2
+
+
+def largest_sphere_radius_px(scene: Scene) -> float | None:
+    """The largest semi-axis [px] of a sphere's (target's or obstacle's) image at either end
+    of the task (initial joints, and the desired joints or displacement: forward kinematics
+    only; a sphere not in front of the camera at an end is skipped there); 0 without spheres,
+    None when the ends cannot be computed."""
+    from .exceptions import VsMujocoError
+    from .primitives import Sphere
+    from .robot import Kinematics
+    from .targets import project_targets
+
+    spheres = [t for t in scene.targets if not isinstance(t, Circle)]
+    spheres += [Sphere(f"obstacle{i}", o.center, o.radius, (0.0, 0.0, 0.0))
+                for i, o in enumerate(scene.obstacles)]
+    if not spheres:
+        return 0.0
+    try:
+        kin = Kinematics(scene.camera.T_hand_camera)
+        T_wi = kin.camera_pose(scene.initial_q)
+        T_wd = (kin.camera_pose(scene.desired.q) if scene.desired.q is not None
+                else T_wi @ scene.desired.T_initial_desired)
+    except (VsMujocoError, ValueError, TypeError, np.linalg.LinAlgError):
+        return None
+    out = 0.0
+    for T in (T_wi, T_wd):
+        for sph in spheres:
+            try:
+                (p,) = project_targets([sph], T)
+            except (VsMujocoError, ValueError, np.linalg.LinAlgError):
+                continue
+            out = max(out, p.ellipse.to_pixels(scene.camera.intrinsics).semi_axes[0])
+    return out
 
 
 def build_model(scene: Scene):

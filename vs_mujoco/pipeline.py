@@ -24,6 +24,7 @@ from .exceptions import (
 from .extraction import Detection
 from .frames import invert_transform, matrix_to_rotvec, pose_error
 from .loop import LoopResult, Reference, servo_loop
+from .model import TESSELLATION_TOLERANCE_PX
 from .path import PolynomialPath
 from .planner import Plan
 from .records import Margins, PoseError, RunRecord, Status
@@ -199,6 +200,13 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
             observer.close()
     parts["loop"] = res
     update(status=Status(res.status), message=res.message)
+    if res.largest_sphere_px > sim.sphere_radius_limit_px:
+        q = sim.model.vis.quality
+        update(warnings=(*parts["record"].warnings,
+                         f"a sphere's image reached {res.largest_sphere_px:.0f} px, beyond the "
+                         f"{sim.sphere_radius_limit_px:.0f} px its tessellation "
+                         f"({q.numslices} x {q.numstacks}, chosen from the task's ends) keeps "
+                         f"within {TESSELLATION_TOLERANCE_PX} px of the true outline"))
 
 
 def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:

@@ -14,7 +14,15 @@ import numpy as np
 from .config import Scene
 from .exceptions import ControlError, DependencyError
 from .frames import R_MJCAM_CVCAM, make_transform
-from .model import CAMERA_NAME, EXTERNAL_CAMERA, EXTERNAL_RESOLUTION, build_model
+from .model import (
+    ARM_GROUP,
+    CAMERA_NAME,
+    EXTERNAL_CAMERA,
+    EXTERNAL_RESOLUTION,
+    TESSELLATION_TOLERANCE_PX,
+    build_model,
+    outline_deviation_px,
+)
 from .robot import ARM_JOINTS
 
 __all__ = ["Simulation"]
@@ -33,6 +41,23 @@ def _make_renderer(model, height: int, width: int):
             "Install an EGL driver (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri), "
             "or OSMesa (libosmesa6) and set MUJOCO_GL=osmesa. MUJOCO_GL must be set before "
             "mujoco is first imported (import vs_mujoco first, or export it).") from e
+
+
+def _box_corners(aabb: np.ndarray) -> np.ndarray:
+    """The 8 corners (G, 8, 3), geom frame, of MuJoCo's geom_aabb rows (centre, half sizes)."""
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    return aabb[:, None, :3] + aabb[:, None, 3:] * signs[None]
+
+
+def _frustum_normals(intr, grow_px: float = 2.0) -> np.ndarray:
+    """Inward normals (5, 3), OpenCV camera frame, of the planes through the camera centre
+    bounding what the image can show (its edges grown by ``grow_px``), and of z = 0."""
+    u0 = (-0.5 - grow_px - intr.cx) / intr.fx
+    u1 = (intr.width - 0.5 + grow_px - intr.cx) / intr.fx
+    v0 = (-0.5 - grow_px - intr.cy) / intr.fy
+    v1 = (intr.height - 0.5 + grow_px - intr.cy) / intr.fy
+    return np.array([[1.0, 0.0, -u0], [-1.0, 0.0, u1], [0.0, 1.0, -v0], [0.0, -1.0, v1],
+                     [0.0, 0.0, 1.0]])
 
 
 class Simulation:
@@ -60,6 +85,16 @@ class Simulation:
         self.external_id = self.model.camera(EXTERNAL_CAMERA).id
         intr = scene.camera.intrinsics
         self._renderer = _make_renderer(self.model, intr.height, intr.width)
+        self._camera_option = mujoco.MjvOption()
+        self._arm_geoms = np.flatnonzero(self.model.geom_group == ARM_GROUP)
+        self._arm_boxes = _box_corners(self.model.geom_aabb[self._arm_geoms])
+        self._frustum = _frustum_normals(intr)
+        q = self.model.vis.quality
+        #: the largest sphere outline radius [px] the tessellation keeps within tolerance
+        self.sphere_radius_limit_px = TESSELLATION_TOLERANCE_PX / (
+            outline_deviation_px(1.0, int(q.numslices), int(q.numstacks)))
+        #: hand camera frames rendered with and without the arm's geoms (culled: none in view)
+        self.render_counts = {"with_arm": 0, "culled": 0}
         self._ext_renderer: dict[tuple[int, int], Any] | None = None
         self.set_q(scene.initial_q)
 
@@ -135,10 +170,31 @@ class Simulation:
 
     # -- rendering -------------------------------------------------------------------------
     def render_camera(self) -> np.ndarray:
-        """The hand camera's image, (H, W, 3) uint8 RGB, row 0 at the top (OpenCV layout)."""
+        """The hand camera's image, (H, W, 3) uint8 RGB, row 0 at the top (OpenCV layout).
+
+        The arm's geoms are left out of the render when none of them can be in view (every
+        corner of each geom's bounding box beyond one of the view's side planes, or behind
+        the camera): the image is the same, pixel for pixel, at a lower cost."""
         r = self._renderer
-        r.update_scene(self.data, camera=self.camera_id)
+        arm = self.arm_may_be_in_view()
+        self._camera_option.geomgroup[ARM_GROUP] = arm
+        self.render_counts["with_arm" if arm else "culled"] += 1
+        r.update_scene(self.data, camera=self.camera_id, scene_option=self._camera_option)
         return r.render()
+
+    def arm_may_be_in_view(self) -> bool:
+        """Whether some geom of the arm may show in the hand camera's image (conservative:
+        its bounding box is not wholly outside the view's frustum, grown by 2 px)."""
+        ids = self._arm_geoms
+        if not len(ids):
+            return False
+        R = self.data.geom_xmat[ids].reshape(-1, 3, 3)
+        world = self.data.geom_xpos[ids][:, None, :] + np.einsum("gij,gkj->gki", R,
+                                                                  self._arm_boxes)
+        T = self.camera_pose()
+        cam = (world - T[:3, 3]) @ T[:3, :3]  # (G, 8, 3) OpenCV camera frame
+        outside = np.any(np.all(cam @ self._frustum.T < 0.0, axis=1), axis=1)  # (G,)
+        return not bool(np.all(outside))
 
     def render_external(self, size: tuple[int, int] = EXTERNAL_RESOLUTION) -> np.ndarray:
         """A fixed external view of the arm and targets, (h, w, 3) uint8 RGB for
