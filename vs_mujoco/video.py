@@ -4,10 +4,16 @@ H.264 (``libx264``, ``yuv420p``, so browsers play it) through imageio-ffmpeg, on
 per camera frame at the camera rate. Drawn on the camera image: the measured ellipses
 (black), the current desired ellipses (white), the planned centroid tracks (each target's
 colour, thin), and a text line with the frame, time, segment and largest feature error.
+
+Composing and encoding run on a background thread (OpenCV's drawing and the pipe to ffmpeg
+release the GIL), fed through a short queue, so that the servo loop only hands over its
+images; a failure there is raised by the next :meth:`RunVideo.add` or by :meth:`RunVideo.close`.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +25,8 @@ __all__ = ["VIDEO_HEIGHT", "RunVideo", "external_size"]
 
 #: video frame height [px]: the camera image is scaled to it, the external view rendered at it.
 VIDEO_HEIGHT = 400
+#: frames waiting for the encoder thread at most (then add() waits for it).
+QUEUE_FRAMES = 16
 
 
 def external_size(height: int = VIDEO_HEIGHT) -> tuple[int, int]:
@@ -27,9 +35,14 @@ def external_size(height: int = VIDEO_HEIGHT) -> tuple[int, int]:
 
 
 class RunVideo:
-    """Writes ``video.mp4`` frame by frame (closed by :meth:`close`, also on failure)."""
+    """Writes ``video.mp4`` frame by frame (closed by :meth:`close`, also on failure).
 
-    def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT):
+    With ``background`` (default) the frames are composed and encoded on a thread of their
+    own; the arrays handed to :meth:`add` must not be changed afterwards.
+    """
+
+    def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT,
+                 background: bool = True):
         import imageio.v2 as iio2
 
         self.path = Path(path)
@@ -39,10 +52,49 @@ class RunVideo:
                                   ffmpeg_log_level="error",
                                   output_params=["-preset", "veryfast"])
         self.frames = 0
+        self._error: BaseException | None = None
+        self._queue: queue.Queue | None = None
+        self._thread: threading.Thread | None = None
+        if background:
+            self._queue = queue.Queue(maxsize=QUEUE_FRAMES)
+            self._thread = threading.Thread(target=self._work, name="vs-mujoco-video",
+                                            daemon=True)
+            self._thread.start()
 
     def add(self, camera: np.ndarray, external: np.ndarray, measured: list[Ellipse | None],
             desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str) -> None:
-        """Compose and append one frame (all ellipses and tracks in camera pixels)."""
+        """Compose and append one frame (all ellipses and tracks in camera pixels), now or on
+        the encoder thread.
+
+        Raises:
+            the encoder thread's exception, if an earlier frame failed there.
+        """
+        self._raise()
+        args = (camera, external, list(measured), desired, tracks, colors, text)
+        if self._queue is None:
+            self._write(*args)
+        else:
+            self._queue.put(args)
+
+    def _work(self) -> None:
+        assert self._queue is not None
+        while True:
+            args = self._queue.get()
+            if args is None:
+                return
+            if self._error is None:
+                try:
+                    self._write(*args)
+                except BaseException as e:  # handed to the loop's thread by add() / close()
+                    self._error = e
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            e, self._error = self._error, None
+            raise e
+
+    def _write(self, camera: np.ndarray, external: np.ndarray, measured: list[Ellipse | None],
+               desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str) -> None:
         import cv2
 
         img = camera.copy()
@@ -73,4 +125,12 @@ class RunVideo:
         self.frames += 1
 
     def close(self) -> None:
-        self._w.close()
+        """Encode the frames still queued, close the file; raises an encoder failure."""
+        try:
+            if self._thread is not None and self._queue is not None:
+                self._queue.put(None)
+                self._thread.join()
+                self._thread = None
+        finally:
+            self._w.close()
+        self._raise()
