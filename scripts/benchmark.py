@@ -10,8 +10,15 @@ markdown table. Benchmarks are scripts: no test asserts a time.
   centroid error against the analytic projection over the run's poses).
 * Planning time for both paper scenes (``--repeats`` runs) and for random scenes.
 * VVS estimation time and iterations on both paper scenes.
+* The closed loop with the run's video written (``run`` without ``--no-video``), at 800 x 600.
+* ``vs-mujoco sweep`` throughput: scenes per minute at 320 x 240 with ``--jobs 2``
+  (``--sweep`` sphere scenes, seeds 900..).
 
-    python scripts/benchmark.py [--frames 150] [--repeats 5] [--random 10] [--out out/bench]
+The stage times include ``evaluation``: ground truth and margins computed after the loop
+(not part of the loop's frames per second).
+
+    python scripts/benchmark.py [--frames 150] [--repeats 5] [--random 10] [--sweep 12]
+                                [--out out/bench]
 """
 
 from __future__ import annotations
@@ -72,6 +79,37 @@ def loop_cost(scene, frames: int) -> dict:
     loop = res.wall_time_s / n
     return {"frames": n, "stage_ms": ms, "loop_ms": 1000 * loop, "loop_fps": 1 / loop,
             "render_only_ms": 1000 * render_only, "loop_over_render": loop / render_only}
+
+
+def video_cost(scene, frames: int, tmp: Path) -> dict:
+    """The loop's frames per second while the run's video is written (as ``run`` does)."""
+    from vs_mujoco.run import RunVideoObserver
+
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    scene = dataclasses.replace(scene, controller=dataclasses.replace(
+        scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
+    tmp.mkdir(parents=True, exist_ok=True)
+    with Simulation(scene) as sim:
+        t0 = time.perf_counter()
+        result = run_pipeline(scene, kin=kin, views=views, sim=sim,
+                              observer=RunVideoObserver(scene, tmp / "video.mp4", False))
+        total = time.perf_counter() - t0
+    res = result.loop
+    if res is None:
+        raise SystemExit(f"{scene.name}: the loop did not run: {result.record.message}")
+    return {"frames": res.frames, "loop_fps": res.frames / res.wall_time_s,
+            "fps_including_video_close": res.frames / total}
+
+
+def sweep_rate(n: int, tmp: Path) -> dict:
+    """Scenes per minute of a sweep of n sphere scenes (320 x 240, 2 jobs)."""
+    from vs_mujoco.sweep import run_sweep
+
+    t0 = time.perf_counter()
+    run_sweep("spheres", n, 900, tmp, jobs=2, resolution=(320, 240), progress=False)
+    t = time.perf_counter() - t0
+    return {"scenes": n, "wall_s": t, "scenes_per_minute": 60 * n / t}
 
 
 def multisample_gain(scene, n: int = 20) -> dict:
@@ -152,6 +190,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--random", type=int, default=10)
+    ap.add_argument("--sweep", type=int, default=12, help="sphere scenes of the sweep timing "
+                    "(0: skip)")
     ap.add_argument("--out", default="out/bench")
     a = ap.parse_args()
     out = Path(a.out)
@@ -166,6 +206,17 @@ def main() -> None:
         print(f"loop {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), render alone "
               f"{r['render_only_ms']:.1f} ms, loop/render {r['loop_over_render']:.2f}; per stage "
               + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms")
+    v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
+    res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]
+    print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "
+          f"({v['fps_including_video_close']:.1f} counting the end of the encoding)")
+    if a.sweep:
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="vs-mujoco-bench-") as tmp:
+            res["sweep"] = sweep_rate(a.sweep, Path(tmp) / "sweep")
+        print(f"sweep: {res['sweep']['scenes_per_minute']:.1f} scenes per minute "
+              f"({a.sweep} sphere scenes, 320 x 240, 2 jobs, {res['sweep']['wall_s']:.0f} s)")
     res["multisample"] = multisample_gain(base)
     for k, v in res["multisample"].items():
         print(f"render {k}: {v['render_ms']:.1f} ms, centroid error median "

@@ -140,3 +140,25 @@ def random_sphere(rng, far_off_axis=False):
     c = np.array([rng.uniform(-k, k) * z, rng.uniform(-k, k) * z, z])
     r = rng.uniform(0.02, 0.3) * z / 2
     return c, r
+
+
+def cracks_by_full_scan(labels, i, origin, sides):
+    """Cracks of label i towards each label in ``sides`` by scanning every pixel pair of the
+    array in each of the four directions (row-major): {label: (midpoints, unit steps)}."""
+    x0, y0 = origin
+    m = labels == i
+    groups = []
+    for a, b, other, dx in ((m[:, :-1], m[:, 1:], labels[:, 1:], 1.0),
+                            (m[:, 1:], m[:, :-1], labels[:, :-1], -1.0)):
+        ys, xs = np.nonzero(a & ~b)
+        groups.append(((xs + x0) + 0.5, (ys + y0).astype(float), dx, 0.0, other[ys, xs]))
+    for a, b, other, dy in ((m[:-1, :], m[1:, :], labels[1:, :], 1.0),
+                            (m[1:, :], m[:-1, :], labels[:-1, :], -1.0)):
+        ys, xs = np.nonzero(a & ~b)
+        groups.append(((xs + x0).astype(float), (ys + y0) + 0.5, 0.0, dy, other[ys, xs]))
+    out = {}
+    for v in sides:
+        pts = [np.column_stack([x[o == v], y[o == v]]) for x, y, _, _, o in groups]
+        dirs = [np.tile([sx, sy], (int(np.sum(o == v)), 1)) for _, _, sx, sy, o in groups]
+        out[v] = (np.concatenate(pts), np.concatenate(dirs))
+    return out

@@ -210,3 +210,44 @@ def test_damping_grows_near_a_singularity(spheres_scene):
     twist[4] = 0.1
     qd = _command(kin, null_gain=0.0).raw(J, twist, q)
     assert np.linalg.norm(qd) < 10.0
+
+
+def test_null_space_climbs_away_from_a_singularity(spheres_scene):
+    """At a configuration inside AVOID_REGION, with no camera motion asked and no joint
+    centring, the command moves the joints so that the smallest singular value grows, while
+    the camera barely moves (null space; DLS damping leaks a little)."""
+    from scipy.optimize import minimize
+
+    from vs_mujoco.control import AVOID_REGION, AVOID_SPEED, damped_pinv
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+
+    def smin(q):
+        return np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1]
+
+    target = 0.6 * AVOID_REGION
+    q = minimize(lambda q: (smin(np.clip(q, kin.q_lower, kin.q_upper)) - target) ** 2,
+                 spheres_scene.initial_q, method="Nelder-Mead",
+                 options={"maxfev": 2000, "fatol": 1e-12}).x
+    q = np.clip(q, kin.q_lower + 0.05, kin.q_upper - 0.05)
+    assert smin(q) < AVOID_REGION
+    J = kin.camera_jacobian(q)
+    still = _command(kin, null_gain=0.0).raw(J, np.zeros(6), q)
+    assert np.linalg.norm(still) < 1e-12  # without a Jacobian function: no avoidance
+    qd = _command(kin, null_gain=0.0, jacobian=kin.camera_jacobian).raw(J, np.zeros(6), q)
+
+    def logdet(q):
+        Jq = kin.camera_jacobian(q)
+        return np.linalg.slogdet(Jq @ Jq.T)[1]
+
+    # reference: the gradient by central differences, projected by the damped inverse
+    g = np.array([(logdet(q + 1e-5 * e) - logdet(q - 1e-5 * e)) / 2e-5 for e in np.eye(7)])
+    Jp, s = damped_pinv(J, 1e-3)
+    z = AVOID_SPEED * (1 - s / AVOID_REGION) * g / np.linalg.norm(g)
+    np.testing.assert_allclose(qd, (np.eye(7) - Jp @ J) @ z, atol=1e-3 * np.linalg.norm(z))
+    assert np.linalg.norm(qd) > 1e-3
+    # the manipulability grows along the command (central differences, a larger step)
+    u = qd / np.linalg.norm(qd)
+    assert (logdet(q + 1e-3 * u) - logdet(q - 1e-3 * u)) / 2e-3 > 0
+    assert smin(q + 0.05 * u) > smin(q)
+    assert np.linalg.norm(J @ qd) < 0.1 * np.linalg.norm(qd)

@@ -251,3 +251,26 @@ def test_search_window_bounds():
     lost = Detection("b", "sphere", STATUS_NOT_VISIBLE, None, 0, 0, 0.0, False)
     assert search_window([d, lost], (240, 320), 5.0) is None
     assert search_window([d], (240, 320), float("inf")) is None
+
+
+def test_cracks_equal_a_full_scan(circles_sim, spheres_sim):
+    """target_cracks (boundary pixels only) gives the cracks, in the same order, of a scan of
+    every pixel pair, on the label images of rendered frames and on random labels."""
+    from reference import cracks_by_full_scan
+
+    from vs_mujoco.cracks import target_cracks
+
+    images = []
+    for sim, scene in (circles_sim, spheres_sim):
+        sim.set_q(scene.initial_q)
+        images.append(colour_masks(sim.render_camera(), [t.color for t in scene.targets]))
+    rng = np.random.default_rng(0)
+    images.append(rng.integers(-3, 3, size=(40, 50)).astype(np.int8))
+    for labels in images:
+        for i in range(3):
+            sides = [-3, -2, -1, *range(3)]
+            a = target_cracks(labels, i, (7, -4), sides)
+            b = cracks_by_full_scan(labels, i, (7, -4), sides)
+            for v in sides:
+                np.testing.assert_array_equal(a[v][0], b[v][0])
+                np.testing.assert_array_equal(a[v][1], b[v][1])

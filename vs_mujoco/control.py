@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,11 +21,17 @@ from .camera import Intrinsics
 from .exceptions import ControlError
 from .features import FeatureLayout
 
-__all__ = ["MAX_DAMPING", "SINGULAR_REGION", "JointCommand", "ibvs_twist", "pixel_weighted_solve"]
+__all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "SINGULAR_REGION", "JointCommand",
+           "damped_pinv", "ibvs_twist", "pixel_weighted_solve"]
 
 #: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
 SINGULAR_REGION = 0.04
 MAX_DAMPING = 0.04
+#: below this smallest singular value the null-space motion also climbs the gradient of the
+#: manipulability log det(J J^T) (when the command has a Jacobian function)
+AVOID_REGION = 2 * SINGULAR_REGION
+#: its joint speed [rad/s] at a singularity, ramping linearly from 0 at AVOID_REGION
+AVOID_SPEED = 0.3
 
 
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
@@ -84,6 +91,19 @@ def _bad(a: np.ndarray) -> str:
     return f"{len(idx)} non-finite entries, first at index {tuple(int(i) for i in idx[0])}"
 
 
+def damped_pinv(J: np.ndarray, damping: float = 1e-3) -> tuple[np.ndarray, float]:
+    """The damped least-squares inverse (7, 6) of the camera Jacobian J (6, 7), and J's
+    smallest singular value: ``J^T (J J^T + lambda^2 I)^-1``, with lambda^2 = damping^2 +
+    (1 - (sigma_min / SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION
+    (Nakamura-Hanafusa / Maciejewski-Klein), damping^2 elsewhere."""
+    smin = float(np.linalg.svd(J, compute_uv=False)[-1])
+    lam2 = damping**2
+    if smin < SINGULAR_REGION:
+        lam2 += (1.0 - (smin / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
+    JJt = J @ J.T + lam2 * np.eye(J.shape[0])
+    return J.T @ np.linalg.solve(JJt, np.eye(J.shape[0])), smin
+
+
 @dataclass
 class JointCommand:
     """Joint velocities for a camera twist, within the arm's limits.
@@ -94,6 +114,9 @@ class JointCommand:
         damping: DLS damping (in the units of the twist).
         null_gain: gain [1/s] of the null-space motion towards the middle of the joint ranges.
         limit_margin: joint positions are kept this far inside their limits [rad].
+        jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
+            (smallest singular value below AVOID_REGION) the null-space motion also climbs the
+            manipulability gradient (forward differences, 7 Jacobians), at up to AVOID_SPEED.
     """
 
     q_lower: np.ndarray
@@ -104,6 +127,7 @@ class JointCommand:
     damping: float = 1e-3
     null_gain: float = 0.5
     limit_margin: float = 0.02
+    jacobian: Callable[[np.ndarray], np.ndarray] | None = None
     _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
     _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
     last_scale: float = 1.0
@@ -116,26 +140,37 @@ class JointCommand:
     def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray) -> np.ndarray:
         """DLS solution plus the null-space term, before any limit (7,).
 
-        The damping grows near a singularity (Nakamura-Hanafusa / Maciejewski-Klein): with
-        sigma_min the smallest singular value of J, lambda^2 = damping^2 + (1 - (sigma_min /
-        SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION.
+        The damping grows near a singularity (:func:`damped_pinv`).
         """
         if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
                 and np.all(np.isfinite(q))):
             which = "Jacobian" if not np.all(np.isfinite(J)) else (
                 "camera twist" if not np.all(np.isfinite(twist)) else "joint state")
             raise ControlError(f"non-finite {which}; nothing was commanded")
-        smin = np.linalg.svd(J, compute_uv=False)[-1]
-        lam2 = self.damping**2
-        if smin < SINGULAR_REGION:
-            lam2 += (1.0 - (smin / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
-        JJt = J @ J.T + lam2 * np.eye(6)
-        J_pinv = J.T @ np.linalg.solve(JJt, np.eye(6))
+        J_pinv, smin = damped_pinv(J, self.damping)
         mid = 0.5 * (self.q_lower + self.q_upper)
         rng = self.q_upper - self.q_lower
         # gradient descent on sum(((q - mid) / range)^2), projected in the null space
         z = -self.null_gain * (q - mid) / (rng**2) * np.mean(rng**2)
+        if self.jacobian is not None and smin < AVOID_REGION:
+            g = self._manipulability_gradient(J, q)
+            n = float(np.linalg.norm(g))
+            if np.isfinite(n) and n > 0:
+                z = z + AVOID_SPEED * (1.0 - smin / AVOID_REGION) * g / n
         return J_pinv @ twist + (np.eye(7) - J_pinv @ J) @ z
+
+    def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
+                                 h: float = 1e-5) -> np.ndarray:
+        """d/dq of log det(J J^T) (7,), forward differences."""
+        assert self.jacobian is not None
+        f0 = np.linalg.slogdet(J @ J.T)[1]
+        g = np.empty(7)
+        for i in range(7):
+            dq = np.zeros(7)
+            dq[i] = h
+            Ji = self.jacobian(q + dq)
+            g[i] = (np.linalg.slogdet(Ji @ Ji.T)[1] - f0) / h
+        return g
 
     def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float,
                  dt_prev: float | None = None) -> np.ndarray:

@@ -203,7 +203,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     noise = scene.camera.feature_noise_px if noise_px is None else noise_px
     period = 1.0 / cfg.camera_rate_hz
     cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
-                       PANDA_JERK_LIMITS, damping=cfg.damping)
+                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian)
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
     tracker = Tracker(ref, cfg)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import ControllerConfig
+from .control import damped_pinv
 from .exceptions import InvalidArgumentError, UnreachablePoseError
 from .features import FeatureLayout
 from .frames import matrix_to_rotvec
@@ -79,9 +80,11 @@ def _camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
-                 T_world_f0: np.ndarray, q0: np.ndarray) -> np.ndarray:
+                 T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3) -> np.ndarray:
     """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (each seeded by the previous),
-    J^+ xi there, taken to the grid as the larger of the two IK points around each sample."""
+    the controller's damped inverse of J times xi there (:func:`vs_mujoco.control.damped_pinv`:
+    near a singularity the joint rates stay bounded, as the commands will), taken to the grid
+    as the larger of the two IK points around each sample."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     q = np.asarray(q0, dtype=float)
     rates = []
@@ -90,8 +93,7 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
         # reachability, this only sizes the joint rates
         with contextlib.suppress(UnreachablePoseError):
             q = kin.solve_ik(T_world_f0 @ poses[i], q, limit_margin=0.0)
-        J = kin.camera_jacobian(q)
-        rates.append(np.abs(np.linalg.pinv(J) @ xi[i]))
+        rates.append(np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i]))
     rates_a = np.array(rates)
     # conservative between the IK points (above the linear interpolation there)
     k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
@@ -117,7 +119,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     xi = _camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
-    dq = _joint_rates(poses, w, xi, kin, T_world_f0, q0)
+    dq = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping)
     tiny = 1e-12
     vmax = np.minimum(cfg.max_camera_speed / np.maximum(v, tiny),
                       cfg.max_camera_rotation_speed / np.maximum(om, tiny))
