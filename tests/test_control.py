@@ -251,3 +251,32 @@ def test_null_space_climbs_away_from_a_singularity(spheres_scene):
     assert (logdet(q + 1e-3 * u) - logdet(q - 1e-3 * u)) / 2e-3 > 0
     assert smin(q + 0.05 * u) > smin(q)
     assert np.linalg.norm(J @ qd) < 0.1 * np.linalg.norm(qd)
+
+
+def test_damped_feedback_is_the_closed_form_and_bounded(spheres_scene):
+    """ibvs_twist with damping_px = mu: the twist is -gain V diag(s / (s^2 + mu^2)) U^T e of
+    the pixel-weighted L (its SVD, an independent computation), and no unit pixel error
+    commands more than gain / (2 mu)."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    v = resolve_views(spheres_scene, kin)
+    model = targets_in_frame(spheres_scene.targets, v.T_world_initial)
+    lay = default_layout(model)
+    intr = spheres_scene.camera.intrinsics
+    s, L = stacked_features(project_targets(model, np.eye(4)), lay)
+    s_star, _ = stacked_features(project_targets(model, v.T_initial_desired), lay)
+    gain, mu = 2.0, 10.0
+    twist, err = ibvs_twist(s, s_star, L, gain, lay, intr, damping_px=mu)
+    U, sv, Vt = np.linalg.svd(lay.pixel_length_gradient(s, intr)[:, None] * L,
+                              full_matrices=False)
+    np.testing.assert_allclose(twist, -gain * Vt.T @ ((sv / (sv**2 + mu**2)) * (U.T @ err)),
+                               rtol=1e-9, atol=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(50):  # a unit pixel error in a random direction
+        e = rng.normal(size=len(err))
+        e /= np.linalg.norm(e)
+        t2, _ = ibvs_twist(s, s + e / lay.pixel_length_gradient(s, intr), L, gain, lay, intr,
+                           damping_px=mu)
+        assert np.linalg.norm(t2) <= gain / (2 * mu) * (1 + 1e-9)
+    plain, _ = ibvs_twist(s, s_star, L, gain, lay, intr)
+    np.testing.assert_allclose(plain, -gain * Vt.T @ ((U.T @ err) / sv), rtol=1e-9,
+                               atol=1e-12)

@@ -274,3 +274,29 @@ def test_cracks_equal_a_full_scan(circles_sim, spheres_sim):
             for v in sides:
                 np.testing.assert_array_equal(a[v][0], b[v][0])
                 np.testing.assert_array_equal(a[v][1], b[v][1])
+
+
+def test_outline_coverage_equals_a_nearest_neighbour_search():
+    """The coverage (sorted-range search) against scipy's KD-tree on random ellipses and
+    support sets (a full outline, arcs, scattered points, none)."""
+    from scipy.spatial import cKDTree
+
+    from vs_mujoco.cracks import outline_coverage
+    from vs_mujoco.projection import Ellipse
+
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        e = Ellipse.from_axes(200.0, 150.0, rng.uniform(5, 90), rng.uniform(3, 60),
+                              rng.uniform(0, np.pi))
+        t = rng.uniform(0, 2 * np.pi * rng.uniform(0.1, 1.0), int(rng.integers(0, 600)))
+        pts = e.boundary(4000)[(t / (2 * np.pi) * 4000).astype(int) % 4000]
+        pts = pts + rng.normal(0, rng.uniform(0.1, 1.5), pts.shape)
+        if k % 10 == 0:
+            pts = rng.uniform(100, 300, (int(rng.integers(0, 50)), 2))
+        got = outline_coverage(e, pts)
+        if len(pts):
+            d, _ = cKDTree(pts).query(e.boundary(256), k=1, distance_upper_bound=1.6)
+            want = float(np.mean(d <= 1.5))
+        else:
+            want = 0.0
+        assert got == want, (k, got, want)

@@ -36,7 +36,8 @@ AVOID_SPEED = 0.3
 
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
                layout: FeatureLayout, intr: Intrinsics, s_star_rate: np.ndarray | None = None,
-               feed_forward: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+               feed_forward: float = 1.0, damping_px: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Camera twist (6,) of eq. (56) and the pixel error (F,) it acts on; with
     ``s_star_rate`` (ds*/dt, (F,), 1/s), plus ``feed_forward`` times the feed-forward twist
     ``(D L^)^+ D ds*/dt`` that moves the features along a moving reference.
@@ -45,12 +46,17 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
         s, s_star: (F,) current and desired features, normalised with ``intr``.
         L: (F, 6) the interaction matrix L^ (normalised).
         gain: lambda [1/s].
+        damping_px: mu of the feedback's damped least squares, in px per unit twist (m/s or
+            rad/s): ``x = argmin |D L x - e|^2 + mu^2 |x|^2``. A direction of the twist that
+            moves the image by sigma px per unit gets sigma / (sigma^2 + mu^2) of the error
+            instead of 1 / sigma, so no pixel of error (or noise) commands more than
+            gain / (2 mu) of twist; 0 is the plain least squares of eq. (56).
 
     Raises:
         ControlError: the error or L is not finite, or a least squares fails (nothing is
             commanded; the loop ends the run as ``diverged`` with the message).
     """
-    x, err, Lpx = pixel_weighted_solve(L, s, s_star, layout, intr)
+    x, err, Lpx = pixel_weighted_solve(L, s, s_star, layout, intr, damping_px)
     twist = -gain * x
     if s_star_rate is not None and feed_forward > 0 and np.any(s_star_rate):
         rate_px = layout.pixel_length_gradient(s_star, intr) * s_star_rate
@@ -62,12 +68,13 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
 
 
 def pixel_weighted_solve(L: np.ndarray, s: np.ndarray, s_star: np.ndarray,
-                         layout: FeatureLayout, intr: Intrinsics
+                         layout: FeatureLayout, intr: Intrinsics, damping_px: float = 0.0
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The least-squares step of eqs. (12) and (56) with every row in pixels: x (6,)
     minimising ``|D L x - e|``, with e (F,) the pixel error ``s - s_star`` and D the
     pixel-length gradient (so that the areas' 1/m00 do not drown the positions). Returns
     (x, e, D L). The IBVS twist is ``-lambda x``; VVS moves its virtual camera by the same.
+    With ``damping_px`` > 0: the damped least squares ``|D L x - e|^2 + damping_px^2 |x|^2``.
 
     Raises:
         ControlError: the error or L is not finite, or the least squares fails.
@@ -79,7 +86,12 @@ def pixel_weighted_solve(L: np.ndarray, s: np.ndarray, s_star: np.ndarray,
     if not np.all(np.isfinite(Lpx)):
         raise ControlError(f"interaction matrix is not finite ({_bad(Lpx)})")
     try:
-        x = np.linalg.lstsq(Lpx, err, rcond=None)[0]
+        if damping_px > 0:
+            A = np.vstack([Lpx, damping_px * np.eye(Lpx.shape[1])])
+            x = np.linalg.lstsq(A, np.concatenate([err, np.zeros(Lpx.shape[1])]),
+                                rcond=None)[0]
+        else:
+            x = np.linalg.lstsq(Lpx, err, rcond=None)[0]
     except np.linalg.LinAlgError as e:
         raise ControlError(f"IBVS least squares failed: {e}") from None
     return x, err, Lpx

@@ -158,12 +158,28 @@ def fit_ellipse(pts: np.ndarray) -> Ellipse | None:
     return ellipse_from_cv(cv2.fitEllipseDirect(pts.astype(np.float32)))
 
 
-def outline_coverage(e: Ellipse, support: np.ndarray) -> float:
-    """Share of the fitted outline (256 samples) within 1.5 px of a point used in the fit."""
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(support).query(e.boundary(256), k=1, distance_upper_bound=1.6)
-    return float(np.mean(d <= 1.5))
+def outline_coverage(e: Ellipse, support: np.ndarray, n: int = 256, radius: float = 1.5
+                     ) -> float:
+    """Share of the fitted outline (``n`` samples) within ``radius`` px of a point used in the
+    fit. Exact: the points sorted by x, each sample's candidates are those within ``radius``
+    in x (a search-sorted range), their distances computed at once."""
+    b = e.boundary(n)
+    pts = np.asarray(support, dtype=float)
+    if not len(pts):
+        return 0.0
+    order = np.argsort(pts[:, 0], kind="stable")
+    xs, ys = pts[order, 0], pts[order, 1]
+    lo = np.searchsorted(xs, b[:, 0] - radius, side="left")
+    cnt = np.searchsorted(xs, b[:, 0] + radius, side="right") - lo
+    total = int(cnt.sum())
+    if total == 0:
+        return 0.0
+    owner = np.repeat(np.arange(n), cnt)
+    idx = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt - lo, cnt)
+    near = (xs[idx] - b[owner, 0]) ** 2 + (ys[idx] - b[owner, 1]) ** 2 <= radius * radius
+    covered = np.zeros(n, dtype=bool)
+    covered[owner[near]] = True
+    return float(np.mean(covered))
 
 
 #: Labels, in the padded label crop of detect_targets, of the pixels beyond the image border

@@ -356,7 +356,11 @@ def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cm
     s_star, s_rate, k = tracker.desired()
     try:
         L = _interaction(cfg.interaction, dets, tracker.ref.projections[k], layout, intr_est)
-        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est, s_rate, tracker.rate)
+        # the feedback is damped while a moving reference carries the camera; the final
+        # view is converged by the plain law
+        mu = 0.0 if tracker.final else cfg.ibvs_damping_px
+        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est, s_rate, tracker.rate,
+                              mu)
         qd = cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)
     except ControlError as e:
         return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, err

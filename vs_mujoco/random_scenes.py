@@ -5,7 +5,8 @@ its camera, and a desired camera displacement (rotation up to ``max_angle_deg``,
 to ``max_translation_m``) that keeps every target in view; the result is written as a scene
 file and validated by the normal loader and :func:`vs_mujoco.views.resolve_views` (reachable
 inside the joint limits, every target in view and, for spheres, unoccluded at both ends), and
-the planner's margins must hold at both ends (else no path could be feasible), both arm
+the planner's margins must hold at both ends with room to spare (``END_SLACK``; else no path
+could be feasible once the ends are estimated), both arm
 configurations must lie outside the controller's damped region around singularities
 (:data:`vs_mujoco.control.SINGULAR_REGION`: the arm cannot follow a twist precisely there), and
 every target must be extracted cleanly from the rendered images at both ends.
@@ -27,7 +28,8 @@ from .robot import Kinematics
 from .scene import load_scene
 from .views import resolve_views
 
-__all__ = ["BASE_Q", "COLORS", "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX", "random_scene"]
+__all__ = ["BASE_Q", "COLORS", "END_SLACK", "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX",
+           "random_scene"]
 
 #: initial arm configurations the draws start from (the paper scenes').
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
@@ -36,6 +38,10 @@ COLORS = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
 #: rings at either end must have a minor semi-axis of at least this many px and this share of
 #: the major one (an edge-on ring's band is too thin to extract).
 MIN_RING_SEMI_AXIS_PX = 8.0
+#: the planner's margins must hold at both ends by this much (per unit): the planner sees the
+#: ends through the noisy VVS estimate and target model, and an end that is feasible by a
+#: fraction of a pixel made 3 of 100 sphere plans infeasible (seeds 5000-5099)
+END_SLACK = {"px": 3.0, "m": 0.005}
 MIN_RING_ASPECT = 0.35
 
 
@@ -132,7 +138,9 @@ def _end_margins(scene, views) -> list[str]:
     prob = planning_problem(scene, targets_in_frame(scene.targets, views.T_world_initial),
                             views)
     ms = margins(PolynomialPath(views.T_initial_desired, 2, 2), prob, np.array([0.0, 1.0]))
-    bad = [k for k, (v, _) in ms.items() if np.min(v) < 0]
+    # with room to spare: the planner sees the ends through the noisy estimate and model
+    bad = [f"{k} ({np.min(v):.3g} {u} < {END_SLACK[u]:g})" for k, (v, u) in ms.items()
+           if np.min(v) < END_SLACK[u]]
     # both ends outside the controller's damped region around singular configurations
     kin = Kinematics(scene.camera.T_hand_camera)
     for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
