@@ -107,9 +107,11 @@ def sweep_rate(n: int, tmp: Path) -> dict:
     from vs_mujoco.sweep import run_sweep
 
     t0 = time.perf_counter()
-    run_sweep("spheres", n, 900, tmp, jobs=2, resolution=(320, 240), progress=False)
+    s = run_sweep("spheres", n, 900, tmp, jobs=2, resolution=(320, 240), progress=False)
     t = time.perf_counter() - t0
-    return {"scenes": n, "wall_s": t, "scenes_per_minute": 60 * n / t}
+    runs = sum(r["scenes"] for r in s["runs"].values())
+    return {"scenes": n, "runs": runs, "wall_s": t, "scenes_per_minute": 60 * n / t,
+            "runs_per_minute": 60 * runs / t}
 
 
 def multisample_gain(scene, n: int = 20) -> dict:
@@ -215,8 +217,10 @@ def main() -> None:
 
         with tempfile.TemporaryDirectory(prefix="vs-mujoco-bench-") as tmp:
             res["sweep"] = sweep_rate(a.sweep, Path(tmp) / "sweep")
-        print(f"sweep: {res['sweep']['scenes_per_minute']:.1f} scenes per minute "
-              f"({a.sweep} sphere scenes, 320 x 240, 2 jobs, {res['sweep']['wall_s']:.0f} s)")
+        sw = res["sweep"]
+        print(f"sweep: {sw['scenes_per_minute']:.1f} scenes per minute, "
+              f"{sw['runs_per_minute']:.1f} runs per minute ({a.sweep} sphere scenes, "
+              f"{sw['runs']} runs, 320 x 240, 2 jobs, {sw['wall_s']:.0f} s)")
     res["multisample"] = multisample_gain(base)
     for k, v in res["multisample"].items():
         print(f"render {k}: {v['render_ms']:.1f} ms, centroid error median "

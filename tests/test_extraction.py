@@ -253,29 +253,6 @@ def test_search_window_bounds():
     assert search_window([d], (240, 320), float("inf")) is None
 
 
-def test_cracks_equal_a_full_scan(circles_sim, spheres_sim):
-    """target_cracks (boundary pixels only) gives the cracks, in the same order, of a scan of
-    every pixel pair, on the label images of rendered frames and on random labels."""
-    from reference import cracks_by_full_scan
-
-    from vs_mujoco.cracks import target_cracks
-
-    images = []
-    for sim, scene in (circles_sim, spheres_sim):
-        sim.set_q(scene.initial_q)
-        images.append(colour_masks(sim.render_camera(), [t.color for t in scene.targets]))
-    rng = np.random.default_rng(0)
-    images.append(rng.integers(-3, 3, size=(40, 50)).astype(np.int8))
-    for labels in images:
-        for i in range(3):
-            sides = [-3, -2, -1, *range(3)]
-            a = target_cracks(labels, i, (7, -4), sides)
-            b = cracks_by_full_scan(labels, i, (7, -4), sides)
-            for v in sides:
-                np.testing.assert_array_equal(a[v][0], b[v][0])
-                np.testing.assert_array_equal(a[v][1], b[v][1])
-
-
 def test_outline_coverage_equals_a_nearest_neighbour_search():
     """The coverage (sorted-range search) against scipy's KD-tree on random ellipses and
     support sets (a full outline, arcs, scattered points, none)."""
@@ -300,3 +277,38 @@ def test_outline_coverage_equals_a_nearest_neighbour_search():
         else:
             want = 0.0
         assert got == want, (k, got, want)
+
+
+def test_crack_table_equals_a_full_scan(circles_sim, spheres_sim):
+    """CrackTable (one pass for all labels) gives each label's cracks, in the same order, as
+    a per-label scan of every pixel pair."""
+    from reference import cracks_by_full_scan
+
+    from vs_mujoco.cracks import CrackTable
+
+    images = []
+    for sim, scene in (circles_sim, spheres_sim):
+        sim.set_q(scene.initial_q)
+        images.append(colour_masks(sim.render_camera(), [t.color for t in scene.targets]))
+    rng = np.random.default_rng(1)
+    images.append(rng.integers(-3, 3, size=(40, 50)).astype(np.int8))
+    for labels in images:
+        table = CrackTable(labels, (5, -2))
+        for i in range(3):
+            sides = [-3, -2, -1, *range(3)]
+            a = table.of(i, sides)
+            b = cracks_by_full_scan(labels, i, (5, -2), sides)
+            for v in sides:
+                np.testing.assert_array_equal(a[v][0], b[v][0])
+                np.testing.assert_array_equal(a[v][1], b[v][1])
+
+
+def test_fast_outline_is_the_ellipse_boundary():
+    from vs_mujoco.cracks import _outline
+    from vs_mujoco.projection import Ellipse
+
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        e = Ellipse.from_axes(*rng.uniform(0, 300, 2), *sorted(rng.uniform(1, 80, 2))[::-1],
+                              rng.uniform(-np.pi, np.pi))
+        np.testing.assert_allclose(_outline(e, 256), e.boundary(256), rtol=0, atol=1e-9)

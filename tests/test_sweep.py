@@ -36,8 +36,13 @@ def test_sweep_runs_in_parallel_and_resumes(tmp_path):
                   progress=False)
     assert s["skipped_finished"] == 0
     assert s["runs"]["planned"]["scenes"] == s["runs"]["baseline"]["scenes"] == 3
+    assert s["runs"]["straight"]["scenes"] == 3
+    for r in s["runs"].values():
+        lo, hi = r["success_interval_95"]
+        assert lo <= r["success_rate"] <= hi
+    assert (out / "success.png").stat().st_size > 0
     rows = (out / "sweep.csv").read_text().splitlines()
-    assert len(rows) == 1 + 6
+    assert len(rows) == 1 + 9
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/row.json")}
     assert len(stamps) == 3
     s2 = run_sweep("spheres", 3, 0, out, jobs=2, resolution=(160, 120), time_limit=8.0,
@@ -56,3 +61,25 @@ def test_sweep_on_a_dask_cluster(tmp_path):
                       dask_address=c.scheduler_address, progress=False)
     assert s["runs"]["planned"]["scenes"] == 1
     assert (tmp_path / "d" / "runs" / "spheres_00000" / "row.json").is_file()
+
+
+def test_wilson_interval_textbook_values():
+    """Against published values (Newcombe 1998, Table I: 81/263 -> 0.2553-0.3662; and
+    8/10 -> 0.4902-0.9433), the edges, and no trials."""
+    from vs_mujoco.sweep import wilson_interval
+
+    np.testing.assert_allclose(wilson_interval(81, 263), (0.2553, 0.3662), atol=1e-4)
+    np.testing.assert_allclose(wilson_interval(8, 10), (0.4902, 0.9433), atol=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and 0.25 < hi < 0.35
+    lo, hi = wilson_interval(10, 10)
+    assert hi == 1.0 and 0.65 < lo < 0.75
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_sweep_refuses_a_kind_the_family_does_not_build(tmp_path):
+    from vs_mujoco.exceptions import InvalidArgumentError
+
+    with pytest.raises(InvalidArgumentError, match="fov family builds spheres"):
+        run_sweep("circles", 1, 0, tmp_path / "x", family="fov", progress=False)
+    assert not (tmp_path / "x").exists()

@@ -16,7 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .exceptions import DependencyError, OutputError, SceneError, VsMujocoError
+from .exceptions import (
+    DependencyError,
+    InvalidArgumentError,
+    OutputError,
+    SceneError,
+    VsMujocoError,
+)
 from .jsonio import write_json
 from .report import print_estimate, print_plan, print_result
 
@@ -268,9 +274,9 @@ def cmd_sweep(args) -> int:
         return 2
     s = run_sweep(args.kind, args.n, args.seed, Path(args.out), jobs=args.jobs,
                   resolution=(w, h), time_limit=args.time_limit,
-                  dask_address=args.dask, progress=not args.quiet)
+                  dask_address=args.dask, progress=not args.quiet, family=args.family)
     print(summary_markdown(s))
-    print(f"wrote {args.out}/sweep.csv, summary.json, summary.md "
+    print(f"wrote {args.out}/sweep.csv, summary.json, summary.md, success.png "
           f"({s['skipped_finished']} scenes were already finished)")
     return 0
 
@@ -335,7 +341,11 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--true-displacement", action="store_true",
                             help="plan to the true displacement instead of the VVS estimate")
         sp.set_defaults(func=fn)
-    sw = sub.add_parser("sweep", help="random scenes: planned vs classical IBVS (resumable)")
+    sw = sub.add_parser("sweep", help="generated scenes: planned vs classical IBVS vs the "
+                        "straight path (resumable)")
+    sw.add_argument("--family", choices=("easy", "fov", "occlusion", "rotation"),
+                    default="easy", help="scene family (vs_mujoco.families; fov and "
+                    "occlusion: spheres only)")
     sw.add_argument("--kind", choices=("spheres", "circles"), default="spheres")
     sw.add_argument("--n", type=_positive_int, default=20, help="number of scenes")
     sw.add_argument("--seed", type=_nonneg_int, default=0, help="first scene seed")
@@ -346,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--dask", default=None, metavar="ADDRESS",
                     help="run the scenes on a Dask cluster (scheduler address)")
     sw.add_argument("--quiet", action="store_true")
-    sw.add_argument("--out", default=None, help="output folder (default out/sweep_<kind>)")
+    sw.add_argument("--out", default=None, help="output folder (default "
+                    "out/sweep_<kind>, out/sweep_<family>_<kind> for the hard families)")
     sw.set_defaults(func=cmd_sweep, scene=None)
     return p
 
@@ -361,7 +372,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         args.strategy = "ibvs" if args.no_plan else (args.strategy or "planned")
     if args.out is None and args.command == "sweep":
-        args.out = str(Path("out") / f"sweep_{args.kind}")
+        args.out = str(Path("out") / ("sweep_" + ("" if args.family == "easy" else
+                                                   f"{args.family}_") + args.kind))
     if args.out is None:
         stem = Path(args.scene).stem
         sub = {"run": {"ibvs": "no_plan", "straight": "straight"}.get(
@@ -373,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     with handling_signals():
         try:
             return args.func(args)
-        except (SceneError, DependencyError, OutputError) as e:
+        except (SceneError, DependencyError, OutputError, InvalidArgumentError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
         except VsMujocoError as e:

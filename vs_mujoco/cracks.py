@@ -14,9 +14,9 @@ import numpy as np
 
 from .projection import Ellipse
 
-__all__ = ["ENCLOSED_MAX_PX", "MIN_EDGE_POINTS", "CrackCandidates", "ellipse_from_cv",
+__all__ = ["ENCLOSED_MAX_PX", "MIN_EDGE_POINTS", "CrackCandidates", "CrackTable", "ellipse_from_cv",
            "fit_ellipse",
-           "outline_coverage", "same_selection", "target_cracks"]
+           "outline_coverage", "same_selection"]
 
 #: Fewest boundary points an ellipse is fitted to.
 MIN_EDGE_POINTS = 24
@@ -32,37 +32,47 @@ def ellipse_from_cv(box) -> Ellipse:
                              np.deg2rad(float(ang)), units="px")
 
 
-def target_cracks(labels: np.ndarray, i: int, origin: tuple[int, int], sides) -> dict:
-    """Cracks between the pixels of label i and their 4-neighbours of each label in
-    ``sides``: {label: (midpoints (N, 2) [px], unit steps (N, 2) from the i pixel)}.
+class CrackTable:
+    """Every crack between two different labels of a label image, found in one pass over it
+    (for all targets at once); :meth:`of` gives one label's cracks, in each direction in
+    row-major order (as a scan of that label's own pixels would).
 
-    ``origin`` (x, y) is the image position of ``labels[0, 0]`` (labels may be a crop).
+    ``origin`` (x, y) is the image position of ``labels[0, 0]``.
     """
-    x0, y0 = origin
-    m = labels == i
-    groups = []  # (x, y, step x, step y, label across) for the four directions
-    for a, b, other, dx in ((m[:, :-1], m[:, 1:], labels[:, 1:], 1.0),
-                            (m[:, 1:], m[:, :-1], labels[:, :-1], -1.0)):
-        ys, xs = np.nonzero(a & ~b)
-        groups.append(((xs + x0) + 0.5, (ys + y0).astype(float), dx, 0.0, other[ys, xs]))
-    for a, b, other, dy in ((m[:-1, :], m[1:, :], labels[1:, :], 1.0),
-                            (m[1:, :], m[:-1, :], labels[:-1, :], -1.0)):
-        ys, xs = np.nonzero(a & ~b)
-        groups.append(((xs + x0).astype(float), (ys + y0) + 0.5, 0.0, dy, other[ys, xs]))
-    out = {}
-    for v in sides:
-        pts, dirs = [], []
-        for x, y, sx, sy, other in groups:
-            k = other == v
-            nk = int(np.count_nonzero(k))
-            p = np.empty((nk, 2))
-            p[:, 0], p[:, 1] = x[k], y[k]
-            d = np.empty((nk, 2))
-            d[:, 0], d[:, 1] = sx, sy
-            pts.append(p)
-            dirs.append(d)
-        out[v] = (np.concatenate(pts), np.concatenate(dirs))
-    return out
+
+    def __init__(self, labels: np.ndarray, origin: tuple[int, int]):
+        x0, y0 = origin
+        a, b = labels[:, :-1], labels[:, 1:]
+        ys, xs = np.nonzero(a != b)
+        self._h = ((xs + x0) + 0.5, (ys + y0).astype(float), a[ys, xs], b[ys, xs])
+        a, b = labels[:-1, :], labels[1:, :]
+        ys, xs = np.nonzero(a != b)
+        self._v = ((xs + x0).astype(float), (ys + y0) + 0.5, a[ys, xs], b[ys, xs])
+
+    def of(self, i: int, sides) -> dict:
+        """Label i's cracks towards each label in ``sides``: {label: (midpoints (N, 2) [px],
+        unit steps (N, 2) from the i pixel)}."""
+        groups = []
+        for (x, y, first, second), step in ((self._h, (1.0, 0.0)), (self._v, (0.0, 1.0))):
+            k = first == i  # i on the left / top: the step is +x / +y
+            groups.append((x[k], y[k], step, second[k]))
+            k = second == i  # i on the right / bottom: the step is -x / -y
+            groups.append((x[k], y[k], (-step[0], -step[1]), first[k]))
+        # in the order right, left, down, up
+        out = {}
+        for v in sides:
+            pts, dirs = [], []
+            for x, y, (sx, sy), other in groups:
+                k = other == v
+                nk = int(np.count_nonzero(k))
+                p = np.empty((nk, 2))
+                p[:, 0], p[:, 1] = x[k], y[k]
+                d = np.empty((nk, 2))
+                d[:, 0], d[:, 1] = sx, sy
+                pts.append(p)
+                dirs.append(d)
+            out[v] = (np.concatenate(pts), np.concatenate(dirs))
+        return out
 
 
 def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray):
@@ -158,12 +168,31 @@ def fit_ellipse(pts: np.ndarray) -> Ellipse | None:
     return ellipse_from_cv(cv2.fitEllipseDirect(pts.astype(np.float32)))
 
 
+_UNIT: dict[int, np.ndarray] = {}
+
+
+def _outline(e: Ellipse, n: int) -> np.ndarray:
+    """(n, 2) the points of Ellipse.boundary(n) (the 2 x 2 Cholesky factor in closed form and
+    a cached unit circle: the same points, at a fraction of the cost)."""
+    u = _UNIT.get(n)
+    if u is None:
+        t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+        u = _UNIT[n] = np.stack([np.cos(t), np.sin(t)], -1)
+    l00 = np.sqrt(e.mu20)
+    l10 = e.mu11 / l00
+    l11 = np.sqrt(e.mu02 - l10 * l10)
+    out = np.empty((n, 2))
+    out[:, 0] = e.xc + l00 * u[:, 0]
+    out[:, 1] = e.yc + l10 * u[:, 0] + l11 * u[:, 1]
+    return out
+
+
 def outline_coverage(e: Ellipse, support: np.ndarray, n: int = 256, radius: float = 1.5
                      ) -> float:
     """Share of the fitted outline (``n`` samples) within ``radius`` px of a point used in the
     fit. Exact: the points sorted by x, each sample's candidates are those within ``radius``
     in x (a search-sorted range), their distances computed at once."""
-    b = e.boundary(n)
+    b = _outline(e, n)
     pts = np.asarray(support, dtype=float)
     if not len(pts):
         return 0.0

@@ -30,10 +30,10 @@ import numpy as np
 from .camera import Intrinsics
 from .cracks import (
     CrackCandidates,
+    CrackTable,
     fit_ellipse,
     outline_coverage,
     same_selection,
-    target_cracks,
 )
 from .exceptions import TargetNotVisibleError
 from .features import FeatureLayout, feature_values
@@ -242,6 +242,7 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
         filled = np.zeros_like(union)
         cv2.drawContours(filled, contours, -1, 1, thickness=-1)
         labels[(labels == -1) & (filled > 0)] = _ENCLOSED
+        table = CrackTable(labels, (ox, oy))
         for i in range(n):
             if boxes[i] is None:
                 continue
@@ -255,7 +256,7 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
             touches = bool(y0 == 0 or x0 == 0 or y0 + bh == H or x0 + bw == W)
             roi = labels[by - 1:by + bh + 1, bx - 1:bx + bw + 1]
             others = [j for j in range(i) if info[j] is not None]
-            cr = target_cracks(roi, i, (x0 - 1, y0 - 1), [-1, _ENCLOSED, *others])
+            cr = table.of(i, [-1, _ENCLOSED, *others])
             info[i] = {"area": int(np.count_nonzero(roi == i)), "touches": touches,
                        "own": cr[-1][0],
                        # towards enclosed background: a ring's inner edge, or its outline seen

@@ -26,8 +26,8 @@ from .frames import matrix_to_rotvec  # noqa: E402
 from .primitives import Circle, Target  # noqa: E402
 from .projection import Ellipse  # noqa: E402
 
-__all__ = ["AXIS_COLOURS", "estimate_figures", "image_tracks_figure", "path_3d_figure",
-           "plan_figures", "pose_curves_figure"]
+__all__ = ["AXIS_COLOURS", "STRATEGY_LABELS", "estimate_figures", "image_tracks_figure",
+           "path_3d_figure", "plan_figures", "pose_curves_figure", "success_figure"]
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
@@ -213,3 +213,36 @@ def estimate_figures(name: str, rep, intr: Intrinsics, outdir: Path) -> list[Pat
                             f"{name}: elliptical tracks of the VVS", outdir / "vvs_image.png",
                             every=max(1, run.iterations // 8)),
     ]
+
+
+#: the sweep's strategies as the figures name them
+STRATEGY_LABELS = {"planned": "planned", "baseline": "classical IBVS", "straight": "straight path"}
+
+
+def success_figure(summaries: list[dict], png: Path) -> Path:
+    """Success rate by scene family (groups) and strategy (bars), with the 95 % Wilson
+    intervals, from sweep summaries (:func:`vs_mujoco.sweep.summarise`)."""
+    fig, ax = plt.subplots(figsize=(max(5.0, 2.2 * len(summaries) + 1.5), 3.6))
+    labels = list(STRATEGY_LABELS)
+    width = 0.8 / len(labels)
+    for j, label in enumerate(labels):
+        xs, ys, lo, hi = [], [], [], []
+        for i, s in enumerate(summaries):
+            r = s["runs"].get(label)
+            if r is None:
+                continue
+            a, b = r["success_interval_95"]
+            xs.append(i + (j - (len(labels) - 1) / 2) * width)
+            ys.append(100 * r["success_rate"])
+            lo.append(100 * (r["success_rate"] - a))
+            hi.append(100 * (b - r["success_rate"]))
+        ax.bar(xs, ys, width, yerr=[lo, hi], capsize=3, label=STRATEGY_LABELS[label])
+    ax.set_xticks(range(len(summaries)))
+    ax.set_xticklabels([f"{s.get('family', 'easy')} {s['kind']}\n(n = {s['n']}, seeds "
+                        f"{s['seed']}-{s['seed'] + s['n'] - 1})" for s in summaries], fontsize=8)
+    ax.set_ylabel("success rate [%] (95 % Wilson interval)")
+    ax.set_ylim(0, 105)
+    ax.set_title("success by scene family and strategy")
+    ax.legend(fontsize=8, loc="lower left")
+    ax.grid(axis="y", alpha=0.3)
+    return _save(fig, png)

@@ -15,21 +15,23 @@ The same (kind, seed, resolution) always gives the same file.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION
+from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, Scene
 from .control import SINGULAR_REGION
 from .exceptions import InvalidArgumentError, SceneError, VsMujocoError
 from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
 from .robot import Kinematics
 from .scene import load_scene
-from .views import resolve_views
+from .views import Views, resolve_views
 
 __all__ = ["BASE_Q", "COLORS", "END_SLACK", "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX",
-           "random_scene"]
+           "default_kinematics", "initial_configuration", "random_scene", "scene_draw",
+           "write_valid_scene"]
 
 #: initial arm configurations the draws start from (the paper scenes').
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
@@ -55,11 +57,34 @@ def _look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
     return R @ Rotation.from_rotvec([0.0, 0.0, roll]).as_matrix()
 
 
-def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float,
-          max_t: float) -> dict:
+def initial_configuration(rng: np.random.Generator, kin: Kinematics
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """An initial arm configuration near a paper scene's (q0 (7,) [rad]) and its camera pose
+    T_world_camera (4, 4)."""
     q0 = BASE_Q[rng.integers(len(BASE_Q))] + rng.normal(0, 0.12, 7)
     q0 = np.clip(q0, kin.q_lower + 0.1, kin.q_upper - 0.1)
-    T_wc = kin.camera_pose(q0)
+    return q0, kin.camera_pose(q0)
+
+
+def scene_draw(q0: np.ndarray, T_wc: np.ndarray, targets: list[dict], T_cd: np.ndarray
+               ) -> dict:
+    """A scene draw (the input of :func:`write_scene_toml`) from targets given in the initial
+    camera frame (dicts: kind, center, radius, and normal for circles) and the desired
+    camera in it, T_cd (4, 4)."""
+    world = []
+    for t in targets:
+        w = dict(t)
+        w["center"] = T_wc[:3, :3] @ t["center"] + T_wc[:3, 3]
+        if "normal" in t:
+            w["normal"] = T_wc[:3, :3] @ t["normal"]
+        world.append(w)
+    return {"q0": q0, "targets": world, "rotvec": matrix_to_rotvec(T_cd[:3, :3]),
+            "translation": T_cd[:3, 3]}
+
+
+def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float,
+          max_t: float) -> dict:
+    q0, T_wc = initial_configuration(rng, kin)
     n = 3 if kind == "spheres" else int(rng.integers(2, 4))
     # targets in the initial camera frame: near the optical axis, 0.35-0.6 m away
     centroid = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04),
@@ -83,20 +108,11 @@ def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float
             break
     else:
         raise SceneError("<random>", "desired", "no displacement within the angle bound")
-    T_cd = make_transform(R, d)
-    world = []
-    for t in targets:
-        w = dict(t)
-        w["center"] = T_wc[:3, :3] @ t["center"] + T_wc[:3, 3]
-        if "normal" in t:
-            w["normal"] = T_wc[:3, :3] @ t["normal"]
-        world.append(w)
-    return {"q0": q0, "targets": world, "rotvec": matrix_to_rotvec(T_cd[:3, :3]),
-            "translation": T_cd[:3, 3]}
+    return scene_draw(q0, T_wc, targets, make_transform(R, d))
 
 
 def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
-          time_limit: float) -> str:
+          time_limit: float, description: str | None = None) -> str:
     W, H = res
     f = 0.62 * W
     fmt = ", ".join
@@ -105,7 +121,8 @@ def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
         return "[" + fmt(f"{x:.6f}" for x in a) + "]"
 
     lines = [f'name = "{name}"',
-             f'description = "Random {kind} scene, seed {seed} (vs_mujoco.random_scenes)."', "",
+             'description = "' + (description or f"Random {kind} scene, seed {seed} "
+                                  "(vs_mujoco.random_scenes).") + '"', "",
              "[camera]", f"resolution = [{W}, {H}]",
              f"intrinsics = [[{f:.3f}, 0, {(W - 1) / 2:.3f}], [0, {f:.3f}, {(H - 1) / 2:.3f}], "
              "[0, 0, 1]]",
@@ -192,28 +209,55 @@ def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([seed, 0 if kind == "spheres" else 1])
-    # the scenes are written with the default hand-eye pose (no [camera.hand_eye] table)
-    kin = Kinematics(transform_from_rotvec(np.array(DEFAULT_HAND_EYE_ROTVEC),
-                                           np.array(DEFAULT_HAND_EYE_TRANSLATION)))
-    name = f"{kind}_{seed:05d}"
-    path = out_dir / f"{name}.toml"
+    kin = default_kinematics()
+    return write_valid_scene(
+        f"{kind}_{seed:05d}", kind, seed, out_dir, resolution, time_limit, attempts,
+        lambda: _draw(kind, rng, kin, np.deg2rad(max_angle_deg), max_translation_m),
+        render_check=render_check)
+
+
+def default_kinematics() -> Kinematics:
+    """The robot model of every generated scene (the default hand-eye pose: the scenes have
+    no [camera.hand_eye] table)."""
+    return Kinematics(transform_from_rotvec(np.array(DEFAULT_HAND_EYE_ROTVEC),
+                                            np.array(DEFAULT_HAND_EYE_TRANSLATION)))
+
+
+def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
+                      resolution: tuple[int, int], time_limit: float, attempts: int,
+                      draw: Callable[[], dict], *, render_check: bool = True,
+                      check: Callable[[Scene, Views], list[str]] | None = None,
+                      description: Callable[[dict], str] | None = None) -> Path:
+    """Draw (``draw()``, which may raise SceneError to ask for another) until a scene passes
+    the loader, :func:`~vs_mujoco.views.resolve_views`, the end checks (margins with room,
+    singularities), ``check`` (a family's own property: a list of what fails) and, with
+    ``render_check``, clean extraction at both ends; write it as ``<name>.toml``.
+
+    Raises:
+        SceneError: no valid scene in ``attempts`` draws (the message says what failed last).
+    """
+    kin = default_kinematics()
+    path = Path(out_dir) / f"{name}.toml"
     last = ""
     for _ in range(attempts):
         try:
-            draw = _draw(kind, rng, kin, np.deg2rad(max_angle_deg), max_translation_m)
+            d = draw()
         except SceneError as e:
             last = str(e)
             continue
-        path.write_text(_toml(name, kind, seed, draw, resolution, time_limit))
+        path.write_text(_toml(name, kind, seed, d, resolution, time_limit,
+                              description(d) if description else None))
         try:
             scene = load_scene(path)
             views = resolve_views(scene, kin)
             bad = _end_margins(scene, views)
+            if not bad and check is not None:
+                bad = check(scene, views)
             if not bad and render_check:
                 bad = _render_check(scene, views)
             if not bad:
                 return path
-            last = f"at a path end: {bad}"
+            last = f"{bad}"
         except VsMujocoError as e:
             last = str(e)
     path.unlink(missing_ok=True)

@@ -1,11 +1,15 @@
-"""Many random scenes, planned pipeline vs classical IBVS, in parallel processes.
+"""Many generated scenes, every strategy on each, in parallel processes.
 
-Each scene is a task: generate ``scenes/<kind>_<seed>.toml``, run the planned pipeline and the
-``--no-plan`` baseline into ``runs/<name>/{planned,baseline}/`` (no video), and write
+Each scene is a task: generate ``scenes/<name>.toml`` (a scene family of
+:mod:`vs_mujoco.families`: ``easy`` is the random scenes of :mod:`vs_mujoco.random_scenes`),
+run the planned pipeline, the ``--no-plan`` baseline (classical IBVS) and the straight path
+into ``runs/<name>/{planned,baseline,straight}/`` (no video), and write
 ``runs/<name>/row.json`` last: a scene with that file is finished and skipped on a rerun
-(resumable). Tasks run in a ``concurrent.futures.ProcessPoolExecutor`` (each worker process has
-its own renderer), or on a Dask cluster with ``dask_address`` (``pip install -e .[cluster]``).
-The collected rows go to ``sweep.csv``, the aggregate to ``summary.json`` and ``summary.md``.
+(resumable). Any run can be replayed with ``vs-mujoco run scenes/<name>.toml``. Tasks run in
+a ``concurrent.futures.ProcessPoolExecutor`` (each worker process has its own renderer), or
+on a Dask cluster with ``dask_address`` (``pip install -e .[cluster]``). The collected rows
+go to ``sweep.csv``, the aggregate to ``summary.json`` and ``summary.md`` (success rates with
+their 95 % Wilson intervals), the success rates to ``success.png``.
 
 A run *succeeds* when it converged and every executed frame kept every target in the image
 (measured FOV margin >= 0), no sphere images touched (measured gap >= 0) and the joints inside
@@ -28,15 +32,17 @@ from .jsonio import write_json
 from .outdir import FolderLock, check_output_path, write_marker
 from .records import Margins, RunRecord
 
-__all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Task", "run_sweep", "run_task", "summarise",
-           "summary_markdown"]
+__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "run_sweep", "run_task", "summarise",
+           "summary_markdown", "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
-SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md")
-CSV_FIELDS = ("name", "kind", "seed", "run", "status", "success", "failure", "final_error_px",
-              "pose_error_m", "pose_error_deg", "time_to_converge_s", "path_length_m",
-              "straight_length_m", "path_ratio", "planned_length_m", "smoothed_path_length_m",
-              "max_deviation_m", "min_fov_px", "min_occlusion_gap_px",
+SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md", "success.png")
+#: (label in the sweep, strategy of run_pipeline)
+RUNS = (("planned", "planned"), ("baseline", "ibvs"), ("straight", "straight"))
+CSV_FIELDS = ("name", "family", "kind", "seed", "run", "status", "success", "failure",
+              "final_error_px", "pose_error_m", "pose_error_deg", "time_to_converge_s",
+              "path_length_m", "straight_length_m", "path_ratio", "planned_length_m",
+              "smoothed_path_length_m", "max_deviation_m", "min_fov_px", "min_occlusion_gap_px",
               "min_joint_limit_rad", "planning_time_s", "frames", "loop_wall_s")
 
 
@@ -49,6 +55,7 @@ class Task:
     out: str
     resolution: tuple[int, int]
     time_limit: float
+    family: str = "easy"
 
 
 def _success(r: RunRecord) -> tuple[bool, str]:
@@ -68,25 +75,25 @@ def _success(r: RunRecord) -> tuple[bool, str]:
 def run_task(task: Task) -> list[dict]:
     """Generate the scene, run both strategies, write and return the rows (or read them back
     if the scene is already finished)."""
-    from .random_scenes import random_scene
+    from .families import family_scene, scene_name
     from .robot import Kinematics
     from .run import run_scene
     from .scene import load_scene
     from .views import resolve_views
 
     out = Path(task.out)
-    name = f"{task.kind}_{task.seed:05d}"
+    name = scene_name(task.family, task.kind, task.seed)
     done = out / "runs" / name / "row.json"
     if done.is_file():
         return json.loads(done.read_text())
-    path = random_scene(task.kind, task.seed, out / "scenes", task.resolution,
+    path = family_scene(task.family, task.kind, task.seed, out / "scenes", task.resolution,
                         time_limit=task.time_limit)
     scene = load_scene(path)
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
     chord = float(np.linalg.norm(views.T_initial_desired[:3, 3]))
     rows = []
-    for label, strategy in (("planned", "planned"), ("baseline", "ibvs")):
+    for label, strategy in RUNS:
         d = out / "runs" / name / label
         d.mkdir(parents=True, exist_ok=True)
         r = run_scene(scene, kin, views, d, strategy=strategy, video=False,
@@ -97,7 +104,8 @@ def run_task(task: Task) -> list[dict]:
         pe = r.final_pose_error
         m = r.min_margins or Margins()
         rows.append({
-            "name": name, "kind": task.kind, "seed": task.seed, "run": label,
+            "name": name, "family": task.family, "kind": task.kind, "seed": task.seed,
+            "run": label,
             "status": str(r.status), "success": ok, "failure": why,
             "final_error_px": r.final_error_px,
             "pose_error_m": pe.translation_m if pe else None,
@@ -118,27 +126,41 @@ def run_task(task: Task) -> list[dict]:
 
 def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
               resolution: tuple[int, int] = (320, 240), time_limit: float = 30.0,
-              dask_address: str | None = None, progress: bool = True) -> dict:
-    """Run (or resume) a sweep of ``n`` scenes with seeds ``seed .. seed + n - 1``; write
-    ``sweep.csv``, ``summary.json``, ``summary.md`` into ``out`` and return the summary."""
+              dask_address: str | None = None, progress: bool = True,
+              family: str = "easy") -> dict:
+    """Run (or resume) a sweep of ``n`` scenes of ``family`` with seeds ``seed .. seed + n -
+    1``; write ``sweep.csv``, ``summary.json``, ``summary.md`` and ``success.png`` into
+    ``out`` and return the summary.
+
+    Raises:
+        InvalidArgumentError: an unknown family, or a kind it does not build (before any
+            work).
+    """
+    from .families import check_family
+
+    check_family(family, kind)
     out = check_output_path(Path(out))
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out):
         write_marker(out, "sweep", list(SWEEP_ENTRIES))
         return _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address,
-                          progress)
+                          progress, family)
 
 
-def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, progress):
-    tasks = [Task(kind, s, str(out), tuple(resolution), time_limit)
+def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, progress,
+               family):
+    from .families import scene_name
+
+    tasks = [Task(kind, s, str(out), tuple(resolution), time_limit, family)
              for s in range(seed, seed + n)]
-    skipped = sum((out / "runs" / f"{kind}_{t.seed:05d}" / "row.json").is_file() for t in tasks)
+    skipped = sum((out / "runs" / scene_name(family, kind, t.seed) / "row.json").is_file()
+                  for t in tasks)
     rows: list[dict] = []
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n, desc=f"sweep {kind}", unit="scene")
+        bar = tqdm(total=n, desc=f"sweep {family} {kind}", unit="scene")
     if dask_address is not None:
         try:
             from dask.distributed import Client
@@ -166,22 +188,44 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
                     bar.update()
     if bar is not None:
         bar.close()
-    rows.sort(key=lambda r: (r["seed"], r["run"] != "planned"))
+    order = [label for label, _ in RUNS]
+    rows.sort(key=lambda r: (r["seed"], order.index(r["run"])))
     with open(out / "sweep.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
         w.writeheader()
         w.writerows(rows)
-    summary = summarise(rows, kind, n, seed)
+    summary = summarise(rows, kind, n, seed, family)
     summary["skipped_finished"] = skipped
     write_json(out / "summary.json", summary)
     (out / "summary.md").write_text(summary_markdown(summary) + "\n")
+    try:
+        from .figures import success_figure
+
+        success_figure([summary], out / "success.png")
+    except Exception as e:  # a figure must not lose the sweep's tables
+        summary["warnings"] = [f"success.png: {type(e).__name__}: {e}"]
+        write_json(out / "summary.json", summary)
     return summary
 
 
-def summarise(rows: list[dict], kind: str, n: int, seed: int) -> dict:
-    """Success rate, failures by cause and medians, per strategy."""
-    out: dict[str, Any] = {"kind": kind, "n": n, "seed": seed, "runs": {}}
-    for label in ("planned", "baseline"):
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95 % Wilson score interval (lo, hi) of a success rate k / n (0, 1 for n = 0)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    lo = 0.0 if k == 0 else float(max(0.0, mid - half))  # exact at the edges
+    hi = 1.0 if k == n else float(min(1.0, mid + half))
+    return lo, hi
+
+
+def summarise(rows: list[dict], kind: str, n: int, seed: int, family: str = "easy") -> dict:
+    """Success rate (with its 95 % Wilson interval), failures by cause and medians, per
+    strategy."""
+    out: dict[str, Any] = {"family": family, "kind": kind, "n": n, "seed": seed, "runs": {}}
+    for label, _ in RUNS:
         rs = [r for r in rows if r["run"] == label]
         ok = [r for r in rs if r["success"]]
         causes: dict[str, int] = {}
@@ -193,9 +237,12 @@ def summarise(rows: list[dict], kind: str, n: int, seed: int) -> dict:
             v = [r[key] for r in sel if r[key] is not None]
             return float(np.median(v)) if v else None
 
+        if not rs:
+            continue
         out["runs"][label] = {
             "scenes": len(rs), "success": len(ok),
-            "success_rate": len(ok) / len(rs) if rs else None, "failures": causes,
+            "success_rate": len(ok) / len(rs), "success_interval_95": list(wilson_interval(
+                len(ok), len(rs))), "failures": causes,
             "median_time_to_converge_s": med("time_to_converge_s"),
             "median_path_ratio": med("path_ratio"),
             "long_paths": sum(1 for r in rs if _long(r)),
@@ -218,16 +265,19 @@ def summary_markdown(s: dict) -> str:
     def f(v, fmt="{:.3g}"):
         return "-" if v is None else fmt.format(v)
 
-    lines = [f"{s['kind']}: {s['n']} random scenes (seeds {s['seed']}..{s['seed'] + s['n'] - 1})",
-             "", "| strategy | success | failures by cause | median time to converge (s) | "
-             "median path / straight | paths > 2x the straight and planned | "
+    lines = [f"{s.get('family', 'easy')} {s['kind']}: {s['n']} scenes (seeds {s['seed']}.."
+             f"{s['seed'] + s['n'] - 1})",
+             "", "| strategy | success (95 % interval) | failures by cause | median time to "
+             "converge (s) | median path / straight | paths > 2x the straight and planned | "
              "median final pose error (mm) |",
              "|---|---|---|---|---|---|---|"]
     for label, r in s["runs"].items():
         causes = ", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "-"
         pe, rate = r["median_pose_error_m"], r["success_rate"]
+        ivl = r.get("success_interval_95")
+        ci = f", {100 * ivl[0]:.0f}-{100 * ivl[1]:.0f}%" if ivl else ""
         lines.append(f"| {label} | {r['success']}/{r['scenes']} "
-                     f"({f(100 * rate if rate is not None else None, '{:.0f}')}%) | "
+                     f"({f(100 * rate if rate is not None else None, '{:.0f}')}%{ci}) | "
                      f"{causes} | {f(r['median_time_to_converge_s'])} | "
                      f"{f(r['median_path_ratio'])} | {r.get('long_paths', '-')} | "
                      f"{f(1000 * pe if pe is not None else None)} |")

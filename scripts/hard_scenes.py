@@ -1,0 +1,71 @@
+"""Every scene family, every strategy (issue 15): one sweep per family and kind, then one
+figure of the success rates with their 95 % intervals and one markdown table.
+
+    python scripts/hard_scenes.py [--n 30] [--seed 8000] [--jobs 2] [--out out/families]
+
+Each sweep is a normal ``vs-mujoco sweep --family F --kind K`` folder under ``--out`` (resumable:
+a rerun skips finished scenes); ``families.png`` and ``families.md`` summarise them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from vs_mujoco.figures import STRATEGY_LABELS, success_figure
+from vs_mujoco.sweep import run_sweep
+
+SWEEPS = (("easy", "spheres"), ("fov", "spheres"), ("occlusion", "spheres"),
+          ("rotation", "spheres"), ("rotation", "circles"))
+
+
+def table(summaries: list[dict]) -> str:
+    lines = ["| family | strategy | success (95 % interval) | failures by cause | median time "
+             "to converge | median final pose error |", "|---|---|---|---|---|---|"]
+    for s in summaries:
+        for label, r in s["runs"].items():
+            lo, hi = r["success_interval_95"]
+            causes = ", ".join(f"{k} {v}" for k, v in sorted(r["failures"].items())) or "-"
+            t, pe = r["median_time_to_converge_s"], r["median_pose_error_m"]
+            lines.append(f"| {s['family']} {s['kind']} | {STRATEGY_LABELS[label]} | "
+                         f"{r['success']}/{r['scenes']} ({100 * lo:.0f}-{100 * hi:.0f} %) | "
+                         f"{causes} | {'-' if t is None else f'{t:.2f} s'} | "
+                         f"{'-' if pe is None else f'{1000 * pe:.1f} mm'} |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=30, help="scenes per family and kind")
+    ap.add_argument("--seed", type=int, default=8000, help="first seed")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", default="out/families")
+    a = ap.parse_args()
+    out = Path(a.out)
+    ours = {f"{f}_{k}" for f, k in SWEEPS} | {"families.png", "families.md", "families.json"}
+    if out.is_file() or (out.is_dir() and any(p.name not in ours for p in out.iterdir())):
+        print(f"error: {out} holds files this script did not write; choose another --out",
+              file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = []
+    for family, kind in SWEEPS:
+        s = run_sweep(kind, a.n, a.seed, out / f"{family}_{kind}", jobs=a.jobs,
+                      family=family, progress=False)
+        summaries.append(s)
+        print(f"{family} {kind}: " + ", ".join(
+            f"{label} {r['success']}/{r['scenes']}" for label, r in s["runs"].items()),
+            flush=True)
+    success_figure(summaries, out / "families.png")
+    md = table(summaries)
+    (out / "families.md").write_text(md + "\n")
+    (out / "families.json").write_text(json.dumps(summaries, indent=1) + "\n")
+    print(md)
+    print(f"wrote {out}/families.png, families.md, families.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

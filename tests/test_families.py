@@ -1,0 +1,98 @@
+"""Scene families: each built scene has its family's property, checked by brute force (sampled
+3-D silhouettes projected point by point), and is valid and deterministic."""
+
+import numpy as np
+import pytest
+from reference import project, sphere_silhouette_rays
+
+from vs_mujoco.families import (
+    FOV_IN_PX,
+    FOV_OUT_PX,
+    OVERLAP_PX,
+    family_scene,
+    straight_path_margins,
+)
+from vs_mujoco.frames import invert_transform, matrix_to_rotvec
+from vs_mujoco.path import PolynomialPath
+from vs_mujoco.random_scenes import default_kinematics
+from vs_mujoco.scene import load_scene
+from vs_mujoco.targets import targets_in_frame
+from vs_mujoco.views import resolve_views
+
+
+def _build(family, kind, seed, tmp_path):
+    p = family_scene(family, kind, seed, tmp_path / "a")
+    assert p.read_text() == family_scene(family, kind, seed, tmp_path / "b").read_text()
+    scene = load_scene(p)
+    return scene, resolve_views(scene, default_kinematics())
+
+
+def _silhouettes_px(scene, views, w):
+    """Per sphere, (n, 2) pixels of its sampled silhouette from the straight path at w
+    (brute force: 3-D tangent rays, then the pinhole with the true K)."""
+    intr = scene.camera.intrinsics
+    T = PolynomialPath(views.T_initial_desired, 2, 2).pose(w)
+    Tc0 = invert_transform(T)
+    out = []
+    for t in targets_in_frame(scene.targets, views.T_world_initial):
+        c = Tc0[:3, :3] @ t.center + Tc0[:3, 3]
+        rays = sphere_silhouette_rays(c, t.radius, 2000)
+        if c[2] <= t.radius or np.any(rays[:, 2] <= 0):  # (partly) behind the camera
+            out.append(np.full((1, 2), -1e6))
+            continue
+        xy = project(rays)
+        out.append(np.column_stack([intr.fx * xy[:, 0] + intr.cx, intr.fy * xy[:, 1] + intr.cy]))
+    return out
+
+
+def _inside_px(pts, intr):
+    """Smallest distance of the points to the image border (< 0: outside)."""
+    return float(np.min(np.minimum.reduce([pts[:, 0] + 0.5, intr.width - 0.5 - pts[:, 0],
+                                           pts[:, 1] + 0.5, intr.height - 0.5 - pts[:, 1]])))
+
+
+def test_fov_scene_loses_a_target_on_the_straight_path_only(tmp_path):
+    scene, views = _build("fov", "spheres", 1, tmp_path)
+    intr = scene.camera.intrinsics
+    m = straight_path_margins(scene, views)
+    w_worst = np.linspace(0, 1, len(m["fov_px"]))[np.argmin(m["fov_px"])]
+    for w in (0.0, 1.0):
+        assert min(_inside_px(s, intr) for s in _silhouettes_px(scene, views, w)) >= FOV_IN_PX
+    assert min(_inside_px(s, intr) for s in _silhouettes_px(scene, views, w_worst)) \
+        <= -FOV_OUT_PX
+
+
+def _penetration_px(a, b):
+    """How deep silhouette a reaches inside the polygon of silhouette b [px] (0: not)."""
+    from matplotlib.path import Path
+
+    inside = Path(b).contains_points(a)
+    if not inside.any():
+        return 0.0
+    d = np.min(np.linalg.norm(a[inside][:, None] - b[None], axis=-1), axis=1)
+    return float(d.max())
+
+
+def test_occlusion_scene_overlaps_on_the_straight_path_only(tmp_path):
+    scene, views = _build("occlusion", "spheres", 1, tmp_path)
+    m = straight_path_margins(scene, views)
+    w_worst = np.linspace(0, 1, len(m["gap_px"]))[np.argmin(m["gap_px"])]
+
+    def deepest(w):
+        s = _silhouettes_px(scene, views, w)
+        return max(max(_penetration_px(s[i], s[j]), _penetration_px(s[j], s[i]))
+                   for i in range(3) for j in range(i))
+
+    assert deepest(0.0) == 0.0 and deepest(1.0) == 0.0
+    assert deepest(w_worst) >= OVERLAP_PX - 1.0  # the sampled polygon's own error
+
+
+@pytest.mark.parametrize("kind", ["spheres", "circles"])
+def test_rotation_scene_rolls_about_the_optical_axis(kind, tmp_path):
+    scene, views = _build("rotation", kind, 0, tmp_path)
+    T = views.T_initial_desired
+    rv = matrix_to_rotvec(T[:3, :3])
+    angle = np.linalg.norm(rv)
+    assert np.deg2rad(90) - 1e-6 <= angle <= np.deg2rad(170) + 1e-6
+    assert abs(rv[2]) / angle > 0.999  # about the optical axis
+    assert np.linalg.norm(T[:3, 3]) <= 0.08 + 1e-9

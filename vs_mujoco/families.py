@@ -1,0 +1,295 @@
+"""Scene families for the sweep (issue 15): scenes built so that the plan has to matter.
+
+Every family draws an initial arm configuration near a paper scene's, builds the targets and
+the desired camera in the initial camera frame F0, and is then validated like the random
+scenes (:func:`vs_mujoco.random_scenes.write_valid_scene`: the loader, reachability, the
+planner's margins at both ends with room to spare, both ends outside the singular region,
+every target cleanly extracted from the rendered images at both ends) and by the family's own
+property, computed on the unplanned straight path (b = d = 0) between the *true* ends with the
+analytic projection through the true K:
+
+* ``easy``: :func:`vs_mujoco.random_scenes.random_scene` (the sweep's scenes so far).
+* ``fov`` (spheres): the straight path takes a target at least ``FOV_OUT_PX`` out of the image
+  while both end views keep every target at least ``FOV_IN_PX`` inside. The desired camera
+  looks back at the targets rolled by 130-170 degrees, 25-40 cm away: the straight path's
+  middle view is turned across the image corners. One sphere is then *placed* where both end
+  views see it and the middle view does not: on a viewing ray of the middle view beyond its
+  border (the best of ``FOV_CANDIDATES`` such points by the smaller end margin).
+* ``occlusion`` (spheres): two sphere images overlap by at least ``OVERLAP_PX`` somewhere on
+  the straight path while all are apart at both ends. The two spheres are placed on one
+  viewing ray of the middle view (one behind the other), the parallax of a 25-40 cm
+  displacement separating them at the ends (the best of ``OCCLUSION_CANDIDATES`` rays and
+  depths by the smaller end gap).
+* ``rotation`` (spheres or circles): a rotation of 90-170 degrees about the optical axis,
+  with at most 8 cm of translation: the case where classical IBVS retreats the camera
+  (Chaumette 1998). The targets are kept near the image centre so that any roll keeps them in
+  view.
+
+The same (family, kind, seed, resolution) always gives the same file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Intrinsics
+from .config import Scene
+from .exceptions import InvalidArgumentError, ProjectionError, SceneError
+from .frames import make_transform
+from .path import PolynomialPath
+from .primitives import Sphere
+from .projection import ellipse_gap_px
+from .random_scenes import (
+    _look_at_rotation,
+    default_kinematics,
+    initial_configuration,
+    random_scene,
+    scene_draw,
+    write_valid_scene,
+)
+from .targets import fov_margin_px, project_targets, targets_in_frame
+from .views import Views
+
+__all__ = ["FAMILIES", "FOV_IN_PX", "FOV_OUT_PX", "OVERLAP_PX", "check_family", "family_scene",
+           "scene_name", "straight_path_margins"]
+
+FAMILIES = ("easy", "fov", "occlusion", "rotation")
+FOV_OUT_PX = 30.0
+FOV_IN_PX = 20.0
+OVERLAP_PX = 20.0
+#: the smallest gap [px] between sphere images at both ends of an occlusion scene
+END_GAP_PX = 6.0
+FOV_CANDIDATES = 400
+OCCLUSION_CANDIDATES = 300
+#: samples of the straight path for the family checks
+STRAIGHT_SAMPLES = 81
+_KINDS = {"easy": ("spheres", "circles"), "fov": ("spheres",), "occlusion": ("spheres",),
+          "rotation": ("spheres", "circles")}
+
+
+def scene_name(family: str, kind: str, seed: int) -> str:
+    """The scene's file stem: ``<kind>_<seed>`` for easy scenes (as the random scenes),
+    ``<family>_<kind>_<seed>`` for the others."""
+    return f"{kind}_{seed:05d}" if family == "easy" else f"{family}_{kind}_{seed:05d}"
+
+
+def _intrinsics(res: tuple[int, int]) -> Intrinsics:
+    """The true K the generated scenes are written with (random_scenes._toml)."""
+    W, H = res
+    f = 0.62 * W
+    return Intrinsics(f, f, (W - 1) / 2, (H - 1) / 2, W, H)
+
+
+def _sphere(rng: np.random.Generator, c: np.ndarray) -> dict:
+    return {"kind": "sphere", "center": np.asarray(c, float), "radius": rng.uniform(0.025, 0.035)}
+
+
+def _margin(P: np.ndarray, r: float, T: np.ndarray, intr: Intrinsics) -> float:
+    try:
+        (p,) = project_targets([Sphere("s", P, r, (1.0, 0.0, 0.0))], T)
+    except ProjectionError:
+        return -1e3
+    return fov_margin_px(p, intr)
+
+
+def _gap(a: dict, b: dict, T: np.ndarray, intr: Intrinsics) -> float:
+    try:
+        pa, pb = project_targets([Sphere("a", a["center"], a["radius"], (1, 0, 0)),
+                                  Sphere("b", b["center"], b["radius"], (0, 1, 0))], T)
+    except ProjectionError:
+        return -1e3
+    return ellipse_gap_px(pa.ellipse.to_pixels(intr), pb.ellipse.to_pixels(intr), 120)
+
+
+def _looking_back(rng: np.random.Generator, centroid: np.ndarray, dist: tuple[float, float],
+                  roll: float) -> np.ndarray:
+    """A desired camera T_cd (4, 4) in F0 moved by a random vector of length in ``dist`` and
+    looking back at ``centroid``, rolled by ``roll`` [rad]."""
+    d = rng.normal(size=3)
+    d *= rng.uniform(*dist) / np.linalg.norm(d)
+    return make_transform(_look_at_rotation(centroid - d, roll), d)
+
+
+def _near_centre(rng: np.random.Generator, centroid: np.ndarray, avoid: list[dict],
+                 spread: np.ndarray) -> dict:
+    """A sphere near ``centroid`` at least 2 cm clear of the spheres in ``avoid``."""
+    for _ in range(100):
+        s = _sphere(rng, centroid + rng.uniform(-1, 1, 3) * spread)
+        if all(np.linalg.norm(s["center"] - a["center"]) > s["radius"] + a["radius"] + 0.02
+               for a in avoid):
+            return s
+    raise SceneError("<family>", "targets", "no room for another sphere")
+
+
+def _draw_fov(rng, kin, intr) -> dict:
+    q0, T_wc = initial_configuration(rng, kin)
+    centroid = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03),
+                         rng.uniform(0.4, 0.55)])
+    roll = rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(130.0, 170.0))
+    T_cd = _looking_back(rng, centroid, (0.25, 0.4), roll)
+    path = PolynomialPath(T_cd, 2, 2)
+    T0, Tm, T1 = path.poses(np.array([0.0, 0.5, 1.0]))
+    r = rng.uniform(0.025, 0.035)
+    best, best_end = None, -np.inf
+    for _ in range(FOV_CANDIDATES):
+        # a point beyond a border of the middle view, at depth z in it
+        side, z = int(rng.integers(4)), rng.uniform(0.15, 0.6)
+        out = FOV_OUT_PX + 1.2 * intr.fx * r / z + 5.0
+        u, v = rng.uniform(0, intr.width), rng.uniform(0, intr.height)
+        u = {0: -0.5 - out, 1: intr.width - 0.5 + out}.get(side, u)
+        v = {2: -0.5 - out, 3: intr.height - 0.5 + out}.get(side, v)
+        P = Tm[:3, :3] @ np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z,
+                                   z]) + Tm[:3, 3]
+        if _margin(P, r, Tm, intr) > -FOV_OUT_PX:
+            continue
+        end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
+        if end > best_end:
+            best, best_end = P, end
+    if best is None or best_end < FOV_IN_PX + 5.0:
+        raise SceneError("<fov>", "targets", "no point seen at both ends and not mid-path")
+    lost = {"kind": "sphere", "center": best, "radius": r}
+    targets = [lost]
+    for _ in range(2):
+        targets.append(_near_centre(rng, centroid, targets, np.array([0.05, 0.04, 0.05])))
+    return scene_draw(q0, T_wc, targets, T_cd)
+
+
+def _draw_occlusion(rng, kin, intr) -> dict:
+    q0, T_wc = initial_configuration(rng, kin)
+    centroid = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03),
+                         rng.uniform(0.4, 0.55)])
+    T_cd = _looking_back(rng, centroid, (0.3, 0.4), rng.uniform(-0.5, 0.5))
+    T0, Tm, T1 = PolynomialPath(T_cd, 2, 2).poses(np.array([0.0, 0.5, 1.0]))
+    best, best_gap = None, -np.inf
+    for _ in range(OCCLUSION_CANDIDATES):
+        u = intr.cx + rng.uniform(-0.3, 0.3) * intr.width
+        v = intr.cy + rng.uniform(-0.3, 0.3) * intr.height
+        ray = Tm[:3, :3] @ np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+        za = rng.uniform(0.18, 0.35)
+        zb = za + rng.uniform(0.15, 0.35)
+        a = {"kind": "sphere", "center": Tm[:3, 3] + za * ray, "radius": rng.uniform(0.018, 0.028)}
+        b = {"kind": "sphere", "center": Tm[:3, 3] + zb * ray, "radius": rng.uniform(0.022, 0.035)}
+        if np.linalg.norm(a["center"] - b["center"]) < a["radius"] + b["radius"] + 0.02:
+            continue
+        if _gap(a, b, Tm, intr) > -OVERLAP_PX:
+            continue
+        end = min(_gap(a, b, T0, intr), _gap(a, b, T1, intr),
+                  *(_margin(s["center"], s["radius"], T, intr) - FOV_IN_PX
+                    for s in (a, b) for T in (T0, T1)))
+        if end > best_gap:
+            best, best_gap = (a, b), end
+    if best is None or best_gap < END_GAP_PX:
+        raise SceneError("<occlusion>", "targets", "no pair apart at both ends, overlapping "
+                         "mid-path")
+    targets = list(best)
+    targets.append(_near_centre(rng, centroid, targets, np.array([0.08, 0.06, 0.06])))
+    return scene_draw(q0, T_wc, targets, T_cd)
+
+
+def _draw_rotation(kind, rng, kin, intr) -> dict:
+    from scipy.spatial.transform import Rotation
+
+    q0, T_wc = initial_configuration(rng, kin)
+    z = rng.uniform(0.4, 0.55)
+    centroid = np.array([0.0, 0.0, z])
+    n = 3 if kind == "spheres" else int(rng.integers(2, 4))
+    # inside a disc of 0.3 half-heights about the image centre: any roll keeps them in view
+    reach = 0.3 * intr.height / 2 / intr.fy * z
+    targets: list[dict] = []
+    for _ in range(n):
+        if kind == "spheres":
+            targets.append(_near_centre(rng, centroid, targets,
+                                        np.array([reach, reach, 0.05])))
+        else:
+            c = centroid + rng.uniform(-1, 1, 3) * [reach, reach, 0.04]
+            nrm = Rotation.from_rotvec(rng.normal(size=3) * 0.3).apply([0, 0, -1.0])
+            targets.append({"kind": "circle", "center": c, "normal": nrm,
+                            "radius": rng.uniform(0.035, 0.055)})
+    angle = rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(90.0, 170.0))
+    t = rng.normal(size=3)
+    t *= rng.uniform(0.0, 0.08) / np.linalg.norm(t)
+    R = Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix()
+    return scene_draw(q0, T_wc, targets, make_transform(R, t))
+
+
+def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES) -> dict:
+    """On the straight path (b = d = 0) between the true ends, true targets and true K:
+    ``fov_px`` (n,), the smallest FOV margin per sample, and ``gap_px`` (n,), the smallest
+    gap between two sphere images (inf without two spheres)."""
+    intr = scene.camera.intrinsics
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
+    spheres = [t for t in model if t.kind == "sphere"]
+    fov, gap = np.full(n, -1e3), np.full(n, np.inf)
+    for k, T in enumerate(poses):
+        try:
+            projs = project_targets(model, T)
+        except ProjectionError:
+            continue
+        fov[k] = min(fov_margin_px(p, intr) for p in projs)
+        ells = [p.ellipse.to_pixels(intr) for p, t in zip(projs, model, strict=True)
+                if t.kind == "sphere"]
+        for a in range(len(spheres)):
+            for b in range(a):
+                gap[k] = min(gap[k], ellipse_gap_px(ells[a], ells[b], 120))
+    return {"fov_px": fov, "gap_px": gap}
+
+
+def _check(family: str):
+    """The family's property, on the validated scene: what fails (empty: holds)."""
+    def check(scene: Scene, views: Views) -> list[str]:
+        if family == "rotation":
+            return []
+        m = straight_path_margins(scene, views)
+        ends = [m["fov_px"][0], m["fov_px"][-1]]
+        if family == "fov":
+            bad = [] if np.min(m["fov_px"]) <= -FOV_OUT_PX else [
+                f"the straight path keeps every target within {-np.min(m['fov_px']):.1f} px "
+                "of the image"]
+            return bad + ([] if min(ends) >= FOV_IN_PX else ["a target near a border at an "
+                                                              "end"])
+        bad = [] if np.min(m["gap_px"]) <= -OVERLAP_PX else [
+            f"sphere images overlap by only {-np.min(m['gap_px']):.1f} px on the straight path"]
+        return bad + ([] if min(m["gap_px"][0], m["gap_px"][-1]) >= END_GAP_PX else [
+            "sphere images too close at an end"])
+    return check
+
+
+def check_family(family: str, kind: str) -> None:
+    """Raises InvalidArgumentError unless ``family`` builds ``kind`` scenes."""
+    if family not in FAMILIES:
+        raise InvalidArgumentError(f"family must be one of {', '.join(FAMILIES)}, got "
+                                   f"{family!r}")
+    if kind not in _KINDS[family]:
+        raise InvalidArgumentError(f"the {family} family builds {' or '.join(_KINDS[family])} "
+                                   f"scenes, not {kind!r}")
+
+
+def family_scene(family: str, kind: str, seed: int, out_dir: Path,
+                 resolution: tuple[int, int] = (320, 240), time_limit: float = 30.0,
+                 attempts: int = 200, render_check: bool = True) -> Path:
+    """Write a scene of ``family`` (see the module docstring) as
+    ``<family>_<kind>_<seed>.toml`` (``<kind>_<seed>.toml`` for easy) into ``out_dir``.
+
+    Raises:
+        InvalidArgumentError: an unknown family, or a kind the family does not build.
+        SceneError: no valid scene in ``attempts`` draws.
+    """
+    check_family(family, kind)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if family == "easy":
+        return random_scene(kind, seed, out_dir, resolution, time_limit=time_limit,
+                            attempts=attempts, render_check=render_check)
+    rng = np.random.default_rng([seed, FAMILIES.index(family), _KINDS["easy"].index(kind)])
+    kin = default_kinematics()
+    intr = _intrinsics(resolution)
+    draws = {"fov": lambda: _draw_fov(rng, kin, intr),
+             "occlusion": lambda: _draw_occlusion(rng, kin, intr),
+             "rotation": lambda: _draw_rotation(kind, rng, kin, intr)}
+    return write_valid_scene(
+        scene_name(family, kind, seed), kind, seed, out_dir, resolution, time_limit, attempts,
+        draws[family], render_check=render_check, check=_check(family),
+        description=lambda d: f"{family} family, {kind}, seed {seed} (vs_mujoco.families).")
