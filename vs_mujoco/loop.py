@@ -135,6 +135,7 @@ RECORD_FIELDS = {
     "occlusion_gap_px": "(N,) smallest gap between measured sphere images [px] (NaN: < 2)",
     "twist": "(N, 6) commanded camera twist [v (m/s), omega (rad/s)], camera frame",
     "joint_limit_margin": "(N,) smallest distance to a joint limit [rad]",
+    "jacobian_smin": "(N,) smallest singular value of the camera Jacobian at q (after the loop)",
     "command_scale": "(N,) factor the joint command was scaled by to meet the limits (when "
                      "it was blended from the previous command instead: the new one's share)",
     "braking": "(N,) True once the run has ended and the arm brakes to rest",
@@ -142,7 +143,7 @@ RECORD_FIELDS = {
 
 
 #: record fields computed after the loop from the logged poses and ellipses (evaluation).
-EVALUATION_FIELDS = ("features_true_px", "fov_margin_px", "occlusion_gap_px")
+EVALUATION_FIELDS = ("features_true_px", "fov_margin_px", "occlusion_gap_px", "jacobian_smin")
 
 
 def evaluation_fields(record: dict[str, np.ndarray], scene: Scene, layout: FeatureLayout
@@ -322,6 +323,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     t_eval = time.perf_counter()
     record = {k: np.array(v) for k, v in rec.items() if k not in EVALUATION_FIELDS}
     record.update(evaluation_fields(record, scene, layout))
+    record["jacobian_smin"] = np.array([np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1]
+                                        for q in record["q"]])
     record = {k: record[k] for k in RECORD_FIELDS}
     stage["evaluation"] = time.perf_counter() - t_eval
     if record["qdot_cmd"].size and np.any(record["qdot_cmd"][-1]):

@@ -46,6 +46,8 @@ class Margins:
         target_depth_m: nearest target surface point's depth (true pose) [m].
         obstacle_distance_m: camera to the nearest obstacle [m].
         joint_limit_rad: nearest joint limit [rad].
+        jacobian_smin: smallest singular value of the camera Jacobian (the arm's distance to a
+            singular configuration; the controller damps below 0.04).
     """
 
     fov_px: float | None = None
@@ -53,6 +55,7 @@ class Margins:
     target_depth_m: float | None = None
     obstacle_distance_m: float | None = None
     joint_limit_rad: float | None = None
+    jacobian_smin: float | None = None
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,8 @@ CSV_FIELDS = ("name", "family", "kind", "seed", "run", "status", "success", "fai
               "final_error_px", "pose_error_m", "pose_error_deg", "time_to_converge_s",
               "path_length_m", "straight_length_m", "path_ratio", "planned_length_m",
               "smoothed_path_length_m", "max_deviation_m", "min_fov_px", "min_occlusion_gap_px",
-              "min_joint_limit_rad", "planning_time_s", "frames", "loop_wall_s")
+              "min_joint_limit_rad", "min_jacobian_smin", "planning_time_s", "frames",
+              "loop_wall_s")
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ def run_task(task: Task) -> list[dict]:
             "smoothed_path_length_m": (r.tracking or {}).get("smoothed_path_length_m"),
             "max_deviation_m": (r.tracking or {}).get("max_deviation_m"),
             "min_fov_px": m.fov_px, "min_occlusion_gap_px": m.occlusion_gap_px,
-            "min_joint_limit_rad": m.joint_limit_rad,
+            "min_joint_limit_rad": m.joint_limit_rad, "min_jacobian_smin": m.jacobian_smin,
             "planning_time_s": (r.plan or {}).get("planning_time_s"),
             "frames": r.frames, "loop_wall_s": r.loop_wall_time_s})
     write_json(done, rows)
