@@ -83,3 +83,36 @@ def test_sweep_refuses_a_kind_the_family_does_not_build(tmp_path):
     with pytest.raises(InvalidArgumentError, match="fov family builds spheres"):
         run_sweep("circles", 1, 0, tmp_path / "x", family="fov", progress=False)
     assert not (tmp_path / "x").exists()
+
+
+def test_scene_errors_survive_pickling():
+    """Raised in the sweep's worker processes, they must reach the parent intact."""
+    import pickle
+
+    from vs_mujoco.exceptions import SceneError, UnreachablePoseError
+
+    e = pickle.loads(pickle.dumps(SceneError("a.toml", "targets", "no room")))
+    assert (e.path, e.field, str(e)) == ("a.toml", "targets", "a.toml: [targets] no room")
+    u = pickle.loads(pickle.dumps(UnreachablePoseError("far", 0.01, 0.002)))
+    assert str(u) == str(UnreachablePoseError("far", 0.01, 0.002))
+
+
+def test_a_seed_without_a_scene_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    import vs_mujoco.families as families
+    from vs_mujoco.exceptions import SceneError
+
+    real = families.family_scene
+
+    def flaky(family, kind, seed, *a, **kw):
+        if seed == 1:
+            raise SceneError(f"{kind}_{seed}.toml", "random", "no valid scene in 200 draws")
+        return real(family, kind, seed, *a, **kw)
+
+    monkeypatch.setattr(families, "family_scene", flaky)
+    s = run_sweep("spheres", 2, 0, tmp_path / "sw", resolution=(160, 120), time_limit=4.0,
+                  progress=False)
+    assert s["generation_failed"] == [1]
+    assert s["runs"]["planned"]["scenes"] == 1
+    err = json.loads((tmp_path / "sw" / "runs" / "spheres_00001" / "generation_error.json")
+                     .read_text())
+    assert "no valid scene" in err["error"]

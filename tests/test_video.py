@@ -32,6 +32,37 @@ def test_frames_arrive_in_order(tmp_path, background):
 
 def test_an_encoder_failure_is_raised_by_close(tmp_path):
     v = RunVideo(tmp_path / "v.mp4", 30.0, height=120)
-    v.add(None, None, [], [], [], [], "a frame that cannot be drawn")  # fails on the thread
+    v.add(None, np.zeros((120, 160, 3), np.uint8), [], [], [], [],
+          "a frame that cannot be drawn")  # fails on the thread
     with pytest.raises(AttributeError):
         v.close()
+
+
+def test_external_view_rendered_on_the_encoder_thread(tmp_path, quick_sim):
+    """An external view given as a function is rendered on the encoder thread (a renderer of
+    its own, made there): the frames equal the main thread's render of the same joints."""
+    import threading
+
+    import imageio.v3 as iio
+
+    sim, scene = quick_sim
+    view = sim.external_view((160, 120))
+    threads = []
+
+    def render(q):
+        threads.append(threading.current_thread().name)
+        return view.render(q)
+
+    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, on_close=view.close)
+    e = Ellipse.from_axes(80.0, 60.0, 20.0, 10.0, 0.2)
+    qpos = sim.data.qpos.copy()
+    for k in range(4):
+        v.add(_frame(k), (lambda q=qpos: render(q)) if k % 2 == 0 else None, [e], [e],
+              [np.zeros((2, 2))], [(1, 0, 0)], f"frame {k}")
+    v.close()
+    assert threads == ["vs-mujoco-video"] * 2
+    main = sim.render_external((160, 120))
+    frames = iio.imread(tmp_path / "v.mp4")
+    assert len(frames) == 4
+    # the right half is the external view (H.264: compare loosely)
+    assert np.mean(np.abs(frames[0][:, 160:320].astype(float) - main)) < 6.0

@@ -20,7 +20,11 @@ class SceneError(VsMujocoError):
     def __init__(self, path: str, field: str, message: str):
         self.path = str(path)
         self.field = field
+        self.detail = message
         super().__init__(f"{self.path}: [{field}] {message}")
+
+    def __reduce__(self):  # picklable (raised in the sweep's worker processes)
+        return (type(self), (self.path, self.field, self.detail))
 
 
 class DependencyError(VsMujocoError):
@@ -33,10 +37,14 @@ class UnreachablePoseError(VsMujocoError):
     def __init__(self, message: str, position_residual_m: float, rotation_residual_rad: float):
         self.position_residual_m = float(position_residual_m)
         self.rotation_residual_rad = float(rotation_residual_rad)
+        self.detail = message
         super().__init__(
             f"{message} (residual {position_residual_m * 1e3:.3f} mm, "
             f"{rotation_residual_rad:.2e} rad)"
         )
+
+    def __reduce__(self):  # picklable
+        return (type(self), (self.detail, self.position_residual_m, self.rotation_residual_rad))
 
 
 class ProjectionError(VsMujocoError):

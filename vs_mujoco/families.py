@@ -14,7 +14,8 @@ analytic projection through the true K:
   looks back at the targets rolled by 130-170 degrees, 25-40 cm away: the straight path's
   middle view is turned across the image corners. One sphere is then *placed* where both end
   views see it and the middle view does not: on a viewing ray of the middle view beyond its
-  border (the best of ``FOV_CANDIDATES`` such points by the smaller end margin).
+  border (the best of ``FOV_CANDIDATES`` such points by the smaller end margin, refined by a
+  shrinking random search).
 * ``occlusion`` (spheres): two sphere images overlap by at least ``OVERLAP_PX`` somewhere on
   the straight path while all are apart at both ends. The two spheres are placed on one
   viewing ray of the middle view (one behind the other), the parallax of a 25-40 cm
@@ -62,6 +63,7 @@ OVERLAP_PX = 20.0
 #: the smallest gap [px] between sphere images at both ends of an occlusion scene
 END_GAP_PX = 6.0
 FOV_CANDIDATES = 400
+FOV_REFINE = 150
 OCCLUSION_CANDIDATES = 300
 #: samples of the straight path for the family checks
 STRAIGHT_SAMPLES = 81
@@ -147,6 +149,16 @@ def _draw_fov(rng, kin, intr) -> dict:
         end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
         if end > best_end:
             best, best_end = P, end
+    # refine the best point by a shrinking random search (the mid view must still lose it)
+    step = 0.03
+    for _ in range(FOV_REFINE if best is not None else 0):
+        P = best + rng.normal(size=3) * step
+        if _margin(P, r, Tm, intr) <= -FOV_OUT_PX - 5.0:
+            end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
+            if end > best_end:
+                best, best_end = P, end
+                continue
+        step *= 0.98
     if best is None or best_end < FOV_IN_PX + 5.0:
         raise SceneError("<fov>", "targets", "no point seen at both ends and not mid-path")
     lost = {"kind": "sphere", "center": best, "radius": r}

@@ -165,7 +165,7 @@ class RunVideoObserver:
         self.show_progress = progress
         self._writer: Any = None
         self._bar: Any = None
-        self._ext: np.ndarray | None = None
+        self._started = False
 
     def start(self, sim: Simulation, ref: Reference) -> None:
         self.sim, self.ref = sim, ref
@@ -174,10 +174,12 @@ class RunVideoObserver:
         self._tracks = [np.array([[row[i].xc, row[i].yc] for row in self._desired])
                         for i in range(len(self.scene.targets))]
         if self.video_path is not None:
-            from .video import RunVideo, external_size
+            from .video import VIDEO_HEIGHT, RunVideo, external_size
 
-            self._writer = RunVideo(self.video_path, self.scene.controller.camera_rate_hz)
-            self._ext_size = external_size(self._writer.height)
+            self._view = sim.external_view(external_size(VIDEO_HEIGHT))
+            # the external view is rendered on the video's thread, from a copy of the joints
+            self._writer = RunVideo(self.video_path, self.scene.controller.camera_rate_hz,
+                                    on_close=self._view.close)
         if self.show_progress:
             from tqdm import tqdm
 
@@ -187,10 +189,13 @@ class RunVideoObserver:
     def frame(self, k: int, image: np.ndarray, detections: list[Detection], row: dict) -> None:
         if self._writer is None:
             return
-        if k % EXTERNAL_EVERY == 0 or self._ext is None:
-            self._ext = self.sim.render_external(self._ext_size)
+        external = None
+        if k % EXTERNAL_EVERY == 0 or not self._started:
+            qpos = self.sim.data.qpos.copy()
+            external = lambda view=self._view, q=qpos: view.render(q)  # noqa: E731
+            self._started = True
         seg = row["segment"]
-        self._writer.add(image, self._ext, [d.ellipse_px for d in detections],
+        self._writer.add(image, external, [d.ellipse_px for d in detections],
                          self._desired[seg], self._tracks,
                          [t.color for t in self.scene.targets],
                          f"frame {k}  t = {row['t']:.2f} s  {self._where(row)}  "

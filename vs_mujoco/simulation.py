@@ -25,7 +25,7 @@ from .model import (
 )
 from .robot import ARM_JOINTS
 
-__all__ = ["Simulation"]
+__all__ = ["ExternalView", "Simulation"]
 
 
 def _make_renderer(model, height: int, width: int):
@@ -58,6 +58,35 @@ def _frustum_normals(intr, grow_px: float = 2.0) -> np.ndarray:
     v1 = (intr.height - 0.5 + grow_px - intr.cy) / intr.fy
     return np.array([[1.0, 0.0, -u0], [-1.0, 0.0, u1], [0.0, 1.0, -v0], [0.0, -1.0, v1],
                      [0.0, 0.0, 1.0]])
+
+
+class ExternalView:
+    """The external camera's view of a model, rendered from a copy of the joint state: its
+    renderer and MjData are made by the thread that first calls :meth:`render` (and freed
+    by :meth:`close`, from the same thread), so it can run beside the loop's renderer."""
+
+    def __init__(self, model, camera_id: int, size: tuple[int, int] = EXTERNAL_RESOLUTION):
+        self.model, self.camera_id, self.size = model, camera_id, size
+        self._renderer: Any = None
+        self._data: Any = None
+
+    def render(self, qpos: np.ndarray) -> np.ndarray:
+        """(h, w, 3) uint8 RGB of the model with joint positions ``qpos`` (nq,)."""
+        import mujoco
+
+        if self._renderer is None:
+            self._renderer = _make_renderer(self.model, self.size[1], self.size[0])
+            self._data = mujoco.MjData(self.model)
+        self._data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, self._data)
+        mujoco.mj_camlight(self.model, self._data)
+        self._renderer.update_scene(self._data, camera=self.camera_id)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
 
 class Simulation:
@@ -207,6 +236,10 @@ class Simulation:
             self._ext_renderer[size] = r
         r.update_scene(self.data, camera=self.external_id)
         return r.render()
+
+    def external_view(self, size: tuple[int, int] = EXTERNAL_RESOLUTION) -> ExternalView:
+        """An external-view renderer with its own state, for another thread (the video's)."""
+        return ExternalView(self.model, self.external_id, size)
 
     def close(self) -> None:
         """Free the GL contexts."""

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import DependencyError
+from .exceptions import DependencyError, SceneError
 from .jsonio import write_json
 from .outdir import FolderLock, check_output_path, write_marker
 from .records import Margins, RunRecord
@@ -87,8 +87,14 @@ def run_task(task: Task) -> list[dict]:
     done = out / "runs" / name / "row.json"
     if done.is_file():
         return json.loads(done.read_text())
-    path = family_scene(task.family, task.kind, task.seed, out / "scenes", task.resolution,
-                        time_limit=task.time_limit)
+    try:
+        path = family_scene(task.family, task.kind, task.seed, out / "scenes", task.resolution,
+                            time_limit=task.time_limit)
+    except SceneError as e:  # no scene for this seed: recorded, and the sweep goes on
+        done.parent.mkdir(parents=True, exist_ok=True)
+        write_json(done.parent / "generation_error.json", {"seed": task.seed, "error": str(e)})
+        write_json(done, [])
+        return []
     scene = load_scene(path)
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
@@ -196,6 +202,8 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
         w.writeheader()
         w.writerows(rows)
     summary = summarise(rows, kind, n, seed, family)
+    with_rows = {r["seed"] for r in rows}
+    summary["generation_failed"] = [t.seed for t in tasks if t.seed not in with_rows]
     summary["skipped_finished"] = skipped
     write_json(out / "summary.json", summary)
     (out / "summary.md").write_text(summary_markdown(summary) + "\n")
@@ -282,4 +290,7 @@ def summary_markdown(s: dict) -> str:
                      f"{causes} | {f(r['median_time_to_converge_s'])} | "
                      f"{f(r['median_path_ratio'])} | {r.get('long_paths', '-')} | "
                      f"{f(1000 * pe if pe is not None else None)} |")
+    if s.get("generation_failed"):
+        lines.append(f"\nNo valid scene for seeds {s['generation_failed']} (see "
+                     "runs/<name>/generation_error.json).")
     return "\n".join(lines)

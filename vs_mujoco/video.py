@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,7 @@ class RunVideo:
     """
 
     def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT,
-                 background: bool = True):
+                 background: bool = True, on_close: Callable[[], None] | None = None):
         import imageio.v2 as iio2
 
         self.path = Path(path)
@@ -52,6 +53,8 @@ class RunVideo:
                                   ffmpeg_log_level="error",
                                   output_params=["-preset", "veryfast"])
         self.frames = 0
+        self._on_close = on_close  # run on the thread that composed the frames
+        self._last_external: np.ndarray | None = None
         self._error: BaseException | None = None
         self._queue: queue.Queue | None = None
         self._thread: threading.Thread | None = None
@@ -61,10 +64,12 @@ class RunVideo:
                                             daemon=True)
             self._thread.start()
 
-    def add(self, camera: np.ndarray, external: np.ndarray, measured: list[Ellipse | None],
-            desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str) -> None:
+    def add(self, camera: np.ndarray, external: np.ndarray | Callable[[], np.ndarray] | None,
+            measured: list[Ellipse | None], desired: list[Ellipse], tracks: list[np.ndarray],
+            colors, text: str) -> None:
         """Compose and append one frame (all ellipses and tracks in camera pixels), now or on
-        the encoder thread.
+        the encoder thread. ``external``: the external view, a function that renders it (on
+        the encoder thread), or None to repeat the last one.
 
         Raises:
             the encoder thread's exception, if an earlier frame failed there.
@@ -81,6 +86,7 @@ class RunVideo:
         while True:
             args = self._queue.get()
             if args is None:
+                self._close_hook()
                 return
             if self._error is None:
                 try:
@@ -88,14 +94,30 @@ class RunVideo:
                 except BaseException as e:  # handed to the loop's thread by add() / close()
                     self._error = e
 
+    def _close_hook(self) -> None:
+        if self._on_close is not None:
+            try:
+                self._on_close()
+            except BaseException as e:
+                self._error = self._error or e
+            self._on_close = None
+
     def _raise(self) -> None:
         if self._error is not None:
             e, self._error = self._error, None
             raise e
 
-    def _write(self, camera: np.ndarray, external: np.ndarray, measured: list[Ellipse | None],
+    def _write(self, camera: np.ndarray, external, measured: list[Ellipse | None],
                desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str) -> None:
         import cv2
+
+        if callable(external):
+            external = external()
+        if external is None:
+            external = self._last_external
+        if external is None:
+            raise ValueError("the first video frame needs an external view")
+        self._last_external = external
 
         img = camera.copy()
         # drawn at full resolution, then scaled
@@ -131,6 +153,8 @@ class RunVideo:
                 self._queue.put(None)
                 self._thread.join()
                 self._thread = None
+            else:
+                self._close_hook()
         finally:
             self._w.close()
         self._raise()
