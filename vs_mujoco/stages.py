@@ -165,11 +165,24 @@ def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> P
 
 def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
                     limit_margin: float = 0.02) -> tuple[bool, str]:
-    """Whether the arm reaches the planned camera poses: IK at up to ``max_checks`` evenly
+    """Whether the arm can execute the planned camera poses: IK at up to ``max_checks`` evenly
     spaced segment ends before the last, ``limit_margin`` inside the joint limits (the
-    controller's margin). Each is seeded by the previous solution (the branch the arm will
-    follow), then, if that fails, by the initial configuration and the middle of the joint
-    ranges."""
+    controller's margin), away from singular configurations. Each is seeded by the previous
+    solution (the branch the arm will follow), then, if that fails or lands within
+    ``SINGULAR_REGION / 2`` of a singularity (smallest singular value of the camera Jacobian),
+    by the initial configuration and the middle of the joint ranges. The desired view itself
+    must lie outside the controller's damped region (``SINGULAR_REGION``): there the arm
+    cannot follow the commanded twist, and the run would time out."""
+    from .control import SINGULAR_REGION
+
+    def smin(q):
+        return float(np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1])
+
+    s_end = smin(views.q_desired)
+    if s_end < SINGULAR_REGION:
+        return False, (f"the desired view needs the arm near a singular configuration "
+                       f"(smallest singular value of the camera Jacobian {s_end:.3f} < "
+                       f"{SINGULAR_REGION}): it cannot follow a twist precisely there")
     # the last end is left out: the desired view was taken by the arm, so it is reachable, and
     # the planned end is only the *estimate* of it (which can sit just past a joint limit)
     idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
@@ -178,13 +191,18 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
     mid = 0.5 * (kin.q_lower + kin.q_upper)
     for i in idx:
         T = views.T_world_initial @ plan.poses[i]
-        err = None
+        err: str | None = None
         for seed in (q, views.q_initial, mid):
             try:
-                q = kin.solve_ik(T, seed, limit_margin=limit_margin)
-                break
+                qi = kin.solve_ik(T, seed, limit_margin=limit_margin)
             except UnreachablePoseError as e:
-                err = e
+                err = str(e)
+                continue
+            if (si := smin(qi)) >= 0.5 * SINGULAR_REGION:
+                q = qi
+                break
+            err = (f"near a singular configuration (smallest singular value of the camera "
+                   f"Jacobian {si:.3f} < {0.5 * SINGULAR_REGION})")
         else:
             return False, f"segment end {i} (w = {plan.w[i]:.3f}): {err}"
     return True, ""

@@ -1,0 +1,16 @@
+"""The planner is robot-aware: a task the arm can only execute through a singular
+configuration is planned infeasible with the reason, rather than left to time out."""
+
+from conftest import SCENES
+
+from vs_mujoco.pipeline import run_pipeline
+from vs_mujoco.records import Status
+from vs_mujoco.scene import load_scene
+
+
+def test_a_desired_view_near_a_singularity_is_planned_infeasible():
+    scene = load_scene(SCENES / "near_singular.toml")
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN
+    notes = " ".join(rec.plan["notes"])
+    assert "singular configuration" in notes and "0.028" in notes
