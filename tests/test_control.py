@@ -280,3 +280,23 @@ def test_damped_feedback_is_the_closed_form_and_bounded(spheres_scene):
     plain, _ = ibvs_twist(s, s_star, L, gain, lay, intr)
     np.testing.assert_allclose(plain, -gain * Vt.T @ ((U.T @ err) / sv), rtol=1e-9,
                                atol=1e-12)
+
+
+def test_a_joint_at_its_limit_is_held_and_the_others_move_the_camera(spheres_scene):
+    """Joint 7 at its margin, a twist that would drive it further: scaling the whole command
+    (as before) would stall the camera; with the joint held, the other six give the twist."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    cmd = _command(kin, null_gain=0.0)
+    q[6] = kin.q_upper[6] - cmd.limit_margin
+    J = kin.camera_jacobian(q)
+    twist = 0.05 * J[:, 6] / np.linalg.norm(J[:, 6])  # what joint 7 alone would do
+    dt = 1 / 30
+    plain = cmd.raw(J, twist, q)
+    assert plain[6] > 0  # the plain solution drives joint 7 past its margin
+    qd = cmd(J, twist, q, dt)
+    assert cmd.last_locked == 6 and qd[6] == 0.0
+    assert q[6] + qd[6] * dt <= kin.q_upper[6] - cmd.limit_margin + 1e-12
+    # the camera still moves as commanded, scaled only by the rate limits
+    np.testing.assert_allclose(J @ qd, cmd.last_scale * twist, atol=1e-3 * np.linalg.norm(twist))
+    assert cmd.last_scale > 0.1

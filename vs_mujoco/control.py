@@ -143,32 +143,40 @@ class JointCommand:
     _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
     _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
     last_scale: float = 1.0
+    last_locked: int = -1
 
     def reset(self, qdot: np.ndarray | None = None) -> None:
         """Forget the command history (the arm at rest, or moving at ``qdot``)."""
         self._prev_v = np.zeros(7) if qdot is None else np.array(qdot, dtype=float)
         self._prev_a = np.zeros(7)
 
-    def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
+            locked: np.ndarray | None = None) -> np.ndarray:
         """DLS solution plus the null-space term, before any limit (7,).
 
-        The damping grows near a singularity (:func:`damped_pinv`).
+        The damping grows near a singularity (:func:`damped_pinv`). ``locked`` (7,) bool:
+        joints held still (their Jacobian columns removed), the others doing the motion.
         """
         if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
                 and np.all(np.isfinite(q))):
             which = "Jacobian" if not np.all(np.isfinite(J)) else (
                 "camera twist" if not np.all(np.isfinite(twist)) else "joint state")
             raise ControlError(f"non-finite {which}; nothing was commanded")
+        Jf = J
+        if locked is not None and np.any(locked):
+            J = J * ~locked  # the locked joints' columns are zero
         J_pinv, smin = damped_pinv(J, self.damping)
         mid = 0.5 * (self.q_lower + self.q_upper)
         rng = self.q_upper - self.q_lower
         # gradient descent on sum(((q - mid) / range)^2), projected in the null space
         z = -self.null_gain * (q - mid) / (rng**2) * np.mean(rng**2)
         if self.jacobian is not None and smin < AVOID_REGION:
-            g = self._manipulability_gradient(J, q)
+            g = self._manipulability_gradient(Jf, q)
             n = float(np.linalg.norm(g))
             if np.isfinite(n) and n > 0:
                 z = z + AVOID_SPEED * (1.0 - smin / AVOID_REGION) * g / n
+        if locked is not None:
+            z = np.where(locked, 0.0, z)
         return J_pinv @ twist + (np.eye(7) - J_pinv @ J) @ z
 
     def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
@@ -193,6 +201,11 @@ class JointCommand:
             dt_prev: time since the previous command [s] (default ``dt``): the acceleration
                 and jerk of the command are its changes over this interval.
 
+        A joint whose raw command would pass its position margin within dt is held (the
+        joint most over), and the command is solved again with the other six (joint
+        clamping): the camera keeps moving instead of stalling at the limit
+        (``last_locked``: that joint, -1 if none).
+
         The raw command is multiplied by one factor alpha in [0, 1], the largest that keeps
         every joint within its velocity limit, its acceleration and jerk limits (relative to
         the previous command) and its position limits after dt. If no alpha meets the
@@ -206,13 +219,21 @@ class JointCommand:
         """
         dp = dt if dt_prev is None else dt_prev
         qd = self.raw(J, twist, q)
+        lo_q = (self.q_lower + self.limit_margin - q) / dt
+        hi_q = (self.q_upper - self.limit_margin - q) / dt
+        # a joint that would pass its position margin within dt is held, and the other six
+        # do the camera's motion (scaling the whole command instead stalls the arm there)
+        over = np.maximum(np.minimum(lo_q, 0.0) - qd, qd - np.maximum(hi_q, 0.0))
+        self.last_locked = -1
+        if np.any(over > 1e-12):
+            k = int(np.argmax(over))
+            qd = self.raw(J, twist, q, np.arange(7) == k)
+            self.last_locked = k
         if not np.all(np.isfinite(qd)):
             raise ControlError("the joint command came out non-finite (singular damped "
                                "least squares); nothing was commanded")
         bounds = [(0.0, 1.0)]
         bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
-        lo_q = (self.q_lower + self.limit_margin - q) / dt
-        hi_q = (self.q_upper - self.limit_margin - q) / dt
         bounds += _alpha_bounds(qd, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
         hard = _intersect(bounds)
         soft = bounds + self._rate_bounds(qd, dp)
