@@ -208,12 +208,18 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
     return True, ""
 
 
+#: feasible paths re-planned from random starts when the arm cannot follow the first one
+IK_REPLANS = 4
+
+
 def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate: np.ndarray,
                kin: Kinematics | None = None,
                rng: np.random.Generator | None = None) -> tuple[Plan, Plan]:
     """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
 
-    The IK check (``planner.check_ik``) marks a plan the arm cannot follow infeasible, with a
+    The IK check (``planner.check_ik``, :func:`check_reachable`): when the arm cannot follow
+    the plan, up to ``IK_REPLANS`` other feasible paths are planned from random starts and the
+    first the arm can follow is taken (noted); else the plan is marked infeasible, with a
     note saying where.
     """
     prob = planning_problem(scene, model, views)
@@ -223,7 +229,19 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
     plan = plan_path(T_estimate, prob, rng)
     if scene.planner.check_ik and kin is not None and plan.feasible:
         ok, why = check_reachable(plan, kin, views)
+        tried = 0
+        while not ok and tried < IK_REPLANS:  # another feasible path, from a random start
+            tried += 1
+            other = plan_path(T_estimate, prob, np.random.default_rng([tried, 0x1C]),
+                              random_first=True)
+            if other.feasible:
+                ok2, why2 = check_reachable(other, kin, views)
+                if ok2:
+                    plan, ok = replace(other, notes=(*other.notes, f"re-planned {tried} time(s): "
+                                                     f"the arm could not follow the first "
+                                                     f"path ({why})")), True
         if not ok:
             plan = replace(plan, feasible=False,
-                           notes=(*plan.notes, f"unreachable by the arm: {why}"))
+                           notes=(*plan.notes, f"unreachable by the arm: {why}"
+                                  + (f" (and {tried} re-planned paths)" if tried else "")))
     return straight, plan

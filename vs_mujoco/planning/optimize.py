@@ -27,12 +27,14 @@ LENGTH_WEIGHT = 0.05
 
 
 def plan_path(T_end: np.ndarray, prob: Problem, rng: np.random.Generator | None = None,
-              segment_length: float | None = None) -> Plan:
+              segment_length: float | None = None, random_first: bool = False) -> Plan:
     """Plan the camera path from F0 to ``T_end`` (4, 4; the estimated displacement).
 
     Args:
         rng: draws the restarts (default: seed 0).
         segment_length: path length per segment [m] (default: the planner's).
+        random_first: start from a random (b, d) drawn by ``rng`` instead of the straight
+            path (to find another feasible path: the arm could not follow the first).
 
     Returns a :class:`Plan`, feasible or not (``plan.feasible``, ``plan.binding``).
     """
@@ -56,9 +58,9 @@ def plan_path(T_end: np.ndarray, prob: Problem, rng: np.random.Generator | None 
 
     nb, nd = 4 * (sigma - 1), 3 * (tau - 1)
     steps = np.concatenate([np.full(nb, 0.2), np.full(nd, 0.1)])
-    best_x, best_f = np.zeros(nb + nd), objective(np.zeros(nb + nd))
-    starts = [np.zeros(nb + nd)] + [rng.normal(0, 1, nb + nd) * steps
-                                    for _ in range(cfg.max_restarts)]
+    first = rng.normal(0, 1, nb + nd) * steps if random_first else np.zeros(nb + nd)
+    best_x, best_f = first, objective(first)
+    starts = [first] + [rng.normal(0, 1, nb + nd) * steps for _ in range(cfg.max_restarts)]
     if nb + nd:
         for x0 in starts:
             if g_star(base.with_free(best_x), prob, w) > cfg.g_star_margin:
