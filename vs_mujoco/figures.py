@@ -243,6 +243,6 @@ def success_figure(summaries: list[dict], png: Path) -> Path:
     ax.set_ylabel("success rate [%] (95 % Wilson interval)")
     ax.set_ylim(0, 105)
     ax.set_title("success by scene family and strategy")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, png)
