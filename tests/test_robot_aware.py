@@ -26,3 +26,15 @@ def test_a_plan_the_arm_cannot_follow_is_replanned(tmp_path):
     assert rec.plan["feasible"], rec.plan["notes"]
     assert any("re-planned" in n and "could not follow" in n for n in rec.plan["notes"])
     assert rec.status == Status.CONVERGED
+
+
+def test_a_straight_path_without_an_image_of_a_target_ends_with_a_status(tmp_path):
+    """rotation family, circles, seed 8017: on the straight path a ring reaches behind the
+    camera, so its reference cannot be computed; the run says so (it used to end as
+    ``error``)."""
+    from vs_mujoco.families import family_scene
+
+    scene = load_scene(family_scene("rotation", "circles", 8017, tmp_path))
+    rec = run_pipeline(scene, strategy="straight").record
+    assert rec.status == Status.INFEASIBLE_PLAN, rec.message
+    assert "cannot be tracked" in rec.message and "behind the camera" in rec.message

@@ -19,6 +19,7 @@ from .exceptions import (
     EstimationError,
     InvalidArgumentError,
     PlanInfeasibleError,
+    ProjectionError,
     TargetNotVisibleError,
 )
 from .extraction import Detection
@@ -179,12 +180,17 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
             return update(status=Status.INFEASIBLE_PLAN, message=plan.infeasibility())
         tracked = plan if strategy == "planned" else straight
         parts["tracked_path"] = tracked.path
-        if scene.controller.tracking == "trajectory":
-            law = time_law(tracked.path, scene.controller, kin, views.T_world_initial,
-                           views.q_initial)
-            ref = timed_reference(tracked.path, law, rep.model, rep.layout, rep.s_desired)
-        else:
-            ref = Reference.from_plan(tracked, rep.s_desired)
+        try:
+            if scene.controller.tracking == "trajectory":
+                law = time_law(tracked.path, scene.controller, kin, views.T_world_initial,
+                               views.q_initial)
+                ref = timed_reference(tracked.path, law, rep.model, rep.layout,
+                                      rep.s_desired)
+            else:
+                ref = Reference.from_plan(tracked, rep.s_desired)
+        except ProjectionError as e:  # the path has no image of a target somewhere
+            return update(status=Status.INFEASIBLE_PLAN,
+                          message=f"the {strategy} path cannot be tracked: on it, {e}")
     parts["reference"] = ref
     update(stage="servoing")
     sim.reset(views.q_initial)
