@@ -161,7 +161,7 @@ def _end_margins(scene, views) -> list[str]:
     # both ends outside the controller's damped region around singular configurations
     kin = Kinematics(scene.camera.T_hand_camera)
     for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
-        smin = float(np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1])
+        smin = kin.jacobian_smin(q)
         if smin < SINGULAR_REGION:
             bad.append(f"the {which} arm configuration is near a singularity (smallest "
                        f"singular value of the camera Jacobian {smin:.3f} < {SINGULAR_REGION})")

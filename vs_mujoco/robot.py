@@ -136,6 +136,11 @@ class Kinematics:
         return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, dtype=float),
                                         self.camera_frame_id, pin.ReferenceFrame.LOCAL)
 
+    def jacobian_smin(self, q: np.ndarray) -> float:
+        """Smallest singular value of the camera Jacobian at q: the arm's distance to a
+        singular configuration (the controller damps below control.SINGULAR_REGION)."""
+        return float(np.linalg.svd(self.camera_jacobian(q), compute_uv=False)[-1])
+
     def limit_margin(self, q: np.ndarray) -> float:
         """Smallest distance [rad] of q to a joint position limit (negative if outside)."""
         q = np.asarray(q, dtype=float)

@@ -175,10 +175,7 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
     cannot follow the commanded twist, and the run would time out."""
     from .control import SINGULAR_REGION
 
-    def smin(q):
-        return float(np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1])
-
-    s_end = smin(views.q_desired)
+    s_end = kin.jacobian_smin(views.q_desired)
     if s_end < SINGULAR_REGION:
         return False, (f"the desired view needs the arm near a singular configuration "
                        f"(smallest singular value of the camera Jacobian {s_end:.3f} < "
@@ -198,7 +195,7 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
             except UnreachablePoseError as e:
                 err = str(e)
                 continue
-            if (si := smin(qi)) >= 0.5 * SINGULAR_REGION:
+            if (si := kin.jacobian_smin(qi)) >= 0.5 * SINGULAR_REGION:
                 q = qi
                 break
             err = (f"near a singular configuration (smallest singular value of the camera "
@@ -234,12 +231,10 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
             tried += 1
             other = plan_path(T_estimate, prob, np.random.default_rng([tried, 0x1C]),
                               random_first=True)
-            if other.feasible:
-                ok2, why2 = check_reachable(other, kin, views)
-                if ok2:
-                    plan, ok = replace(other, notes=(*other.notes, f"re-planned {tried} time(s): "
-                                                     f"the arm could not follow the first "
-                                                     f"path ({why})")), True
+            if other.feasible and check_reachable(other, kin, views)[0]:
+                plan, ok = replace(other, notes=(*other.notes, f"re-planned {tried} time(s): "
+                                                 f"the arm could not follow the first path "
+                                                 f"({why})")), True
         if not ok:
             plan = replace(plan, feasible=False,
                            notes=(*plan.notes, f"unreachable by the arm: {why}"
