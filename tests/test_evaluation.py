@@ -60,3 +60,15 @@ def test_empty_and_single_frame_records(frames):
     E = np.full((frames, 3, 5), np.nan)
     assert fov_margins_px(E, scene.camera.intrinsics).shape == (frames,)
     assert sphere_gaps_px(E, ["sphere"] * 3).shape == (frames,)
+
+
+def test_largest_semi_axis_equals_the_ellipses_own():
+    from vs_mujoco.loop import largest_semi_axis_px
+
+    rng = np.random.default_rng(4)
+    es = [Ellipse.from_axes(*rng.uniform(0, 300, 2), *sorted(rng.uniform(1, 80, 2))[::-1],
+                            rng.uniform(-np.pi, np.pi)) for _ in range(12)]
+    rows = np.array([[e.xc, e.yc, e.mu20, e.mu11, e.mu02] for e in es] + [[np.nan] * 5])
+    np.testing.assert_allclose(largest_semi_axis_px(rows), max(e.semi_axes[0] for e in es),
+                               rtol=1e-12)
+    assert largest_semi_axis_px(np.full((3, 5), np.nan)) == 0.0

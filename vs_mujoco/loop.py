@@ -146,17 +146,30 @@ RECORD_FIELDS = {
 EVALUATION_FIELDS = ("features_true_px", "fov_margin_px", "occlusion_gap_px", "jacobian_smin")
 
 
-def evaluation_fields(record: dict[str, np.ndarray], scene: Scene, layout: FeatureLayout
-                      ) -> dict[str, np.ndarray]:
-    """The :data:`EVALUATION_FIELDS` of a record, from its ``T_world_camera`` and
-    ``ellipses_px`` (true K): the same values the per-frame :func:`measured_margins` and the
-    analytic projection give, over all frames at once."""
+def evaluation_fields(record: dict[str, np.ndarray], scene: Scene, layout: FeatureLayout,
+                      kin: Kinematics) -> dict[str, np.ndarray]:
+    """The :data:`EVALUATION_FIELDS` of a record, from its ``T_world_camera``, ``ellipses_px``
+    (true K) and ``q``: the same values the per-frame :func:`measured_margins`, the analytic
+    projection and the Jacobian give, over all frames at once."""
     intr = scene.camera.intrinsics
     E = record["ellipses_px"].reshape(len(record["t"]), len(scene.targets), 5)
     return {"features_true_px": true_features_px(
                 record["T_world_camera"].reshape(-1, 4, 4), scene.targets, layout, intr),
             "fov_margin_px": fov_margins_px(E, intr),
-            "occlusion_gap_px": sphere_gaps_px(E, [t.kind for t in scene.targets])}
+            "occlusion_gap_px": sphere_gaps_px(E, [t.kind for t in scene.targets]),
+            "jacobian_smin": np.array([kin.jacobian_smin(q) for q in record["q"]])}
+
+
+def largest_semi_axis_px(ellipses: np.ndarray) -> float:
+    """The largest semi-axis [px] among ellipse rows (..., 5) ``[xc, yc, mu20, mu11, mu02]``
+    (NaN rows skipped; 0 without any): the square root of the larger eigenvalue of the shape
+    matrix."""
+    E = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+    E = E[~np.isnan(E[:, 0])]
+    if not len(E):
+        return 0.0
+    a, b, c = E[:, 2], E[:, 3], E[:, 4]
+    return float(np.sqrt(np.max(0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b))))
 
 
 def measured_margins(dets: list[Detection], intr, kinds: list[str]) -> tuple[float, float]:
@@ -221,7 +234,6 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     frame = 0
     prev_dets: list[Detection] | None = None
     search = None  # the extraction's search window
-    largest_sphere = 0.0
     while True:
         t0 = time.perf_counter()
         q = sim.q
@@ -232,8 +244,6 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         search = search_window(dets, img.shape,
                                WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion)
         prev_dets = dets
-        largest_sphere = max([largest_sphere, *(d.ellipse_px.semi_axes[0] for d in dets
-                                                if d.kind == "sphere" and d.ellipse_px)])
         t2 = time.perf_counter()
         now = sim.time - t_sim0
         n_steps = sim.steps_for(t_sim0 + (frame + 1) * period - sim.time)
@@ -322,10 +332,11 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     sim.stop()
     t_eval = time.perf_counter()
     record = {k: np.array(v) for k, v in rec.items() if k not in EVALUATION_FIELDS}
-    record.update(evaluation_fields(record, scene, layout))
-    record["jacobian_smin"] = np.array([np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1]
-                                        for q in record["q"]])
+    record.update(evaluation_fields(record, scene, layout, kin))
     record = {k: record[k] for k in RECORD_FIELDS}
+    spheres = [i for i, t in enumerate(scene.targets) if t.kind == "sphere"]
+    largest_sphere = largest_semi_axis_px(
+        record["ellipses_px"].reshape(-1, len(scene.targets), 5)[:, spheres])
     stage["evaluation"] = time.perf_counter() - t_eval
     if record["qdot_cmd"].size and np.any(record["qdot_cmd"][-1]):
         message += "; the arm was stopped with the last recorded command not yet zero"

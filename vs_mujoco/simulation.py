@@ -122,8 +122,6 @@ class Simulation:
         #: the largest sphere outline radius [px] the tessellation keeps within tolerance
         self.sphere_radius_limit_px = TESSELLATION_TOLERANCE_PX / (
             outline_deviation_px(1.0, int(q.numslices), int(q.numstacks)))
-        #: hand camera frames rendered with and without the arm's geoms (culled: none in view)
-        self.render_counts = {"with_arm": 0, "culled": 0}
         self._ext_renderer: dict[tuple[int, int], Any] | None = None
         self.set_q(scene.initial_q)
 
@@ -205,9 +203,7 @@ class Simulation:
         corner of each geom's bounding box beyond one of the view's side planes, or behind
         the camera): the image is the same, pixel for pixel, at a lower cost."""
         r = self._renderer
-        arm = self.arm_may_be_in_view()
-        self._camera_option.geomgroup[ARM_GROUP] = arm
-        self.render_counts["with_arm" if arm else "culled"] += 1
+        self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view()
         r.update_scene(self.data, camera=self.camera_id, scene_option=self._camera_option)
         return r.render()
 
