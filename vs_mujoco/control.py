@@ -263,8 +263,7 @@ class JointCommand:
             return self._emit(np.zeros(7), 0.0, dt_prev)
         lo, hi = _intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
         if lo > hi:  # the jerk bound cannot be met as well: acceleration alone
-            lo = _intersect([(0.0, 1.0), *_alpha_bounds(
-                v, self._prev_v - self.a_max * dt_prev, self._prev_v + self.a_max * dt_prev)])[0]
+            lo = _intersect([(0.0, 1.0), *_alpha_bounds(v, *self._rate_windows(dt_prev)[0])])[0]
         beta = float(np.clip(lo, 0.0, 1.0))
         return self._emit(beta * v if beta > 0.0 else np.zeros(7), beta, dt_prev)
 
@@ -276,9 +275,7 @@ class JointCommand:
         v = self._prev_v
         delta = target - v
         box = [(lo_q, hi_q), (-self.v_max, self.v_max)]
-        acc = (v - self.a_max * dt, v + self.a_max * dt)
-        jerk = (v + (self._prev_a - self.j_max * dt) * dt,
-                v + (self._prev_a + self.j_max * dt) * dt)
+        acc, jerk = self._rate_windows(dt)
         for sets in ([acc, jerk, *box], [acc, *box], [acc]):
             lo, hi = _intersect([(0.0, 1.0), *(b for a, z in sets
                                                for b in _alpha_bounds(delta, a - v, z - v))])
@@ -288,12 +285,18 @@ class JointCommand:
         out = np.clip(np.clip(v + beta * delta, lo_q, hi_q), -self.v_max, self.v_max)
         return out, beta
 
+    def _rate_windows(self, dt: float) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                tuple[np.ndarray, np.ndarray]]:
+        """The (lo, hi) joint velocities [rad/s] (7,) the acceleration and the jerk limits
+        allow for the next command, dt after the last one."""
+        v, a = self._prev_v, self._prev_a
+        return ((v - self.a_max * dt, v + self.a_max * dt),
+                (v + (a - self.j_max * dt) * dt, v + (a + self.j_max * dt) * dt))
+
     def _rate_bounds(self, qd: np.ndarray, dt: float) -> list[tuple[float, float]]:
         """Bounds on alpha from the acceleration and jerk limits over dt (vs the last command)."""
-        v, a = self._prev_v, self._prev_a
-        out = _alpha_bounds(qd, v - self.a_max * dt, v + self.a_max * dt)
-        out += _alpha_bounds(qd, v + (a - self.j_max * dt) * dt, v + (a + self.j_max * dt) * dt)
-        return out
+        (a0, a1), (j0, j1) = self._rate_windows(dt)
+        return _alpha_bounds(qd, a0, a1) + _alpha_bounds(qd, j0, j1)
 
     def _emit(self, out: np.ndarray, scale: float, dt: float) -> np.ndarray:
         self.last_scale = scale
