@@ -1,10 +1,22 @@
 """Shared fixtures: scenes and simulations are built once per test session (compiling and
 creating GL contexts is the slow part)."""
 
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# the converted visual meshes (vs_mujoco.meshes) go to a cache of this test session, not the
+# user's (set before any test imports vs_mujoco.meshes; inherited by worker processes)
+if "VS_MUJOCO_CACHE" not in os.environ:
+    import atexit
+    import shutil
+
+    _cache = tempfile.mkdtemp(prefix="vs_mujoco_test_cache_")
+    os.environ["VS_MUJOCO_CACHE"] = _cache
+    atexit.register(shutil.rmtree, _cache, True)
 
 from vs_mujoco.analysis import poses_between
 

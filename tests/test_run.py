@@ -7,6 +7,7 @@ import pytest
 from conftest import SCENES
 
 from vs_mujoco.cli import main
+from vs_mujoco.video import STRIP_HEIGHT, VIDEO_HEIGHT
 
 RESULT_KEYS = {"scene", "status", "message", "final_error_px", "final_pose_error", "estimate",
                "plan", "min_margins", "frames", "simulated_time_s", "wall_time_s",
@@ -66,7 +67,8 @@ def test_video_decodes(quick_run):
     r = json.loads((out / "result.json").read_text())
     frames = iio.imread(out / "video.mp4")
     assert frames.shape[0] == r["frames"]
-    assert frames.shape[1] == 400 and frames.shape[2] % 8 == 0 and frames.shape[3] == 3
+    assert frames.shape[1] == VIDEO_HEIGHT + STRIP_HEIGHT
+    assert frames.shape[2] % 8 == 0 and frames.shape[3] == 3
 
 
 def test_infeasible_scene_exits_1_with_a_report(tmp_path):

@@ -33,8 +33,17 @@ def draw_extremes(img: np.ndarray, e: Ellipse, color) -> None:
 
 
 def put_text(img: np.ndarray, text: str, org: tuple[int, int], color=(255, 255, 255)) -> None:
-    """Write a line of text with a dark outline."""
+    """Write a line of text with a dark outline.
+
+    The outline is the text itself drawn in black at the 8 one-pixel offsets: OpenCV's glyph
+    advance grows with the stroke thickness, so a thick black copy under the text would
+    drift to the right of it along the line."""
     import cv2
 
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
+    x, y = org
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            if dx or dy:
+                cv2.putText(img, text, (x + dx, y + dy), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                            (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, color, 1, cv2.LINE_AA)

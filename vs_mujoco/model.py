@@ -20,7 +20,8 @@ from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from .primitives import Circle
 from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
 
-__all__ = ["ARM_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES", "PATH_RADIUS_FACTOR",
+__all__ = ["ARM_GROUP", "VISUAL_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES",
+           "PATH_RADIUS_FACTOR",
            "TESSELLATION_TOLERANCE_PX", "largest_sphere_radius_px", "outline_deviation_px",
            "sphere_tessellation", "DISC_HALF_THICKNESS", "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION",
            "JOINT_ARMATURE", "MODELS_DIR", "RING_SEGMENTS", "SCENE_BASE", "SERVO_KV",
@@ -50,6 +51,9 @@ FALLBACK_TESSELLATION = (160, 96)
 #: Both groups are visible by default; the hand camera's render leaves the arm's out whenever
 #: none of its geoms can be in view (:meth:`vs_mujoco.simulation.Simulation.render_camera`).
 ARM_GROUP = 1
+#: MuJoCo geom group of the arm's visual meshes (:mod:`vs_mujoco.meshes`), present only in a
+#: model built for the external view; the hand camera never draws this group.
+VISUAL_GROUP = 2
 
 
 def _base_xml() -> str:
@@ -71,8 +75,13 @@ def _arm_spec():
     return mujoco.MjSpec.from_string(text)
 
 
-def build_spec(scene: Scene):
-    """The scene as an ``mujoco.MjSpec`` (not compiled)."""
+def build_spec(scene: Scene, arm_visual: bool = False):
+    """The scene as an ``mujoco.MjSpec`` (not compiled).
+
+    With ``arm_visual``, the arm's visual meshes (:func:`vs_mujoco.meshes.visual_parts`) are
+    added in geom group :data:`VISUAL_GROUP` (no collision, no mass) for the external view;
+    the model's joints, bodies and every other geom are the same as without.
+    """
     import mujoco
 
     spec = mujoco.MjSpec.from_string(_base_xml())
@@ -86,6 +95,8 @@ def build_spec(scene: Scene):
         g.group = ARM_GROUP
     for j in arm.joints:
         j.armature = JOINT_ARMATURE
+    if arm_visual:
+        _add_visual_meshes(arm)
     frame = spec.worldbody.add_frame()
     # Names are kept as in the URDF on purpose (no prefix); silence MuJoCo's note about it.
     previous = mujoco.get_mju_user_warning()
@@ -131,8 +142,9 @@ def build_spec(scene: Scene):
     ext = spec.worldbody.add_camera()
     ext.name = EXTERNAL_CAMERA
     # Look at the middle of the arm and the targets, from the front-right, above.
-    centre = 0.5 * (np.mean([t.center for t in scene.targets], axis=0) + [0.2, 0.0, 0.4])
-    _look_at(ext, eye=centre + np.array([1.3, -1.3, 0.9]), target=centre)
+    centre = 0.6 * np.mean([t.center for t in scene.targets], axis=0) + 0.4 * np.array(
+        [0.2, 0.0, 0.6])
+    _look_at(ext, eye=centre + np.array([1.05, -1.25, 0.7]), target=centre)
     ext.fovy = 45.0
 
     for i, t in enumerate(scene.targets):
@@ -259,11 +271,37 @@ def largest_sphere_radius_px(scene: Scene) -> float | None:
     return out
 
 
-def build_model(scene: Scene):
-    """Compile the scene to an ``mujoco.MjModel``."""
+def build_model(scene: Scene, arm_visual: bool = False):
+    """Compile the scene to an ``mujoco.MjModel`` (``arm_visual``: see :func:`build_spec`)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        return build_spec(scene).compile()
+        return build_spec(scene, arm_visual).compile()
+
+
+def _add_visual_meshes(arm) -> bool:
+    """Add the converted visual meshes to the arm's bodies; False (collision meshes only)
+    where they are unavailable (:func:`vs_mujoco.meshes.visual_parts` warned)."""
+    import mujoco
+
+    from .meshes import visual_parts
+
+    parts = visual_parts()
+    if parts is None:
+        return False
+    for i, p in enumerate(parts):
+        mesh = arm.add_mesh()
+        mesh.name = f"visual_{i}"
+        mesh.file = str(p.file)
+        mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+        g = arm.body(p.link).add_geom()
+        g.name = f"visual_{i}_{p.link}"
+        g.type = mujoco.mjtGeom.mjGEOM_MESH
+        g.meshname = mesh.name
+        g.group = VISUAL_GROUP
+        g.contype = g.conaffinity = 0
+        g.mass = 0.0
+        g.rgba = list(p.rgba)
+    return True
 
 
 def _set_intrinsics(cam, intr) -> None:

@@ -58,7 +58,8 @@ SMOOTHING_FRAMES = 15
 class LoopObserver(Protocol):
     """Watches the servo loop (the video and the progress bar of :mod:`vs_mujoco.run`)."""
 
-    def start(self, sim: Simulation, ref: Reference) -> None: ...
+    def start(self, sim: Simulation, ref: Reference,
+              planned_path: np.ndarray | None = None) -> None: ...
 
     def frame(self, k: int, image: np.ndarray, detections: list[Detection],
               row: dict) -> None: ...
@@ -196,7 +197,10 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
     sim.reset(views.q_initial)
     rng = np.random.default_rng(seed + 1)
     if observer is not None:
-        observer.start(sim, ref)
+        tracked_path = parts.get("tracked_path")
+        planned = (None if tracked_path is None else
+                   (views.T_world_initial @ tracked_path.poses(np.linspace(0, 1, 200)))[:, :3, 3])
+        observer.start(sim, ref, planned_path=planned)
     try:
         res = servo_loop(sim, scene, kin, ref, ref.layout or rep.layout, rng,
                          on_frame=observer.frame if observer is not None else None,

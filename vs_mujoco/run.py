@@ -20,6 +20,15 @@ import numpy as np
 from . import signals
 from .camera import Intrinsics
 from .config import Scene
+from .decorations import (
+    EXECUTED_RGBA,
+    EXECUTED_WIDTH,
+    PLANNED_RGBA,
+    PLANNED_WIDTH,
+    Polyline,
+    frustum_polylines,
+    thin,
+)
 from .exceptions import InvalidArgumentError
 from .extraction import Detection
 from .frames import invert_transform
@@ -29,7 +38,7 @@ from .pipeline import RunResult, planning_problem, run_pipeline
 from .planner import Plan
 from .robot import Kinematics
 from .simulation import Simulation
-from .targets import ellipses_along
+from .targets import ellipse_margin_px, ellipses_along
 from .views import Views
 
 __all__ = ["RunVideoObserver", "run_scene", "write_estimate", "write_plan", "write_result",
@@ -38,6 +47,8 @@ __all__ = ["RunVideoObserver", "run_scene", "write_estimate", "write_plan", "wri
 #: the external view in the video is re-rendered every this many camera frames (it costs as
 #: much as the camera image; the arm moves little in one frame).
 EXTERNAL_EVERY = 2
+#: the legend of the external view's decorations
+EXTERNAL_CAPTION = "orange: planned path  blue: executed  yellow: camera view"
 
 
 def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
@@ -167,19 +178,27 @@ class RunVideoObserver:
         self._bar: Any = None
         self._started = False
 
-    def start(self, sim: Simulation, ref: Reference) -> None:
+    def start(self, sim: Simulation, ref: Reference,
+              planned_path: np.ndarray | None = None) -> None:
         self.sim, self.ref = sim, ref
+        self._planned = ([] if planned_path is None else
+                         [Polyline(thin(planned_path), PLANNED_RGBA, PLANNED_WIDTH)])
+        self._trace: list[np.ndarray] = []
         intr_est = self.scene.camera.intrinsics_estimate
         self._desired = [[p.ellipse.to_pixels(intr_est) for p in row] for row in ref.projections]
         self._tracks = [np.array([[row[i].xc, row[i].yc] for row in self._desired])
                         for i in range(len(self.scene.targets))]
         if self.video_path is not None:
-            from .video import VIDEO_HEIGHT, RunVideo, external_size
+            from .video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
 
             self._view = sim.external_view(external_size(VIDEO_HEIGHT))
+            duration = 1.25 * float(ref.t[-1]) if ref.t is not None else 10.0
+            strip = LiveStrip(width=2 * external_size(VIDEO_HEIGHT)[0], duration=duration,
+                              threshold_px=self.scene.controller.threshold_px)
             # the external view is rendered on the video's thread, from a copy of the joints
             self._writer = RunVideo(self.video_path, self.scene.controller.camera_rate_hz,
-                                    on_close=self._view.close)
+                                    on_close=self._view.close, strip=strip,
+                                    external_caption=EXTERNAL_CAPTION)
         if self.show_progress:
             from tqdm import tqdm
 
@@ -189,17 +208,31 @@ class RunVideoObserver:
     def frame(self, k: int, image: np.ndarray, detections: list[Detection], row: dict) -> None:
         if self._writer is None:
             return
+        T = row["T_world_camera"]
+        self._trace.append(T[:3, 3].copy())
         external = None
         if k % EXTERNAL_EVERY == 0 or not self._started:
             qpos = self.sim.data.qpos.copy()
-            external = lambda view=self._view, q=qpos: view.render(q)  # noqa: E731
+            deco = [*self._planned, *frustum_polylines(T, self.scene.camera.intrinsics)]
+            if len(self._trace) > 1:
+                deco.append(Polyline(thin(np.array(self._trace)), EXECUTED_RGBA,
+                                     EXECUTED_WIDTH))
+            external = lambda view=self._view, q=qpos, d=deco: view.render(q, d)  # noqa: E731
             self._started = True
         seg = row["segment"]
         self._writer.add(image, external, [d.ellipse_px for d in detections],
                          self._desired[seg], self._tracks,
                          [t.color for t in self.scene.targets],
                          f"frame {k}  t = {row['t']:.2f} s  {self._where(row)}  "
-                         f"max error {row['error_px']:.1f} px")
+                         f"max error {row['error_px']:.1f} px",
+                         point=(row["t"], row["error_px"], self._fov_margin(detections)))
+
+    def _fov_margin(self, detections: list[Detection]) -> float:
+        """The smallest measured FOV margin [px] of the frame's ellipses (NaN: one missed)."""
+        intr = self.scene.camera.intrinsics
+        m = [ellipse_margin_px(d.ellipse_px, intr) if d.ellipse_px is not None else np.nan
+             for d in detections]
+        return float(np.min(m)) if m else float("nan")
 
     def _where(self, row: dict) -> str:
         """Where on the reference the loop is: its time (trajectory) or segment."""

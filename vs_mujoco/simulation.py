@@ -11,7 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from .camera import Intrinsics
 from .config import Scene
+from .decorations import Polyline, add_polylines
 from .exceptions import ControlError, DependencyError
 from .frames import R_MJCAM_CVCAM, make_transform
 from .model import (
@@ -20,12 +22,16 @@ from .model import (
     EXTERNAL_CAMERA,
     EXTERNAL_RESOLUTION,
     TESSELLATION_TOLERANCE_PX,
+    VISUAL_GROUP,
     build_model,
     outline_deviation_px,
 )
 from .robot import ARM_JOINTS
 
-__all__ = ["ExternalView", "Simulation"]
+__all__ = ["EXTERNAL_SLICES", "ExternalView", "Simulation"]
+
+#: sphere and capsule tessellation (slices; half as many stacks) of the external view
+EXTERNAL_SLICES = 32
 
 
 def _make_renderer(model, height: int, width: int):
@@ -61,27 +67,70 @@ def _frustum_normals(intr, grow_px: float = 2.0) -> np.ndarray:
 
 
 class ExternalView:
-    """The external camera's view of a model, rendered from a copy of the joint state: its
-    renderer and MjData are made by the thread that first calls :meth:`render` (and freed
-    by :meth:`close`, from the same thread), so it can run beside the loop's renderer."""
+    """The external camera's view of a scene, rendered from a copy of the joint state.
 
-    def __init__(self, model, camera_id: int, size: tuple[int, int] = EXTERNAL_RESOLUTION):
-        self.model, self.camera_id, self.size = model, camera_id, size
+    Its model is the scene's with the arm's visual meshes (:func:`build_model` with
+    ``arm_visual``; the collision meshes where those are unavailable): same joints and
+    bodies as the simulation's, so the simulation's ``qpos`` poses it. The model, renderer
+    and MjData are made by the thread that first calls :meth:`render` (and freed by
+    :meth:`close`, from the same thread), so it can run beside the loop's renderer.
+    """
+
+    def __init__(self, scene: Scene, size: tuple[int, int] = EXTERNAL_RESOLUTION,
+                 arm_visual: bool = True):
+        self.scene, self.size, self.arm_visual = scene, size, arm_visual
+        self.model: Any = None
         self._renderer: Any = None
         self._data: Any = None
+        self._option: Any = None
 
-    def render(self, qpos: np.ndarray) -> np.ndarray:
-        """(h, w, 3) uint8 RGB of the model with joint positions ``qpos`` (nq,)."""
+    def _build(self) -> None:
+        import mujoco
+
+        self.model = build_model(self.scene, arm_visual=self.arm_visual)
+        # the hand camera's sphere tessellation is chosen for 0.05 px outlines (up to 720
+        # slices); the external view's spheres are a few tens of px across
+        q = self.model.vis.quality
+        q.numslices, q.numstacks = EXTERNAL_SLICES, EXTERNAL_SLICES // 2
+        self._option = mujoco.MjvOption()
+        #: whether the arm is drawn with its visual meshes (else its collision meshes)
+        self.visual = bool(np.any(self.model.geom_group == VISUAL_GROUP))
+        self._option.geomgroup[ARM_GROUP] = not self.visual
+        self._camera_id = self.model.camera(EXTERNAL_CAMERA).id
+        self._renderer = _make_renderer(self.model, self.size[1], self.size[0])
+        self._data = mujoco.MjData(self.model)
+
+    def render(self, qpos: np.ndarray, decorations: list[Polyline] | tuple = ()) -> np.ndarray:
+        """(h, w, 3) uint8 RGB of the scene with joint positions ``qpos`` (nq,) of the
+        simulation's model, with ``decorations`` (:mod:`vs_mujoco.decorations`) drawn in."""
         import mujoco
 
         if self._renderer is None:
-            self._renderer = _make_renderer(self.model, self.size[1], self.size[0])
-            self._data = mujoco.MjData(self.model)
+            self._build()
         self._data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self._data)
         mujoco.mj_camlight(self.model, self._data)
-        self._renderer.update_scene(self._data, camera=self.camera_id)
+        self._renderer.update_scene(self._data, camera=self._camera_id,
+                                    scene_option=self._option)
+        if decorations:
+            add_polylines(self._renderer.scene, list(decorations))
         return self._renderer.render()
+
+    def camera_matrix(self) -> tuple[np.ndarray, Intrinsics]:
+        """The external camera's pose T_world_camera (4, 4, OpenCV axes) and its pinhole
+        intrinsics at this view's size (MuJoCo's ``fovy``, square pixels, centred)."""
+        if self._renderer is None:
+            self._build()
+        m, d = self.model, self._data
+        import mujoco
+
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        R = d.cam_xmat[self._camera_id].reshape(3, 3) @ R_MJCAM_CVCAM
+        w, h = self.size
+        f = 0.5 * h / np.tan(np.deg2rad(m.cam_fovy[self._camera_id]) / 2)
+        intr = Intrinsics(fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, width=w, height=h)
+        return make_transform(R, d.cam_xpos[self._camera_id]), intr
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -111,7 +160,6 @@ class Simulation:
         self.actuator_ids = np.array([self.model.actuator(f"{n}_velocity").id
                                       for n in ARM_JOINTS])
         self.camera_id = self.model.camera(CAMERA_NAME).id
-        self.external_id = self.model.camera(EXTERNAL_CAMERA).id
         intr = scene.camera.intrinsics
         self._renderer = _make_renderer(self.model, intr.height, intr.width)
         self._camera_option = mujoco.MjvOption()
@@ -122,7 +170,8 @@ class Simulation:
         #: the largest sphere outline radius [px] the tessellation keeps within tolerance
         self.sphere_radius_limit_px = TESSELLATION_TOLERANCE_PX / (
             outline_deviation_px(1.0, int(q.numslices), int(q.numstacks)))
-        self._ext_renderer: dict[tuple[int, int], Any] | None = None
+        self._camera_option.geomgroup[VISUAL_GROUP] = 0  # never in the hand camera's image
+        self._external: dict[tuple[int, int], ExternalView] = {}
         self.set_q(scene.initial_q)
 
     # -- state -----------------------------------------------------------------------------
@@ -221,28 +270,30 @@ class Simulation:
         outside = np.any(np.all(cam @ self._frustum.T < 0.0, axis=1), axis=1)  # (G,)
         return not bool(np.all(outside))
 
-    def render_external(self, size: tuple[int, int] = EXTERNAL_RESOLUTION) -> np.ndarray:
-        """A fixed external view of the arm and targets, (h, w, 3) uint8 RGB for
-        ``size = (w, h)`` (default 640 x 480); one renderer per size, reused."""
-        if self._ext_renderer is None:
-            self._ext_renderer = {}
-        r = self._ext_renderer.get(size)
-        if r is None:
-            r = _make_renderer(self.model, size[1], size[0])
-            self._ext_renderer[size] = r
-        r.update_scene(self.data, camera=self.external_id)
-        return r.render()
+    def render_external(self, size: tuple[int, int] = EXTERNAL_RESOLUTION,
+                        decorations: list[Polyline] | tuple = ()) -> np.ndarray:
+        """The fixed external view of the arm (visual meshes) and targets at the current
+        joints, (h, w, 3) uint8 RGB for ``size = (w, h)`` (default 640 x 480), with
+        ``decorations``; one :class:`ExternalView` per size, reused."""
+        view = self._external.get(size)
+        if view is None:
+            view = self._external[size] = self.external_view(size)
+        return view.render(self.data.qpos, decorations)
 
     def external_view(self, size: tuple[int, int] = EXTERNAL_RESOLUTION) -> ExternalView:
-        """An external-view renderer with its own state, for another thread (the video's)."""
-        return ExternalView(self.model, self.external_id, size)
+        """An external-view renderer with its own model and state, for another thread (the
+        video's)."""
+        return ExternalView(self.scene, size)
 
     def close(self) -> None:
-        """Free the GL contexts."""
-        for r in [self._renderer, *(self._ext_renderer or {}).values()]:
-            if r is not None:
-                r.close()
-        self._renderer, self._ext_renderer = None, None
+        """Free the GL contexts (of the external views made by :meth:`render_external`
+        too)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        for v in self._external.values():
+            v.close()
+        self._external = {}
 
     def __enter__(self) -> Simulation:
         return self

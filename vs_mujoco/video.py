@@ -1,4 +1,6 @@
-"""The run video: the annotated hand-camera image beside an external view of the arm.
+"""The run video: the annotated hand-camera image beside an external view of the arm, and
+under both a live strip (:class:`LiveStrip`): the largest feature error and the smallest FOV
+margin against time, the current frame marked.
 
 H.264 (``libx264``, ``yuv420p``, so browsers play it) through imageio-ffmpeg, one video frame
 per camera frame at the camera rate. Drawn on the camera image: the measured ellipses
@@ -22,12 +24,113 @@ import numpy as np
 from .drawing import draw_ellipse, put_text
 from .projection import Ellipse
 
-__all__ = ["VIDEO_HEIGHT", "RunVideo", "external_size"]
+__all__ = ["STRIP_HEIGHT", "VIDEO_HEIGHT", "LiveStrip", "RunVideo", "external_size"]
 
 #: video frame height [px]: the camera image is scaled to it, the external view rendered at it.
 VIDEO_HEIGHT = 400
 #: frames waiting for the encoder thread at most (then add() waits for it).
 QUEUE_FRAMES = 16
+#: height [px] of the live strip under the two views
+STRIP_HEIGHT = 128  # VIDEO_HEIGHT + this: a multiple of 8 (H.264 blocks)
+
+
+def _nice_ticks(t_max: float) -> list[float]:
+    """Round tick values (1, 2 or 5 times a power of ten apart) from 0 to ``t_max``."""
+    raw = t_max / 5
+    mag = 10.0 ** np.floor(np.log10(raw))
+    step = next(m * mag for m in (1, 2, 5, 10) if m * mag >= raw)
+    return [float(v) for v in np.arange(0.0, t_max + 1e-9, step)]
+
+
+class LiveStrip:
+    """Two small plots drawn with OpenCV under the views, one point added per frame:
+    the largest feature error [px] (log scale, with the convergence threshold) and the
+    smallest FOV margin [px] (0 = a target touches the border, in red) against time [s].
+
+    The time axis spans ``duration`` [s] (the reference's, or a guess) and doubles whenever
+    the run outlasts it; the values' axes follow the data. Drawing costs a few polylines.
+    """
+
+    def __init__(self, width: int, duration: float = 10.0, threshold_px: float = 1.0,
+                 height: int = STRIP_HEIGHT):
+        self.width, self.height = int(width), int(height)
+        self.t_max = max(float(duration), 1.0)
+        self.threshold_px = float(threshold_px)
+        self._t: list[float] = []
+        self._err: list[float] = []
+        self._fov: list[float] = []
+
+    def add(self, t: float, error_px: float, fov_px: float) -> None:
+        self._t.append(float(t))
+        self._err.append(float(error_px))
+        self._fov.append(float(fov_px))
+        while self._t[-1] > self.t_max:
+            self.t_max *= 2.0
+
+    def draw(self) -> np.ndarray:
+        """The strip, (height, width, 3) uint8 RGB."""
+        img = np.full((self.height, self.width, 3), 24, np.uint8)
+        half = self.width // 2
+        t = np.asarray(self._t)
+        err = np.asarray(self._err)
+        fov = np.asarray(self._fov)
+        lerr = np.log10(np.clip(err, 0.1, None))
+        fin = np.isfinite(err)
+        hi = max(float(np.max(lerr[fin])) if fin.any() else 2.0, 1.0) + 0.1
+        self._panel(img, 0, half, t, lerr, (-1.0, hi), "largest feature error [px, log]",
+                    [(np.log10(self.threshold_px), (90, 200, 90))],
+                    lambda v: f"{10 ** v:g}", [-1.0, 0.0, 1.0, 2.0, 3.0])
+        ff = np.isfinite(fov)
+        lo = min(float(np.min(fov[ff])) if ff.any() else 0.0, 0.0) - 5.0
+        top = max(float(np.max(fov[ff])) if ff.any() else 50.0, 20.0) * 1.1
+        step = 10.0 ** np.floor(np.log10(max(top - lo, 1.0)))
+        ticks = list(np.arange(np.ceil(lo / step) * step, top, step))
+        self._panel(img, half, self.width - half, t, fov, (lo, top),
+                    "smallest FOV margin [px]", [(0.0, (230, 60, 60))],
+                    lambda v: f"{v + 0.0:g}",
+                    ticks)
+        return img
+
+    def _panel(self, img, x0, w, t, y, yr, title, hlines, fmt, ticks) -> None:
+        import cv2
+
+        left, right, top, bottom = x0 + 46, x0 + w - 10, 20, self.height - 22
+        cv2.rectangle(img, (left, top), (right, bottom), (90, 90, 90), 1)
+        cv2.putText(img, title, (left, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (230, 230, 230), 1,
+                    cv2.LINE_AA)
+        cv2.putText(img, "t [s]", (right - 30, self.height - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
+                    (200, 200, 200), 1, cv2.LINE_AA)
+
+        def px(tt, yy):
+            u = left + (right - left) * np.asarray(tt) / self.t_max
+            v = bottom - (bottom - top) * (np.asarray(yy) - yr[0]) / (yr[1] - yr[0])
+            return u, v
+
+        for tk in ticks:
+            if yr[0] <= tk <= yr[1]:
+                _, v = px(0.0, tk)
+                cv2.putText(img, fmt(tk), (x0 + 4, int(v) + 4), cv2.FONT_HERSHEY_SIMPLEX,
+                            0.35, (200, 200, 200), 1, cv2.LINE_AA)
+                cv2.line(img, (left - 3, int(v)), (left, int(v)), (200, 200, 200), 1)
+        for tk in _nice_ticks(self.t_max):
+            u, _ = px(tk, 0.0)
+            cv2.putText(img, f"{tk:g}", (int(u) - 6, bottom + 13), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.35, (200, 200, 200), 1, cv2.LINE_AA)
+        for level, col in hlines:
+            if yr[0] <= level <= yr[1]:
+                _, v = px(0.0, level)
+                cv2.line(img, (left, int(v)), (right, int(v)), col, 1, cv2.LINE_AA)
+        ok = np.isfinite(y)
+        if ok.sum() >= 1:
+            u, v = px(t[ok], np.clip(y[ok], yr[0], yr[1]))
+            pts = np.stack([u, v], -1)
+            cv2.polylines(img, [np.round(pts * 16).astype(np.int32)], False, (255, 255, 255),
+                          1, cv2.LINE_AA, 4)
+            cv2.circle(img, (int(round(u[-1] * 16)), int(round(v[-1] * 16))), 3 * 16,
+                       (255, 200, 0), -1, cv2.LINE_AA, 4)
+        if len(t):
+            u, _ = px(t[-1], 0.0)
+            cv2.line(img, (int(u), top), (int(u), bottom), (255, 200, 0), 1)
 
 
 def external_size(height: int = VIDEO_HEIGHT) -> tuple[int, int]:
@@ -43,7 +146,8 @@ class RunVideo:
     """
 
     def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT,
-                 background: bool = True, on_close: Callable[[], None] | None = None):
+                 background: bool = True, on_close: Callable[[], None] | None = None,
+                 strip: LiveStrip | None = None, external_caption: str = ""):
         import imageio.v2 as iio2
 
         self.path = Path(path)
@@ -54,6 +158,8 @@ class RunVideo:
                                   output_params=["-preset", "veryfast"])
         self.frames = 0
         self._on_close = on_close  # run on the thread that composed the frames
+        self.strip = strip  # fed and drawn on the composing thread
+        self.external_caption = external_caption  # written on the external view
         self._last_external: np.ndarray | None = None
         self._error: BaseException | None = None
         self._queue: queue.Queue | None = None
@@ -66,16 +172,17 @@ class RunVideo:
 
     def add(self, camera: np.ndarray, external: np.ndarray | Callable[[], np.ndarray] | None,
             measured: list[Ellipse | None], desired: list[Ellipse], tracks: list[np.ndarray],
-            colors, text: str) -> None:
+            colors, text: str, point: tuple[float, float, float] | None = None) -> None:
         """Compose and append one frame (all ellipses and tracks in camera pixels), now or on
         the encoder thread. ``external``: the external view, a function that renders it (on
-        the encoder thread), or None to repeat the last one.
+        the encoder thread), or None to repeat the last one. ``point``: (t [s], largest
+        error [px], smallest FOV margin [px]) added to the live strip, if there is one.
 
         Raises:
             the encoder thread's exception, if an earlier frame failed there.
         """
         self._raise()
-        args = (camera, external, list(measured), desired, tracks, colors, text)
+        args = (camera, external, list(measured), desired, tracks, colors, text, point)
         if self._queue is None:
             self._write(*args)
         else:
@@ -108,7 +215,8 @@ class RunVideo:
             raise e
 
     def _write(self, camera: np.ndarray, external, measured: list[Ellipse | None],
-               desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str) -> None:
+               desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str,
+               point: tuple[float, float, float] | None = None) -> None:
         import cv2
 
         if callable(external):
@@ -139,10 +247,19 @@ class RunVideo:
                              interpolation=cv2.INTER_AREA)
         put_text(img, text, (8, 18))  # after scaling, so the text stays readable
         put_text(img, "black: measured  white: desired s*  thin: planned", (8, 38))
+        if self.external_caption:
+            ext = ext.copy()
+            put_text(ext, self.external_caption, (8, 18))
         frame = np.concatenate([img, ext], axis=1)
-        pad = (-frame.shape[1]) % 8
-        if pad:
-            frame = np.pad(frame, ((0, 0), (0, pad), (0, 0)))
+        if self.strip is not None:
+            if point is not None:
+                self.strip.add(*point)
+            if self.strip.width != frame.shape[1]:
+                self.strip.width = frame.shape[1]
+            frame = np.concatenate([frame, self.strip.draw()], axis=0)
+        pad_h, pad_w = (-frame.shape[0]) % 8, (-frame.shape[1]) % 8
+        if pad_h or pad_w:
+            frame = np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)))
         self._w.append_data(frame)
         self.frames += 1
 
