@@ -66,3 +66,38 @@ def test_external_view_rendered_on_the_encoder_thread(tmp_path, quick_sim):
     assert len(frames) == 4
     # the right half is the external view (H.264: compare loosely)
     assert np.mean(np.abs(frames[0][:, 160:320].astype(float) - main)) < 6.0
+
+
+def test_live_strip_marks_the_current_time():
+    """The strip's cursor (its brightest yellow column) moves with the last point's time,
+    at left + (right - left) t / t_max; t_max doubles when the run outlasts it."""
+    from vs_mujoco.video import STRIP_HEIGHT, LiveStrip
+
+    s = LiveStrip(width=800, duration=4.0)
+    cols = []
+    for k in range(60):
+        s.add(0.1 * k, 50.0 * np.exp(-0.1 * k), 20.0 + k)
+        if k in (9, 29):
+            img = s.draw()
+            assert img.shape == (STRIP_HEIGHT, 800, 3)
+            cursor = np.all(img[60:90, :400] == (255, 200, 0), axis=-1).sum(axis=0)
+            cols.append(int(np.argmax(cursor)))
+    left, right = 46, 400 - 10
+    np.testing.assert_allclose(cols, [left + (right - left) * t / 4.0 for t in (0.9, 2.9)],
+                               atol=1.0)
+    s.add(4.5, 1.0, 1.0)
+    assert s.t_max == 8.0
+
+
+def test_live_strip_under_the_video(tmp_path):
+    import imageio.v3 as iio
+
+    from vs_mujoco.video import STRIP_HEIGHT, LiveStrip
+
+    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, strip=LiveStrip(320))
+    for k in range(3):
+        v.add(_frame(k), np.zeros((120, 160, 3), np.uint8), [], [], [], [], "x",
+              point=(0.1 * k, 10.0, 5.0))
+    v.close()
+    frames = iio.imread(tmp_path / "v.mp4")
+    assert frames.shape[1:3] == (120 + STRIP_HEIGHT, 320)
