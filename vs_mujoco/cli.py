@@ -235,8 +235,9 @@ def cmd_run(args) -> int:
 
 
 def _progress(args) -> bool:
-    """A progress bar only on a terminal (a log file gets no carriage-return updates)."""
-    return not args.quiet and sys.stderr.isatty()
+    """Progress shown unless --quiet: a bar on a terminal, plain periodic lines in a log
+    (:func:`vs_mujoco.progress.progress_bar`)."""
+    return not args.quiet
 
 
 def _exit_code(success: bool) -> int:
@@ -322,7 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--out", default=None, help="output folder (default out/<scene>/<cmd>)")
         if name in ("run", "compare"):
             sp.add_argument("--no-video", action="store_true", help="skip video.mp4")
-            sp.add_argument("--quiet", action="store_true", help="no progress bar")
+            sp.add_argument("--quiet", action="store_true",
+                            help="no progress (a bar on a terminal, else a line per 10 s)")
         if name == "run":
             sp.add_argument("--strategy", choices=("planned", "ibvs", "straight"), default=None,
                             help="planned (default): the planned path; ibvs: classical IBVS "

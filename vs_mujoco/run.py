@@ -200,10 +200,9 @@ class RunVideoObserver:
                                     on_close=self._view.close, strip=strip,
                                     external_caption=EXTERNAL_CAPTION)
         if self.show_progress:
-            from tqdm import tqdm
+            from .progress import progress_bar
 
-            self._bar = tqdm(total=ref.num_seg, desc=f"{self.scene.name} servo (reference)",
-                             unit="row", leave=False)
+            self._bar = progress_bar(ref.num_seg, f"{self.scene.name} servo (reference)", "row")
 
     def frame(self, k: int, image: np.ndarray, detections: list[Detection], row: dict) -> None:
         if self._writer is None:

@@ -165,9 +165,9 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
     rows: list[dict] = []
     bar = None
     if progress:
-        from tqdm import tqdm
+        from .progress import progress_bar
 
-        bar = tqdm(total=n, desc=f"sweep {family} {kind}", unit="scene")
+        bar = progress_bar(n, f"sweep {family} {kind}", "scenes")
     if dask_address is not None:
         try:
             from dask.distributed import Client
