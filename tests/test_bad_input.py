@@ -80,8 +80,15 @@ CASES = [
     ("non-unit normal", _edit(CIRCLES, r"^normal = \[0.655935, -0.753046, -0.0516835\]",
                               "normal = [1.2, -1.4, -0.1]"), [], 2,
      ["[targets[0].normal]", "use normal = ["]),
-    ("seven targets", _targets(7, colours=True), [], 2,
-     ["[targets]", "at most 6", "six such colours"]),
+    ("too many targets", _targets(25, colours=False), [], 2,
+     ["[targets]", "25 targets given", "at most 24", "remove 1"]),
+    ("near-identical colours", _edit(QUICK, r"^color = \[0, 1, 0\]", "color = [0.98, 0, 0]"),
+     [], 2, ["[targets[1].color]", "[0.98, 0, 0]", "too close to [1, 0, 0]", "targets[0]",
+             "'far'", "e.g. color = ["]),
+    ("grey colour", _edit(QUICK, r"^color = \[0, 1, 0\]", "color = [0.6, 0.6, 0.55]"), [], 2,
+     ["[targets[1].color]", "grey of the scene", "e.g. color = [1, 0.5, 0]"]),
+    ("colour out of range", _edit(QUICK, r"^color = \[0, 1, 0\]", "color = [0, 255, 0]"), [], 2,
+     ["[targets[1].color]", "[0, 1]"]),
     ("default colour taken", _edit(QUICK, r"^color = \[0, 1, 0\]", "color = [1, 0, 0]"), [], 2,
      ["[targets[1].color]", "already used by targets[0]", "e.g. color = ["]),
     ("unit in a number field", _edit(QUICK, r"^fov_margin_px = .*$", 'fov_margin_px = "10 px"'),
@@ -119,14 +126,21 @@ def test_the_suggested_normal_can_be_pasted(tmp_path, capsys):
 
 
 def test_a_normal_off_unit_by_rounding_is_normalised(tmp_path):
-    """A normal of norm 0.99976 (rounded components) is accepted and normalised."""
+    """A normal of norm 0.9998 (rounded components) is accepted and normalised, with a
+    warning naming the file and the field; one off by 2e-3 is rejected."""
+    from vs_mujoco.exceptions import SceneError
     from vs_mujoco.scene import load_scene
 
     scene = tmp_path / "s.toml"
     scene.write_text(_edit(CIRCLES, r"^normal = \[0.655935, -0.753046, -0.0516835\]",
                            "normal = [0.6558, -0.7529, -0.0517]"))
-    n = load_scene(scene).targets[0].normal
+    with pytest.warns(UserWarning, match=r"s\.toml: targets\[0\]\.normal has norm 0\.9998"):
+        n = load_scene(scene).targets[0].normal
     assert abs(float(n @ n) - 1) < 1e-12
+    scene.write_text(_edit(CIRCLES, r"^normal = \[0.655935, -0.753046, -0.0516835\]",
+                           "normal = [0.657, -0.7545, -0.0518]"))
+    with pytest.raises(SceneError, match="within 0.001 of 1"):
+        load_scene(scene)
 
 
 def test_utf8_bom_is_read(tmp_path):

@@ -28,7 +28,7 @@ CASES = [
      "targets[0].normal", "non-zero"),
     ("bad kind", _edit(r'^kind = "circle"', 'kind = "cube"'), "targets[0].kind", "circle"),
     ("grey colour", _edit(r"^color = \[1, 0, 0\]", "color = [0.5, 0.5, 0.5]"),
-     "targets[0].color", "0 or 1"),
+     "targets[0].color", "grey of the scene"),
     ("bad K", _edit(r"^intrinsics = \[\[450, 0, 401\]", "intrinsics = [[450, 1, 401]"),
      "camera.intrinsics", "no skew"),
     ("missing table", _edit(r"^\[robot\]\ninitial_q = .*$", ""), "robot", "missing"),

@@ -28,8 +28,10 @@ def marker_sim(spheres_scene):
 
 def test_rendered_markers_land_where_K_says(marker_sim):
     """Markers at known world points: pixel centroid = K * projection within 0.3 px."""
+    import cv2
     import mujoco
 
+    from vs_mujoco.colours import pixel_box
     from vs_mujoco.projection import project_sphere
 
     sim, scene = marker_sim
@@ -47,7 +49,7 @@ def test_rendered_markers_land_where_K_says(marker_sim):
         mujoco.mj_forward(sim.model, sim.data)
         sim.data.geom_xpos[gid] = p_world
         img = sim.render_camera()
-        m = (img[..., 0] > 150) & (img[..., 1] < 90)
+        m = cv2.inRange(img, *pixel_box(scene.targets[0].color)) > 0
         ys, xs = np.nonzero(m)
         assert len(xs) > 20
         e = project_sphere((invert_transform(T_wc) @ np.r_[p_world, 1])[:3],
@@ -114,15 +116,20 @@ def test_rendering_is_deterministic(spheres_sim):
     np.testing.assert_array_equal(a, c)
 
 
-def test_targets_are_flat_coloured(spheres_sim):
-    """Target pixels have exactly their colour (flat emission), the scene is grey."""
+def test_targets_are_in_their_colour_boxes_and_the_scene_grey(spheres_sim):
+    """Many pixels of each target's colour (lit, vs_mujoco.colours); everything else is grey
+    (tests/test_colours.py checks the lighting factor itself)."""
+    import cv2
+
+    from vs_mujoco.colours import pixel_box
+
     sim, scene = spheres_sim
     sim.set_q(scene.initial_q)
-    img = sim.render_camera().astype(int)
+    img = sim.render_camera()
     for t in scene.targets:
-        c = (np.array(t.color) * 255).astype(int)
-        n = np.count_nonzero(np.all(img == c, axis=-1))
-        assert n > 200
+        lo, hi = pixel_box(t.color)
+        assert np.count_nonzero(cv2.inRange(img, lo, hi)) > 200
+    img = img.astype(int)
     grey = np.abs(img - img.mean(-1, keepdims=True)).max(-1) < 8
     assert grey.mean() > 0.8
 

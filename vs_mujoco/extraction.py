@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from .camera import Intrinsics
+from .colours import pixel_box
 from .cracks import (
     CrackCandidates,
     CrackTable,
@@ -99,20 +100,17 @@ class Detection:
 
 
 def _colour_bounds(colors) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per colour, the (lo, hi) uint8 bounds of a matching pixel's channels."""
-    out = []
-    for c in colors:
-        lo = np.array([160 if ch > 0.5 else 0 for ch in c], dtype=np.uint8)
-        hi = np.array([255 if ch > 0.5 else 95 for ch in c], dtype=np.uint8)
-        out.append((lo, hi))
-    return out
+    """Per colour, the (lo, hi) uint8 bounds of a matching pixel's channels
+    (:func:`vs_mujoco.colours.pixel_box`)."""
+    return [pixel_box(c) for c in colors]
 
 
 def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) -> np.ndarray:
     """Label image (H, W) int8: index of the target whose colour a pixel has, -1 elsewhere.
 
-    Target colours have channels 0 or 1 (rendered flat by emission); a pixel matches when each
-    channel is on the right side of mid-grey by a clear margin, which rejects the grey scene.
+    A pixel matches a colour when each channel lies in the range its lit render can take
+    (:mod:`vs_mujoco.colours`); the loader accepts only colours whose ranges hold no grey of
+    the scene and do not meet each other's.
     """
     import cv2
 

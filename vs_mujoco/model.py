@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .colours import material_rgba
 from .config import Scene
 from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from .primitives import Circle
@@ -150,7 +151,7 @@ def build_spec(scene: Scene, arm_visual: bool = False):
     for i, t in enumerate(scene.targets):
         mat = spec.add_material()
         mat.name = f"target{i}"
-        mat.rgba = [*t.color, 1.0]
+        mat.rgba = material_rgba(t.color)  # lit without clipping: vs_mujoco.colours
         mat.emission = 1.0
         mat.specular = 0.0
         mat.shininess = 0.0

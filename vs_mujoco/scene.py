@@ -13,11 +13,13 @@ from __future__ import annotations
 import hashlib
 import stat
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .colours import palette_conflict
 from .config import (
     DEFAULT_HAND_EYE_ROTVEC,
     DEFAULT_HAND_EYE_TRANSLATION,
@@ -37,20 +39,24 @@ from .tomlfields import FieldReader, config_table, toml_value
 __all__ = ["MAX_TARGETS", "Circle", "ControllerConfig", "EstimationConfig", "Obstacle",
            "PlannerConfig", "Scene", "Sphere", "Target", "load_scene", "toml_value"]
 
-#: most targets a scene may hold: each needs its own saturated colour (channels 0 or 1, not
-#: all equal), and there are six such colours
-MAX_TARGETS = 6
+#: most targets a scene may hold (the extraction labels pixels with an int8; in practice the
+#: colours run out first: each must be told apart from the others, :mod:`vs_mujoco.colours`)
+MAX_TARGETS = 24
 #: largest target radius, obstacle distance and |centre| accepted [m]
 MAX_SIZE_M = 10.0
 MAX_DISTANCE_M = 100.0
-#: a circle's normal is normalised when its norm is within this of 1, else rejected
-NORMAL_TOLERANCE = 1e-2
+#: a circle's normal is normalised when its norm is within this of 1 (with a warning when it
+#: is off by more than NORMAL_SILENT), else rejected
+NORMAL_TOLERANCE = 1e-3
+NORMAL_SILENT = 1e-5  # the rounding of components given to 6 digits
 #: largest scene file read [bytes]
 MAX_SCENE_BYTES = 1_000_000
 
 
+#: the default colours, in order (the first six are the saturated primaries and secondaries)
 _COLORS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 0.0),
-           (1.0, 0.0, 1.0), (0.0, 1.0, 1.0))
+           (1.0, 0.0, 1.0), (0.0, 1.0, 1.0), (1.0, 0.5, 0.0), (0.5, 0.0, 1.0),
+           (0.0, 1.0, 0.5), (1.0, 0.0, 0.5), (0.5, 1.0, 0.0), (0.0, 0.5, 1.0))
 
 
 def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
@@ -76,10 +82,14 @@ def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
                       "about 0.85 m)")
     radius = ctx.number(t, "radius", where, lo=0.0, hi=MAX_SIZE_M, lo_open=True, unit="m")
     color = tuple(ctx.vector(t, "color", where, 3, default=_COLORS[i % len(_COLORS)]))
-    if not all(c in (0.0, 1.0) for c in color) or len(set(color)) == 1:
-        raise ctx.err(f"{where}.color", f"got {toml_value(list(color))}: each component must be "
-                      "0 or 1, not all equal (a saturated colour that renders flat and that no "
-                      "grey of the scene can match); e.g. color = [1, 0, 0] or [0, 1, 1]")
+    if not all(0.0 <= c <= 1.0 for c in color):
+        raise ctx.err(f"{where}.color", f"got {toml_value(list(color))}: each component (red, "
+                      "green, blue) must lie in [0, 1]; e.g. color = [1, 0.5, 0] (orange)")
+    if palette_conflict([color]) is not None:
+        raise ctx.err(f"{where}.color", f"{toml_value(list(color))} can render as a grey of "
+                      "the scene (floor, arm, background): it is too pale, too dark or too "
+                      "unsaturated for the extraction to find; use a saturated colour, e.g. "
+                      "color = [1, 0.5, 0]")
     if kind == "sphere":
         return Sphere(name, center, radius, color)
     normal = ctx.vector(t, "normal", where, 3)
@@ -91,6 +101,9 @@ def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
         raise ctx.err(f"{where}.normal",
                       f"must be a unit vector (norm within {NORMAL_TOLERANCE:g} of 1), got norm "
                       f"{nn:.6g}; use normal = {toml_value(list(normal / nn), 6)}")
+    if abs(nn - 1.0) > NORMAL_SILENT:
+        warnings.warn(f"{ctx.path}: {where}.normal has norm {nn:.6g}; normalised to "
+                      f"{toml_value(list(normal / nn), 6)}", UserWarning, stacklevel=2)
     width = ctx.number(t, "width", where, default=0.25 * radius, lo=0.0, hi=radius, lo_open=True,
                        unit="m (at most the radius; width = radius draws a full disc)")
     return Circle(name, center, normal / nn, radius, color, width)
@@ -166,8 +179,7 @@ def load_scene(path: str | Path) -> Scene:
         raise ctx.err("targets", "missing; add at least one [[targets]] table (circle or sphere)")
     if len(tl) > MAX_TARGETS:
         raise ctx.err("targets", f"{len(tl)} targets given; at most {MAX_TARGETS} are supported "
-                      "(each is found in the image by its own saturated colour, channels 0 or "
-                      "1 and not all equal, and there are six such colours): remove "
+                      "(each is found in the image by a colour of its own): remove "
                       f"{len(tl) - MAX_TARGETS}")
     targets = tuple(_parse_target(ctx, t, i) for i, t in enumerate(tl))
     names = [t.name for t in targets]
@@ -176,15 +188,23 @@ def load_scene(path: str | Path) -> Scene:
             raise ctx.err(f"targets[{i}].name", f"{toml_value(n)} is already the name of "
                           f"targets[{names.index(n)}]; names must be unique")
     colors = [t.color for t in targets]
-    for i, c in enumerate(colors):
-        if c in colors[:i]:
-            j = colors.index(c)
-            free = [toml_value(list(x)) for x in _COLORS if x not in colors]
-            given = "color" in tl[i]
-            raise ctx.err(f"targets[{i}].color", f"{toml_value(list(c))} "
-                          f"{'' if given else '(the default for this target) '}is already used "
-                          f"by targets[{j}]; each target needs its own colour"
-                          + (f": e.g. color = {free[0]}" if free else ""))
+    for i in range(len(colors)):
+        clash = palette_conflict(colors[:i + 1])
+        if clash is None:
+            continue
+        j = clash[1]
+        assert j is not None  # each colour alone was checked by _parse_target
+        c = colors[i]
+        free = [toml_value(list(x)) for x in _COLORS
+                if palette_conflict([*colors[:i], x]) is None]
+        given = "color" in tl[i]
+        what = ("is already used by" if c == colors[j] else
+                f"is too close to {toml_value(list(colors[j]))} of")
+        raise ctx.err(f"targets[{i}].color", f"{toml_value(list(c))} "
+                      f"{'' if given else '(the default for this target) '}{what} "
+                      f"targets[{j}] ({targets[j].name!r}): the extraction cannot tell the two "
+                      "apart (their lit renders can give the same pixel); each target needs a "
+                      "colour of its own" + (f", e.g. color = {free[0]}" if free else ""))
 
     obstacles = []
     for i, o in enumerate(data.get("obstacles", [])):

@@ -1,0 +1,63 @@
+"""Target colours: how a colour is rendered, which pixels count as it, which sets can be told
+apart.
+
+A target's material has ``emission = 1`` and its colour ``c`` (channels in [0, 1]) scaled by
+:data:`RENDER_SCALE`; MuJoCo adds the lights' ambient and diffuse terms (the scene's headlight
+and sun, :data:`LIGHT_FACTOR`), so every pixel of the target has the colour ``k c`` with one
+brightness factor ``k`` in ``RENDER_SCALE * LIGHT_FACTOR`` for its three channels, below 1 so
+that no channel clips. A pixel belongs to a target when each channel lies in that range
+(:func:`pixel_box`, one ``cv2.inRange`` per target). Two colours can be told apart when their
+boxes do not intersect, and a colour from the grey scene (floor, arm, obstacles, the black
+beyond the floor: every pixel with equal channels) when its box holds no grey
+(:func:`palette_conflict`). The multisampled render (``camera.multisample``) blends edge
+pixels with the background; they then fall out of the boxes or into them by their blend.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["BOX_MARGIN", "LIGHT_FACTOR", "RENDER_SCALE", "material_rgba", "palette_conflict",
+           "pixel_box"]
+
+#: the range of the lighting factor on a target with emission 1 in the scene of
+#: models/scene_base.xml: 1 (emission) + 0.35 (headlight ambient), plus up to 0.5 + 0.5
+#: (headlight and sun diffuse); measured on rendered spheres by tests/test_colours.py
+LIGHT_FACTOR = (1.35, 2.35)
+#: the material colour is the target's colour times this, so that the brightest pixel
+#: (2.35 x 0.42 = 0.987) does not clip
+RENDER_SCALE = 0.42
+#: grey levels added on each side of a box (8-bit rounding)
+BOX_MARGIN = 3
+
+
+def material_rgba(color) -> list[float]:
+    """The MuJoCo material rgba of a target of colour ``color`` (3 channels in [0, 1])."""
+    return [*(RENDER_SCALE * np.asarray(color, dtype=float)), 1.0]
+
+
+def pixel_box(color) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) uint8 (3,) bounds of the rendered pixels of a target of colour ``color``."""
+    c = 255.0 * RENDER_SCALE * np.asarray(color, dtype=float)
+    lo = np.floor(c * LIGHT_FACTOR[0]) - BOX_MARGIN
+    hi = np.ceil(c * LIGHT_FACTOR[1]) + BOX_MARGIN
+    return (np.clip(lo, 0, 255).astype(np.uint8), np.clip(hi, 0, 255).astype(np.uint8))
+
+
+def _boxes_meet(a, b) -> bool:
+    return bool(np.all(a[0].astype(int) <= b[1]) and np.all(b[0].astype(int) <= a[1]))
+
+
+def palette_conflict(colors) -> tuple[int, int | None] | None:
+    """The first problem of a set of target colours, or None if the extraction can tell
+    every one from the others and from the grey scene: ``(i, None)`` when colour i's pixels
+    could be grey (too pale, too dark or too unsaturated), ``(i, j)`` with j < i when
+    colours i and j could give the same pixel."""
+    boxes = [pixel_box(c) for c in colors]
+    for i, (lo, hi) in enumerate(boxes):
+        if int(lo.max()) <= int(hi.min()):  # some grey (x, x, x) lies in every channel's range
+            return (i, None)
+        for j in range(i):
+            if _boxes_meet(boxes[i], boxes[j]):
+                return (i, j)
+    return None
