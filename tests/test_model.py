@@ -85,6 +85,8 @@ def test_one_geom_per_target_with_its_colour(sim_scene):
     the target's colour; no other geom is named as a target or shares those materials."""
     import mujoco
 
+    from vs_mujoco.colours import RENDER_SCALE
+
     sim, scene = sim_scene
     m, d = sim.model, sim.data
     names = [m.geom(i).name for i in range(m.ngeom)]
@@ -94,7 +96,8 @@ def test_one_geom_per_target_with_its_colour(sim_scene):
     for t in scene.targets:
         g = m.geom(f"target_{t.name}")
         rgba, emission = _material(m, g.id)
-        np.testing.assert_allclose(rgba, [*t.color, 1.0], atol=1e-7)
+        # the colour scaled so its lit render does not clip (vs_mujoco.colours)
+        np.testing.assert_allclose(rgba, [*(RENDER_SCALE * np.array(t.color)), 1.0], atol=1e-7)
         assert emission == 1.0
         assert m.body(g.bodyid[0]).name == "world"
         np.testing.assert_allclose(d.geom_xpos[g.id], t.center, atol=1e-7)

@@ -226,11 +226,25 @@ def cmd_run(args) -> int:
     from .run import run_scene
 
     scene, kin, views = _setup(args)
+    rerun_path = None
+    if args.rerun is not None:
+        from .recording import check_rerun_path
+
+        rerun_path = check_rerun_path(args.rerun)  # before the run, not after it
     # a run that fails part-way keeps what it wrote
     with _output(args, scene, keep_on_error=True) as out:
         result = run_scene(scene, kin, views, out.tmp, strategy=args.strategy, seed=args.seed,
                            video=not args.no_video, progress=_progress(args))
     print_result(result.record, out.out)
+    if rerun_path is not None and result.loop is not None and result.loop.frames:
+        from .recording import write_rerun
+
+        try:
+            write_rerun(rerun_path, scene, views, result)
+            print(f"  wrote {rerun_path} (open it with: rerun {rerun_path})")
+        except Exception as e:  # the run and its files stand; say what is missing
+            print(f"vs-mujoco: warning: {rerun_path} not written: {type(e).__name__}: {e}",
+                  file=sys.stderr)
     return _exit_code(result.record.success)
 
 
@@ -326,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--quiet", action="store_true",
                             help="no progress (a bar on a terminal, else a line per 10 s)")
         if name == "run":
+            sp.add_argument("--rerun", default=None, metavar="FILE.rrd",
+                            help="also write a rerun recording of the run (needs the viz "
+                            "extra: pip install -e '.[viz]'); open it with: rerun FILE.rrd")
             sp.add_argument("--strategy", choices=("planned", "ibvs", "straight"), default=None,
                             help="planned (default): the planned path; ibvs: classical IBVS "
                             "straight to the desired features; straight: the unplanned "
