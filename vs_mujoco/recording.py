@@ -172,7 +172,8 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
                 rec.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
                 rec.log("world/camera/image",
                         rr.Image(sim.render_camera()).compress(jpeg_quality=JPEG_QUALITY))
-                meas = [Ellipse(*map(float, row), units="px") if np.all(np.isfinite(row))
+                meas = [Ellipse(float(row[0]), float(row[1]), float(row[2]), float(row[3]),
+                                float(row[4]), units="px") if np.all(np.isfinite(row))
                         else None for row in ellipses[k]]
                 rec.log("world/camera/image/measured",
                         rr.LineStrips2D([_strip(e) for e in meas if e is not None],
