@@ -235,6 +235,7 @@ def cmd_run(args) -> int:
     with _output(args, scene, keep_on_error=True) as out:
         result = run_scene(scene, kin, views, out.tmp, strategy=args.strategy, seed=args.seed,
                            video=not args.no_video, progress=_progress(args))
+        _report(out.tmp)
     print_result(result.record, out.out)
     if rerun_path is not None and result.loop is not None and result.loop.frames:
         from .recording import write_rerun
@@ -270,11 +271,32 @@ def cmd_compare(args) -> int:
     with _output(args, scene, keep_on_error=True) as out:
         rows = compare_runs(scene, kin, views, out.tmp, seed=args.seed,
                             video=not args.no_video, progress=_progress(args))
+        _report(out.tmp)
     from .compare import format_table
 
     print(format_table(rows))
-    print(f"wrote {out.out}/compare.json, compare.png, planned/, baseline/, straight/")
+    print(f"wrote {out.out}/compare.json, compare.png, paths_3d.png, index.html, planned/, "
+          "baseline/, straight/")
     return _exit_code(rows[0]["status"] == "converged")
+
+
+def cmd_report(args) -> int:
+    """index.html of an output folder (vs_mujoco.webreport)."""
+    from .webreport import write_report
+
+    print(f"wrote {write_report(Path(args.folder))}")
+    return 0
+
+
+def _report(folder: Path) -> None:
+    """The folder's index.html at the end of a command; a failure is only reported."""
+    from .webreport import write_report
+
+    try:
+        write_report(folder)
+    except Exception as e:
+        print(f"vs-mujoco: warning: {folder}/index.html not written: {type(e).__name__}: {e}",
+              file=sys.stderr)
 
 
 def cmd_sweep(args) -> int:
@@ -290,8 +312,9 @@ def cmd_sweep(args) -> int:
     s = run_sweep(args.kind, args.n, args.seed, Path(args.out), jobs=args.jobs,
                   resolution=(w, h), time_limit=args.time_limit,
                   dask_address=args.dask, progress=not args.quiet, family=args.family)
+    _report(Path(args.out))
     print(summary_markdown(s))
-    print(f"wrote {args.out}/sweep.csv, summary.json, summary.md, success.png "
+    print(f"wrote {args.out}/sweep.csv, summary.json, summary.md, success.png, index.html "
           f"({s['skipped_finished']} scenes were already finished)")
     return 0
 
@@ -378,6 +401,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default=None, help="output folder (default "
                     "out/sweep_<kind>, out/sweep_<family>_<kind> for the hard families)")
     sw.set_defaults(func=cmd_sweep, scene=None)
+    rp = sub.add_parser("report", help="index.html for a run, compare or sweep folder "
+                        "(static: open it from the file system)")
+    rp.add_argument("folder", help="the output folder of run, compare or sweep")
+    rp.set_defaults(func=cmd_report, scene=None, out="")
     return p
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from .config import Scene
 from .jsonio import write_json
 from .outdir import write_marker
@@ -56,7 +58,60 @@ def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
         "path_length": "executed camera path length (true poses), raw and smoothed",
         "max_deviation": "largest distance of the camera to the path it tracked"})
     _figure(scene, outcomes, out / "compare.png")
+    paths_3d(scene, views, outcomes, out / "paths_3d.png")
     return rows
+
+
+def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Path,
+             size: tuple[int, int] = (960, 720)) -> None:
+    """paths_3d.png: the external view with the arm at its initial joints, the planned path
+    (orange) and each strategy's executed camera trace in its own colour
+    (:data:`~vs_mujoco.decorations.STRATEGY_RGBA`), with a legend."""
+    import imageio.v3 as iio
+
+    from .decorations import (
+        EXECUTED_WIDTH,
+        PLANNED_RGBA,
+        PLANNED_WIDTH,
+        STRATEGY_RGBA,
+        Polyline,
+        frustum_polylines,
+    )
+    from .drawing import put_text
+    from .simulation import ExternalView, Simulation
+
+    deco = [*frustum_polylines(views.T_world_initial, scene.camera.intrinsics)]
+    legend = []
+    planned = outcomes.get("planned")
+    if planned is not None and planned.tracked_path is not None:
+        P = views.T_world_initial @ planned.tracked_path.poses(np.linspace(0, 1, 200))
+        deco.append(Polyline(P[:, :3, 3], PLANNED_RGBA, PLANNED_WIDTH))
+        legend.append(("planned path", PLANNED_RGBA))
+    for label, res in outcomes.items():
+        if res.loop is None or not res.loop.frames:
+            continue
+        rgba = STRATEGY_RGBA[res.record.strategy]
+        deco.append(Polyline(res.loop.record["T_world_camera"][:, :3, 3], rgba,
+                             EXECUTED_WIDTH))
+        legend.append((f"{label} ({_NAMES[res.record.strategy]}): {res.status}", rgba))
+    with Simulation(scene) as sim:
+        sim.set_q(views.q_initial)
+        qpos = sim.data.qpos.copy()
+    view = ExternalView(scene, size)
+    try:
+        img = view.render(qpos, deco).copy()
+    finally:
+        view.close()
+    import cv2
+
+    put_text(img, f"{scene.name}: camera paths (arm at the start; yellow: initial view)",
+             (10, 22))
+    # the legend on a light panel, each line in its path's colour
+    cv2.rectangle(img, (6, 32), (470, 40 + 22 * len(legend)), (235, 235, 235), -1)
+    for i, (text, rgba) in enumerate(legend):
+        cv2.putText(img, text, (12, 52 + 22 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    tuple(int(255 * c) for c in rgba[:3]), 1, cv2.LINE_AA)
+    iio.imwrite(png, img)
 
 
 def format_table(rows: list[dict]) -> str:

@@ -92,6 +92,8 @@ class ExternalView:
         # slices); the external view's spheres are a few tens of px across
         q = self.model.vis.quality
         q.numslices, q.numstacks = EXTERNAL_SLICES, EXTERNAL_SLICES // 2
+        g = self.model.vis.global_
+        g.offwidth, g.offheight = max(g.offwidth, self.size[0]), max(g.offheight, self.size[1])
         self._option = mujoco.MjvOption()
         #: whether the arm is drawn with its visual meshes (else its collision meshes)
         self.visual = bool(np.any(self.model.geom_group == VISUAL_GROUP))
