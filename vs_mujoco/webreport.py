@@ -186,11 +186,11 @@ def _sweep_page(folder: Path) -> str:
             "median time to converge [s]", "median pose error [cm]"]
     rows = []
     for name, r in s["runs"].items():
-        lo, hi = r.get("success_interval_95") or (None, None)
+        ci = r.get("success_interval_95")
         fails = ", ".join(f"{k} {v}" for k, v in (r.get("failures") or {}).items()) or "-"
         pe = r.get("median_pose_error_m")
         rows.append([escape(name), escape(f"{r['success']} / {r['scenes']}"),
-                     "-" if lo is None else escape(f"{100 * lo:.0f}-{100 * hi:.0f} %"),
+                     "-" if not ci else escape(f"{100 * ci[0]:.0f}-{100 * ci[1]:.0f} %"),
                      escape(fails), _fmt(r.get("median_time_to_converge_s")),
                      "-" if pe is None else escape(f"{100 * pe:.2f}")])
     body = [f"<p>{escape(str(s.get('family', 'easy')))} family, {escape(str(s['kind']))}, "
@@ -210,16 +210,16 @@ def _sweep_page(folder: Path) -> str:
         toml = f"scenes/{scene}.toml"
         cells.append(_link(toml, "scene") if (folder / toml).is_file() else "-")
         for st in strategies:
-            row = runs.get(st)
-            if row is None:
+            found = runs.get(st)
+            if found is None:
                 cells.append("-")
                 continue
             sub = folder / "runs" / scene / st
             if folder_kind(sub) == "run":
                 _write(sub, _run_page(sub))
-                cells.append(_link(f"runs/{scene}/{st}/{INDEX}", row.get("status", "?")))
+                cells.append(_link(f"runs/{scene}/{st}/{INDEX}", found.get("status", "?")))
             else:
-                cells.append(escape(row.get("status", "?")))
+                cells.append(escape(found.get("status", "?")))
         srows.append(cells)
     body += ["<h2>Scenes</h2>", _table(["scene", "file", *strategies], srows),
              "<ul><li>" + _link("summary.json") + "</li><li>" + _link("summary.md")
