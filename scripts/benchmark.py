@@ -211,7 +211,8 @@ def main() -> None:
     v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
     res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]
     print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "
-          f"({v['fps_including_video_close']:.1f} counting the end of the encoding)")
+          f"({v['fps_including_video_close']:.1f} over the whole run_pipeline call: "
+          "estimation, planning and the encoding's last frames included)")
     if a.sweep:
         import tempfile
 
