@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from .config import Scene
 from .jsonio import write_json
 from .outdir import write_marker
@@ -84,8 +82,8 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
     legend = []
     planned = outcomes.get("planned")
     if planned is not None and planned.tracked_path is not None:
-        P = views.T_world_initial @ planned.tracked_path.poses(np.linspace(0, 1, 200))
-        deco.append(Polyline(P[:, :3, 3], PLANNED_RGBA, PLANNED_WIDTH))
+        deco.append(Polyline(planned.tracked_path.positions_in(views.T_world_initial),
+                             PLANNED_RGBA, PLANNED_WIDTH))
         legend.append(("planned path", PLANNED_RGBA))
     for label, res in outcomes.items():
         if res.loop is None or not res.loop.frames:

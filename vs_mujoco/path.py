@@ -113,6 +113,11 @@ class PolynomialPath:
         T[:, :3, 3] = np.stack(self.t(w), axis=-1)
         return T
 
+    def positions_in(self, T_world_f0: np.ndarray, n: int = 200) -> np.ndarray:
+        """(n, 3) camera positions [m] at ``n`` even abscissae, in the frame where F0 (the
+        initial camera frame) has pose ``T_world_f0`` (4, 4): the path drawn in the world."""
+        return (T_world_f0 @ self.poses(np.linspace(0.0, 1.0, n)))[:, :3, 3]
+
     def pose(self, w: float) -> np.ndarray:
         """Camera pose (4, 4) in F0 at abscissa w."""
         return self.poses(np.array([w]))[0]

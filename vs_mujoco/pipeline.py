@@ -199,7 +199,7 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
     if observer is not None:
         tracked_path = parts.get("tracked_path")
         planned = (None if tracked_path is None else
-                   (views.T_world_initial @ tracked_path.poses(np.linspace(0, 1, 200)))[:, :3, 3])
+                   tracked_path.positions_in(views.T_world_initial))
         observer.start(sim, ref, planned_path=planned)
     try:
         res = servo_loop(sim, scene, kin, ref, ref.layout or rep.layout, rng,

@@ -119,10 +119,9 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
                                            camera_xyz=rr.ViewCoordinates.RDF,
                                            image_plane_distance=0.1), static=True)
         if result.tracked_path is not None:
-            P = views.T_world_initial @ result.tracked_path.poses(np.linspace(0, 1, 200))
-            rec.log("world/planned_path", rr.LineStrips3D([P[:, :3, 3]],
-                                                           colors=[_rgb(PLANNED_RGBA)]),
-                    static=True)
+            planned = result.tracked_path.positions_in(views.T_world_initial)
+            rec.log("world/planned_path",
+                    rr.LineStrips3D([planned], colors=[_rgb(PLANNED_RGBA)]), static=True)
         ref = result.reference
         intr_est = scene.camera.intrinsics_estimate
         desired = None
