@@ -97,7 +97,7 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
     """
     rr = _rerun()
     from .decorations import EXECUTED_RGBA, PLANNED_RGBA
-    from .simulation import ExternalView, Simulation
+    from .simulation import Simulation
 
     path = Path(path)
     res = result.loop
@@ -126,22 +126,19 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
         intr_est = scene.camera.intrinsics_estimate
         desired = None
         if ref is not None:
-            desired = [[p.ellipse.to_pixels(intr_est) for p in row] for row in ref.projections]
-            tracks = [np.array([[row[i].xc, row[i].yc] for row in desired])
-                      for i in range(len(scene.targets))]
+            desired = ref.ellipses_px(intr_est)
             rec.log("world/camera/image/planned",
-                    rr.LineStrips2D(tracks, colors=[_rgb(t.color) for t in scene.targets]),
+                    rr.LineStrips2D(ref.centroid_tracks_px(intr_est),
+                                    colors=[_rgb(t.color) for t in scene.targets]),
                     static=True)
 
-        view = ExternalView(scene, (64, 48))  # only for its model: the arm's meshes
-        view._build()
-        m = view.model
         import mujoco
 
-        d = mujoco.MjData(m)
-        from .model import ARM_GROUP, VISUAL_GROUP
+        from .model import ARM_GROUP, VISUAL_GROUP, build_model
 
-        group = VISUAL_GROUP if view.visual else ARM_GROUP
+        m = build_model(scene, arm_visual=True)  # the external view's model: the arm's meshes
+        d = mujoco.MjData(m)
+        group = VISUAL_GROUP if np.any(m.geom_group == VISUAL_GROUP) else ARM_GROUP
         geoms = [g for g in range(m.ngeom) if m.geom_group[g] == group
                  and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
         for g in geoms:
@@ -152,8 +149,6 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
                     rr.Mesh3D(vertex_positions=m.mesh_vert[va:va + vn],
                               triangle_indices=m.mesh_face[fa:fa + fn],
                               albedo_factor=[*_rgb(m.geom_rgba[g]), 255]), static=True)
-        view.close()
-
         trace = r["T_world_camera"][:, :3, 3]
         ellipses = np.asarray(r["ellipses_px"]).reshape(n, len(scene.targets), 5)
         with Simulation(scene) as sim:

@@ -9,10 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import Intrinsics
 from .exceptions import InvalidArgumentError
 from .features import FeatureLayout
 from .primitives import Target
-from .projection import Projection
+from .projection import Ellipse, Projection
 from .targets import project_targets, stacked_features
 
 __all__ = ["AlphaBetaFilter", "Reference", "Tracker", "make_reference"]
@@ -43,6 +44,17 @@ class Reference:
     @property
     def num_seg(self) -> int:
         return len(self.features) - 1
+
+    def ellipses_px(self, intr: Intrinsics) -> list[list[Ellipse]]:
+        """Per row, each target's planned image ellipse in pixels of ``intr`` (the
+        estimated K: the pixels the tracker aims at)."""
+        return [[p.ellipse.to_pixels(intr) for p in row] for row in self.projections]
+
+    def centroid_tracks_px(self, intr: Intrinsics) -> list[np.ndarray]:
+        """Per target, its planned centroid (S + 1, 2) in pixels of ``intr``."""
+        rows = self.ellipses_px(intr)
+        return [np.array([[row[i].xc, row[i].yc] for row in rows])
+                for i in range(len(rows[0]) if rows else 0)]
 
     @classmethod
     def from_plan(cls, plan, s_desired: np.ndarray) -> Reference:

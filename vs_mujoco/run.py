@@ -185,9 +185,8 @@ class RunVideoObserver:
                          [Polyline(thin(planned_path), PLANNED_RGBA, PLANNED_WIDTH)])
         self._trace: list[np.ndarray] = []
         intr_est = self.scene.camera.intrinsics_estimate
-        self._desired = [[p.ellipse.to_pixels(intr_est) for p in row] for row in ref.projections]
-        self._tracks = [np.array([[row[i].xc, row[i].yc] for row in self._desired])
-                        for i in range(len(self.scene.targets))]
+        self._desired = ref.ellipses_px(intr_est)
+        self._tracks = ref.centroid_tracks_px(intr_est)
         if self.video_path is not None:
             from .video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
 
