@@ -49,6 +49,13 @@ def _make_renderer(model, height: int, width: int):
             "mujoco is first imported (import vs_mujoco first, or export it).") from e
 
 
+def _camera_pose(data, camera_id: int) -> np.ndarray:
+    """T_world_camera (4, 4) of a MuJoCo camera in ``data``, OpenCV axes (x right, y down, z
+    forward): the one place MuJoCo's camera axes (-z forward, y up) are converted."""
+    R_world_mjcam = data.cam_xmat[camera_id].reshape(3, 3)
+    return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, data.cam_xpos[camera_id])
+
+
 def _box_corners(aabb: np.ndarray) -> np.ndarray:
     """The 8 corners (G, 8, 3), geom frame, of MuJoCo's geom_aabb rows (centre, half sizes)."""
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
@@ -128,11 +135,10 @@ class ExternalView:
 
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        R = d.cam_xmat[self._camera_id].reshape(3, 3) @ R_MJCAM_CVCAM
         w, h = self.size
         f = 0.5 * h / np.tan(np.deg2rad(m.cam_fovy[self._camera_id]) / 2)
         intr = Intrinsics(fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, width=w, height=h)
-        return make_transform(R, d.cam_xpos[self._camera_id]), intr
+        return _camera_pose(d, self._camera_id), intr
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -206,8 +212,7 @@ class Simulation:
 
     def camera_pose(self) -> np.ndarray:
         """T_world_camera (4, 4) from MuJoCo, OpenCV camera axes (x right, y down, z forward)."""
-        R_world_mjcam = self.data.cam_xmat[self.camera_id].reshape(3, 3)
-        return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, self.data.cam_xpos[self.camera_id])
+        return _camera_pose(self.data, self.camera_id)
 
     # -- actuation -------------------------------------------------------------------------
     @property
