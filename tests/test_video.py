@@ -73,12 +73,12 @@ def test_live_strip_marks_the_current_time():
     at left + (right - left) t / t_max; t_max doubles when the run outlasts it."""
     from vs_mujoco.video import STRIP_HEIGHT, LiveStrip
 
-    s = LiveStrip(width=800, duration=4.0)
+    s = LiveStrip(duration=4.0)
     cols = []
     for k in range(60):
         s.add(0.1 * k, 50.0 * np.exp(-0.1 * k), 20.0 + k)
         if k in (9, 29):
-            img = s.draw()
+            img = s.draw(800)
             assert img.shape == (STRIP_HEIGHT, 800, 3)
             cursor = np.all(img[60:90, :400] == (255, 200, 0), axis=-1).sum(axis=0)
             cols.append(int(np.argmax(cursor)))
@@ -94,7 +94,7 @@ def test_live_strip_under_the_video(tmp_path):
 
     from vs_mujoco.video import STRIP_HEIGHT, LiveStrip
 
-    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, strip=LiveStrip(320))
+    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, strip=LiveStrip())
     for k in range(3):
         v.add(_frame(k), np.zeros((120, 160, 3), np.uint8), [], [], [], [], "x",
               point=(0.1 * k, 10.0, 5.0))

@@ -192,8 +192,7 @@ class RunVideoObserver:
 
             self._view = sim.external_view(external_size(VIDEO_HEIGHT))
             duration = 1.25 * float(ref.t[-1]) if ref.t is not None else 10.0
-            strip = LiveStrip(width=2 * external_size(VIDEO_HEIGHT)[0], duration=duration,
-                              threshold_px=self.scene.controller.threshold_px)
+            strip = LiveStrip(duration=duration, threshold_px=self.scene.controller.threshold_px)
             # the external view is rendered on the video's thread, from a copy of the joints
             self._writer = RunVideo(self.video_path, self.scene.controller.camera_rate_hz,
                                     on_close=self._view.close, strip=strip,

@@ -51,9 +51,9 @@ class LiveStrip:
     the run outlasts it; the values' axes follow the data. Drawing costs a few polylines.
     """
 
-    def __init__(self, width: int, duration: float = 10.0, threshold_px: float = 1.0,
+    def __init__(self, duration: float = 10.0, threshold_px: float = 1.0,
                  height: int = STRIP_HEIGHT):
-        self.width, self.height = int(width), int(height)
+        self.height = int(height)
         self.t_max = max(float(duration), 1.0)
         self.threshold_px = float(threshold_px)
         self._t: list[float] = []
@@ -67,10 +67,10 @@ class LiveStrip:
         while self._t[-1] > self.t_max:
             self.t_max *= 2.0
 
-    def draw(self) -> np.ndarray:
-        """The strip, (height, width, 3) uint8 RGB."""
-        img = np.full((self.height, self.width, 3), 24, np.uint8)
-        half = self.width // 2
+    def draw(self, width: int) -> np.ndarray:
+        """The strip, (height, width, 3) uint8 RGB (``width``: the video frame's)."""
+        img = np.full((self.height, width, 3), 24, np.uint8)
+        half = width // 2
         t = np.asarray(self._t)
         err = np.asarray(self._err)
         fov = np.asarray(self._fov)
@@ -85,7 +85,7 @@ class LiveStrip:
         top = max(float(np.max(fov[ff])) if ff.any() else 50.0, 20.0) * 1.1
         step = 10.0 ** np.floor(np.log10(max(top - lo, 1.0)))
         ticks = list(np.arange(np.ceil(lo / step) * step, top, step))
-        self._panel(img, half, self.width - half, t, fov, (lo, top),
+        self._panel(img, half, width - half, t, fov, (lo, top),
                     "smallest FOV margin [px]", [(0.0, (230, 60, 60))],
                     lambda v: f"{v + 0.0:g}",
                     ticks)
@@ -254,9 +254,7 @@ class RunVideo:
         if self.strip is not None:
             if point is not None:
                 self.strip.add(*point)
-            if self.strip.width != frame.shape[1]:
-                self.strip.width = frame.shape[1]
-            frame = np.concatenate([frame, self.strip.draw()], axis=0)
+            frame = np.concatenate([frame, self.strip.draw(frame.shape[1])], axis=0)
         pad_h, pad_w = (-frame.shape[0]) % 8, (-frame.shape[1]) % 8
         if pad_h or pad_w:
             frame = np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)))
