@@ -279,17 +279,16 @@ def build_model(scene: Scene, arm_visual: bool = False):
         return build_spec(scene, arm_visual).compile()
 
 
-def _add_visual_meshes(arm) -> bool:
-    """Add the converted visual meshes to the arm's bodies; False (collision meshes only)
-    where they are unavailable (:func:`vs_mujoco.meshes.visual_parts` warned)."""
+def _add_visual_meshes(arm) -> None:
+    """Add the converted visual meshes to the arm's bodies; nothing where they are
+    unavailable (:func:`vs_mujoco.meshes.visual_parts` warned; the model then has no geom in
+    :data:`VISUAL_GROUP`)."""
     import mujoco
 
     from .meshes import visual_parts
 
     parts = visual_parts()
-    if parts is None:
-        return False
-    for i, p in enumerate(parts):
+    for i, p in enumerate(parts or ()):
         mesh = arm.add_mesh()
         mesh.name = f"visual_{i}"
         mesh.file = str(p.file)
@@ -302,7 +301,6 @@ def _add_visual_meshes(arm) -> bool:
         g.contype = g.conaffinity = 0
         g.mass = 0.0
         g.rgba = list(p.rgba)
-    return True
 
 
 def _set_intrinsics(cam, intr) -> None:

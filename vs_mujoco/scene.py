@@ -188,11 +188,9 @@ def load_scene(path: str | Path) -> Scene:
             raise ctx.err(f"targets[{i}].name", f"{toml_value(n)} is already the name of "
                           f"targets[{names.index(n)}]; names must be unique")
     colors = [t.color for t in targets]
-    for i in range(len(colors)):
-        clash = palette_conflict(colors[:i + 1])
-        if clash is None:
-            continue
-        j = clash[1]
+    clash = palette_conflict(colors)  # the first target whose colour meets an earlier one's
+    if clash is not None:
+        i, j = clash
         assert j is not None  # each colour alone was checked by _parse_target
         c = colors[i]
         free = [toml_value(list(x)) for x in _COLORS
