@@ -99,12 +99,6 @@ class Detection:
                 "touches_border": self.touches_border}
 
 
-def _colour_bounds(colors) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per colour, the (lo, hi) uint8 bounds of a matching pixel's channels
-    (:func:`vs_mujoco.colours.pixel_box`)."""
-    return [pixel_box(c) for c in colors]
-
-
 def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) -> np.ndarray:
     """Label image (H, W) int8: index of the target whose colour a pixel has, -1 elsewhere.
 
@@ -115,7 +109,7 @@ def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) ->
     import cv2
 
     labels = np.full(image.shape[:2], -1, dtype=np.int8)
-    for i, (lo, hi) in enumerate(_colour_bounds(colors)):
+    for i, (lo, hi) in enumerate(map(pixel_box, colors)):
         labels[cv2.inRange(image, lo, hi) > 0] = i
     return labels
 
@@ -136,7 +130,7 @@ def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int]):
     H, W = image.shape[:2]
     wx0, wy0, wx1, wy1 = window
     sub = image[wy0:wy1, wx0:wx1]
-    masks = [cv2.inRange(sub, lo, hi) for lo, hi in _colour_bounds([t.color for t in targets])]
+    masks = [cv2.inRange(sub, *pixel_box(t.color)) for t in targets]
     boxes = [cv2.boundingRect(m) for m in masks]
     found = [b for b in boxes if b[2] > 0]
     if not found:
