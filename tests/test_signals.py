@@ -71,3 +71,32 @@ def test_signal_during_run_keeps_the_record(tmp_path, sig, code):
     assert count == n
     leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert leftovers == [], leftovers
+
+
+def test_a_signal_while_figures_are_drawn_skips_all_the_rest(tmp_path, quick_sim,
+                                                             monkeypatch):
+    """The first figure group receives SIGINT while it is drawn: it is finished, every
+    later group is skipped and named in warnings, and result.json says so."""
+    from vs_mujoco import run as run_mod
+    from vs_mujoco import signals
+    from vs_mujoco.pipeline import run_pipeline
+    from vs_mujoco.views import resolve_views
+
+    sim, scene = quick_sim
+    result = run_pipeline(scene, sim=sim)
+    drawn = []
+
+    def first():
+        drawn.append("a")
+        os.kill(os.getpid(), signal.SIGINT)  # noted: we are inside a deferred block
+
+    groups = [("a", first), ("b", lambda: drawn.append("b")), ("c", lambda: drawn.append("c"))]
+    monkeypatch.setattr(run_mod, "_figures", lambda *a: groups)
+    with signals.handling_signals(), signals.deferred():
+        res = run_mod.write_outputs(result, scene, resolve_views(scene), tmp_path)
+    assert drawn == ["a"]
+    assert list(res.record.warnings[-2:]) == ["b figures skipped: interrupted",
+                                              "c figures skipped: interrupted"]
+    r = json.loads((tmp_path / "result.json").read_text())
+    assert r["warnings"][-2:] == list(res.record.warnings[-2:])
+    sim.set_q(scene.initial_q)

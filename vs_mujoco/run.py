@@ -80,8 +80,11 @@ def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path) -> R
             warnings.append(f"trajectory.npz: {type(e).__name__}: {e}")
     record = result.record.replace(warnings=tuple(warnings))
     write_result(out / "result.json", record.to_dict())
+    interrupted = False
     for name, draw in _figures(result, scene, views, out / "figures"):
-        if signals.poll() is not None:
+        # a signal while the figures are drawn skips the rest of them (poll() forgets it)
+        interrupted = interrupted or signals.poll() is not None
+        if interrupted:
             warnings.append(f"{name} figures skipped: interrupted")
             continue
         try:
