@@ -82,7 +82,10 @@ def test_a_foreign_index_is_not_overwritten(tmp_path, capsys):
     assert (out / "index.html").read_text() == "<html>mine</html>"
     assert "not written by vs-mujoco" in capsys.readouterr().err
     (out / "index.html").unlink()
+    (out / "index.html.tmp").write_text("mine too")  # a name a careless writer would use
     assert main(["report", str(out)]) == 0 and (out / "index.html").is_file()
+    assert (out / "index.html.tmp").read_text() == "mine too"
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".index.html")]
 
 
 def test_report_of_a_folder_without_results(tmp_path, capsys):

@@ -35,8 +35,26 @@ from . import __version__
 from .exceptions import OutputError
 
 MARKER = ".vs-mujoco.json"
-__all__ = ["MARKER", "FolderLock", "OutputFolder", "check_output_path", "is_marked", "read_marker",
-           "write_marker"]
+__all__ = ["MARKER", "FolderLock", "OutputFolder", "check_output_path", "is_marked", "publish",
+           "read_marker", "temporary_sibling", "write_marker"]
+
+
+def temporary_sibling(path: Path) -> Path:
+    """A new, empty file of a name of our own beside ``path`` (``.NAME.*.tmp``), to write
+    ``path``'s content into before :func:`publish` (no existing file is touched)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def publish(tmp: Path, path: Path) -> None:
+    """Give a :func:`temporary_sibling` the permissions of a newly created file (mkstemp made
+    it 0600) and rename it to ``path`` in one step."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    os.replace(tmp, path)
 
 
 def read_marker(folder: Path) -> dict | None:

@@ -24,8 +24,6 @@ Timelines: ``frame`` (camera frame index) and ``time`` (simulated seconds).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +31,7 @@ import numpy as np
 
 from .config import Scene
 from .exceptions import DependencyError, InvalidArgumentError
+from .outdir import publish, temporary_sibling
 from .primitives import Circle
 from .projection import Ellipse
 from .robot import ARM_JOINTS
@@ -106,9 +105,7 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
     r = res.record
     n = len(r["t"])
     intr = scene.camera.intrinsics
-    fd, tmp_name = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp = temporary_sibling(path)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{scene.name}-{result.record.seed}")
     try:
         rec.save(str(tmp))
@@ -186,10 +183,7 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     rec.disconnect()
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # as a file the user created (mkstemp made it 0600)
-    os.replace(tmp, path)
+    publish(tmp, path)
     return path
 
 

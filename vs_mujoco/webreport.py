@@ -21,6 +21,7 @@ from urllib.parse import quote
 
 from . import __version__
 from .exceptions import OutputError
+from .outdir import publish, temporary_sibling
 
 __all__ = ["GENERATOR", "folder_kind", "write_report"]
 
@@ -66,9 +67,13 @@ def _write(folder: Path, html: str) -> Path:
     if path.exists() and f'content="{GENERATOR}' not in path.read_text(errors="replace")[:2000]:
         raise OutputError(f"{path} exists and was not written by vs-mujoco: it is not "
                           "overwritten; move it away to get the report")
-    tmp = folder / (INDEX + ".tmp")
-    tmp.write_text(html)
-    tmp.replace(path)
+    tmp = temporary_sibling(path)  # a name of our own: a user's file is never touched
+    try:
+        tmp.write_text(html)
+        publish(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
