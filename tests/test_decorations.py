@@ -98,3 +98,16 @@ def test_decorations_never_reach_the_hand_camera(quick_sim):
     T = sim.camera_pose()
     sim.render_external((160, 120), frustum_polylines(T, scene.camera.intrinsics))
     np.testing.assert_array_equal(sim.render_camera(), before)
+
+
+def test_render_joints_poses_the_arm_like_the_simulation(view, quick_sim):
+    """Joint angles given directly pose the external view's arm as the simulation's qpos."""
+    v, sim = view
+    _, scene = quick_sim
+    q = scene.initial_q + 0.2
+    sim.set_q(q)
+    try:
+        np.testing.assert_array_equal(v.render_joints(q), v.render(sim.data.qpos))
+        assert not np.array_equal(v.render_joints(q), v.render_joints(scene.initial_q))
+    finally:
+        sim.set_q(scene.initial_q)

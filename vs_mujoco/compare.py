@@ -76,7 +76,7 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
         frustum_polylines,
     )
     from .drawing import put_text
-    from .simulation import ExternalView, Simulation
+    from .simulation import ExternalView
 
     deco = [*frustum_polylines(views.T_world_initial, scene.camera.intrinsics)]
     legend = []
@@ -92,12 +92,9 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
         deco.append(Polyline(res.loop.record["T_world_camera"][:, :3, 3], rgba,
                              EXECUTED_WIDTH))
         legend.append((f"{label} ({_NAMES[res.record.strategy]}): {res.status}", rgba))
-    with Simulation(scene) as sim:
-        sim.set_q(views.q_initial)
-        qpos = sim.data.qpos.copy()
     view = ExternalView(scene, size)
     try:
-        img = view.render(qpos, deco).copy()
+        img = view.render_joints(views.q_initial, deco).copy()
     finally:
         view.close()
     import cv2

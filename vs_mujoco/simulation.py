@@ -56,6 +56,11 @@ def _camera_pose(data, camera_id: int) -> np.ndarray:
     return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, data.cam_xpos[camera_id])
 
 
+def _arm_qpos_adr(model) -> np.ndarray:
+    """(7,) indices in qpos of the arm joints of ``model``, in the order of ``ARM_JOINTS``."""
+    return np.array([model.jnt_qposadr[model.joint(n).id] for n in ARM_JOINTS])
+
+
 def _box_corners(aabb: np.ndarray) -> np.ndarray:
     """The 8 corners (G, 8, 3), geom frame, of MuJoCo's geom_aabb rows (centre, half sizes)."""
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
@@ -125,6 +130,15 @@ class ExternalView:
             add_polylines(self._renderer.scene, list(decorations))
         return self._renderer.render()
 
+    def render_joints(self, q: np.ndarray, decorations: list[Polyline] | tuple = ()
+                      ) -> np.ndarray:
+        """:meth:`render` with the arm at joint angles ``q`` [rad] (7,, ``ARM_JOINTS``)."""
+        if self._renderer is None:
+            self._build()
+        qpos = self._data.qpos.copy()
+        qpos[_arm_qpos_adr(self.model)] = q
+        return self.render(qpos, decorations)
+
     def camera_matrix(self) -> tuple[np.ndarray, Intrinsics]:
         """The external camera's pose T_world_camera (4, 4, OpenCV axes) and its pinhole
         intrinsics at this view's size (MuJoCo's ``fovy``, square pixels, centred)."""
@@ -163,7 +177,7 @@ class Simulation:
         self.model = build_model(scene)
         self.data = mujoco.MjData(self.model)
         ids = [self.model.joint(n).id for n in ARM_JOINTS]
-        self.qpos_adr = np.array([self.model.jnt_qposadr[i] for i in ids])
+        self.qpos_adr = _arm_qpos_adr(self.model)
         self.dof_adr = np.array([self.model.jnt_dofadr[i] for i in ids])
         self.actuator_ids = np.array([self.model.actuator(f"{n}_velocity").id
                                       for n in ARM_JOINTS])
