@@ -266,7 +266,7 @@ def test_damped_feedback_is_the_closed_form_and_bounded(spheres_scene):
     s_star, _ = stacked_features(project_targets(model, v.T_initial_desired), lay)
     gain, mu = 2.0, 10.0
     twist, err = ibvs_twist(s, s_star, L, gain, lay, intr, damping_px=mu)
-    U, sv, Vt = np.linalg.svd(lay.pixel_length_gradient(s, intr)[:, None] * L,
+    U, sv, Vt = np.linalg.svd(lay.pixel_length_jacobian(s, intr) @ L,
                               full_matrices=False)
     np.testing.assert_allclose(twist, -gain * Vt.T @ ((sv / (sv**2 + mu**2)) * (U.T @ err)),
                                rtol=1e-9, atol=1e-12)
@@ -274,7 +274,8 @@ def test_damped_feedback_is_the_closed_form_and_bounded(spheres_scene):
     for _ in range(50):  # a unit pixel error in a random direction
         e = rng.normal(size=len(err))
         e /= np.linalg.norm(e)
-        t2, _ = ibvs_twist(s, s + e / lay.pixel_length_gradient(s, intr), L, gain, lay, intr,
+        t2, _ = ibvs_twist(s, s + np.linalg.solve(lay.pixel_length_jacobian(s, intr), e), L,
+                           gain, lay, intr,
                            damping_px=mu)
         assert np.linalg.norm(t2) <= gain / (2 * mu) * (1 + 1e-9)
     plain, _ = ibvs_twist(s, s_star, L, gain, lay, intr)

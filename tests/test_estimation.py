@@ -169,16 +169,42 @@ def test_target_missing_in_view_raises(circles_sim):
         sim.set_q(views.q_initial)
 
 
-def test_pixel_length_gradient_matches_finite_differences(spheres_scene):
-    lay = default_layout(spheres_scene.targets)
+@pytest.mark.parametrize("sphere", ["inv_m00", "moments"])
+def test_pixel_length_jacobian_matches_finite_differences(spheres_scene, sphere):
+    from vs_mujoco.features import FeatureLayout, feature_kind
+
+    names = [t.name for t in spheres_scene.targets]
+    lay = FeatureLayout.build(names, [feature_kind("sphere", sphere)] * len(names))
     views = resolve_views(spheres_scene)
     s, _ = stacked_features(project_targets(spheres_scene.targets, views.T_world_initial), lay)
-    g = lay.pixel_length_gradient(s, INTR)
+    g = lay.pixel_length_jacobian(s, INTR)
     J = central_difference(lambda x: lay.pixel_lengths(lay.to_pixels(x, INTR)), s,
                            1e-7 * np.maximum(np.abs(s), 1e-3))
-    # each pixel length depends on its own feature only: the Jacobian is diag(g)
-    np.testing.assert_allclose(np.diag(J), g, rtol=1e-5)
-    assert np.abs(J - np.diag(np.diag(J))).max() == 0.0
+    np.testing.assert_allclose(g, J, rtol=1e-5, atol=1e-9 * np.abs(J).max())
+    # each of these pixel lengths depends on its own feature only
+    assert np.abs(g - np.diag(np.diag(g))).max() == 0.0
+
+
+def test_moment_pixel_lengths_jacobian_and_inverse():
+    """Table 1's circle moments: mu11's pixel length depends on mu20 and mu02 of its target
+    (finite differences), it is smooth through mu11 = 0, and from_pixel_lengths inverts it."""
+    from vs_mujoco.features import FeatureLayout
+
+    lay = FeatureLayout.build(["a", "b"], ["moments", "moments"])
+    rng = np.random.default_rng(3)
+    for mu11 in (0.0, 1e-4, -3e-3):
+        s = np.array([0.1, -0.05, 0.01, mu11, 0.006, -0.2, 0.1, 0.004, -mu11, 0.009])
+        s += rng.normal(0, 1e-5, s.shape) * (np.arange(10) % 5 < 2)
+        J = central_difference(lambda x: lay.pixel_lengths(lay.to_pixels(x, INTR)), s,
+                               1e-7 * np.maximum(np.abs(s), 1e-3))
+        np.testing.assert_allclose(lay.pixel_length_jacobian(s, INTR), J, rtol=1e-6,
+                                   atol=1e-6 * np.abs(J).max())
+        ell = lay.pixel_lengths(lay.to_pixels(s, INTR))
+        np.testing.assert_allclose(lay.to_normalised(lay.from_pixel_lengths(ell), INTR), s,
+                                   rtol=1e-12, atol=1e-15)
+    # mu11's row couples to its own target's mu20 and mu02 only
+    Jm = lay.pixel_length_jacobian(s, INTR)
+    assert set(np.flatnonzero(Jm[3])) == {2, 3, 4} and set(np.flatnonzero(Jm[8])) == {7, 8, 9}
 
 
 def test_a_converged_wrong_minimum_from_f0_is_not_the_estimate(tmp_path):

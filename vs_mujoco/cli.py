@@ -103,7 +103,7 @@ def cmd_features(args) -> int:
             for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
                 sim.set_q(q)
                 img = sim.render_camera()
-                dets = detect_targets(img, scene.targets)
+                dets = detect_targets(img, scene.targets, options=sim.extraction_options)
                 projs = project_targets(scene.targets, sim.camera_pose())
                 vis = img.copy()
                 rows = []
@@ -200,7 +200,7 @@ def _estimate_or_truth(args, scene, sim, views):
 def cmd_plan(args) -> int:
     """Estimate the displacement, plan the path, report the constraints, draw Figs. 5/8."""
     from .figures import plan_figures
-    from .pipeline import plan_scene, planning_problem
+    from .pipeline import believed_kinematics, plan_scene, planning_problem
     from .run import write_plan
     from .simulation import Simulation
 
@@ -208,7 +208,8 @@ def cmd_plan(args) -> int:
     with _output(args, scene) as out:
         with Simulation(scene) as sim:
             T_end, model, rep = _estimate_or_truth(args, scene, sim, views)
-        straight, plan = plan_scene(scene, model, views, T_end, kin)
+        kin_b, views_b = believed_kinematics(scene, kin, views)
+        straight, plan = plan_scene(scene, model, views_b, T_end, kin_b)
         intr = scene.camera.intrinsics_estimate
         write_plan(out.tmp / "plan.json", scene, plan, straight, intr,
                    displacement_from="truth" if rep is None else "estimate")

@@ -36,11 +36,12 @@ def material_rgba(color) -> list[float]:
     return [*(RENDER_SCALE * np.asarray(color, dtype=float)), 1.0]
 
 
-def pixel_box(color) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) uint8 (3,) bounds of the rendered pixels of a target of colour ``color``."""
+def pixel_box(color, extra: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) uint8 (3,) bounds of the rendered pixels of a target of colour ``color``,
+    widened by ``extra`` grey levels on each side (image noise: :mod:`vs_mujoco.sensor`)."""
     c = 255.0 * RENDER_SCALE * np.asarray(color, dtype=float)
-    lo = np.floor(c * LIGHT_FACTOR[0]) - BOX_MARGIN
-    hi = np.ceil(c * LIGHT_FACTOR[1]) + BOX_MARGIN
+    lo = np.floor(c * LIGHT_FACTOR[0]) - BOX_MARGIN - extra
+    hi = np.ceil(c * LIGHT_FACTOR[1]) + BOX_MARGIN + extra
     return (np.clip(lo, 0, 255).astype(np.uint8), np.clip(hi, 0, 255).astype(np.uint8))
 
 
@@ -48,12 +49,12 @@ def _boxes_meet(a, b) -> bool:
     return bool(np.all(a[0].astype(int) <= b[1]) and np.all(b[0].astype(int) <= a[1]))
 
 
-def palette_conflict(colors) -> tuple[int, int | None] | None:
+def palette_conflict(colors, extra: int = 0) -> tuple[int, int | None] | None:
     """The first problem of a set of target colours, or None if the extraction can tell
     every one from the others and from the grey scene: ``(i, None)`` when colour i's pixels
     could be grey (too pale, too dark or too unsaturated), ``(i, j)`` with j < i when
-    colours i and j could give the same pixel."""
-    boxes = [pixel_box(c) for c in colors]
+    colours i and j could give the same pixel; with the boxes widened by ``extra``."""
+    boxes = [pixel_box(c, extra) for c in colors]
     for i, (lo, hi) in enumerate(boxes):
         if int(lo.max()) <= int(hi.min()):  # some grey (x, x, x) lies in every channel's range
             return (i, None)

@@ -19,7 +19,8 @@ from .frames import transform_from_rotvec
 from .primitives import Obstacle, Target
 
 __all__ = ["DEFAULT_HAND_EYE_ROTVEC", "DEFAULT_HAND_EYE_TRANSLATION", "CameraConfig",
-           "ControllerConfig", "DesiredConfig", "EstimationConfig", "MAX_FRAMES", "MAX_SEGMENTS",
+           "ControllerConfig", "DesiredConfig", "EstimationConfig", "FeatureConfig",
+           "MAX_FRAMES", "MAX_SEGMENTS",
            "PHYSICS_RATE_HZ", "PlannerConfig", "Scene", "bounded"]
 
 #: Default hand-eye pose: camera in ``panda_hand``, OpenCV axes, optical axis along the hand's
@@ -44,17 +45,37 @@ def bounded(default: Any, lo: float | None = None, hi: float | None = None, *,
                                             "unit": unit})
 
 
+NO_DISTORTION = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
 @dataclass(frozen=True)
 class CameraConfig:
-    """Camera of the scene.
+    """Camera of the scene, and its imperfections (each off by default).
 
     Attributes:
         intrinsics: the true K used to render.
         intrinsics_estimate: the K that estimation, planning and control believe.
         T_hand_camera: camera pose in ``panda_hand`` (OpenCV camera axes), 4x4.
         feature_noise_px: half-width a of the uniform noise [-a, a] px added to each feature.
-        seed: seed of the noise generator.
+        seed: seed of the noise generators.
         multisample: render with 4x multisampling (slower, antialiased edges).
+        image_noise_sigma: std of the Gaussian noise added to each channel of each pixel of
+            the 8-bit image [grey levels], after the blur (the extraction's colour boxes are
+            widened by ``NOISE_BOX_SIGMAS`` of it, :mod:`vs_mujoco.sensor`).
+        blur_px: std of the Gaussian blur of the image [px] (0: none).
+        distortion: the lens's true distortion (OpenCV's k1, k2, p1, p2, k3; normalised
+            coordinates): the rendered pinhole image is warped by it.
+        distortion_estimate: the distortion the pipeline believes: extracted edge points are
+            undistorted with it (and ``intrinsics_estimate``) before the ellipse fit.
+        latency_frames: camera frames between the capture of an image and the command
+            computed from it.
+        drop_probability: probability that a frame's image never arrives (the previous
+            command is held for that frame).
+        T_hand_camera_estimate: the hand-eye pose the controller believes (4x4; the
+            Jacobians and the IK checks use it), ``T_hand_camera`` times the scene's
+            ``hand_eye_error``.
+        desired_frames: images of the desired view whose features are averaged (the paper:
+            one).
     """
 
     intrinsics: Intrinsics
@@ -63,6 +84,39 @@ class CameraConfig:
     feature_noise_px: float
     seed: int
     multisample: bool
+    image_noise_sigma: float = 0.0
+    blur_px: float = 0.0
+    distortion: tuple[float, ...] = NO_DISTORTION
+    distortion_estimate: tuple[float, ...] = NO_DISTORTION
+    latency_frames: int = 0
+    drop_probability: float = 0.0
+    T_hand_camera_estimate: np.ndarray | None = None
+    desired_frames: int = 1
+
+    @property
+    def T_hand_camera_believed(self) -> np.ndarray:
+        """The hand-eye pose (4x4) the controller uses: the estimate, or the true one."""
+        return (self.T_hand_camera if self.T_hand_camera_estimate is None
+                else self.T_hand_camera_estimate)
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Which image features describe each target (``[features]``; the names of
+    :data:`vs_mujoco.features.FEATURE_SETS`).
+
+    Attributes:
+        circle: ``extremes`` (eq. 13, the paper's) or ``moments`` (Table 1).
+        sphere: ``inv_m00`` (eq. 18, the paper's) or ``moments`` (Table 1).
+    """
+
+    circle: str = "extremes"
+    sphere: str = "inv_m00"
+
+    @property
+    def label(self) -> str:
+        """``circle=<choice>,sphere=<choice>``, for tables and figures."""
+        return f"circle={self.circle},sphere={self.sphere}"
 
 
 @dataclass(frozen=True)
@@ -225,3 +279,4 @@ class Scene:
     controller: ControllerConfig
     estimation: EstimationConfig
     sha256: str = field(default="")
+    features: FeatureConfig = field(default_factory=FeatureConfig)

@@ -59,7 +59,7 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
     x, err, Lpx = pixel_weighted_solve(L, s, s_star, layout, intr, damping_px)
     twist = -gain * x
     if s_star_rate is not None and feed_forward > 0 and np.any(s_star_rate):
-        rate_px = layout.pixel_length_gradient(s_star, intr) * s_star_rate
+        rate_px = layout.pixel_length_jacobian(s_star, intr) @ s_star_rate
         try:
             twist = twist + feed_forward * np.linalg.lstsq(Lpx, rate_px, rcond=None)[0]
         except np.linalg.LinAlgError as e:
@@ -72,7 +72,7 @@ def pixel_weighted_solve(L: np.ndarray, s: np.ndarray, s_star: np.ndarray,
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The least-squares step of eqs. (12) and (56) with every row in pixels: x (6,)
     minimising ``|D L x - e|``, with e (F,) the pixel error ``s - s_star`` and D the
-    pixel-length gradient (so that the areas' 1/m00 do not drown the positions). Returns
+    pixel-length Jacobian (so that the areas' 1/m00 do not drown the positions). Returns
     (x, e, D L). The IBVS twist is ``-lambda x``; VVS moves its virtual camera by the same.
     With ``damping_px`` > 0: the damped least squares ``|D L x - e|^2 + damping_px^2 |x|^2``.
 
@@ -82,7 +82,7 @@ def pixel_weighted_solve(L: np.ndarray, s: np.ndarray, s_star: np.ndarray,
     err = layout.pixel_error(s, s_star, intr)
     if not np.all(np.isfinite(err)):
         raise ControlError(f"feature error is not finite ({_bad(err)})")
-    Lpx = layout.pixel_length_gradient(s, intr)[:, None] * np.asarray(L, dtype=float)
+    Lpx = layout.pixel_length_jacobian(s, intr) @ np.asarray(L, dtype=float)
     if not np.all(np.isfinite(Lpx)):
         raise ControlError(f"interaction matrix is not finite ({_bad(Lpx)})")
     try:

@@ -37,17 +37,25 @@ class CrackTable:
     (for all targets at once); :meth:`of` gives one label's cracks, in each direction in
     row-major order (as a scan of that label's own pixels would).
 
-    ``origin`` (x, y) is the image position of ``labels[0, 0]``.
+    ``origin`` (x, y) is the image position of ``labels[0, 0]``. ``point_map`` (e.g. an
+    undistortion) maps the crack midpoints (N, 2) [px] to where they are fitted.
     """
 
-    def __init__(self, labels: np.ndarray, origin: tuple[int, int]):
+    def __init__(self, labels: np.ndarray, origin: tuple[int, int], point_map=None):
         x0, y0 = origin
         a, b = labels[:, :-1], labels[:, 1:]
         ys, xs = np.nonzero(a != b)
-        self._h = ((xs + x0) + 0.5, (ys + y0).astype(float), a[ys, xs], b[ys, xs])
+        hx, hy = (xs + x0) + 0.5, (ys + y0).astype(float)
+        ha, hb = a[ys, xs], b[ys, xs]
         a, b = labels[:-1, :], labels[1:, :]
         ys, xs = np.nonzero(a != b)
-        self._v = ((xs + x0).astype(float), (ys + y0) + 0.5, a[ys, xs], b[ys, xs])
+        vx, vy = (xs + x0).astype(float), (ys + y0) + 0.5
+        if point_map is not None:
+            p = point_map(np.stack([np.concatenate([hx, vx]), np.concatenate([hy, vy])], -1))
+            hx, vx = p[:len(hx), 0].copy(), p[len(hx):, 0].copy()
+            hy, vy = p[:len(hy), 1].copy(), p[len(hy):, 1].copy()
+        self._h = (hx, hy, ha, hb)
+        self._v = (vx, vy, a[ys, xs], b[ys, xs])
 
     def of(self, i: int, sides) -> dict:
         """Label i's cracks towards each label in ``sides``: {label: (midpoints (N, 2) [px],

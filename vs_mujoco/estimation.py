@@ -23,7 +23,7 @@ Weighting: eq. (12)'s ``L^+ (s - s*)`` is a least-squares solve, and the paper's
 scales (1/m00 is ~100 in normalised units where the centroids are ~0.1), so unweighted it
 fits the areas and all but ignores the centroids (it stalls in a 125 px local minimum on the
 three-sphere scene). Each row is therefore expressed in px first (the pixel-length gradient of
-:meth:`FeatureLayout.pixel_length_gradient` times L, and the pixel errors): a least-squares
+:meth:`FeatureLayout.pixel_length_jacobian` times L, and the pixel errors): a least-squares
 fit of the image in pixels.
 
 The paper stops at a 1 px largest error. With ``refine`` (default) the iteration goes on, with

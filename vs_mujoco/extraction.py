@@ -22,6 +22,7 @@ done in the bounding box of the target pixels, and each target's cracks in its o
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +43,7 @@ from .projection import Ellipse, Projection
 
 __all__ = ["MAX_OCCLUDED_FRACTION", "MIN_AREA_PX", "MIN_COVERAGE", "STATUSES", "STATUS_CUT",
            "STATUS_NOT_VISIBLE", "STATUS_OCCLUDED", "STATUS_OK", "STATUS_TOO_SMALL", "Detection",
+           "ExtractionOptions",
            "colour_masks", "detect_targets", "measured_features", "measured_projections",
            "search_window", "window_motion_px"]
 
@@ -60,6 +62,21 @@ MIN_AREA_PX = 40
 #: intersecting discs of the paper's first scene hide each other; spheres: any overlap is an
 #: occlusion, the event the planner must avoid).
 MAX_OCCLUDED_FRACTION = {"circle": 0.6, "sphere": 0.0}
+
+
+@dataclass(frozen=True)
+class ExtractionOptions:
+    """What the extraction knows of the sensor (:func:`vs_mujoco.sensor.extraction_options`).
+
+    Attributes:
+        box_margin: grey levels added on each side of every colour box (image noise).
+        undistort: maps edge points (N, 2) [px, distorted image] to the ideal pinhole image
+            of the estimated intrinsics (lens distortion); the ellipses are fitted there, so
+            ``Detection.ellipse_px`` is in undistorted pixels. None: no distortion.
+    """
+
+    box_margin: int = 0
+    undistort: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -99,7 +116,8 @@ class Detection:
                 "touches_border": self.touches_border}
 
 
-def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) -> np.ndarray:
+def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]],
+                 box_margin: int = 0) -> np.ndarray:
     """Label image (H, W) int8: index of the target whose colour a pixel has, -1 elsewhere.
 
     A pixel matches a colour when each channel lies in the range its lit render can take
@@ -109,7 +127,7 @@ def colour_masks(image: np.ndarray, colors: list[tuple[float, float, float]]) ->
     import cv2
 
     labels = np.full(image.shape[:2], -1, dtype=np.int8)
-    for i, (lo, hi) in enumerate(map(pixel_box, colors)):
+    for i, (lo, hi) in enumerate(pixel_box(c, box_margin) for c in colors):
         labels[cv2.inRange(image, lo, hi) > 0] = i
     return labels
 
@@ -118,7 +136,8 @@ _OFF_IMAGE = -2
 _ENCLOSED = -3
 
 
-def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int]):
+def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int],
+                box_margin: int = 0):
     """Labels (as colour_masks) of the bounding box of all target pixels, padded by one pixel
     (background inside the image, ``_OFF_IMAGE`` beyond it), the image position (x, y) of its
     first pixel, per target the box (x, y, w, h) in the crop of the pixels of its colour (None
@@ -130,7 +149,7 @@ def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int]):
     H, W = image.shape[:2]
     wx0, wy0, wx1, wy1 = window
     sub = image[wy0:wy1, wx0:wx1]
-    masks = [cv2.inRange(sub, *pixel_box(t.color)) for t in targets]
+    masks = [cv2.inRange(sub, *pixel_box(t.color, box_margin)) for t in targets]
     boxes = [cv2.boundingRect(m) for m in masks]
     found = [b for b in boxes if b[2] > 0]
     if not found:
@@ -198,7 +217,8 @@ def search_window(detections: list[Detection], shape: tuple[int, ...], margin_px
 
 
 def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
-                   window: tuple[int, int, int, int] | None = None) -> list[Detection]:
+                   window: tuple[int, int, int, int] | None = None,
+                   options: ExtractionOptions | None = None) -> list[Detection]:
     """Find every target of the scene in an RGB image (H, W, 3) uint8 and fit its ellipse.
 
     ``window`` (x0, y0, x1, y1; image px, half-open; e.g. from :func:`search_window`) limits
@@ -215,15 +235,20 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
     same). A crack on another target's fitted inner edge (a ring's hole, with this target seen
     through it) is not given to this target. The share of a target's outline given to others is
     its ``occluded_fraction``.
+
+    ``options`` (:class:`ExtractionOptions`): the colour boxes' widening for image noise, and
+    the undistortion of every crack point before the fits (lens distortion).
     """
     import cv2
 
     H, W = image.shape[:2]
     n = len(targets)
     full = (0, 0, W, H)
-    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, window or full)
+    opts = options or ExtractionOptions()
+    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, window or full,
+                                                   opts.box_margin)
     if window is not None and window != full and (reaches or any(b is None for b in boxes)):
-        labels, (ox, oy), boxes, _ = _label_crop(image, targets, full)
+        labels, (ox, oy), boxes, _ = _label_crop(image, targets, full, opts.box_margin)
     info: list[Any] = [None] * n
     pair = {}
     if labels is not None:
@@ -234,7 +259,7 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
         filled = np.zeros_like(union)
         cv2.drawContours(filled, contours, -1, 1, thickness=-1)
         labels[(labels == -1) & (filled > 0)] = _ENCLOSED
-        table = CrackTable(labels, (ox, oy))
+        table = CrackTable(labels, (ox, oy), opts.undistort)
         for i in range(n):
             if boxes[i] is None:
                 continue

@@ -32,8 +32,9 @@ from .camera import Intrinsics
 from .exceptions import InvalidArgumentError
 from .projection import Projection
 
-__all__ = ["DEFAULT_KIND", "KIND_NAMES", "KIND_TYPES", "FeatureLayout", "add_uniform_noise",
-           "centroid_rows", "feature_values", "interaction_matrix", "inv_area_row", "moment_rows"]
+__all__ = ["DEFAULT_KIND", "FEATURE_SETS", "KIND_NAMES", "KIND_TYPES", "FeatureLayout",
+           "add_uniform_noise", "centroid_rows", "feature_kind", "feature_values",
+           "interaction_matrix", "inv_area_row", "moment_rows"]
 
 KIND_TYPES: dict[str, tuple[str, ...]] = {
     "circle": ("x", "y", "x", "y", "x", "y"),
@@ -48,6 +49,29 @@ KIND_NAMES: dict[str, tuple[str, ...]] = {
     "sphere_moments": ("Xbar", "Ybar", "mu_mean"),
 }
 DEFAULT_KIND = {"circle": "circle", "sphere": "sphere"}
+#: the feature sets a scene can choose (``[features]``): per target kind, the name in the scene
+#: file -> the feature kind. The defaults are the paper's: eq. (13) for circles ("extremes")
+#: and eq. (18) for spheres ("inv_m00"); "moments" are Table 1's moment vectors.
+FEATURE_SETS: dict[str, dict[str, str]] = {
+    "circle": {"extremes": "circle", "moments": "moments"},
+    "sphere": {"inv_m00": "sphere", "moments": "sphere_moments"},
+}
+
+
+def feature_kind(target_kind: str, choice: str) -> str:
+    """The feature kind of a target of ``target_kind`` (``circle`` or ``sphere``) under the
+    scene's ``[features]`` choice for it (see :data:`FEATURE_SETS`).
+
+    Raises:
+        InvalidArgumentError: an unknown target kind or choice.
+    """
+    try:
+        return FEATURE_SETS[target_kind][choice]
+    except KeyError:
+        known = FEATURE_SETS.get(target_kind, {})
+        raise InvalidArgumentError(
+            f"no feature set {choice!r} for a {target_kind}; known: "
+            f"{', '.join(known) or 'none (target kinds: circle, sphere)'}") from None
 
 
 def centroid_rows(p: Projection) -> np.ndarray:
@@ -167,17 +191,33 @@ class FeatureLayout:
         scale, offset = self._scale_offset(intr)
         return (np.asarray(s_px) - offset) / scale
 
+    def _mu11_partners(self) -> list[tuple[int, int, int]]:
+        """(mu11, mu20, mu02) column indices of each target's mu11 feature."""
+        out = []
+        for j, t in enumerate(self.types):
+            if t == "mu11":
+                i = self.target_index[j]
+                cols = {self.types[k]: int(k) for k in np.flatnonzero(self.target_index == i)}
+                out.append((j, cols["mu20"], cols["mu02"]))
+        return out
+
     def pixel_lengths(self, s_px: np.ndarray) -> np.ndarray:
         """Each feature as a length in px: positions as they are, ``inv_m00`` as the radius of
-        the disc of the same area ``1/sqrt(pi inv_m00)``, moments as ``sqrt(mu)`` (mu11 signed).
-        Differences of these are the pixel errors that thresholds and noise apply to."""
+        the disc of the same area ``1/sqrt(pi inv_m00)``, ``mu20``, ``mu02`` and ``mu_mean`` as
+        ``sqrt(mu)`` (a semi-extent), ``mu11`` as ``mu11 / (2 n)`` with ``n = sqrt((mu20 +
+        mu02) / 2)`` of the same target (the change of a semi-extent that the same change of
+        mu20 would give at mu20 = n^2; a signed square root would have an infinite slope at
+        mu11 = 0, the image of a circle seen face-on). Differences of these are the pixel
+        errors that thresholds and noise apply to."""
         s_px = np.asarray(s_px, dtype=float)
         out = s_px.copy()
         for j, t in enumerate(self.types):
             if t == "inv_m00":
                 out[..., j] = 1.0 / np.sqrt(np.pi * s_px[..., j])
-            elif t in ("mu20", "mu02", "mu_mean", "mu11"):
-                out[..., j] = np.sign(s_px[..., j]) * np.sqrt(np.abs(s_px[..., j]))
+            elif t in ("mu20", "mu02", "mu_mean"):
+                out[..., j] = np.sqrt(s_px[..., j])
+        for j, a, b in self._mu11_partners():
+            out[..., j] = s_px[..., j] / (2.0 * np.sqrt(0.5 * (s_px[..., a] + s_px[..., b])))
         return out
 
     def from_pixel_lengths(self, ell: np.ndarray) -> np.ndarray:
@@ -187,22 +227,30 @@ class FeatureLayout:
         for j, t in enumerate(self.types):
             if t == "inv_m00":
                 out[..., j] = 1.0 / (np.pi * ell[..., j] ** 2)
-            elif t in ("mu20", "mu02", "mu_mean", "mu11"):
-                out[..., j] = np.sign(ell[..., j]) * ell[..., j] ** 2
+            elif t in ("mu20", "mu02", "mu_mean"):
+                out[..., j] = ell[..., j] ** 2
+        for j, a, b in self._mu11_partners():
+            out[..., j] = ell[..., j] * 2.0 * np.sqrt(0.5 * (out[..., a] + out[..., b]))
         return out
 
-    def pixel_length_gradient(self, s: np.ndarray, intr: Intrinsics) -> np.ndarray:
-        """d(pixel length)/d(normalised feature) (F,), the diagonal that turns an interaction
-        matrix into one in px: ``d ell / dt = gradient[:, None] * L @ twist``."""
+    def pixel_length_jacobian(self, s: np.ndarray, intr: Intrinsics) -> np.ndarray:
+        """d(pixel length)/d(normalised feature) (F, F) at the normalised features s (F,),
+        the matrix that turns an interaction matrix into one in px: ``d ell / dt = J @ L @
+        twist``. Diagonal except for ``mu11``'s row (its length depends on mu20 and mu02)."""
         scale, _ = self._scale_offset(intr)
         s_px = self.to_pixels(s, intr)
-        g = scale.copy()
+        g = np.ones(self.size)
         for j, t in enumerate(self.types):
             if t == "inv_m00":
-                g[j] *= -0.5 / np.sqrt(np.pi) * s_px[j] ** -1.5
-            elif t in ("mu20", "mu02", "mu_mean", "mu11"):
-                g[j] *= 0.5 / np.sqrt(max(abs(s_px[j]), 1e-300))
-        return g
+                g[j] = -0.5 / np.sqrt(np.pi) * s_px[j] ** -1.5
+            elif t in ("mu20", "mu02", "mu_mean"):
+                g[j] = 0.5 / np.sqrt(max(s_px[j], 1e-300))
+        J = np.diag(g)
+        for j, a, b in self._mu11_partners():
+            n = np.sqrt(max(0.5 * (s_px[a] + s_px[b]), 1e-300))
+            J[j, j] = 0.5 / n
+            J[j, a] = J[j, b] = -s_px[j] / (8.0 * n**3)
+        return J * scale[None, :]
 
     def pixel_error(self, s: np.ndarray, s_ref: np.ndarray, intr: Intrinsics) -> np.ndarray:
         """Per-feature error in px between two normalised feature vectors (signed, (..., F))."""

@@ -139,6 +139,8 @@ RECORD_FIELDS = {
     "command_scale": "(N,) factor the joint command was scaled by to meet the limits (when "
                      "it was blended from the previous command instead: the new one's share)",
     "braking": "(N,) True once the run has ended and the arm brakes to rest",
+    "capture_frame": "(N,) the frame whose image the command used (camera.latency_frames "
+                     "before; -1: no image had arrived, the previous twist was held)",
 }
 
 
@@ -234,12 +236,20 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     frame = 0
     prev_dets: list[Detection] | None = None
     search = None  # the extraction's search window
+    # the sensor's latency and frame drops: what was captured, and when it arrives
+    latency = scene.camera.latency_frames
+    inbox: deque[tuple[int, list[Detection], np.ndarray] | None] = deque(maxlen=latency + 1)
+    drop_rng = (np.random.default_rng([scene.camera.seed, 0xD5])
+                if scene.camera.drop_probability > 0 else None)
+    held_twist = np.zeros(6)  # the twist held while no image arrives
+    err = np.full(layout.size, np.nan)
     while True:
         t0 = time.perf_counter()
         q = sim.q
         img = sim.render_camera()
         t1 = time.perf_counter()
-        dets = detect_targets(img, scene.targets, window=search)
+        dets = detect_targets(img, scene.targets, window=search,
+                              options=sim.extraction_options)
         motion = 0.0 if prev_dets is None else window_motion_px(prev_dets, dets)
         search = search_window(dets, img.shape,
                                WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion)
@@ -249,24 +259,39 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         n_steps = sim.steps_for(t_sim0 + (frame + 1) * period - sim.time)
         dt_next = n_steps * sim.timestep
         dt_prev = dt_next if t_prev_cmd is None else sim.time - t_prev_cmd
-        lost = [d for d in dets if not d.ok]
         s = np.full(layout.size, np.nan)
-        err = np.full(layout.size, np.nan)
         twist = np.zeros(6)
         qd = None
         s_star, _, row_k = tracker.desired()
+        capture = -1
+        running = status is None
         try:
-            if not lost:
+            if all(d.ok for d in dets):
                 s = add_uniform_noise(measured_features(dets, layout, intr_est), layout,
                                       intr_est, noise, rng)
-                if filt is not None:
-                    s = filt(s, dt_prev)
-                err = layout.pixel_error(s, s_star, intr_est)
-            if status is None:
-                status, message, twist, qd, err = _control(
-                    frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cmd,
-                    cfg, intr_est, dt_next, dt_prev)
+            dropped = drop_rng is not None and drop_rng.random() < scene.camera.drop_probability
+            inbox.append(None if dropped else (frame, dets, s))
+            arrived = inbox[0] if len(inbox) > latency else None
+            if arrived is None:  # nothing new: hold the previous twist (at start: none)
+                s = np.full(layout.size, np.nan)
+                if status is None:
+                    status, message, twist, qd = _hold(frame, now, held_twist, q, kin, cmd,
+                                                       cfg, dt_next, dt_prev)
+            else:
+                capture, used, s = arrived
+                lost = [d for d in used if not d.ok]
+                err = np.full(layout.size, np.nan)
+                if not lost:
+                    if filt is not None:
+                        s = filt(s, dt_prev)
+                    err = layout.pixel_error(s, s_star, intr_est)
+                if status is None:
+                    status, message, twist, qd, err = _control(
+                        frame, now, lost, s, err, tracker, window, layout, used, q, kin, cmd,
+                        cfg, intr_est, dt_next, dt_prev)
+                    held_twist = twist
                 s_star, _, row_k = tracker.desired()  # after any segment passing
+            if running:
                 if status is None and (signum := signals.poll()) is not None:
                     status = INTERRUPTED
                     message = (f"{signal.Signals(signum).name} at frame {frame} "
@@ -296,7 +321,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
                "target_status": [STATUS_CODES.index(d.status) for d in dets],
                "error_px": emax,
                "twist": twist, "joint_limit_margin": kin.limit_margin(q),
-               "command_scale": cmd.last_scale, "braking": braking}
+               "command_scale": cmd.last_scale, "braking": braking, "capture_frame": capture}
         for k, v in row.items():
             rec[k].append(v)
         t4 = time.perf_counter()
@@ -379,6 +404,19 @@ def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cm
     except ControlError as e:
         return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, err
     return None, "", twist, qd, err
+
+
+def _hold(frame, now, twist, q, kin, cmd, cfg, dt_next, dt_prev):
+    """A frame without a new image (latency, a dropped frame): (status or None, message,
+    twist, joint command) with the previous twist held, through the same joint command (its
+    limits still apply)."""
+    if now + 0.5 * dt_next >= cfg.time_limit:
+        return (TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}",
+                np.zeros(6), None)
+    try:
+        return None, "", twist, cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)
+    except ControlError as e:
+        return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None
 
 
 def _interaction(which: str, dets: list[Detection], ref_projs: list[Projection],

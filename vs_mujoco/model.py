@@ -20,6 +20,7 @@ from .config import Scene
 from .frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from .primitives import Circle
 from .robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
+from .sensor import render_intrinsics
 
 __all__ = ["ARM_GROUP", "VISUAL_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES",
            "PATH_RADIUS_FACTOR",
@@ -109,10 +110,10 @@ def build_spec(scene: Scene, arm_visual: bool = False):
     finally:
         mujoco.set_mju_user_warning(previous)
 
-    ms = max(scene.camera.intrinsics.width, EXTERNAL_RESOLUTION[0])
+    render_intr = render_intrinsics(scene.camera)  # wider than the image under distortion
+    ms = max(render_intr.width, EXTERNAL_RESOLUTION[0])
     spec.visual.global_.offwidth = max(ms, 800)
-    spec.visual.global_.offheight = max(scene.camera.intrinsics.height,
-                                        EXTERNAL_RESOLUTION[1], 600)
+    spec.visual.global_.offheight = max(render_intr.height, EXTERNAL_RESOLUTION[1], 600)
     spec.visual.quality.offsamples = 4 if scene.camera.multisample else 0
     r = largest_sphere_radius_px(scene)
     ns, nst = (FALLBACK_TESSELLATION if r is None
@@ -133,7 +134,7 @@ def build_spec(scene: Scene, arm_visual: bool = False):
 
     # The hand camera: OpenCV pose from the scene, converted to MuJoCo's axes here, once.
     T = scene.camera.T_hand_camera
-    intr = scene.camera.intrinsics
+    intr = render_intr
     cam = spec.body(HAND_FRAME).add_camera()
     cam.name = CAMERA_NAME
     cam.pos = T[:3, 3]

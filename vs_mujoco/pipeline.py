@@ -159,6 +159,9 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
     def update(**kw) -> None:
         parts["record"] = parts["record"].replace(**kw)
 
+    # the controller's belief: its hand-eye pose (camera.hand_eye_error), and so its
+    # Jacobians, IK and initial camera pose; the views stay the truth (for evaluation)
+    kin, views_ctrl = believed_kinematics(scene, kin, views)
     update(stage="estimation")
     try:
         rep = estimate_scene(scene, sim, views, seed=seed)
@@ -172,7 +175,7 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
     else:
         update(stage="planning")
         try:
-            straight, plan = plan_scene(scene, rep.model, views, rep.estimate.T, kin)
+            straight, plan = plan_scene(scene, rep.model, views_ctrl, rep.estimate.T, kin)
         except PlanInfeasibleError as e:
             return update(status=Status.INFEASIBLE_PLAN, message=str(e))
         parts.update(straight=straight, plan=plan)
@@ -183,7 +186,7 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
         parts["tracked_path"] = tracked.path
         try:
             if scene.controller.tracking == "trajectory":
-                law = time_law(tracked.path, scene.controller, kin, views.T_world_initial,
+                law = time_law(tracked.path, scene.controller, kin, views_ctrl.T_world_initial,
                                views.q_initial)
                 ref = timed_reference(tracked.path, law, rep.model, rep.layout,
                                       rep.s_desired)
@@ -217,6 +220,19 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
                          f"{sim.sphere_radius_limit_px:.0f} px its tessellation "
                          f"({q.numslices} x {q.numstacks}, chosen from the task's ends) keeps "
                          f"within {TESSELLATION_TOLERANCE_PX} px of the true outline"))
+
+
+def believed_kinematics(scene: Scene, kin: Kinematics, views: Views
+                        ) -> tuple[Kinematics, Views]:
+    """The kinematics the controller believes (its hand-eye pose,
+    :attr:`~vs_mujoco.config.CameraConfig.T_hand_camera_believed`) and the views as it
+    believes them (the camera poses from the same joints through that hand-eye pose); ``kin``
+    and ``views`` themselves when the hand-eye pose is known exactly."""
+    if scene.camera.T_hand_camera_estimate is None:
+        return kin, views
+    kb = Kinematics(scene.camera.T_hand_camera_believed)
+    return kb, Views(views.q_initial, views.q_desired, kb.camera_pose(views.q_initial),
+                     kb.camera_pose(views.q_desired))
 
 
 def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:

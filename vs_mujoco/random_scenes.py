@@ -188,7 +188,8 @@ def _render_check(scene, views) -> list[str]:
         for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
             sim.set_q(q)
             bad += [f"{d.name} {d.status} in the {which} image"
-                    for d in detect_targets(sim.render_camera(), scene.targets) if not d.ok]
+                    for d in detect_targets(sim.render_camera(), scene.targets,
+                                           options=sim.extraction_options) if not d.ok]
     return bad
 
 

@@ -28,10 +28,12 @@ from .config import (
     ControllerConfig,
     DesiredConfig,
     EstimationConfig,
+    FeatureConfig,
     PlannerConfig,
     Scene,
 )
 from .exceptions import SceneError
+from .features import FEATURE_SETS
 from .frames import transform_from_rotvec
 from .primitives import Circle, Obstacle, Sphere, Target
 from .tomlfields import FieldReader, config_table, toml_value
@@ -142,7 +144,7 @@ def load_scene(path: str | Path) -> Scene:
         raise SceneError(str(path), "file", f"is not valid TOML: {e}") from None
 
     ctx.no_unknown(data, {"name", "description", "camera", "targets", "obstacles", "robot",
-                          "desired", "planner", "controller", "estimation"}, "")
+                          "desired", "planner", "controller", "estimation", "features"}, "")
     name = data.get("name")
     if not isinstance(name, str) or not name.strip():
         raise ctx.err("name", "missing or empty; give the scene a name")
@@ -151,8 +153,8 @@ def load_scene(path: str | Path) -> Scene:
         raise ctx.err("description", "must be a string")
 
     cam = ctx.table(data, "camera", {"resolution", "intrinsics", "intrinsics_estimate",
-                                      "hand_eye", "feature_noise_px", "seed", "multisample"},
-                    required=True)
+                                      "hand_eye", "feature_noise_px", "seed", "multisample",
+                                      *SENSOR_FIELDS}, required=True)
     res = ctx.vector(cam, "resolution", "camera", 2)
     if np.any(res < 16) or np.any(res > 4096) or np.any(res != np.round(res)):
         raise ctx.err("camera.resolution", "must be two integers in [16, 4096], got "
@@ -160,19 +162,15 @@ def load_scene(path: str | Path) -> Scene:
     res_i = (int(res[0]), int(res[1]))
     K_true = ctx.intrinsics(cam, "intrinsics", "camera", res_i)
     K_est = ctx.intrinsics(cam, "intrinsics_estimate", "camera", res_i, default=K_true)
-    he = cam.get("hand_eye", {})
-    if not isinstance(he, dict):
-        raise ctx.err("camera.hand_eye", "must be a table {translation=[..], rotation_vector=[..]}")
-    ctx.no_unknown(he, {"translation", "rotation_vector"}, "camera.hand_eye")
-    T_hand_camera = transform_from_rotvec(
-        ctx.vector(he, "rotation_vector", "camera.hand_eye", 3, default=DEFAULT_HAND_EYE_ROTVEC),
-        ctx.vector(he, "translation", "camera.hand_eye", 3, default=DEFAULT_HAND_EYE_TRANSLATION))
+    T_hand_camera = _pose(ctx, cam, "hand_eye", DEFAULT_HAND_EYE_ROTVEC,
+                          DEFAULT_HAND_EYE_TRANSLATION)
     camera = CameraConfig(
         intrinsics=K_true, intrinsics_estimate=K_est, T_hand_camera=T_hand_camera,
         feature_noise_px=ctx.number(cam, "feature_noise_px", "camera", default=0.0, lo=0.0,
                                     hi=100.0, unit="px"),
         seed=ctx.number(cam, "seed", "camera", default=0, integer=True, lo=0, hi=2**63 - 1),
-        multisample=ctx.boolean(cam, "multisample", "camera", False))
+        multisample=ctx.boolean(cam, "multisample", "camera", False),
+        **_sensor_fields(ctx, cam, K_true, K_est, T_hand_camera))
 
     tl = data.get("targets")
     if not isinstance(tl, list) or not tl:
@@ -259,8 +257,87 @@ def load_scene(path: str | Path) -> Scene:
     estimation = config_table(ctx, data, "estimation", EstimationConfig,
                                   {"interaction": ("current", "desired", "mean")})
 
+    features = config_table(ctx, data, "features", FeatureConfig,
+                            {k: tuple(v) for k, v in FEATURE_SETS.items()})
+    if camera.image_noise_sigma > 0:
+        _check_noise_palette(ctx, targets, camera.image_noise_sigma)
+
     return Scene(path=path, name=name.strip(), description=description, camera=camera,
                  targets=targets, obstacles=tuple(obstacles), initial_q=initial_q,
                  desired=desired, planner=planner, controller=controller,
-                 estimation=estimation, sha256=hashlib.sha256(raw).hexdigest())
+                 estimation=estimation, sha256=hashlib.sha256(raw).hexdigest(),
+                 features=features)
+
+
+#: the [camera] fields of the sensor models (:mod:`vs_mujoco.sensor`)
+SENSOR_FIELDS = ("image_noise_sigma", "blur_px", "distortion", "distortion_estimate",
+                 "latency_frames", "drop_probability", "hand_eye_error", "desired_frames")
+#: largest |coefficient| of the distortion accepted (k1, k2, p1, p2, k3)
+MAX_DISTORTION = 10.0
+
+
+def _pose(ctx: FieldReader, t: dict, key: str, rotvec, translation) -> np.ndarray:
+    """A ``{ rotation_vector = [..], translation = [..] }`` table as a 4x4 transform."""
+    he = t.get(key, {})
+    if not isinstance(he, dict):
+        raise ctx.err(f"camera.{key}", "must be a table { translation = [x, y, z] (m), "
+                      "rotation_vector = [rx, ry, rz] (rad) }")
+    ctx.no_unknown(he, {"translation", "rotation_vector"}, f"camera.{key}")
+    return transform_from_rotvec(
+        ctx.vector(he, "rotation_vector", f"camera.{key}", 3, default=rotvec),
+        ctx.vector(he, "translation", f"camera.{key}", 3, default=translation))
+
+
+def _sensor_fields(ctx: FieldReader, cam: dict, K_true, K_est, T_hand_camera) -> dict:
+    """The sensor models' fields of [camera] (each off by default)."""
+    from .sensor import check_distortion
+
+    out: dict[str, Any] = {
+        "image_noise_sigma": ctx.number(cam, "image_noise_sigma", "camera", default=0.0,
+                                        lo=0.0, hi=40.0, unit="grey levels"),
+        "blur_px": ctx.number(cam, "blur_px", "camera", default=0.0, lo=0.0, hi=10.0,
+                              unit="px"),
+        "latency_frames": ctx.number(cam, "latency_frames", "camera", default=0, integer=True,
+                                     lo=0, hi=100),
+        "drop_probability": ctx.number(cam, "drop_probability", "camera", default=0.0,
+                                       lo=0.0, hi=0.9),
+        "desired_frames": ctx.number(cam, "desired_frames", "camera", default=1,
+                                     integer=True, lo=1, hi=1000),
+    }
+    for key, K, default in (("distortion", K_true, None),
+                            ("distortion_estimate", K_est, "distortion")):
+        if key in cam:
+            d = ctx.vector(cam, key, "camera", 5)
+            if np.max(np.abs(d)) > MAX_DISTORTION:
+                raise ctx.err(f"camera.{key}", f"coefficients must lie in [-{MAX_DISTORTION:g}, "
+                              f"{MAX_DISTORTION:g}], got {toml_value(list(d))}")
+            why = check_distortion(d, K)
+            if why:
+                raise ctx.err(f"camera.{key}", f"{toml_value(list(d))}: {why}")
+            out[key] = tuple(float(x) for x in d)
+        elif default is not None and default in out:
+            out[key] = out[default]
+    if "hand_eye_error" in cam:
+        err = _pose(ctx, cam, "hand_eye_error", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        out["T_hand_camera_estimate"] = T_hand_camera @ err
+    return out
+
+
+def _check_noise_palette(ctx: FieldReader, targets, sigma: float) -> None:
+    """Image noise widens the colour boxes: the targets' colours must stay apart."""
+    from .sensor import noise_box_margin
+
+    margin = noise_box_margin(sigma)
+    clash = palette_conflict([t.color for t in targets], margin)
+    if clash is None:
+        return
+    i, j = clash
+    which = ("a grey of the scene" if j is None else
+             f"targets[{j}] ({targets[j].name!r}, colour {toml_value(list(targets[j].color))})")
+    raise ctx.err("camera.image_noise_sigma",
+                  f"= {toml_value(sigma)} grey levels widens each colour's pixel range by "
+                  f"{margin} levels, and then targets[{i}] ({targets[i].name!r}, colour "
+                  f"{toml_value(list(targets[i].color))}) can no longer be told from {which}; "
+                  "lower the noise or give the targets colours further apart (the saturated "
+                  "primaries [1, 0, 0], [0, 1, 0], [0, 0, 1] tolerate the most)")
 

@@ -27,6 +27,7 @@ from .model import (
     outline_deviation_px,
 )
 from .robot import ARM_JOINTS
+from .sensor import Sensor, extraction_options
 
 __all__ = ["EXTERNAL_SLICES", "ExternalView", "Simulation"]
 
@@ -182,12 +183,16 @@ class Simulation:
         self.actuator_ids = np.array([self.model.actuator(f"{n}_velocity").id
                                       for n in ARM_JOINTS])
         self.camera_id = self.model.camera(CAMERA_NAME).id
-        intr = scene.camera.intrinsics
+        #: the camera's imperfections (:mod:`vs_mujoco.sensor`; all off by default)
+        self.sensor = Sensor(scene.camera, np.random.default_rng([scene.camera.seed, 0x5E]))
+        #: what the extraction is told of them
+        self.extraction_options = extraction_options(scene.camera)
+        intr = self.sensor.render_intrinsics  # the pinhole render's (wider under distortion)
         self._renderer = _make_renderer(self.model, intr.height, intr.width)
         self._camera_option = mujoco.MjvOption()
         self._arm_geoms = np.flatnonzero(self.model.geom_group == ARM_GROUP)
         self._arm_boxes = _box_corners(self.model.geom_aabb[self._arm_geoms])
-        self._frustum = _frustum_normals(intr)
+        self._frustum = _frustum_normals(intr)  # of the pinhole render
         q = self.model.vis.quality
         #: the largest sphere outline radius [px] the tessellation keeps within tolerance
         self.sphere_radius_limit_px = TESSELLATION_TOLERANCE_PX / (
@@ -267,7 +272,9 @@ class Simulation:
 
     # -- rendering -------------------------------------------------------------------------
     def render_camera(self) -> np.ndarray:
-        """The hand camera's image, (H, W, 3) uint8 RGB, row 0 at the top (OpenCV layout).
+        """The hand camera's image, (H, W, 3) uint8 RGB, row 0 at the top (OpenCV layout):
+        the pinhole render through the scene's sensor models (:mod:`vs_mujoco.sensor`: lens
+        distortion, blur, pixel noise; none by default).
 
         The arm's geoms are left out of the render when none of them can be in view (every
         corner of each geom's bounding box beyond one of the view's side planes, or behind
@@ -275,7 +282,8 @@ class Simulation:
         r = self._renderer
         self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view()
         r.update_scene(self.data, camera=self.camera_id, scene_option=self._camera_option)
-        return r.render()
+        img = r.render()
+        return self.sensor.capture(img) if self.sensor.active else img
 
     def arm_may_be_in_view(self) -> bool:
         """Whether some geom of the arm may show in the hand camera's image (conservative:

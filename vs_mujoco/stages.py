@@ -24,7 +24,7 @@ from .planner import Plan, Problem, evaluate_path, plan_path
 from .primitives import Obstacle, Target
 from .robot import Kinematics
 from .simulation import Simulation
-from .targets import default_layout, perturb_model, targets_in_frame
+from .targets import layout_for, perturb_model, targets_in_frame
 from .views import Views
 
 __all__ = ["EstimateReport", "Measurement", "check_reachable", "estimate_scene", "measure",
@@ -58,7 +58,7 @@ def measure(sim: Simulation, scene: Scene, layout: FeatureLayout, rng: np.random
         TargetNotVisibleError: a target is not cleanly visible (the message says which/why).
     """
     img = sim.render_camera()
-    dets = detect_targets(img, scene.targets)
+    dets = detect_targets(img, scene.targets, options=sim.extraction_options)
     intr = intr or scene.camera.intrinsics_estimate
     s = measured_features(dets, layout, intr)
     a = scene.camera.feature_noise_px if noise_px is None else noise_px
@@ -73,7 +73,8 @@ class EstimateReport:
         estimate: the VVS result (virtual path, candidates).
         model: the target model used, in the initial camera frame.
         layout: its feature layout.
-        s_desired: (F,) features measured in the desired image (normalised, estimated K).
+        s_desired: (F,) features measured in the desired image (normalised, estimated K; the
+            mean over ``camera.desired_frames`` images).
         T_true: (4, 4) the true displacement (from the simulation; for reporting only).
         noise_px, seed: the feature noise and seed used.
         intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
@@ -140,17 +141,19 @@ def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: flo
     noise = scene.camera.feature_noise_px if noise_px is None else noise_px
     model = perturb_model(targets_in_frame(scene.targets, views.T_world_initial),
                           scene.estimation.prior_noise_m, rng)
-    layout = default_layout(model)
+    layout = layout_for(model, scene.features)
     if intrinsics not in ("estimate", "true"):
         raise InvalidArgumentError(f"intrinsics must be 'estimate' or 'true', got "
                                    f"{intrinsics!r}")
     q_before = sim.q
     sim.set_q(views.q_desired)
     intr = scene.camera.intrinsics if intrinsics == "true" else scene.camera.intrinsics_estimate
-    meas = measure(sim, scene, layout, rng, noise, intr)
+    # camera.desired_frames images of the desired view (each with its own noise), averaged
+    s_desired = np.mean([measure(sim, scene, layout, rng, noise, intr).features
+                         for _ in range(scene.camera.desired_frames)], axis=0)
     sim.set_q(q_before)
-    est = estimate_displacement(model, meas.features, layout, intr, scene.estimation, rng)
-    return EstimateReport(est, model, layout, meas.features, views.T_initial_desired, noise,
+    est = estimate_displacement(model, s_desired, layout, intr, scene.estimation, rng)
+    return EstimateReport(est, model, layout, s_desired, views.T_initial_desired, noise,
                           seed, intrinsics)
 
 
@@ -160,7 +163,8 @@ def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> P
     T = invert_transform(views.T_world_initial)
     obstacles = tuple(Obstacle(T[:3, :3] @ o.center + T[:3, 3], o.safe_distance, o.radius)
                       for o in scene.obstacles)
-    return Problem(tuple(model), obstacles, scene.camera.intrinsics_estimate, scene.planner)
+    return Problem(tuple(model), obstacles, scene.camera.intrinsics_estimate, scene.planner,
+                   scene.features)
 
 
 def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,

@@ -7,15 +7,16 @@ from collections.abc import Callable
 import numpy as np
 
 from .camera import Intrinsics
+from .config import FeatureConfig
 from .exceptions import InvalidArgumentError, ProjectionError
-from .features import DEFAULT_KIND, FeatureLayout, feature_values, interaction_matrix
+from .features import FeatureLayout, feature_kind, feature_values, interaction_matrix
 from .frames import invert_transform
 from .primitives import Circle, Sphere, Target
 from .projection import Ellipse, Projection, project_circle, project_sphere
 
 __all__ = ["choose_interaction", "default_layout", "ellipse_margin_px", "ellipses_along",
-           "fov_margin_px", "interaction_with_planes", "perturb_model", "project_target",
-           "project_targets", "stacked_features", "targets_in_frame"]
+           "fov_margin_px", "interaction_with_planes", "layout_for", "perturb_model",
+           "project_target", "project_targets", "stacked_features", "targets_in_frame"]
 
 
 def project_target(target: Target, T_camera_world: np.ndarray) -> Projection:
@@ -44,9 +45,16 @@ def project_targets(targets: tuple[Target, ...] | list[Target],
     return out
 
 
+def layout_for(targets, features: FeatureConfig) -> FeatureLayout:
+    """The feature layout of ``targets`` under a scene's ``[features]`` choice."""
+    choice = {"circle": features.circle, "sphere": features.sphere}
+    return FeatureLayout.build([t.name for t in targets],
+                               [feature_kind(t.kind, choice[t.kind]) for t in targets])
+
+
 def default_layout(targets) -> FeatureLayout:
     """The paper's features: eq. (13) for circles, eq. (18) for spheres."""
-    return FeatureLayout.build([t.name for t in targets], [DEFAULT_KIND[t.kind] for t in targets])
+    return layout_for(targets, FeatureConfig())
 
 
 def stacked_features(projections: list[Projection],

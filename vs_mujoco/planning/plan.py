@@ -15,7 +15,7 @@ from ..exceptions import PlanInfeasibleError, ProjectionError
 from ..features import FeatureLayout
 from ..path import PolynomialPath
 from ..projection import Projection
-from ..targets import default_layout, project_targets, stacked_features
+from ..targets import layout_for, project_targets, stacked_features
 from .constraint import unit_scale
 from .problem import Problem
 
@@ -155,7 +155,7 @@ def finish(path: PolynomialPath, prob: Problem, g: float, results: list[Constrai
     num_seg = max(1, int(round(length / seg_len)))
     ws = np.arange(num_seg + 1) / num_seg
     poses = path.poses(ws)
-    layout = default_layout(prob.model)
+    layout = layout_for(prob.model, prob.features)
     feats = np.full((len(poses), layout.size), np.nan)
     projs: list[tuple[Projection, ...] | None] = []
     for i, T in enumerate(poses):

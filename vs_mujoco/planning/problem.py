@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from ..camera import Intrinsics
-from ..config import PlannerConfig
+from ..config import FeatureConfig, PlannerConfig
 from ..primitives import Obstacle, Target
 from .constraint import Constraint, pairs
 from .depth import Depth
@@ -28,6 +28,9 @@ class Problem:
     obstacles: tuple[Obstacle, ...]
     intr: Intrinsics
     config: PlannerConfig
+    #: the features the plan's s_i* are given in (the constraints are geometric: they do not
+    #: depend on it)
+    features: FeatureConfig = FeatureConfig()
 
     def box(self) -> tuple[float, float, float, float]:
         """Normalised image box shrunk by the margin: (left, right, top, bottom)."""
