@@ -32,8 +32,8 @@ from .jsonio import write_json
 from .outdir import FolderLock, check_output_path, write_marker
 from .records import Margins, RunRecord
 
-__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "run_sweep", "run_task", "summarise",
-           "summary_markdown", "wilson_interval"]
+__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "run_success", "run_sweep", "run_task",
+           "summarise", "summary_markdown", "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
 SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md", "success.png")
@@ -59,7 +59,7 @@ class Task:
     family: str = "easy"
 
 
-def _success(r: RunRecord) -> tuple[bool, str]:
+def run_success(r: RunRecord) -> tuple[bool, str]:
     """Converged with every margin kept on every frame; else False and the cause."""
     if not r.success or r.min_margins is None:
         return False, str(r.status)
@@ -106,7 +106,7 @@ def run_task(task: Task) -> list[dict]:
         r = run_scene(scene, kin, views, d, strategy=strategy, video=False,
                       progress=False).record
         write_marker(d, "run")
-        ok, why = _success(r)
+        ok, why = run_success(r)
         length = r.executed_path_length_m
         pe = r.final_pose_error
         m = r.min_margins or Margins()

@@ -1,0 +1,119 @@
+"""The robustness study (issue 18): each feature set (the paper's extremes / 1/m00, and Table
+1's moments) under each sensor imperfection at several levels, planned and classical IBVS,
+on the same scenes.
+
+    python scripts/robustness_study.py [--quick] [--out DIR] [--jobs 2] [--per-family 3]
+
+Scenes: the quick scene, and ``--per-family`` scenes (seeds from ``--seed``, 9000 by
+default: seeds no tuning used) of each hard family that exists (fov, occlusion, rotation
+spheres, rotation circles), 320 x 240; without ``--quick`` also the paper's two scenes as
+they are (800 x 600). ``--quick``: the quick scene, one rotation-circles and one occlusion
+scene, and two levels per imperfection (under 10 minutes on two cores).
+
+Resumable: a run whose row exists is not run again (see :mod:`vs_mujoco.robustness`). Writes
+``study.json``, ``study.md`` and ``robustness.png`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+#: the hard families and kinds of vs_mujoco.families used by the study
+FAMILIES = (("fov", "spheres"), ("occlusion", "spheres"), ("rotation", "spheres"),
+            ("rotation", "circles"))
+QUICK_FAMILIES = (("rotation", "circles"), ("occlusion", "spheres"))
+ENTRIES = ["scenes", "runs", "base_scenes", "study.json", "study.md", "robustness.png"]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer scenes and levels (< 10 min)")
+    ap.add_argument("--out", default="out/robustness")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--per-family", type=int, default=3, help="scenes per family and kind")
+    ap.add_argument("--seed", type=int, default=9000, help="first family seed")
+    ap.add_argument("--only", nargs="*", help="imperfections to run (default: all)")
+    a = ap.parse_args()
+
+    from vs_mujoco.exceptions import OutputError, SceneError
+    from vs_mujoco.families import family_scene
+    from vs_mujoco.jsonio import write_json
+    from vs_mujoco.outdir import FolderLock, check_output_path, write_marker
+    from vs_mujoco.robustness import (
+        FEATURE_CHOICES,
+        IMPERFECTIONS,
+        STRATEGIES,
+        RunTask,
+        conditions,
+        run_tasks,
+        study_figure,
+        study_markdown,
+        summarise,
+    )
+
+    if a.only and (bad := [x for x in a.only if x not in IMPERFECTIONS]):
+        print(f"error: --only: unknown imperfection(s) {bad}; known: {', '.join(IMPERFECTIONS)}",
+              file=sys.stderr)
+        return 2
+    try:
+        out = check_output_path(Path(a.out))
+    except OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with FolderLock(out):
+        write_marker(out, "robustness_study", ENTRIES)
+        scenes: dict[str, str] = {"quick": (ROOT / "scenes" / "quick.toml").read_text()}
+        if not a.quick:
+            for name in ("two_circles", "three_spheres"):
+                scenes[name] = (ROOT / "scenes" / f"{name}.toml").read_text()
+        base = out / "base_scenes"
+        for family, kind in QUICK_FAMILIES if a.quick else FAMILIES:
+            n = 1 if a.quick else a.per_family
+            for seed in range(a.seed, a.seed + n):
+                try:
+                    p = family_scene(family, kind, seed, base)
+                except SceneError as e:
+                    print(f"no {family} {kind} scene for seed {seed}: {e}", flush=True)
+                    continue
+                scenes[p.stem] = p.read_text()
+        conds = conditions(a.quick, a.only)
+        tasks = [RunTask(str(out), name, text, c, fs, st) for name, text in scenes.items()
+                 for c in conds for fs in FEATURE_CHOICES for st, _ in STRATEGIES]
+        print(f"{len(scenes)} scenes ({', '.join(scenes)}), {len(conds)} conditions, "
+              f"{len(FEATURE_CHOICES)} feature sets, {len(STRATEGIES)} strategies: "
+              f"{len(tasks)} runs, {a.jobs} jobs", flush=True)
+        state = {"n": 0, "t": time.perf_counter()}
+
+        def done(row: dict) -> None:
+            state["n"] += 1
+            if time.perf_counter() - state["t"] > 20 or state["n"] == len(tasks):
+                state["t"] = time.perf_counter()
+                print(f"  {state['n']}/{len(tasks)} runs, {time.perf_counter() - t0:.0f} s",
+                      flush=True)
+
+        rows = run_tasks(tasks, a.jobs, done)
+        rows.sort(key=lambda r: (r["scene"], r["imperfection"], r["level"], r["features"],
+                                 r["strategy"]))
+        summary = summarise(rows)
+        wall = time.perf_counter() - t0
+        write_json(out / "study.json", {"quick": a.quick, "scenes": list(scenes),
+                                        "wall_time_s": wall, "jobs": a.jobs,
+                                        "summary": summary, "rows": rows})
+        md = study_markdown(summary, list(scenes))
+        (out / "study.md").write_text(md + f"\nWall time {wall:.0f} s with {a.jobs} jobs.\n")
+        study_figure(summary, out / "robustness.png",
+                     f"robustness: {len(scenes)} scenes, {len(rows)} runs"
+                     f"{' (quick)' if a.quick else ''}")
+    print(md)
+    print(f"wall time {wall:.0f} s; wrote {out}/study.json, study.md, robustness.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
