@@ -206,7 +206,7 @@ def summarise(rows: list[dict]) -> dict:
     """Per imperfection, level, feature set and strategy: runs, successes, the 95 % Wilson
     interval, failures by cause, median pose error (successful runs) and median time to
     converge. The baseline (``none``) is level 0 of every imperfection."""
-    from .sweep import wilson_interval
+    from .sweep import outcomes, wilson_interval
 
     cells: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -226,16 +226,7 @@ def summarise(rows: list[dict]) -> dict:
                                                                             [])
                     if not rs:
                         continue
-                    ok = [r for r in rs if r["success"]]
-                    causes: dict[str, int] = {}
-                    for r in rs:
-                        if not r["success"]:
-                            causes[r["failure"]] = causes.get(r["failure"], 0) + 1
-
-                    def med(key, sel=ok):
-                        v = [r[key] for r in sel if r[key] is not None]
-                        return float(np.median(v)) if v else None
-
+                    ok, causes, med = outcomes(rs)
                     pts.append({"level": lv, "runs": len(rs), "success": len(ok),
                                 "success_rate": len(ok) / len(rs),
                                 "interval_95": list(wilson_interval(len(ok), len(rs))),

@@ -32,8 +32,8 @@ from .jsonio import write_json
 from .outdir import FolderLock, check_output_path, write_marker
 from .records import Margins, RunRecord
 
-__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "run_success", "run_sweep", "run_task",
-           "summarise", "summary_markdown", "wilson_interval"]
+__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "outcomes", "run_success",
+           "run_sweep", "run_task", "summarise", "summary_markdown", "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
 SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md", "success.png")
@@ -230,24 +230,32 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return lo, hi
 
 
+def outcomes(rs: list[dict]):
+    """Of result rows (each with ``success`` and ``failure``): the successful ones, the
+    failures by cause, and ``med(key, sel=successful)``, the median of a field over rows
+    (None where no row has it)."""
+    ok = [r for r in rs if r["success"]]
+    causes: dict[str, int] = {}
+    for r in rs:
+        if not r["success"]:
+            causes[r["failure"]] = causes.get(r["failure"], 0) + 1
+
+    def med(key: str, sel: list[dict] = ok) -> float | None:
+        v = [r[key] for r in sel if r[key] is not None]
+        return float(np.median(v)) if v else None
+
+    return ok, causes, med
+
+
 def summarise(rows: list[dict], kind: str, n: int, seed: int, family: str = "easy") -> dict:
     """Success rate (with its 95 % Wilson interval), failures by cause and medians, per
     strategy."""
     out: dict[str, Any] = {"family": family, "kind": kind, "n": n, "seed": seed, "runs": {}}
     for label, _ in RUNS:
         rs = [r for r in rows if r["run"] == label]
-        ok = [r for r in rs if r["success"]]
-        causes: dict[str, int] = {}
-        for r in rs:
-            if not r["success"]:
-                causes[r["failure"]] = causes.get(r["failure"], 0) + 1
-
-        def med(key, sel=ok):
-            v = [r[key] for r in sel if r[key] is not None]
-            return float(np.median(v)) if v else None
-
         if not rs:
             continue
+        ok, causes, med = outcomes(rs)
         out["runs"][label] = {
             "scenes": len(rs), "success": len(ok),
             "success_rate": len(ok) / len(rs), "success_interval_95": list(wilson_interval(
