@@ -34,7 +34,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="fewer scenes and levels (< 10 min)")
     ap.add_argument("--out", default="out/robustness")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--per-family", type=int, default=3, help="scenes per family and kind")
+    ap.add_argument("--per-family", type=int, default=2, help="scenes per family and kind")
     ap.add_argument("--seed", type=int, default=9000, help="first family seed")
     ap.add_argument("--only", nargs="*", help="imperfections to run (default: all)")
     a = ap.parse_args()

@@ -299,7 +299,8 @@ def study_figure(summary: dict, png: Path, title: str) -> Path:
         top.set_title(name.replace("_", " "), fontsize=9)
         top.set_ylim(-5, 105)
         top.grid(alpha=0.3)
-        bot.grid(alpha=0.3)
+        bot.set_yscale("log")
+        bot.grid(alpha=0.3, which="both")
         bot.set_xlabel(e["unit"], fontsize=8)
         if j == 0:
             top.set_ylabel("success [%] (95 % interval)", fontsize=8)
