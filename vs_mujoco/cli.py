@@ -91,13 +91,17 @@ def cmd_features(args) -> int:
 
     from .drawing import draw_ellipse, draw_extremes, put_text
     from .extraction import detect_targets
-    from .features import DEFAULT_KIND, feature_values
+    from .features import feature_kind, feature_values
+    from .sensor import image_point_map
     from .simulation import Simulation
     from .targets import project_targets
 
     scene, kin, views = _setup(args)
     intr, intr_est = scene.camera.intrinsics, scene.camera.intrinsics_estimate
     record = {"scene": scene.name, "views": {}}
+    # the ellipses are in undistorted pixels: drawn through the lens (the estimated one for the
+    # fitted ellipses, the true one for the analytic)
+    pm, pm_true = image_point_map(scene.camera), image_point_map(scene.camera, true=True)
     with _output(args, scene) as out:
         with Simulation(scene) as sim:
             for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
@@ -109,18 +113,18 @@ def cmd_features(args) -> int:
                 rows = []
                 print(f"\n{which} view ({scene.name}): extracted vs analytic (true K), px")
                 for t, d, p in zip(scene.targets, dets, projs, strict=True):
-                    kind = DEFAULT_KIND[t.kind]
+                    kind = feature_kind(t.kind, getattr(scene.features, t.kind))
                     e_true = p.ellipse.to_pixels(intr)
                     true_px = _features_px(feature_values(p, kind), kind, intr)
                     entry = {**d.to_dict(), "features_true_px": true_px}
-                    draw_ellipse(vis, e_true, (255, 255, 255))
+                    draw_ellipse(vis, e_true, (255, 255, 255), point_map=pm_true)
                     if d.ellipse_px is not None:
                         meas_px = _features_px(feature_values(
                             _proj_of(d.ellipse_px.to_normalised(intr)), kind), kind, intr)
                         entry["features_px"] = meas_px
                         entry["error_px"] = np.subtract(meas_px, true_px)
-                        draw_ellipse(vis, d.ellipse_px, (0, 0, 0))
-                        draw_extremes(vis, d.ellipse_px, (0, 0, 0))
+                        draw_ellipse(vis, d.ellipse_px, (0, 0, 0), point_map=pm)
+                        draw_extremes(vis, d.ellipse_px, (0, 0, 0), pm)
                         print(f"  {t.name:10s} {d.status:14s} " + " ".join(
                             f"{v:9.4g}/{w:9.4g}" for v, w in zip(meas_px, true_px,
                                                                  strict=True)))

@@ -15,19 +15,29 @@ def _pts(p: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(p) * (1 << _SHIFT)).astype(np.int32)
 
 
-def draw_ellipse(img: np.ndarray, e: Ellipse, color, thickness: int = 1) -> None:
-    """Draw an ellipse given in pixels onto an RGB image, in place."""
+def draw_ellipse(img: np.ndarray, e: Ellipse, color, thickness: int = 1,
+                 point_map=None) -> None:
+    """Draw an ellipse given in pixels onto an RGB image, in place; ``point_map`` maps its
+    outline points (N, 2) into the image first (a lens distortion:
+    :func:`vs_mujoco.sensor.image_point_map`)."""
     import cv2
 
-    cv2.polylines(img, [_pts(e.boundary(256))], True, color, thickness, cv2.LINE_AA, _SHIFT)
+    b = e.boundary(256)
+    if point_map is not None:
+        b = point_map(b)
+    cv2.polylines(img, [_pts(b)], True, color, thickness, cv2.LINE_AA, _SHIFT)
 
 
-def draw_extremes(img: np.ndarray, e: Ellipse, color) -> None:
-    """Mark the extreme points Xmax, Ymax, Xmin, Ymin of eq. (14) with small crosses."""
+def draw_extremes(img: np.ndarray, e: Ellipse, color, point_map=None) -> None:
+    """Mark the extreme points Xmax, Ymax, Xmin, Ymin of eq. (14) and the centre with small
+    crosses (``point_map``: as :func:`draw_ellipse`)."""
     import cv2
 
     xmax, ymax, xmin, ymin = e.extremes
-    for u, v in ((xmax, e.yc), (xmin, e.yc), (e.xc, ymax), (e.xc, ymin), (e.xc, e.yc)):
+    pts = np.array([(xmax, e.yc), (xmin, e.yc), (e.xc, ymax), (e.xc, ymin), (e.xc, e.yc)])
+    if point_map is not None:
+        pts = point_map(pts)
+    for u, v in pts:
         cv2.drawMarker(img, (int(round(u)), int(round(v))), color, cv2.MARKER_CROSS, 7, 1,
                        cv2.LINE_AA)
 

@@ -37,6 +37,7 @@ from .loop import STATUS_CODES, Reference
 from .pipeline import RunResult, planning_problem, run_pipeline
 from .planner import Plan
 from .robot import Kinematics
+from .sensor import image_point_map
 from .simulation import Simulation
 from .targets import ellipse_margin_px, ellipses_along
 from .views import Views
@@ -199,7 +200,8 @@ class RunVideoObserver:
             # the external view is rendered on the video's thread, from a copy of the joints
             self._writer = RunVideo(self.video_path, self.scene.controller.camera_rate_hz,
                                     on_close=self._view.close, strip=strip,
-                                    external_caption=EXTERNAL_CAPTION)
+                                    external_caption=EXTERNAL_CAPTION,
+                                    point_map=image_point_map(self.scene.camera))
         if self.show_progress:
             from .progress import progress_bar
 

@@ -40,8 +40,8 @@ from .config import CameraConfig
 from .extraction import ExtractionOptions
 
 __all__ = ["NOISE_BOX_SIGMAS", "RENDER_PAD_PX", "Sensor", "check_distortion",
-           "distort_normalised", "extraction_options", "has_distortion", "noise_box_margin",
-           "render_intrinsics", "undistort_pixels"]
+           "distort_normalised", "distort_pixels", "extraction_options", "has_distortion",
+           "image_point_map", "noise_box_margin", "render_intrinsics", "undistort_pixels"]
 
 #: the colour boxes are widened by this many standard deviations of the image noise
 NOISE_BOX_SIGMAS = 4.0
@@ -93,6 +93,25 @@ def undistort_pixels(uv: np.ndarray, intr: Intrinsics,
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-10)
     out = cv2.undistortPoints(uv, K, np.asarray(d, dtype=np.float64), None, None, K, crit)
     return out.reshape(-1, 2)
+
+
+def distort_pixels(uv: np.ndarray, intr: Intrinsics, d: Sequence[float] | np.ndarray
+                   ) -> np.ndarray:
+    """Pixels (..., 2) of the ideal pinhole image of ``intr`` -> where the lens ``d`` puts
+    them in the distorted image (the inverse of :func:`undistort_pixels`)."""
+    return intr.normalised_to_pixels(distort_normalised(intr.pixels_to_normalised(uv), d))
+
+
+def image_point_map(camera: CameraConfig, true: bool = False):
+    """The map (N, 2) -> (N, 2) from the pipeline's undistorted pixels to the camera image,
+    for drawing ellipses and tracks on the image where their edges were seen: through the
+    estimated intrinsics and distortion (``true``: the true ones, for analytic ellipses from
+    the true K); None without distortion."""
+    K, d = ((camera.intrinsics, camera.distortion) if true
+            else (camera.intrinsics_estimate, camera.distortion_estimate))
+    if not has_distortion(d):
+        return None
+    return lambda uv: distort_pixels(uv, K, d)
 
 
 def _border_pixels(intr: Intrinsics, n: int = 200) -> np.ndarray:

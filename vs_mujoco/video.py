@@ -147,7 +147,8 @@ class RunVideo:
 
     def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT,
                  background: bool = True, on_close: Callable[[], None] | None = None,
-                 strip: LiveStrip | None = None, external_caption: str = ""):
+                 strip: LiveStrip | None = None, external_caption: str = "",
+                 point_map: Callable[[np.ndarray], np.ndarray] | None = None):
         import imageio.v2 as iio2
 
         self.path = Path(path)
@@ -160,6 +161,8 @@ class RunVideo:
         self._on_close = on_close  # run on the thread that composed the frames
         self.strip = strip  # fed and drawn on the composing thread
         self.external_caption = external_caption  # written on the external view
+        #: maps the overlays' (undistorted) pixels into the camera image (lens distortion)
+        self.point_map = point_map
         self._last_external: np.ndarray | None = None
         self._error: BaseException | None = None
         self._queue: queue.Queue | None = None
@@ -229,14 +232,16 @@ class RunVideo:
 
         img = camera.copy()
         # drawn at full resolution, then scaled
+        pm = self.point_map
         for tr, c in zip(tracks, colors, strict=True):
             col = tuple(int(255 * x) for x in c)
+            tr = tr if pm is None or not len(tr) else pm(np.asarray(tr, dtype=float))
             cv2.polylines(img, [np.round(tr).astype(np.int32)], False, col, 1, cv2.LINE_AA)
         for e in desired:
-            draw_ellipse(img, e, (255, 255, 255), 1)
+            draw_ellipse(img, e, (255, 255, 255), 1, pm)
         for m in measured:
             if m is not None:
-                draw_ellipse(img, m, (0, 0, 0), 2)
+                draw_ellipse(img, m, (0, 0, 0), 2, pm)
         h = self.height
         ext = external
         if ext.shape[0] != h:
