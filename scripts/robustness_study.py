@@ -7,8 +7,8 @@ on the same scenes.
 Scenes: the quick scene, and ``--per-family`` scenes (seeds from ``--seed``, 9000 by
 default: seeds no tuning used) of each hard family that exists (fov, occlusion, rotation
 spheres, rotation circles), 320 x 240; without ``--quick`` also the paper's two scenes as
-they are (800 x 600). ``--quick``: the quick scene, one rotation-circles and one occlusion
-scene, and two levels per imperfection (under 10 minutes on two cores).
+they are (800 x 600). ``--quick``: the quick scene, two rotation-circles and two occlusion
+scenes, and one level per imperfection besides none (under 10 minutes on two cores).
 
 Resumable: a run whose row exists is not run again (see :mod:`vs_mujoco.robustness`). Writes
 ``study.json``, ``study.md`` and ``robustness.png`` into ``--out``.
@@ -74,7 +74,7 @@ def main() -> int:
                 scenes[name] = (ROOT / "scenes" / f"{name}.toml").read_text()
         base = out / "base_scenes"
         for family, kind in QUICK_FAMILIES if a.quick else FAMILIES:
-            n = 1 if a.quick else a.per_family
+            n = 2 if a.quick else a.per_family
             for seed in range(a.seed, a.seed + n):
                 try:
                     p = family_scene(family, kind, seed, base)

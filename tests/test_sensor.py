@@ -54,6 +54,47 @@ def test_image_noise_has_the_set_sigma_and_leaves_the_features_alone(tmp_path, q
     assert sum(dc.area_px for dc in c) < 0.9 * sum(da.area_px for da in a)
 
 
+def test_noise_conflict_probability_matches_sampled_noise():
+    """The per-pixel probability the loader bounds, against noise drawn and rounded as the
+    sensor does: a grey of 88 (two_circles' floor) in red's box widened for 14 grey levels."""
+    from vs_mujoco.colours import _box_probability, pixel_box
+
+    box = pixel_box((1, 0, 0), 56)
+    p = _box_probability(np.full((1, 3), 88.0), box, 14.0)[0]
+    rng = np.random.default_rng(1)
+    x = np.clip(np.rint(88.0 + rng.normal(0, 14.0, (2_000_000, 3))), 0, 255)
+    inside = np.all((x >= box[0]) & (x <= box[1]), axis=1).mean()
+    assert 2e-4 < p < 1e-3  # the case that broke two_circles' desired view at 14 levels
+    assert abs(inside - p) < 4 * np.sqrt(p / 2_000_000)
+
+
+def test_at_the_largest_accepted_noise_the_paper_scene_extracts_as_clean(circles_sim,
+                                                                          tmp_path):
+    from vs_mujoco.colours import noise_conflict
+    from vs_mujoco.sensor import noise_box_margin
+
+    sim0, scene0 = circles_sim
+    colours = [t.color for t in scene0.targets]
+    assert noise_conflict(colours, 10.0, noise_box_margin(10.0)) is None
+    assert noise_conflict(colours, 10.5, noise_box_margin(10.5)) is not None
+    p = tmp_path / "c.toml"
+    p.write_text(scene0.path.read_text().replace("seed = 0\n", "seed = 0\nimage_noise_sigma = 10\n",
+                                                 1))
+    scene = load_scene(p)
+    views = resolve_views(scene0)
+    for q in (views.q_initial, views.q_desired):
+        sim0.set_q(q)
+        clean = detect_targets(sim0.render_camera(), scene0.targets)
+        with Simulation(scene) as sim:
+            sim.set_q(q)
+            noisy = detect_targets(sim.render_camera(), scene.targets,
+                                   options=sim.extraction_options)
+        for a, b in zip(clean, noisy, strict=True):
+            assert a.status == b.status == "ok"
+            assert abs(a.ellipse_px.xc - b.ellipse_px.xc) < 0.05
+            assert abs(a.ellipse_px.yc - b.ellipse_px.yc) < 0.05
+
+
 def test_noise_too_strong_for_the_colours_is_refused_at_load(tmp_path):
     p = tmp_path / "s.toml"
     text = QUICK.replace("seed = 0\n", "seed = 0\nimage_noise_sigma = 30\n", 1)

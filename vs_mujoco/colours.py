@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BOX_MARGIN", "LIGHT_FACTOR", "RENDER_SCALE", "material_rgba", "palette_conflict",
-           "pixel_box"]
+__all__ = ["BOX_MARGIN", "LIGHT_FACTOR", "NOISE_MISCLASSIFICATION", "RENDER_SCALE",
+           "material_rgba", "noise_conflict", "palette_conflict", "pixel_box"]
 
 #: the range of the lighting factor on a target with emission 1 in the scene of
 #: models/scene_base.xml: 1 (emission) + 0.35 (headlight ambient), plus up to 0.5 + 0.5
@@ -61,4 +61,38 @@ def palette_conflict(colors, extra: int = 0) -> tuple[int, int | None] | None:
         for j in range(i):
             if _boxes_meet(boxes[i], boxes[j]):
                 return (i, j)
+    return None
+
+
+#: under image noise, the largest probability accepted that a pixel of one colour (or of any
+#: grey) lands in another colour's widened box (about 0.05 stray pixels in an 800 x 600 image)
+NOISE_MISCLASSIFICATION = 1e-7
+
+
+def _box_probability(values: np.ndarray, box, sigma: float) -> np.ndarray:
+    """Probability that clean pixel values (N, 3) plus Gaussian noise of std sigma (rounded
+    to 8 bits) land in the box (lo, hi), channel by channel, multiplied."""
+    from scipy.special import ndtr
+
+    lo, hi = (np.asarray(b, dtype=float) for b in box)
+    v = np.asarray(values, dtype=float)
+    p = ndtr((hi + 0.5 - v) / sigma) - ndtr((lo - 0.5 - v) / sigma)
+    return np.prod(np.clip(p, 0.0, 1.0), axis=-1)
+
+
+def noise_conflict(colors, sigma: float, extra: int) -> tuple[int, int | None] | None:
+    """The first colour that image noise of std ``sigma`` (grey levels) makes ambiguous when
+    each box is widened by ``extra``: ``(i, None)`` when some grey pixel (0..255) lands in
+    colour i's box with probability over :data:`NOISE_MISCLASSIFICATION`, ``(i, j)`` when a
+    pixel of colour j (at any lighting factor) does; None when every colour stays apart."""
+    greys = np.repeat(np.arange(256.0)[:, None], 3, axis=1)
+    k = np.linspace(*LIGHT_FACTOR, 11)
+    lit = [255.0 * RENDER_SCALE * k[:, None] * np.asarray(c, dtype=float)[None] for c in colors]
+    boxes = [pixel_box(c, extra) for c in colors]
+    for i, box in enumerate(boxes):
+        if _box_probability(greys, box, sigma).max() > NOISE_MISCLASSIFICATION:
+            return (i, None)
+        for j in range(len(colors)):
+            if j != i and _box_probability(lit[j], box, sigma).max() > NOISE_MISCLASSIFICATION:
+                return (i, j) if j < i else (j, i)
     return None

@@ -63,7 +63,7 @@ IMPERFECTIONS: dict[str, tuple[str, tuple[float, ...], tuple[float, ...],
                                Callable[[float], dict]]] = {
     "feature_noise": ("px (uniform half-width)", (0.0, 1.0, 2.0, 4.0), (0.0, 2.0),
                       lambda v: {"feature_noise_px": v}),
-    "image_noise": ("grey levels (std)", (0.0, 4.0, 8.0, 14.0), (0.0, 10.0),
+    "image_noise": ("grey levels (std)", (0.0, 3.0, 6.0, 10.0), (0.0, 10.0),
                     lambda v: {"image_noise_sigma": v}),
     "blur": ("px (std)", (0.0, 0.4, 0.8, 1.2), (0.0, 0.8),
              lambda v: {"blur_px": v}),

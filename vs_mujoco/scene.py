@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .colours import palette_conflict
+from .colours import noise_conflict, palette_conflict
 from .config import (
     DEFAULT_HAND_EYE_ROTVEC,
     DEFAULT_HAND_EYE_TRANSLATION,
@@ -328,7 +328,7 @@ def _check_noise_palette(ctx: FieldReader, targets, sigma: float) -> None:
     from .sensor import noise_box_margin
 
     margin = noise_box_margin(sigma)
-    clash = palette_conflict([t.color for t in targets], margin)
+    clash = noise_conflict([t.color for t in targets], sigma, margin)
     if clash is None:
         return
     i, j = clash
@@ -337,7 +337,8 @@ def _check_noise_palette(ctx: FieldReader, targets, sigma: float) -> None:
     raise ctx.err("camera.image_noise_sigma",
                   f"= {toml_value(sigma)} grey levels widens each colour's pixel range by "
                   f"{margin} levels, and then targets[{i}] ({targets[i].name!r}, colour "
-                  f"{toml_value(list(targets[i].color))}) can no longer be told from {which}; "
-                  "lower the noise or give the targets colours further apart (the saturated "
-                  "primaries [1, 0, 0], [0, 1, 0], [0, 0, 1] tolerate the most)")
+                  f"{toml_value(list(targets[i].color))}) can no longer be told from {which} "
+                  "(noisy pixels of one would be taken for the other); lower the noise or "
+                  "give the targets colours further apart (the saturated primaries [1, 0, 0], "
+                  "[0, 1, 0], [0, 0, 1] tolerate the most: 10 grey levels)")
 
