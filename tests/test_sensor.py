@@ -126,6 +126,40 @@ def test_blur_has_the_set_sigma_in_pixels(tmp_path, quick_sim):
     assert min(cost) < 0.3  # grey levels^2: the 8-bit rounding
 
 
+@pytest.mark.parametrize("blur", [0.8, 1.4])
+def test_blurred_targets_are_fitted_at_half_contrast(circles_sim, tmp_path, blur):
+    """The paper's intersecting rings, blurred: the half-contrast masks fit each ring's
+    analytic ellipse (true K) to 0.3 px; the colour boxes alone erode the blurred rings and
+    lose them (occluded) or fit them pixels off."""
+    from vs_mujoco.extraction import ExtractionOptions
+
+    sim0, scene0 = circles_sim
+    p = tmp_path / "b.toml"
+    p.write_text(scene0.path.read_text().replace("seed = 0\n", f"seed = 0\nblur_px = {blur}\n",
+                                                 1))
+    scene = load_scene(p)
+    intr = scene.camera.intrinsics
+    views = resolve_views(scene0)
+    with Simulation(scene) as sim:
+        for q in (views.q_initial, views.q_desired):
+            sim.set_q(q)
+            img = sim.render_camera()
+            projs = project_targets(scene.targets, sim.camera_pose())
+            aware = detect_targets(img, scene.targets, options=sim.extraction_options)
+            boxes = detect_targets(img, scene.targets, options=ExtractionOptions())
+            worst_box = 0.0
+            for pj, a, b in zip(projs, aware, boxes, strict=True):
+                e = pj.ellipse.to_pixels(intr)
+                true = np.array([e.xc, e.yc, np.sqrt(e.mu20), np.sqrt(e.mu02)])
+                f = a.ellipse_px
+                assert a.ok
+                assert np.abs([f.xc, f.yc, np.sqrt(f.mu20), np.sqrt(f.mu02)] - true).max() < 0.3
+                g = b.ellipse_px
+                worst_box = max(worst_box, np.inf if not b.ok else np.abs(
+                    [g.xc, g.yc, np.sqrt(g.mu20), np.sqrt(g.mu02)] - true).max())
+            assert worst_box > 1.0
+
+
 # ---------------------------------------------------------------------------- distortion
 #: k1, k2, p1, p2, k3 of a moderate barrel lens
 BARREL = [-0.25, 0.06, 0.002, -0.001, 0.0]

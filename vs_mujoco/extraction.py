@@ -73,10 +73,15 @@ class ExtractionOptions:
         undistort: maps edge points (N, 2) [px, distorted image] to the ideal pinhole image
             of the estimated intrinsics (lens distortion); the ellipses are fitted there, so
             ``Detection.ellipse_px`` is in undistorted pixels. None: no distortion.
+        blur_px: the image's blur (std, px): a target's pixels are then those whose colour is
+            at least half the target's, not only those inside
+            its box (a box takes only pixels within a few grey levels of the pure colour,
+            which erodes a blurred target by about two sigma): :func:`_half_contrast_masks`.
     """
 
     box_margin: int = 0
     undistort: Callable[[np.ndarray], np.ndarray] | None = None
+    blur_px: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -136,8 +141,94 @@ _OFF_IMAGE = -2
 _ENCLOSED = -3
 
 
+#: under blur, pixels up to this many blur sigmas (plus 2 px) outside a target's box pixels
+#: may join it
+BLUR_REACH_SIGMAS = 3.0
+
+
+def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_px: float
+                         ) -> list[np.ndarray]:
+    """The targets' pixels in a blurred image: each target's box pixels (``cores``, uint8
+    0/255), and the pixels near them whose colour is at least one half the target's.
+
+    The chroma of a pixel (its colour minus its grey level) is, for a blend of a target's
+    colour k c with any grey, alpha times the target's chroma k (c - mean(c)): the grey has
+    none. The target's own chroma at its edge is carried out from the nearest box pixels
+    (repeated 3 x 3 dilation; shading makes it vary over a sphere), and a pixel with alpha >=
+    1/2 and no chroma across the target's is the target's: the half-contrast contour of a
+    symmetric blur, unbiased on a straight edge whatever the grey behind it. Where two
+    targets' reaches meet (the paper's intersecting circles), the pixel's chroma is unmixed
+    into the two (least squares) and it goes to the larger share when the two shares sum to
+    at least 1/2."""
+    import cv2
+
+    n_iter = int(np.ceil(BLUR_REACH_SIGMAS * blur_px)) + 2
+    rects = [cv2.boundingRect(c) for c in cores]
+    rects = [r for r in rects if r[2] > 0]
+    if not rects:
+        return cores
+    # only the box of every target's reach is looked at
+    Hs, Ws = sub.shape[:2]
+    bx0 = max(min(r[0] for r in rects) - n_iter, 0)
+    by0 = max(min(r[1] for r in rects) - n_iter, 0)
+    bx1 = min(max(r[0] + r[2] for r in rects) + n_iter, Ws)
+    by1 = min(max(r[1] + r[3] for r in rects) + n_iter, Hs)
+    whole, sub = cores, sub[by0:by1, bx0:bx1]
+    cores = [c[by0:by1, bx0:bx1] for c in cores]
+    H, W = sub.shape[:2]
+    px = sub.astype(np.float32)
+    chroma = px - px.mean(axis=2, keepdims=True)
+    kernel = np.ones((3, 3), np.uint8)
+    n = len(cores)
+    alpha = np.zeros((n, H, W), np.float32)  # each target's share (0 beyond its reach)
+    along = np.zeros((n, H, W, 3), np.float32)  # its full chroma vector, carried out
+    for i, (core, color) in enumerate(zip(cores, colors, strict=True)):
+        x, y, w, h = cv2.boundingRect(core)
+        if w == 0:
+            continue
+        x0, y0 = max(x - n_iter, 0), max(y - n_iter, 0)
+        x1, y1 = min(x + w + n_iter, W), min(y + h + n_iter, H)
+        c = np.asarray(color, dtype=np.float32)
+        u = (c - c.mean()) / np.linalg.norm(c - c.mean())
+        ch = chroma[y0:y1, x0:x1]
+        a = ch @ u
+        full = np.where(core[y0:y1, x0:x1] > 0, np.maximum(a, 1e-3), 0.0).astype(np.float32)
+        for _ in range(n_iter):
+            full = np.where(full > 0, full, cv2.dilate(full, kernel))
+        reach = full > 0
+        perp2 = np.einsum("ijk,ijk->ij", ch, ch) - a * a
+        share = np.where(reach & (perp2 <= 0.25 * a * a), a / np.maximum(full, 1e-3), 0.0)
+        alpha[i, y0:y1, x0:x1] = np.where(reach, share, 0.0)
+        along[i, y0:y1, x0:x1] = np.where(reach[..., None], full[..., None] * u, 0.0)
+    reached = np.count_nonzero(along.any(axis=-1), axis=0)
+    for i in range(n):
+        for j in range(i):
+            both = (reached >= 2) & along[i].any(-1) & along[j].any(-1)
+            if not np.any(both):
+                continue
+            A = np.stack([along[i][both], along[j][both]], -1)  # (P, 3, 2)
+            ata = np.einsum("pki,pkj->pij", A, A)
+            atb = np.einsum("pki,pk->pi", A, chroma[both])
+            det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] ** 2
+            ok = np.abs(det) > 1e-6 * (ata[:, 0, 0] * ata[:, 1, 1] + 1e-12)
+            si = np.where(ok, (ata[:, 1, 1] * atb[:, 0] - ata[:, 0, 1] * atb[:, 1]) /
+                          np.where(ok, det, 1.0), 0.0)
+            sj = np.where(ok, (ata[:, 0, 0] * atb[:, 1] - ata[:, 0, 1] * atb[:, 0]) /
+                          np.where(ok, det, 1.0), 0.0)
+            total = (si + sj) >= 0.5
+            ai, aj = alpha[i][both], alpha[j][both]
+            alpha[i][both] = np.where(ok, np.where(total & (si >= sj), 1.0, 0.0), ai)
+            alpha[j][both] = np.where(ok, np.where(total & (sj > si), 1.0, 0.0), aj)
+    out = []
+    for i, core in enumerate(whole):
+        m = core.copy()
+        m[by0:by1, bx0:bx1][alpha[i] >= 0.5] = 255
+        out.append(m)
+    return out
+
+
 def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int],
-                box_margin: int = 0):
+                opts: ExtractionOptions | None = None):
     """Labels (as colour_masks) of the bounding box of all target pixels, padded by one pixel
     (background inside the image, ``_OFF_IMAGE`` beyond it), the image position (x, y) of its
     first pixel, per target the box (x, y, w, h) in the crop of the pixels of its colour (None
@@ -149,7 +240,10 @@ def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int],
     H, W = image.shape[:2]
     wx0, wy0, wx1, wy1 = window
     sub = image[wy0:wy1, wx0:wx1]
-    masks = [cv2.inRange(sub, *pixel_box(t.color, box_margin)) for t in targets]
+    opts = opts or ExtractionOptions()
+    masks = [cv2.inRange(sub, *pixel_box(t.color, opts.box_margin)) for t in targets]
+    if opts.blur_px > 0:
+        masks = _half_contrast_masks(sub, masks, [t.color for t in targets], opts.blur_px)
     boxes = [cv2.boundingRect(m) for m in masks]
     found = [b for b in boxes if b[2] > 0]
     if not found:
@@ -245,10 +339,9 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
     n = len(targets)
     full = (0, 0, W, H)
     opts = options or ExtractionOptions()
-    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, window or full,
-                                                   opts.box_margin)
+    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, window or full, opts)
     if window is not None and window != full and (reaches or any(b is None for b in boxes)):
-        labels, (ox, oy), boxes, _ = _label_crop(image, targets, full, opts.box_margin)
+        labels, (ox, oy), boxes, _ = _label_crop(image, targets, full, opts)
     info: list[Any] = [None] * n
     pair = {}
     if labels is not None:

@@ -200,7 +200,7 @@ def extraction_options(camera: CameraConfig) -> ExtractionOptions:
     distortion."""
     d, K = camera.distortion_estimate, camera.intrinsics_estimate
     return ExtractionOptions(
-        box_margin=noise_box_margin(camera.image_noise_sigma),
+        box_margin=noise_box_margin(camera.image_noise_sigma), blur_px=camera.blur_px,
         undistort=(lambda uv: undistort_pixels(uv, K, d)) if has_distortion(d) else None)
 
 
