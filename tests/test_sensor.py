@@ -160,6 +160,32 @@ def test_blurred_targets_are_fitted_at_half_contrast(circles_sim, tmp_path, blur
             assert worst_box > 1.0
 
 
+def test_a_thin_ring_blurred_below_its_colour_is_still_found(tmp_path):
+    """A rotation-family circle scene at 320 x 240 (ring bands about 2 px wide): at 1 px of
+    blur no pixel keeps the ring's full colour, and the colour boxes find nothing; the faint
+    hue seeds the ring, fitted to 0.3 px of its analytic ellipse."""
+    from vs_mujoco.extraction import ExtractionOptions
+    from vs_mujoco.families import family_scene
+
+    base = family_scene("rotation", "circles", 9000, tmp_path).read_text()
+    p = tmp_path / "b.toml"
+    p.write_text(base.replace("[camera]\n", "[camera]\nblur_px = 1.0\n", 1))
+    scene = load_scene(p)
+    intr = scene.camera.intrinsics
+    with Simulation(scene) as sim:
+        sim.set_q(resolve_views(scene).q_initial)
+        img = sim.render_camera()
+        projs = project_targets(scene.targets, sim.camera_pose())
+        aware = detect_targets(img, scene.targets, options=sim.extraction_options)
+        boxes = detect_targets(img, scene.targets, options=ExtractionOptions())
+    assert any(b.status == "not_visible" for b in boxes)
+    for pj, a in zip(projs, aware, strict=True):
+        e, f = pj.ellipse.to_pixels(intr), a.ellipse_px
+        assert a.ok
+        assert np.abs(np.array([f.xc - e.xc, f.yc - e.yc, np.sqrt(f.mu20) - np.sqrt(e.mu20),
+                                np.sqrt(f.mu02) - np.sqrt(e.mu02)])).max() < 0.3
+
+
 # ---------------------------------------------------------------------------- distortion
 #: k1, k2, p1, p2, k3 of a moderate barrel lens
 BARREL = [-0.25, 0.06, 0.002, -0.001, 0.0]

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from .camera import Intrinsics
-from .colours import pixel_box
+from .colours import LIGHT_FACTOR, RENDER_SCALE, pixel_box
 from .cracks import (
     CrackCandidates,
     CrackTable,
@@ -146,6 +146,32 @@ _ENCLOSED = -3
 BLUR_REACH_SIGMAS = 3.0
 
 
+#: where no pixel of a target's colour box lies within reach (a ring band blurred below its
+#: full colour), the target is seeded by the pixels of its hue with at least this share of
+#: its darkest pure render's chroma
+FAINT_CORE_SHARE = 0.6
+
+
+def _chroma_axis(color) -> tuple[np.ndarray, float]:
+    """The unit chroma direction (3,) of a colour and the chroma [grey levels] of its darkest
+    lit render (the lowest lighting factor)."""
+    c = np.asarray(color, dtype=np.float32)
+    w = c - c.mean()
+    n = float(np.linalg.norm(w))
+    return w / n, 255.0 * RENDER_SCALE * LIGHT_FACTOR[0] * n
+
+
+def _faint_core(sub: np.ndarray, color) -> np.ndarray:
+    """Seed pixels (uint8 0/255) of a target blurred below its colour box: its hue (chroma
+    within 27 deg of its direction) at :data:`FAINT_CORE_SHARE` of its darkest chroma."""
+    u, f_min = _chroma_axis(color)
+    px = sub.astype(np.float32)
+    ch = px - px.mean(axis=2, keepdims=True)
+    a = ch @ u
+    perp2 = np.einsum("ijk,ijk->ij", ch, ch) - a * a
+    return (((a >= FAINT_CORE_SHARE * f_min) & (perp2 <= 0.25 * a * a)) * 255).astype(np.uint8)
+
+
 def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_px: float
                          ) -> list[np.ndarray]:
     """The targets' pixels in a blurred image: each target's box pixels (``cores``, uint8
@@ -163,6 +189,11 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
     import cv2
 
     n_iter = int(np.ceil(BLUR_REACH_SIGMAS * blur_px)) + 2
+    # where a target's colour box finds nothing within reach (a thin ring band blurred below
+    # its full colour), its faint hue seeds it
+    kernel = np.ones((3, 3), np.uint8)
+    cores = [cv2.bitwise_or(c, cv2.bitwise_and(_faint_core(sub, col), cv2.bitwise_not(
+        cv2.dilate(c, kernel, iterations=n_iter)))) for c, col in zip(cores, colors, strict=True)]
     rects = [cv2.boundingRect(c) for c in cores]
     rects = [r for r in rects if r[2] > 0]
     if not rects:
@@ -178,7 +209,6 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
     H, W = sub.shape[:2]
     px = sub.astype(np.float32)
     chroma = px - px.mean(axis=2, keepdims=True)
-    kernel = np.ones((3, 3), np.uint8)
     n = len(cores)
     alpha = np.zeros((n, H, W), np.float32)  # each target's share (0 beyond its reach)
     along = np.zeros((n, H, W, 3), np.float32)  # its full chroma vector, carried out
@@ -188,8 +218,7 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
             continue
         x0, y0 = max(x - n_iter, 0), max(y - n_iter, 0)
         x1, y1 = min(x + w + n_iter, W), min(y + h + n_iter, H)
-        c = np.asarray(color, dtype=np.float32)
-        u = (c - c.mean()) / np.linalg.norm(c - c.mean())
+        u, _ = _chroma_axis(color)
         ch = chroma[y0:y1, x0:x1]
         a = ch @ u
         full = np.where(core[y0:y1, x0:x1] > 0, np.maximum(a, 1e-3), 0.0).astype(np.float32)
