@@ -35,7 +35,7 @@ def test_every_condition_gives_a_scene_with_its_field(tmp_path, name):
     got = {"feature_noise": cam.feature_noise_px, "image_noise": cam.image_noise_sigma,
            "blur": cam.blur_px, "distortion_known": cam.distortion_estimate[0],
            "distortion_ignored": cam.distortion[0], "latency": cam.latency_frames,
-           "drops": cam.drop_probability}
+           "drops": cam.drop_probability, "desired_frames": cam.desired_frames}
     if name == "hand_eye":
         rel = np.linalg.inv(cam.T_hand_camera) @ cam.T_hand_camera_believed
         ang = np.degrees(np.arccos(np.clip((np.trace(rel[:3, :3]) - 1) / 2, -1, 1)))
@@ -58,7 +58,9 @@ def test_the_baseline_is_the_scene_as_written(tmp_path):
 def test_conditions_share_one_baseline():
     cs = conditions(quick=True)
     assert cs[0] == Condition("none", 0.0)
-    assert sum(c.level == 0 for c in cs) == 2  # the baseline, and feature noise set to 0
+    # the baseline, and feature noise set to 0; every other axis's first level is the baseline
+    assert [c.name for c in cs if c.level == IMPERFECTIONS.get(c.imperfection, [0, [0.0]])[1][0]
+            ] == ["none=0", "feature_noise=0"]
     assert len(cs) == 2 + sum(len(v[2]) - 1 for v in IMPERFECTIONS.values())
 
 

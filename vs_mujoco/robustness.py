@@ -77,12 +77,21 @@ IMPERFECTIONS: dict[str, tuple[str, tuple[float, ...], tuple[float, ...],
     "drops": ("probability", (0.0, 0.2, 0.4, 0.6), (0.0, 0.4),
               lambda v: {"drop_probability": v}),
     "hand_eye": ("deg (and 1 mm per deg)", (0.0, 2.0, 5.0, 10.0), (0.0, 5.0), _hand_eye),
+    # a remedy rather than an imperfection: the desired view averaged over more images
+    "desired_frames": ("images averaged", (1.0, 4.0, 16.0), (1.0, 8.0),
+                       lambda v: {"desired_frames": int(v)}),
 }
+
+
+def _as_written(name: str) -> float | None:
+    """The level of an axis that is the scene as written (the shared baseline), or None for
+    feature noise, whose every level sets the scene's own."""
+    return None if name == "feature_noise" else IMPERFECTIONS[name][1][0]
 
 
 @dataclass(frozen=True)
 class Condition:
-    """One imperfection at one level (level 0: the scene as written)."""
+    """One imperfection at one level (its first level: the scene as written)."""
 
     imperfection: str
     level: float
@@ -92,21 +101,21 @@ class Condition:
         return f"{self.imperfection}={self.level:g}"
 
     def camera_fields(self) -> dict:
-        """The [camera] fields that set it (none at level 0, except for feature noise)."""
-        if self.level == 0 and self.imperfection != "feature_noise":
+        """The [camera] fields that set it (none at the level of the scene as written)."""
+        if self.imperfection == "none" or self.level == _as_written(self.imperfection):
             return {}
         return IMPERFECTIONS[self.imperfection][3](self.level)
 
 
 def conditions(quick: bool = False, only: list[str] | None = None) -> list[Condition]:
     """Every condition of the study: one shared baseline (``none``: the scene as written),
-    then each imperfection at its non-zero levels (feature noise at all of its levels)."""
+    then each imperfection at its other levels (feature noise at all of its levels)."""
     out = [Condition("none", 0.0)]
     for name, (_, levels, quick_levels, _) in IMPERFECTIONS.items():
         if only and name not in only:
             continue
         for v in quick_levels if quick else levels:
-            if v != 0 or name == "feature_noise":
+            if v != _as_written(name):
                 out.append(Condition(name, v))
     return out
 
@@ -205,7 +214,8 @@ def run_tasks(tasks: list[RunTask], jobs: int, on_done: Callable[[dict], None] |
 def summarise(rows: list[dict]) -> dict:
     """Per imperfection, level, feature set and strategy: runs, successes, the 95 % Wilson
     interval, failures by cause, median pose error (successful runs) and median time to
-    converge. The baseline (``none``) is level 0 of every imperfection."""
+    converge. The baseline (``none``) is the first level of every imperfection but feature
+    noise."""
     from .sweep import outcomes, wilson_interval
 
     cells: dict[tuple, list[dict]] = {}
@@ -214,16 +224,16 @@ def summarise(rows: list[dict]) -> dict:
                          []).append(r)
     out: dict[str, Any] = {}
     for name, (unit, _, _, _) in IMPERFECTIONS.items():
+        base = _as_written(name)
         levels = sorted({lv for (im, lv, _, _) in cells if im == name}
-                        | ({0.0} if name != "feature_noise" else set()))
+                        | ({base} if base is not None else set()))
         entry: dict[str, Any] = {"unit": unit, "levels": levels, "series": {}}
         for fs in FEATURE_CHOICES:
             for st, _ in STRATEGIES:
                 pts = []
                 for lv in levels:
-                    rs = cells.get(("none", 0.0, fs, st), []) if (
-                        lv == 0 and name != "feature_noise") else cells.get((name, lv, fs, st),
-                                                                            [])
+                    rs = (cells.get(("none", 0.0, fs, st), []) if lv == base
+                          else cells.get((name, lv, fs, st), []))
                     if not rs:
                         continue
                     ok, causes, med = outcomes(rs)
