@@ -3,8 +3,13 @@ projection through the true K, over random poses near each paper scene's path. P
 errors over the detections flagged ok, and the render and detect_targets times per frame
 (median, p90 and max, after one untimed warm-up frame).
 
+With sensor models (vs_mujoco/sensor.py) on the cameras: ``--blur PX``, ``--noise SIGMA``
+(grey levels), ``--k1 K1`` (barrel distortion, estimated exactly); ``--boxes-only`` extracts
+with the colour boxes alone (no blur-aware masks, no undistortion), to see what those do.
+
 Example:
     python scripts/extraction_accuracy.py --poses 50
+    python scripts/extraction_accuracy.py --poses 20 --blur 1.0 [--boxes-only]
 """
 
 from __future__ import annotations
@@ -21,27 +26,43 @@ SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
 
 def main() -> None:
-    from vs_mujoco.extraction import STATUS_OK, detect_targets
+    import tempfile
+
+    from vs_mujoco.extraction import STATUS_OK, ExtractionOptions, detect_targets
+    from vs_mujoco.robustness import scene_variant
     from vs_mujoco.scene import load_scene
     from vs_mujoco.simulation import Simulation
     from vs_mujoco.targets import project_targets
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--poses", type=int, default=50, help="random poses per scene")
+    p.add_argument("--blur", type=float, default=0.0, help="camera.blur_px")
+    p.add_argument("--noise", type=float, default=0.0, help="camera.image_noise_sigma")
+    p.add_argument("--k1", type=float, default=0.0, help="camera.distortion k1")
+    p.add_argument("--boxes-only", action="store_true",
+                   help="extract with the colour boxes alone")
     args = p.parse_args()
+    cam = {k: v for k, v in (("blur_px", args.blur), ("image_noise_sigma", args.noise),
+                             ("distortion", [args.k1, 0.0, 0.0, 0.0, 0.0])) if np.any(v)}
+    tmp = Path(tempfile.mkdtemp(prefix="vs_mujoco_accuracy_"))
     for name in ("two_circles", "three_spheres"):
-        scene = load_scene(SCENES / f"{name}.toml")
+        path = SCENES / f"{name}.toml"
+        if cam:
+            path = tmp / f"{name}.toml"
+            path.write_text(scene_variant((SCENES / f"{name}.toml").read_text(), cam, {}))
+        scene = load_scene(path)
         intr = scene.camera.intrinsics
         cen, ext, area, n, n_ok, t_r, t_x = [], [], [], 0, 0, [], []
         with Simulation(scene) as sim:
+            opts = ExtractionOptions() if args.boxes_only else sim.extraction_options
             # warm-up (first-call costs: lazy imports, render buffers), not timed
-            detect_targets(sim.render_camera(), scene.targets)
+            detect_targets(sim.render_camera(), scene.targets, options=opts)
             for q in poses_between(scene, args.poses, 0):
                 sim.set_q(q)
                 t0 = time.perf_counter()
                 img = sim.render_camera()
                 t1 = time.perf_counter()
-                dets = detect_targets(img, scene.targets)
+                dets = detect_targets(img, scene.targets, options=opts)
                 t2 = time.perf_counter()
                 t_r.append(t1 - t0)
                 t_x.append(t2 - t1)
@@ -55,7 +76,8 @@ def main() -> None:
                     cen.append(np.hypot(e.xc - et.xc, e.yc - et.yc))
                     ext.append(np.abs(np.subtract(e.extremes, et.extremes)).max())
                     area.append(abs(et.m00 / e.m00 - 1))
-        print(f"{name}: {n_ok}/{n} detections ok; over the ok ones (px):")
+        print(f"{name}{' ' + str(cam) if cam else ''}{' (boxes only)' if args.boxes_only else ''}"
+              f": {n_ok}/{n} detections ok; over the ok ones (px):")
         for label, v in (("centroid", cen), ("extremes", ext), ("1/m00 rel", area)):
             v = np.array(v)
             print(f"  {label:10s} median {np.median(v):.4f}  p90 {np.percentile(v, 90):.4f}"

@@ -121,8 +121,8 @@ def conditions(quick: bool = False, only: list[str] | None = None) -> list[Condi
 
 
 def scene_variant(text: str, camera: dict, features: dict[str, str]) -> str:
-    """A scene file's text with fields set in its [camera] table and its [features] table
-    replaced (the base scenes have none of these fields)."""
+    """A scene file's text with fields set in its [camera] table and a [features] table
+    added (none when ``features`` is empty; the base scenes have none of these fields)."""
     lines = text.splitlines()
     try:
         i = next(k for k, ln in enumerate(lines) if ln.strip() == "[camera]")
@@ -138,7 +138,8 @@ def scene_variant(text: str, camera: dict, features: dict[str, str]) -> str:
     lines = lines[:i + 1] + new + lines[i + 1:]
     if any(ln.strip() == "[features]" for ln in lines):
         raise ValueError("the scene already has a [features] table")
-    lines += ["", "[features]"] + [f"{k} = {toml_value(v)}" for k, v in features.items()]
+    if features:
+        lines += ["", "[features]"] + [f"{k} = {toml_value(v)}" for k, v in features.items()]
     return "\n".join(lines) + "\n"
 
 
