@@ -80,6 +80,8 @@ def main() -> None:
               f": {n_ok}/{n} detections ok; over the ok ones (px):")
         for label, v in (("centroid", cen), ("extremes", ext), ("1/m00 rel", area)):
             v = np.array(v)
+            if not len(v):
+                continue
             print(f"  {label:10s} median {np.median(v):.4f}  p90 {np.percentile(v, 90):.4f}"
                   f"  worst {v.max():.4f}")
         t_r, t_x = 1e3 * np.array(t_r), 1e3 * np.array(t_x)
