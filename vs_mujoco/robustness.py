@@ -280,25 +280,33 @@ def study_markdown(summary: dict, scenes: list[str]) -> str:
 
 def study_figure(summary: dict, png: Path, title: str) -> Path:
     """One column per imperfection: success rate (95 % Wilson interval) on top, median final
-    pose error [mm] of the successful runs below; one line per feature set and strategy."""
+    pose error [mm] of the successful runs below; one line per feature set and strategy (set
+    a little apart in x, so that equal values stay visible)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     names = list(summary)
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     fig, axes = plt.subplots(2, len(names), figsize=(2.6 * len(names) + 1.0, 5.6),
-                             squeeze=False)
+                             squeeze=False, sharey="row")
     styles = {"paper/planned": ("C0", "-", "o"), "paper/classical": ("C0", "--", "s"),
               "moments/planned": ("C3", "-", "o"), "moments/classical": ("C3", "--", "s")}
     for j, name in enumerate(names):
         e = summary[name]
         top, bot = axes[0, j], axes[1, j]
-        for key, pts in e["series"].items():
+        span = max(e["levels"]) - min(e["levels"]) if e["levels"] else 1.0
+        for k, (key, pts) in enumerate(e["series"].items()):
             if not pts:
                 continue
             c, ls, mk = styles.get(key, ("k", "-", "."))
-            x = np.array([p["level"] for p in pts])
+            # the series side by side (equal rates would hide one another)
+            dx = (k - 1.5) * 0.015 * (span or 1.0)
+            # distortion: the barrel's strength -k1, growing to the right like the others
+            x = np.array([p["level"] for p in pts]) * (-1 if name.startswith("distortion")
+                                                        else 1) + dx
             y = np.array([100 * p["success_rate"] for p in pts])
             lo = np.array([100 * p["interval_95"][0] for p in pts])
             hi = np.array([100 * p["interval_95"][1] for p in pts])
@@ -312,7 +320,10 @@ def study_figure(summary: dict, png: Path, title: str) -> Path:
         top.grid(alpha=0.3)
         bot.set_yscale("log")
         bot.grid(alpha=0.3, which="both")
-        bot.set_xlabel(e["unit"], fontsize=8)
+        bot.set_xlabel(("-" + e["unit"]) if name.startswith("distortion") else e["unit"],
+                       fontsize=8)
+        bot.yaxis.set_major_formatter(ScalarFormatter())
+        bot.yaxis.set_minor_formatter(NullFormatter())
         if j == 0:
             top.set_ylabel("success [%] (95 % interval)", fontsize=8)
             bot.set_ylabel("median final pose error [mm]", fontsize=8)
