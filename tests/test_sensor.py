@@ -401,6 +401,29 @@ def test_moment_features_run_end_to_end_on_the_quick_scene(tmp_path):
     assert interaction_matrix(p, "sphere_moments").shape == (3, 6)
 
 
+def test_circle_moments_run_end_to_end_on_a_circle_scene(tmp_path):
+    """Table 1's circle moments (with mu11) servo a rotation-family circle scene; the loop's
+    features are the moment vectors of the measured ellipses."""
+    from vs_mujoco.families import family_scene
+
+    base = family_scene("rotation", "circles", 9001, tmp_path).read_text()
+    p = tmp_path / "m.toml"
+    p.write_text(base + '\n[features]\ncircle = "moments"\n')
+    res = run_pipeline(load_scene(p), strategy="planned")
+    assert res.record.status == "converged"
+    lay = res.estimate.layout
+    assert set(lay.kinds) == {"moments"}
+    assert [n.split(".")[1] for n in lay.names[:5]] == ["Xbar", "Ybar", "mu20", "mu11", "mu02"]
+    r = res.loop.record
+    k = len(r["t"]) // 2
+    e = r["ellipses_px"][k].reshape(-1, 5)[0]  # the first ring's fitted ellipse, px
+    f = r["features_measured_px"][k][:5]  # its features, px (with 0.5 px of feature noise)
+    np.testing.assert_allclose(f[:2], e[:2], atol=0.5 + 1e-9)
+    np.testing.assert_allclose(np.sqrt(f[[2, 4]]), np.sqrt(e[[2, 4]]), atol=0.5 + 1e-9)
+    n = np.sqrt(0.5 * (e[2] + e[4]))  # mu11's pixel length is mu11 / (2 n)
+    assert abs(f[3] - e[3]) / (2 * n) <= 0.5 + 1e-6
+
+
 def test_an_unknown_feature_set_names_the_choices(tmp_path):
     with pytest.raises(SceneError, match="features.circle") as e:
         load_scene(_quick(tmp_path, extra='\n[features]\ncircle = "corners"\n'))

@@ -4,7 +4,8 @@ The data flow, one module per stage::
 
     scene file -> scene.load_scene -> views.resolve_views
       -> model.build_model (MuJoCo) / robot.Kinematics (Pinocchio)
-      -> simulation.Simulation.render_camera -> extraction.detect_targets
+      -> simulation.Simulation.render_camera (sensor.Sensor.capture: distortion, blur, noise)
+      -> extraction.detect_targets (sensor.extraction_options)
       -> extraction.measured_features (+ features.add_uniform_noise)
       -> estimation.estimate_displacement -> planner.plan_path (path.PolynomialPath)
       -> control.ibvs_twist -> control.JointCommand (robot.Kinematics.camera_jacobian)
