@@ -35,8 +35,8 @@ from .jsonio import write_json
 from .tomlfields import toml_value
 
 __all__ = ["FEATURE_CHOICES", "IMPERFECTIONS", "STRATEGIES", "Condition", "RunTask",
-           "conditions", "run_task", "scene_variant", "summarise", "study_figure",
-           "study_markdown"]
+           "conditions", "headline_markdown", "run_task", "scene_variant", "summarise",
+           "study_figure", "study_markdown"]
 
 #: the feature sets compared: name -> the [features] table
 FEATURE_CHOICES: dict[str, dict[str, str]] = {
@@ -227,7 +227,7 @@ def summarise(rows: list[dict]) -> dict:
     for name, (unit, _, _, _) in IMPERFECTIONS.items():
         base = _as_written(name)
         levels = sorted({lv for (im, lv, _, _) in cells if im == name}
-                        | ({base} if base is not None else set()))
+                        | ({base} if base is not None else set()), key=abs)
         entry: dict[str, Any] = {"unit": unit, "levels": levels, "series": {}}
         for fs in FEATURE_CHOICES:
             for st, _ in STRATEGIES:
@@ -250,12 +250,35 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def headline_markdown(summary: dict) -> str:
+    """One row per imperfection and level, one column per feature set and strategy: the
+    successes out of the runs and the median final pose error of the successful ones."""
+    keys = [f"{fs}/{st}" for st, _ in STRATEGIES for fs in FEATURE_CHOICES]
+    lines = ["| imperfection | level | " + " | ".join(keys) + " |",
+             "|---|---|" + "---|" * len(keys)]
+    for name, e in summary.items():
+        for lv in e["levels"]:
+            cells = []
+            for key in keys:
+                p = next((p for p in e["series"].get(key, []) if p["level"] == lv), None)
+                if p is None:
+                    cells.append("-")
+                    continue
+                pe = p["median_pose_error_m"]
+                cells.append(f"{p['success']}/{p['runs']}" + ("" if pe is None else
+                                                             f", {1000 * pe:.1f} mm"))
+            lines.append(f"| {name} ({e['unit']}) | {lv:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def study_markdown(summary: dict, scenes: list[str]) -> str:
     """The aggregate as markdown: one table per imperfection."""
     def f(v, fmt):
         return "-" if v is None else fmt.format(v)
 
-    lines = [f"Scenes ({len(scenes)}): {', '.join(scenes)}", ""]
+    lines = [f"Scenes ({len(scenes)}): {', '.join(scenes)}", "",
+             "Successes / runs and the median final pose error of the successful runs:", "",
+             headline_markdown(summary), ""]
     for name, e in summary.items():
         lines += [f"### {name} ({e['unit']})", "",
                   "| level | features / strategy | success (95 % interval) | failures | median "
