@@ -18,6 +18,12 @@ L^ (``controller.interaction``): ``current`` (default) -- the measured ellipses 
 and depths of the plan at the current segment; ``desired`` -- L at the planned features of the
 current segment; ``mean`` -- their mean.
 
+Latency and frame drops (``camera.latency_frames``, ``camera.drop_probability``): each
+frame's image is extracted when it is rendered (the record's ellipses and margins are of that
+image), but the law acts on the measurement of ``latency_frames`` frames before (the record's
+``capture_frame``); a dropped image never arrives. On a frame without a new measurement the
+previous twist is held, through the joint command and its limits (at the start: none).
+
 Every end is safe: the status is decided at one frame (``LoopResult.frame``), then the arm
 brakes to rest within its acceleration and jerk limits, still rendered and recorded (the
 record's ``braking`` frames), and the last recorded command is zero. Statuses:
@@ -123,10 +129,12 @@ RECORD_FIELDS = {
     "q": "(N, 7) joint positions [rad]",
     "qdot_cmd": "(N, 7) commanded joint velocities [rad/s]",
     "T_world_camera": "(N, 4, 4) true camera pose, world frame, OpenCV axes (evaluation only)",
-    "features_measured_px": "(N, F) measured features, px (NaN when a target is lost)",
+    "features_measured_px": "(N, F) the measured features the command used, px (NaN when a "
+                            "target is lost or no image arrived)",
     "features_true_px": "(N, F) analytic features from the true pose and true K, px",
     "features_desired_px": "(N, F) the current segment's desired features, px",
-    "ellipses_px": "(N, M, 5) measured ellipses [xc, yc, mu20, mu11, mu02], px (NaN: none)",
+    "ellipses_px": "(N, M, 5) the ellipses extracted from this frame's image [xc, yc, mu20, "
+                   "mu11, mu02], px (undistorted under lens distortion; NaN: none)",
     "segment": "(N,) index i of the current desired features s_i* (trajectory: the nearest)",
     "reference_time": "(N,) the trajectory reference's time tau [s] (0 in segments mode)",
     "target_status": "(N, M) extraction status code per target, index into STATUS_CODES",
