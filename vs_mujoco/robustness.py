@@ -311,7 +311,7 @@ def study_figure(summary: dict, png: Path, title: str) -> Path:
     import matplotlib.pyplot as plt
 
     names = list(summary)
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
+    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
     fig, axes = plt.subplots(2, len(names), figsize=(2.6 * len(names) + 1.0, 5.6),
                              squeeze=False, sharey="row")
@@ -345,6 +345,8 @@ def study_figure(summary: dict, png: Path, title: str) -> Path:
         bot.grid(alpha=0.3, which="both")
         bot.set_xlabel(("-" + e["unit"]) if name.startswith("distortion") else e["unit"],
                        fontsize=8)
+        bot.yaxis.set_major_locator(FixedLocator([0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100,
+                                                  200, 500, 1000]))
         bot.yaxis.set_major_formatter(ScalarFormatter())
         bot.yaxis.set_minor_formatter(NullFormatter())
         if j == 0:
