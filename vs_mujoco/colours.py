@@ -15,6 +15,8 @@ pixels with the background; they then fall out of the boxes or into them by thei
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 __all__ = ["BOX_MARGIN", "LIGHT_FACTOR", "NOISE_MISCLASSIFICATION", "RENDER_SCALE",
@@ -38,11 +40,19 @@ def material_rgba(color) -> list[float]:
 
 def pixel_box(color, extra: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) uint8 (3,) bounds of the rendered pixels of a target of colour ``color``,
-    widened by ``extra`` grey levels on each side (image noise: :mod:`vs_mujoco.sensor`)."""
+    widened by ``extra`` grey levels on each side (image noise: :mod:`vs_mujoco.sensor`).
+    The arrays are read-only (one pair per colour and width, computed once)."""
+    return _pixel_box(tuple(float(x) for x in color), int(extra))
+
+
+@functools.lru_cache(maxsize=1024)
+def _pixel_box(color: tuple[float, ...], extra: int) -> tuple[np.ndarray, np.ndarray]:
     c = 255.0 * RENDER_SCALE * np.asarray(color, dtype=float)
-    lo = np.floor(c * LIGHT_FACTOR[0]) - BOX_MARGIN - extra
-    hi = np.ceil(c * LIGHT_FACTOR[1]) + BOX_MARGIN + extra
-    return (np.clip(lo, 0, 255).astype(np.uint8), np.clip(hi, 0, 255).astype(np.uint8))
+    lo = np.clip(np.floor(c * LIGHT_FACTOR[0]) - BOX_MARGIN - extra, 0, 255).astype(np.uint8)
+    hi = np.clip(np.ceil(c * LIGHT_FACTOR[1]) + BOX_MARGIN + extra, 0, 255).astype(np.uint8)
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
 
 
 def _boxes_meet(a, b) -> bool:

@@ -32,6 +32,18 @@ def ellipse_from_cv(box) -> Ellipse:
                              np.deg2rad(float(ang)), units="px")
 
 
+def _nonzero(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(xs, ys) of the True pixels of a 2-D boolean mask, in row-major order (as
+    ``np.nonzero``, from ``cv2.findNonZero``: several times faster)."""
+    import cv2
+
+    p = cv2.findNonZero(mask.view(np.uint8))
+    if p is None:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    p = p.reshape(-1, 2)
+    return p[:, 0].astype(np.intp), p[:, 1].astype(np.intp)
+
+
 class CrackTable:
     """Every crack between two different labels of a label image, found in one pass over it
     (for all targets at once); :meth:`of` gives one label's cracks, in each direction in
@@ -44,42 +56,44 @@ class CrackTable:
     def __init__(self, labels: np.ndarray, origin: tuple[int, int], point_map=None):
         x0, y0 = origin
         a, b = labels[:, :-1], labels[:, 1:]
-        ys, xs = np.nonzero(a != b)
+        xs, ys = _nonzero(a != b)
         hx, hy = (xs + x0) + 0.5, (ys + y0).astype(float)
         ha, hb = a[ys, xs], b[ys, xs]
         a, b = labels[:-1, :], labels[1:, :]
-        ys, xs = np.nonzero(a != b)
+        xs, ys = _nonzero(a != b)
         vx, vy = (xs + x0).astype(float), (ys + y0) + 0.5
+        va, vb = a[ys, xs], b[ys, xs]
         if point_map is not None:
             p = point_map(np.stack([np.concatenate([hx, vx]), np.concatenate([hy, vy])], -1))
             hx, vx = p[:len(hx), 0].copy(), p[len(hx):, 0].copy()
             hy, vy = p[:len(hy), 1].copy(), p[len(hy):, 1].copy()
-        self._h = (hx, hy, ha, hb)
-        self._v = (vx, vy, a[ys, xs], b[ys, xs])
+        # Each crack twice, once per side, in the order right, left, down, up (the step from
+        # the owner's pixel: +x, -x, +y, -y), each in row-major order; sorted stably by
+        # (owner, other), so that one label's cracks towards another are one slice, in that
+        # order.
+        nh, nv = len(hx), len(vx)
+        owner = np.concatenate([ha, hb, va, vb]).astype(np.int64)
+        other = np.concatenate([hb, ha, vb, va]).astype(np.int64)
+        key = owner * 256 + (other + 128)
+        order = np.argsort(key, kind="stable")
+        self._key = key[order]
+        pts = np.empty((2 * (nh + nv), 2))
+        pts[:, 0] = np.concatenate([hx, hx, vx, vx])
+        pts[:, 1] = np.concatenate([hy, hy, vy, vy])
+        steps = np.zeros((2 * (nh + nv), 2))
+        steps[:nh, 0], steps[nh:2 * nh, 0] = 1.0, -1.0
+        steps[2 * nh:2 * nh + nv, 1], steps[2 * nh + nv:, 1] = 1.0, -1.0
+        self._pts, self._steps = pts[order], steps[order]
 
     def of(self, i: int, sides) -> dict:
         """Label i's cracks towards each label in ``sides``: {label: (midpoints (N, 2) [px],
-        unit steps (N, 2) from the i pixel)}."""
-        groups = []
-        for (x, y, first, second), step in ((self._h, (1.0, 0.0)), (self._v, (0.0, 1.0))):
-            k = first == i  # i on the left / top: the step is +x / +y
-            groups.append((x[k], y[k], step, second[k]))
-            k = second == i  # i on the right / bottom: the step is -x / -y
-            groups.append((x[k], y[k], (-step[0], -step[1]), first[k]))
-        # in the order right, left, down, up
+        unit steps (N, 2) from the i pixel)}, in the order right, left, down, up, each
+        row-major."""
         out = {}
         for v in sides:
-            pts, dirs = [], []
-            for x, y, (sx, sy), other in groups:
-                k = other == v
-                nk = int(np.count_nonzero(k))
-                p = np.empty((nk, 2))
-                p[:, 0], p[:, 1] = x[k], y[k]
-                d = np.empty((nk, 2))
-                d[:, 0], d[:, 1] = sx, sy
-                pts.append(p)
-                dirs.append(d)
-            out[v] = (np.concatenate(pts), np.concatenate(dirs))
+            k = i * 256 + (v + 128)
+            lo, hi = np.searchsorted(self._key, [k, k + 1])
+            out[v] = (self._pts[lo:hi], self._steps[lo:hi])
         return out
 
 
