@@ -5,7 +5,8 @@ errors over the detections flagged ok, and the render and detect_targets times p
 
 With sensor models (vs_mujoco/sensor.py) on the cameras: ``--blur PX``, ``--noise SIGMA``
 (grey levels), ``--k1 K1`` (barrel distortion, estimated exactly); ``--boxes-only`` extracts
-with the colour boxes alone (no blur-aware masks, no undistortion), to see what those do.
+with the colour boxes alone (no blur-aware masks, no undistortion), to see what those do;
+``--true-k`` gives the pipeline the true intrinsics instead of the scene's estimate.
 
 Example:
     python scripts/extraction_accuracy.py --poses 50
@@ -15,6 +16,7 @@ Example:
 from __future__ import annotations
 
 import argparse
+import re
 import time
 from pathlib import Path
 
@@ -41,15 +43,20 @@ def main() -> None:
     p.add_argument("--k1", type=float, default=0.0, help="camera.distortion k1")
     p.add_argument("--boxes-only", action="store_true",
                    help="extract with the colour boxes alone")
+    p.add_argument("--true-k", action="store_true",
+                   help="the true intrinsics as the estimate (undistortion with the right K)")
     args = p.parse_args()
     cam = {k: v for k, v in (("blur_px", args.blur), ("image_noise_sigma", args.noise),
                              ("distortion", [args.k1, 0.0, 0.0, 0.0, 0.0])) if np.any(v)}
     tmp = Path(tempfile.mkdtemp(prefix="vs_mujoco_accuracy_"))
     for name in ("two_circles", "three_spheres"):
         path = SCENES / f"{name}.toml"
-        if cam:
+        if cam or args.true_k:
+            text = (SCENES / f"{name}.toml").read_text()
+            if args.true_k:
+                text = re.sub(r"(?m)^intrinsics_estimate\s*=.*\n", "", text)
             path = tmp / f"{name}.toml"
-            path.write_text(scene_variant((SCENES / f"{name}.toml").read_text(), cam, {}))
+            path.write_text(scene_variant(text, cam, {}) if cam else text)
         scene = load_scene(path)
         intr = scene.camera.intrinsics
         cen, ext, area, n, n_ok, t_r, t_x = [], [], [], 0, 0, [], []
