@@ -43,11 +43,15 @@ def main() -> None:
     p.add_argument("--k1", type=float, default=0.0, help="camera.distortion k1")
     p.add_argument("--boxes-only", action="store_true",
                    help="extract with the colour boxes alone")
+    p.add_argument("--supersample", type=int, default=None,
+                   help="camera.distortion_supersample (with --k1)")
     p.add_argument("--true-k", action="store_true",
                    help="the true intrinsics as the estimate (undistortion with the right K)")
     args = p.parse_args()
     cam = {k: v for k, v in (("blur_px", args.blur), ("image_noise_sigma", args.noise),
-                             ("distortion", [args.k1, 0.0, 0.0, 0.0, 0.0])) if np.any(v)}
+                             ("distortion", [args.k1, 0.0, 0.0, 0.0, 0.0]),
+                             ("distortion_supersample", args.supersample))
+           if v is not None and np.any(v)}
     tmp = Path(tempfile.mkdtemp(prefix="vs_mujoco_accuracy_"))
     for name in ("two_circles", "three_spheres"):
         path = SCENES / f"{name}.toml"

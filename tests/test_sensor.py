@@ -294,6 +294,19 @@ def test_undistort_pixels_inverts_the_distortion_model():
                                intr.normalised_to_pixels(xy), atol=1e-6)
 
 
+def test_distortion_supersample_sets_the_pinhole_render(tmp_path):
+    from vs_mujoco.sensor import render_intrinsics
+
+    cams = [load_scene(_quick(tmp_path, f"distortion = {BARREL}\n"
+                                        f"distortion_supersample = {k}\n", name=f"s{k}")).camera
+            for k in (1, 3)]
+    r1, r3 = (render_intrinsics(c) for c in cams)
+    assert (r3.width, r3.height) == (3 * r1.width, 3 * r1.height)
+    assert r3.fx == 3 * r1.fx and r3.cx == 3 * (r1.cx + 0.5) - 0.5
+    with pytest.raises(SceneError, match="distortion_supersample"):
+        load_scene(_quick(tmp_path, "distortion_supersample = 5\n", name="bad"))
+
+
 def test_a_distortion_that_folds_over_is_refused(tmp_path):
     p = _quick(tmp_path, "distortion = [-2.5, 0, 0, 0, 0]\n")
     with pytest.raises(SceneError, match="camera.distortion") as e:

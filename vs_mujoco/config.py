@@ -76,6 +76,8 @@ class CameraConfig:
             ``hand_eye_error``.
         desired_frames: images of the desired view whose features are averaged (the paper:
             one).
+        distortion_supersample: under distortion, the pinhole image is rendered at this many
+            times the resolution before it is warped (finer edges, a costlier render).
     """
 
     intrinsics: Intrinsics
@@ -92,6 +94,7 @@ class CameraConfig:
     drop_probability: float = 0.0
     T_hand_camera_estimate: np.ndarray | None = None
     desired_frames: int = 1
+    distortion_supersample: int = 2
 
     @property
     def T_hand_camera_believed(self) -> np.ndarray:

@@ -271,7 +271,8 @@ def load_scene(path: str | Path) -> Scene:
 
 #: the [camera] fields of the sensor models (:mod:`vs_mujoco.sensor`)
 SENSOR_FIELDS = ("image_noise_sigma", "blur_px", "distortion", "distortion_estimate",
-                 "latency_frames", "drop_probability", "hand_eye_error", "desired_frames")
+                 "latency_frames", "drop_probability", "hand_eye_error", "desired_frames",
+                 "distortion_supersample")
 #: largest |coefficient| of the distortion accepted (k1, k2, p1, p2, k3)
 MAX_DISTORTION = 10.0
 
@@ -303,6 +304,8 @@ def _sensor_fields(ctx: FieldReader, cam: dict, K_true, K_est, T_hand_camera) ->
                                        lo=0.0, hi=0.9),
         "desired_frames": ctx.number(cam, "desired_frames", "camera", default=1,
                                      integer=True, lo=1, hi=1000),
+        "distortion_supersample": ctx.number(cam, "distortion_supersample", "camera",
+                                             default=2, integer=True, lo=1, hi=4),
     }
     for key, K, default in (("distortion", K_true, None),
                             ("distortion_estimate", K_est, "distortion")):
@@ -311,7 +314,8 @@ def _sensor_fields(ctx: FieldReader, cam: dict, K_true, K_est, T_hand_camera) ->
             if np.max(np.abs(d)) > MAX_DISTORTION:
                 raise ctx.err(f"camera.{key}", f"coefficients must lie in [-{MAX_DISTORTION:g}, "
                               f"{MAX_DISTORTION:g}], got {toml_value(list(d))}")
-            why = check_distortion(d, K)
+            why = check_distortion(d, K, out["distortion_supersample"] if key == "distortion"
+                                   else 1)
             if why:
                 raise ctx.err(f"camera.{key}", f"{toml_value(list(d))}: {why}")
             out[key] = tuple(float(x) for x in d)

@@ -47,10 +47,12 @@ __all__ = ["NOISE_BOX_SIGMAS", "RENDER_PAD_PX", "Sensor", "check_distortion",
 NOISE_BOX_SIGMAS = 4.0
 #: px added around the wider pinhole render beyond the farthest undistorted border point
 RENDER_PAD_PX = 2
-#: under distortion the pinhole image is rendered at this many times the resolution, so that
-#: its nearest-neighbour resampling places edges to a quarter pixel (at 1x, the fits of small
-#: spheres near the border were off by up to 0.28 px; at 2x by 0.17 px, against 0.13 px for
-#: the same spheres without distortion: tests/test_sensor.py)
+#: under distortion the pinhole image is rendered at this many times the resolution (the
+#: default of ``camera.distortion_supersample``), so that its nearest-neighbour resampling
+#: places edges to a quarter pixel (at 1x, the fits of small spheres near the border were off
+#: by up to 0.28 px; at 2x by 0.17 px, against 0.13 px for the same spheres without
+#: distortion: tests/test_sensor.py; 3x costs 2.2x the render of 2x and halves the worst
+#: errors on the paper's spheres: README)
 SUPERSAMPLE = 2
 #: largest side [px] of the wider pinhole render
 MAX_RENDER_SIZE = 4096
@@ -128,7 +130,8 @@ def _border_pixels(intr: Intrinsics, n: int = 200) -> np.ndarray:
                                                hi[1] - t * (hi[1] - lo[1])], -1)])
 
 
-def check_distortion(d: Sequence[float] | np.ndarray, intr: Intrinsics) -> str:
+def check_distortion(d: Sequence[float] | np.ndarray, intr: Intrinsics,
+                     supersample: int = SUPERSAMPLE) -> str:
     """Why a distortion cannot be simulated for this camera ("" when it can): it must be
     invertible over the image (the undistorted points, distorted again, land back within
     ``MAX_ROUND_TRIP_PX``; along each ray from the principal point the distorted radius grows
@@ -158,25 +161,27 @@ def check_distortion(d: Sequence[float] | np.ndarray, intr: Intrinsics) -> str:
         if np.any(np.diff(r_d) <= 0):
             return ("the distortion folds over within the image (the distorted radius stops "
                     "growing towards a corner); use smaller coefficients")
-    ri = render_intrinsics_of(intr, d)
+    ri = render_intrinsics_of(intr, d, supersample)
     if max(ri.width, ri.height) > MAX_RENDER_SIZE:
-        return (f"the undistorted image would span {ri.width} x {ri.height} px, more than the "
-                f"{MAX_RENDER_SIZE} px the renderer allows; use smaller coefficients")
+        return (f"the undistorted image, rendered at {supersample}x, would span {ri.width} x "
+                f"{ri.height} px, more than the {MAX_RENDER_SIZE} px the renderer allows; use "
+                "smaller coefficients or a smaller camera.distortion_supersample")
     return ""
 
 
-def render_intrinsics_of(intr: Intrinsics, d: Sequence[float] | np.ndarray) -> Intrinsics:
+def render_intrinsics_of(intr: Intrinsics, d: Sequence[float] | np.ndarray,
+                         supersample: int = SUPERSAMPLE) -> Intrinsics:
     """The pinhole camera to render so that the distorted image of ``intr`` can be resampled
     from it: an image grown to hold every undistorted point of the distorted image (plus
-    ``RENDER_PAD_PX``), at ``SUPERSAMPLE`` times the resolution (focal lengths and principal
+    ``RENDER_PAD_PX``), at ``supersample`` times the resolution (focal lengths and principal
     point scaled with it)."""
     if not has_distortion(d):
         return intr
     und = undistort_pixels(_border_pixels(intr), intr, d)
     lo = np.minimum(np.floor(und.min(axis=0) + 0.5), 0.0) - RENDER_PAD_PX  # pixel-edge origin
     hi = np.maximum(np.ceil(und.max(axis=0) + 0.5), [intr.width, intr.height]) + RENDER_PAD_PX
-    w, h = (int(v) * SUPERSAMPLE for v in hi - lo)
-    k = SUPERSAMPLE
+    k = int(supersample)
+    w, h = (int(v) * k for v in hi - lo)
     # pixel-centre coordinates: u' = k (u - lo + 0.5) - 0.5 with lo the pixel-edge origin
     return Intrinsics(k * intr.fx, k * intr.fy, k * (intr.cx - lo[0] + 0.5) - 0.5,
                       k * (intr.cy - lo[1] + 0.5) - 0.5, w, h)
@@ -191,7 +196,8 @@ def _to_render_pixels(uv: np.ndarray, intr: Intrinsics, ri: Intrinsics) -> np.nd
 def render_intrinsics(camera: CameraConfig) -> Intrinsics:
     """The pinhole intrinsics the hand camera is rendered with (the true K, widened when the
     lens distorts: :func:`render_intrinsics_of`)."""
-    return render_intrinsics_of(camera.intrinsics, camera.distortion)
+    return render_intrinsics_of(camera.intrinsics, camera.distortion,
+                                camera.distortion_supersample)
 
 
 def extraction_options(camera: CameraConfig) -> ExtractionOptions:
