@@ -339,8 +339,12 @@ def test_latency_delays_the_features_by_exactly_the_set_frames(latency_run):
     assert len(moving) > 10
     lag_err = {lag: np.nanmedian(np.abs(m[moving] - t[moving - lag])) for lag in range(6)}
     assert min(lag_err, key=lag_err.get) == 3
-    # until the first image arrives the arm is held still
+    # until the first image arrives the camera is commanded no twist (the null-space motion
+    # of the joint command goes on): the camera stays where it was
     np.testing.assert_array_equal(r["twist"][:3], 0.0)
+    T = r["T_world_camera"]
+    assert np.linalg.norm(T[3, :3, 3] - T[0, :3, 3]) < 1e-3
+    assert np.linalg.norm(T[min(n - 1, 20), :3, 3] - T[0, :3, 3]) > 5e-3  # then it moves
 
 
 def test_dropped_frames_hold_the_previous_twist(tmp_path):

@@ -22,7 +22,8 @@ Latency and frame drops (``camera.latency_frames``, ``camera.drop_probability``)
 frame's image is extracted when it is rendered (the record's ellipses and margins are of that
 image), but the law acts on the measurement of ``latency_frames`` frames before (the record's
 ``capture_frame``); a dropped image never arrives. On a frame without a new measurement the
-previous twist is held, through the joint command and its limits (at the start: none).
+previous twist is held, through the joint command and its limits (at the start: a zero
+twist; the joint command's null-space motion goes on).
 
 Every end is safe: the status is decided at one frame (``LoopResult.frame``), then the arm
 brakes to rest within its acceleration and jerk limits, still rendered and recorded (the
