@@ -143,8 +143,7 @@ def check_distortion(d: Sequence[float] | np.ndarray, intr: Intrinsics,
     und = undistort_pixels(pts, intr, d)
     if not np.all(np.isfinite(und)):
         return "the distortion cannot be inverted over the image (non-finite undistortion)"
-    back = intr.normalised_to_pixels(distort_normalised(intr.pixels_to_normalised(und), d))
-    err = float(np.max(np.hypot(*(back - pts).T)))
+    err = float(np.max(np.hypot(*(distort_pixels(und, intr, d) - pts).T)))
     if err > MAX_ROUND_TRIP_PX:
         return (f"the distortion folds over within the image (undistorting and distorting "
                 f"again misses by up to {err:.3g} px at the border): it is too strong for this "
