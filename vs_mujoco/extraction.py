@@ -161,17 +161,6 @@ def _chroma_axis(color) -> tuple[np.ndarray, float]:
     return w / n, 255.0 * RENDER_SCALE * LIGHT_FACTOR[0] * n
 
 
-def _faint_core(sub: np.ndarray, color) -> np.ndarray:
-    """Seed pixels (uint8 0/255) of a target blurred below its colour box: its hue (chroma
-    within 27 deg of its direction) at :data:`FAINT_CORE_SHARE` of its darkest chroma."""
-    u, f_min = _chroma_axis(color)
-    px = sub.astype(np.float32)
-    ch = px - px.mean(axis=2, keepdims=True)
-    a = ch @ u
-    perp2 = np.einsum("ijk,ijk->ij", ch, ch) - a * a
-    return (((a >= FAINT_CORE_SHARE * f_min) & (perp2 <= 0.25 * a * a)) * 255).astype(np.uint8)
-
-
 def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_px: float
                          ) -> list[np.ndarray]:
     """The targets' pixels in a blurred image: each target's box pixels (``cores``, uint8
@@ -182,18 +171,27 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
     none. The target's own chroma at its edge is carried out from the nearest box pixels
     (repeated 3 x 3 dilation; shading makes it vary over a sphere), and a pixel with alpha >=
     1/2 and no chroma across the target's is the target's: the half-contrast contour of a
-    symmetric blur, unbiased on a straight edge whatever the grey behind it. Where two
+    symmetric blur, unbiased on a straight edge whatever the grey behind it. Where no box
+    pixel lies within reach (a thin ring band blurred below its full colour), the pixels of
+    the target's hue with :data:`FAINT_CORE_SHARE` of its darkest chroma seed it. Where two
     targets' reaches meet (the paper's intersecting circles), the pixel's chroma is unmixed
     into the two (least squares) and it goes to the larger share when the two shares sum to
     at least 1/2."""
     import cv2
 
     n_iter = int(np.ceil(BLUR_REACH_SIGMAS * blur_px)) + 2
-    # where a target's colour box finds nothing within reach (a thin ring band blurred below
-    # its full colour), its faint hue seeds it
     kernel = np.ones((3, 3), np.uint8)
-    cores = [cv2.bitwise_or(c, cv2.bitwise_and(_faint_core(sub, col), cv2.bitwise_not(
-        cv2.dilate(c, kernel, iterations=n_iter)))) for c, col in zip(cores, colors, strict=True)]
+    # each target's chroma along its own direction (a) and across it (perp2), once
+    px = sub.astype(np.float32)
+    chroma = px - px.mean(axis=2, keepdims=True)
+    axes = [_chroma_axis(c) for c in colors]
+    along_u = [chroma @ u for u, _ in axes]
+    chroma2 = np.einsum("ijk,ijk->ij", chroma, chroma)
+    hue = [chroma2 - a * a <= 0.25 * a * a for a in along_u]  # within 27 deg of its direction
+    cores = [cv2.bitwise_or(c, cv2.bitwise_and(
+        ((a >= FAINT_CORE_SHARE * f_min) & h).astype(np.uint8) * 255,
+        cv2.bitwise_not(cv2.dilate(c, kernel, iterations=n_iter))))
+        for c, a, h, (_, f_min) in zip(cores, along_u, hue, axes, strict=True)]
     rects = [cv2.boundingRect(c) for c in cores]
     rects = [r for r in rects if r[2] > 0]
     if not rects:
@@ -204,31 +202,28 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
     by0 = max(min(r[1] for r in rects) - n_iter, 0)
     bx1 = min(max(r[0] + r[2] for r in rects) + n_iter, Ws)
     by1 = min(max(r[1] + r[3] for r in rects) + n_iter, Hs)
-    whole, sub = cores, sub[by0:by1, bx0:bx1]
-    cores = [c[by0:by1, bx0:bx1] for c in cores]
-    H, W = sub.shape[:2]
-    px = sub.astype(np.float32)
-    chroma = px - px.mean(axis=2, keepdims=True)
+    crop = (slice(by0, by1), slice(bx0, bx1))
+    whole, chroma = cores, chroma[crop]
+    cores = [c[crop] for c in cores]
+    H, W = chroma.shape[:2]
     n = len(cores)
     alpha = np.zeros((n, H, W), np.float32)  # each target's share (0 beyond its reach)
     along = np.zeros((n, H, W, 3), np.float32)  # its full chroma vector, carried out
-    for i, (core, color) in enumerate(zip(cores, colors, strict=True)):
+    for i, core in enumerate(cores):
         x, y, w, h = cv2.boundingRect(core)
         if w == 0:
             continue
         x0, y0 = max(x - n_iter, 0), max(y - n_iter, 0)
         x1, y1 = min(x + w + n_iter, W), min(y + h + n_iter, H)
-        u, _ = _chroma_axis(color)
-        ch = chroma[y0:y1, x0:x1]
-        a = ch @ u
-        full = np.where(core[y0:y1, x0:x1] > 0, np.maximum(a, 1e-3), 0.0).astype(np.float32)
+        box = (slice(y0, y1), slice(x0, x1))
+        a, same_hue = along_u[i][crop][box], hue[i][crop][box]
+        full = np.where(core[box] > 0, np.maximum(a, 1e-3), 0.0).astype(np.float32)
         for _ in range(n_iter):
             full = np.where(full > 0, full, cv2.dilate(full, kernel))
         reach = full > 0
-        perp2 = np.einsum("ijk,ijk->ij", ch, ch) - a * a
-        share = np.where(reach & (perp2 <= 0.25 * a * a), a / np.maximum(full, 1e-3), 0.0)
-        alpha[i, y0:y1, x0:x1] = np.where(reach, share, 0.0)
-        along[i, y0:y1, x0:x1] = np.where(reach[..., None], full[..., None] * u, 0.0)
+        share = np.where(reach & same_hue, a / np.maximum(full, 1e-3), 0.0)
+        alpha[i][box] = np.where(reach, share, 0.0)
+        along[i][box] = np.where(reach[..., None], full[..., None] * axes[i][0], 0.0)
     reached = np.count_nonzero(along.any(axis=-1), axis=0)
     for i in range(n):
         for j in range(i):
@@ -251,7 +246,7 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
     out = []
     for i, core in enumerate(whole):
         m = core.copy()
-        m[by0:by1, bx0:bx1][alpha[i] >= 0.5] = 255
+        m[crop][alpha[i] >= 0.5] = 255
         out.append(m)
     return out
 
