@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -194,21 +193,15 @@ def run_task(t: RunTask) -> dict:
 
 def run_tasks(tasks: list[RunTask], jobs: int, on_done: Callable[[dict], None] | None = None
               ) -> list[dict]:
-    """Every task, in ``jobs`` spawned processes (each with its own renderer)."""
-    rows: list[dict] = []
-    if jobs <= 1:
-        for t in tasks:
-            rows.append(run_task(t))
-            if on_done:
-                on_done(rows[-1])
-        return rows
-    import multiprocessing as mp
+    """Every task, in ``jobs`` spawned processes (:func:`vs_mujoco.sweep.map_tasks`), with
+    ``on_done`` called on each row as it comes."""
+    from .sweep import map_tasks
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-        for fut in as_completed([ex.submit(run_task, t) for t in tasks]):
-            rows.append(fut.result())
-            if on_done:
-                on_done(rows[-1])
+    rows: list[dict] = []
+    for row in map_tasks(run_task, tasks, jobs):
+        rows.append(row)
+        if on_done:
+            on_done(row)
     return rows
 
 

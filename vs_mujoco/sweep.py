@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +33,7 @@ from .jsonio import write_json
 from .outdir import FolderLock, check_output_path, write_marker
 from .records import Margins, RunRecord
 
-__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "outcomes", "run_success",
+__all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "map_tasks", "outcomes", "run_success",
            "run_sweep", "run_task", "summarise", "summary_markdown", "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
@@ -180,19 +181,11 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
                 rows += fut.result()
                 if bar is not None:
                     bar.update()
-    elif jobs <= 1:
-        for t in tasks:
-            rows += run_task(t)
+    else:
+        for r in map_tasks(run_task, tasks, jobs):
+            rows += r
             if bar is not None:
                 bar.update()
-    else:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-            for fut in as_completed([ex.submit(run_task, t) for t in tasks]):
-                rows += fut.result()
-                if bar is not None:
-                    bar.update()
     if bar is not None:
         bar.close()
     order = [label for label, _ in RUNS]
@@ -215,6 +208,20 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
         summary["warnings"] = [f"success.png: {type(e).__name__}: {e}"]
         write_json(out / "summary.json", summary)
     return summary
+
+
+def map_tasks(fn: Callable[[Any], Any], tasks: list, jobs: int) -> Iterator[Any]:
+    """``fn`` of every task, as each finishes: in this process when ``jobs`` <= 1, else in
+    ``jobs`` spawned worker processes (each with its own renderer and GL context)."""
+    if jobs <= 1:
+        for t in tasks:
+            yield fn(t)
+        return
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+        for fut in as_completed([ex.submit(fn, t) for t in tasks]):
+            yield fut.result()
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
