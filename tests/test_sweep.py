@@ -116,3 +116,18 @@ def test_a_seed_without_a_scene_is_recorded_and_the_sweep_goes_on(tmp_path, monk
     err = json.loads((tmp_path / "sw" / "runs" / "spheres_00001" / "generation_error.json")
                      .read_text())
     assert "no valid scene" in err["error"]
+
+
+def test_stopping_early_cancels_the_tasks_not_yet_started(tmp_path):
+    """A caller that stops after the first result (as Ctrl-C does) leaves the queued tasks
+    unrun: only those already handed to the two workers finish."""
+    import os
+
+    from vs_mujoco.sweep import map_tasks
+
+    tasks = [f"sleep 0.3 && touch {tmp_path / str(i)}" for i in range(20)]
+    it = map_tasks(os.system, tasks, 2)
+    next(it)
+    it.close()
+    done = len(list(tmp_path.iterdir()))
+    assert 1 <= done <= 8

@@ -212,16 +212,25 @@ def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, p
 
 def map_tasks(fn: Callable[[Any], Any], tasks: list, jobs: int) -> Iterator[Any]:
     """``fn`` of every task, as each finishes: in this process when ``jobs`` <= 1, else in
-    ``jobs`` spawned worker processes (each with its own renderer and GL context)."""
+    ``jobs`` spawned worker processes (each with its own renderer and GL context).
+
+    When the caller stops early (Ctrl-C or SIGTERM raised in it, an exception, or it closes
+    the iterator), the tasks not yet started are cancelled and only those already running
+    are waited for (a pool's exit would otherwise run every queued task first)."""
     if jobs <= 1:
         for t in tasks:
             yield fn(t)
         return
     import multiprocessing as mp
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+    try:
         for fut in as_completed([ex.submit(fn, t) for t in tasks]):
             yield fut.result()
+    except BaseException:
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
