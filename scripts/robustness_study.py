@@ -39,21 +39,10 @@ def main() -> int:
     ap.add_argument("--only", nargs="*", help="imperfections to run (default: all)")
     a = ap.parse_args()
 
-    from vs_mujoco.exceptions import OutputError, SceneError
-    from vs_mujoco.families import family_scene
-    from vs_mujoco.jsonio import write_json
-    from vs_mujoco.outdir import FolderLock, check_output_path, write_marker
-    from vs_mujoco.robustness import (
-        FEATURE_CHOICES,
-        IMPERFECTIONS,
-        STRATEGIES,
-        RunTask,
-        conditions,
-        run_tasks,
-        study_figure,
-        study_markdown,
-        summarise,
-    )
+    from vs_mujoco.exceptions import OutputError
+    from vs_mujoco.outdir import check_output_path
+    from vs_mujoco.robustness import IMPERFECTIONS
+    from vs_mujoco.signals import Interrupted, handling_signals
 
     if a.only and (bad := [x for x in a.only if x not in IMPERFECTIONS]):
         print(f"error: --only: unknown imperfection(s) {bad}; known: {', '.join(IMPERFECTIONS)}",
@@ -66,6 +55,33 @@ def main() -> int:
         return 2
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    try:
+        with handling_signals():
+            return _study(a, out, t0)
+    except (Interrupted, KeyboardInterrupt) as e:
+        n = len(list((out / "runs").rglob("*.json"))) if (out / "runs").is_dir() else 0
+        print(f"interrupted ({e}): {n} finished runs are kept in {out}/runs; run the same "
+              "command again to resume", file=sys.stderr)
+        return e.exit_code if isinstance(e, Interrupted) else 130
+
+
+def _study(a, out: Path, t0: float) -> int:
+    """Generate the scenes, run every cell (resuming), write the tables and the figure."""
+    from vs_mujoco.exceptions import SceneError
+    from vs_mujoco.families import family_scene
+    from vs_mujoco.jsonio import write_json
+    from vs_mujoco.outdir import FolderLock, write_marker
+    from vs_mujoco.robustness import (
+        FEATURE_CHOICES,
+        STRATEGIES,
+        RunTask,
+        conditions,
+        run_tasks,
+        study_figure,
+        study_markdown,
+        summarise,
+    )
+
     with FolderLock(out):
         write_marker(out, "robustness_study", ENTRIES)
         scenes: dict[str, str] = {"quick": (ROOT / "scenes" / "quick.toml").read_text()}

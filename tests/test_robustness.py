@@ -92,3 +92,24 @@ def test_summary_counts_and_the_figure(tmp_path):
     assert s["latency"]["series"]["moments/planned"][0]["level"] == 4.0
     png = study_figure(s, tmp_path / "r.png", "test")
     assert png.stat().st_size > 10_000
+
+
+def test_an_interrupted_run_leaves_no_row(tmp_path, monkeypatch):
+    """A run that ended ``interrupted`` (a signal in its loop) is not a result: no row is
+    written, so the study stops and a rerun runs it again."""
+    import types
+
+    import vs_mujoco.pipeline as pipeline
+    from vs_mujoco.records import RunRecord, Status
+    from vs_mujoco.signals import Interrupted
+
+    def interrupted(scene, strategy):
+        rec = RunRecord(scene.name, str(scene.path), scene.sha256, "0", 0, strategy,
+                        Status.INTERRUPTED)
+        return types.SimpleNamespace(record=rec)
+
+    monkeypatch.setattr(pipeline, "run_pipeline", interrupted)
+    t = RunTask(str(tmp_path), "quick", QUICK, Condition("latency", 2.0), "paper", "planned")
+    with pytest.raises(Interrupted):
+        run_task(t)
+    assert not (tmp_path / "runs").exists()  # rows live there; none was written

@@ -163,7 +163,7 @@ def run_task(t: RunTask) -> dict:
     """Run one cell (or read its row back if it is finished) and return its row."""
     from .pipeline import run_pipeline
     from .scene import load_scene
-    from .sweep import run_success
+    from .sweep import run_success, stop_if_interrupted
 
     done = _row_path(t)
     if done.is_file():
@@ -176,6 +176,7 @@ def run_task(t: RunTask) -> dict:
                                       FEATURE_CHOICES[t.features]))
     scene = load_scene(path)
     r = run_pipeline(scene, strategy=dict(STRATEGIES)[t.strategy]).record
+    stop_if_interrupted(r)  # not a result: no row, the rerun runs it again
     ok, why = run_success(r)
     pe = r.final_pose_error
     row = {"scene": t.scene, "imperfection": t.condition.imperfection,

@@ -34,7 +34,8 @@ from .outdir import FolderLock, check_output_path, write_marker
 from .records import Margins, RunRecord
 
 __all__ = ["CSV_FIELDS", "RUNS", "SWEEP_ENTRIES", "Task", "map_tasks", "outcomes", "run_success",
-           "run_sweep", "run_task", "summarise", "summary_markdown", "wilson_interval"]
+           "run_sweep", "run_task", "stop_if_interrupted", "summarise", "summary_markdown",
+           "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
 SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md", "success.png")
@@ -58,6 +59,19 @@ class Task:
     resolution: tuple[int, int]
     time_limit: float
     family: str = "easy"
+
+
+def stop_if_interrupted(r: RunRecord) -> None:
+    """A run that ended ``interrupted`` (SIGINT or SIGTERM during its loop) is not a result:
+    raise :class:`~vs_mujoco.signals.Interrupted` before its row is written, so that the
+    sweep stops and a rerun runs it again."""
+    import signal
+
+    from .records import Status
+    from .signals import Interrupted, received
+
+    if r.status == Status.INTERRUPTED:
+        raise Interrupted(received() or signal.SIGINT)
 
 
 def run_success(r: RunRecord) -> tuple[bool, str]:
@@ -106,6 +120,7 @@ def run_task(task: Task) -> list[dict]:
         d.mkdir(parents=True, exist_ok=True)
         r = run_scene(scene, kin, views, d, strategy=strategy, video=False,
                       progress=False).record
+        stop_if_interrupted(r)
         write_marker(d, "run")
         ok, why = run_success(r)
         length = r.executed_path_length_m
