@@ -124,7 +124,14 @@ class JointCommand:
         q_lower, q_upper: joint position limits [rad] (7,).
         v_max, a_max, j_max: velocity [rad/s], acceleration [rad/s^2], jerk [rad/s^3] limits.
         damping: DLS damping (in the units of the twist).
-        null_gain: gain [1/s] of the null-space motion towards the middle of the joint ranges.
+        null_gain: gain [1/s] of the null-space motion towards ``posture``.
+        posture: joint angles (7,) [rad] the null-space motion draws the arm towards (the
+            planned branch of its self-motion, set each frame by the loop); None: the middle
+            of the joint ranges.
+        posture_gain: the null-space gain [1/s] while a posture is set. Without it the arm
+            drifted along its self-motion into a singular configuration on rotation scenes
+            (rotation_circles_08024: smallest singular value 0.009, a timeout; with the
+            posture at gain 3 it converges in 6.3 s; at gains 1 and 2 it still timed out).
         limit_margin: joint positions are kept this far inside their limits [rad].
         jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
             (smallest singular value below AVOID_REGION) the null-space motion also climbs the
@@ -138,8 +145,10 @@ class JointCommand:
     j_max: np.ndarray
     damping: float = 1e-3
     null_gain: float = 0.5
+    posture_gain: float = 3.0
     limit_margin: float = 0.02
     jacobian: Callable[[np.ndarray], np.ndarray] | None = None
+    posture: np.ndarray | None = None
     _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
     _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
     last_scale: float = 1.0
@@ -166,10 +175,11 @@ class JointCommand:
         if locked is not None and np.any(locked):
             J = J * ~locked  # the locked joints' columns are zero
         J_pinv, smin = damped_pinv(J, self.damping)
-        mid = 0.5 * (self.q_lower + self.q_upper)
         rng = self.q_upper - self.q_lower
-        # gradient descent on sum(((q - mid) / range)^2), projected in the null space
-        z = -self.null_gain * (q - mid) / (rng**2) * np.mean(rng**2)
+        goal = 0.5 * (self.q_lower + self.q_upper) if self.posture is None else self.posture
+        # gradient descent on sum(((q - goal) / range)^2), projected in the null space
+        z = -(self.null_gain if self.posture is None else self.posture_gain) * (q - goal) \
+            / (rng**2) * np.mean(rng**2)
         if self.jacobian is not None and smin < AVOID_REGION:
             g = self._manipulability_gradient(Jf, q)
             n = float(np.linalg.norm(g))

@@ -3,8 +3,11 @@
 Every family draws an initial arm configuration near a paper scene's, builds the targets and
 the desired camera in the initial camera frame F0, and is then validated like the random
 scenes (:func:`vs_mujoco.random_scenes.write_valid_scene`: the loader, reachability, the
-planner's margins at both ends with room to spare, both ends outside the singular region,
-every target cleanly extracted from the rendered images at both ends) and by the family's own
+planner's margins at both ends with room to spare, both ends outside the singular region and,
+for the three hard families, outside the controller's avoidance region
+(:data:`vs_mujoco.control.AVOID_REGION`, where its null space climbs the manipulability and
+the arm converges imprecisely: rotation_circles_08001 timed out there with 3 px left), every
+target cleanly extracted from the rendered images at both ends) and by the family's own
 property, computed on the unplanned straight path (b = d = 0) between the *true* ends with the
 analytic projection through the true K:
 
@@ -37,6 +40,7 @@ import numpy as np
 
 from .camera import Intrinsics
 from .config import Scene
+from .control import AVOID_REGION
 from .exceptions import InvalidArgumentError, ProjectionError, SceneError
 from .frames import make_transform
 from .path import PolynomialPath
@@ -252,8 +256,13 @@ def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES)
 def _check(family: str):
     """The family's property, on the validated scene: what fails (empty: holds)."""
     def check(scene: Scene, views: Views) -> list[str]:
-        if family == "rotation":
-            return []
+        kin = default_kinematics()
+        bad = [f"the {which} arm configuration is in the controller's avoidance region "
+               f"(smallest singular value of the camera Jacobian {s:.3f} < {AVOID_REGION})"
+               for which, q in (("initial", views.q_initial), ("desired", views.q_desired))
+               if (s := kin.jacobian_smin(q)) < AVOID_REGION]
+        if bad or family == "rotation":
+            return bad
         m = straight_path_margins(scene, views)
         ends = [m["fov_px"][0], m["fov_px"][-1]]
         if family == "fov":

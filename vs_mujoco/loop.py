@@ -402,6 +402,7 @@ def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cm
         return (TIMEOUT, f"time limit {cfg.time_limit} s reached at frame {frame}",
                 np.zeros(6), None, err)
     s_star, s_rate, k = tracker.desired()
+    cmd.posture = tracker.posture()
     try:
         L = _interaction(cfg.interaction, dets, tracker.ref.projections[k], layout, intr_est)
         # the feedback is damped while a moving reference carries the camera; the final

@@ -32,6 +32,9 @@ class Reference:
         t: (S + 1,) times of the rows [s] for trajectory tracking
             (:func:`vs_mujoco.trajectory.timed_reference`), or None (segments only).
         rates: (S + 1, F) ds*/dt at the rows [1/s] (with ``t``).
+        postures: (S + 1, 7) joint angles [rad] of the arm's planned branch at the rows (the
+            IK chain along the path, :attr:`vs_mujoco.trajectory.TimeLaw.ik_q`), which the
+            joint command's null space follows; None: the middle of the joint ranges.
     """
 
     features: np.ndarray
@@ -40,6 +43,7 @@ class Reference:
     layout: FeatureLayout | None = None
     t: np.ndarray | None = None
     rates: np.ndarray | None = None
+    postures: np.ndarray | None = None
 
     @property
     def num_seg(self) -> int:
@@ -158,6 +162,19 @@ class Tracker:
         s = (1 - a) * ref.features[i] + a * ref.features[i + 1]
         r = (1 - a) * ref.rates[i] + a * ref.rates[i + 1]
         return s, r, i if a < 0.5 else i + 1
+
+    def posture(self) -> np.ndarray | None:
+        """The planned branch's joint angles (7,) [rad] at the current time (the reference's
+        postures interpolated in tau; the last one once the path is done), or None."""
+        ref = self.ref
+        if ref.postures is None or not self.timed or ref.t is None:
+            return None
+        t = ref.t
+        if self.tau >= t[-1]:
+            return ref.postures[-1]
+        i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
+        a = (self.tau - t[i]) / (t[i + 1] - t[i])
+        return (1 - a) * ref.postures[i] + a * ref.postures[i + 1]
 
     def pass_segments(self, s, err, layout, intr, window) -> np.ndarray:
         """Segments mode: pass every s_i* already within the threshold; the error to the

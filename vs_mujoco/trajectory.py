@@ -52,6 +52,10 @@ class TimeLaw:
         t: (N,) times [s], 0 .. duration.
         wdot: (N,) dw/dt [1/s] (0 at both ends).
         v_per_w, omega_per_w: (N,) camera speed [m] and rotation speed [rad] per unit w.
+        ik_w, ik_q: (P,) path abscissae and (P, 7) joint angles [rad] of the IK chain along the
+            path (each solution seeded by the previous one, from the arm's start): the branch
+            of the arm's self-motion the plan was checked on, which the joint command's
+            null space follows (:meth:`posture`); None where no chain was computed.
     """
 
     w: np.ndarray
@@ -59,10 +63,20 @@ class TimeLaw:
     wdot: np.ndarray
     v_per_w: np.ndarray
     omega_per_w: np.ndarray
+    ik_w: np.ndarray | None = None
+    ik_q: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
         return float(self.t[-1])
+
+    def posture(self, w: np.ndarray) -> np.ndarray | None:
+        """The IK chain's joint angles (len(w), 7) [rad] at path abscissae w, linearly
+        interpolated between its points (None without a chain)."""
+        if self.ik_w is None or self.ik_q is None:
+            return None
+        w = np.atleast_1d(np.asarray(w, dtype=float))
+        return np.stack([np.interp(w, self.ik_w, self.ik_q[:, j]) for j in range(7)], axis=1)
 
 
 def _camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -80,24 +94,27 @@ def _camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
-                 T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3) -> np.ndarray:
+                 T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (each seeded by the previous),
     the controller's damped inverse of J times xi there (:func:`vs_mujoco.control.damped_pinv`:
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
-    as the larger of the two IK points around each sample."""
+    as the larger of the two IK points around each sample. Also the chain itself: its path
+    abscissae (P,) and joint angles (P, 7)."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     q = np.asarray(q0, dtype=float)
-    rates = []
+    rates, chain = [], []
     for i in idx:
         # an unreachable point keeps the last configuration: the plan's IK check covers
         # reachability, this only sizes the joint rates
         with contextlib.suppress(UnreachablePoseError):
             q = kin.solve_ik(T_world_f0 @ poses[i], q, limit_margin=0.0)
+        chain.append(q)
         rates.append(np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i]))
     rates_a = np.array(rates)
     # conservative between the IK points (above the linear interpolation there)
     k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
-    return np.maximum(rates_a[k - 1], rates_a[k])
+    return np.maximum(rates_a[k - 1], rates_a[k]), w[idx].copy(), np.array(chain)
 
 
 def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
@@ -119,7 +136,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     xi = _camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
-    dq = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping)
+    dq, ik_w, ik_q = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping)
     tiny = 1e-12
     vmax = np.minimum(cfg.max_camera_speed / np.maximum(v, tiny),
                       cfg.max_camera_rotation_speed / np.maximum(om, tiny))
@@ -138,7 +155,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     for i in range(n - 2, -1, -1):  # backward: brake to rest
         u[i] = min(u[i], np.sqrt(u[i + 1] ** 2 + 2.0 * min(amax[i], amax[i + 1]) * dw[i]))
     t = np.concatenate([[0.0], np.cumsum(2.0 * dw / np.maximum(u[:-1] + u[1:], tiny))])
-    return TimeLaw(w, t, u, v, om)
+    return TimeLaw(w, t, u, v, om, ik_w, ik_q)
 
 
 def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...],
@@ -146,7 +163,8 @@ def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...
     """The reference of the trajectory tracker: rows at the time law's grid, with times
     ``t``, the model's features s*(t) there (normalised; the last row replaced by the
     measured desired view) and their time derivatives ``rates`` (1/s, zero at both ends); the
-    model's projections there give L's planes and depths.
+    model's projections there give L's planes and depths; the time law's IK chain there gives
+    the joint postures the null space follows.
 
     Raises:
         ProjectionError: a target has no image somewhere on the path (an infeasible path).
@@ -157,4 +175,5 @@ def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...
     rates = np.gradient(feats, law.t, axis=0)
     rates[0] = rates[-1] = 0.0  # at rest at both ends
     feats[-1] = s_desired
-    return Reference(feats, projs, law.w.copy(), layout, t=law.t.copy(), rates=rates)
+    return Reference(feats, projs, law.w.copy(), layout, t=law.t.copy(), rates=rates,
+                     postures=law.posture(law.w))
