@@ -56,6 +56,36 @@ def test_null_space_motion_does_not_move_the_camera(spheres_scene):
     assert np.abs(J @ qd).max() < 1e-8  # ... but not the camera
 
 
+def test_null_space_draws_the_arm_towards_the_posture_without_moving_the_camera(
+        spheres_scene):
+    """With a posture set, the null-space motion for a still camera reduces the distance to
+    the posture (not to the middle of the ranges), and the camera, posed by Pinocchio's
+    forward kinematics before and after a small step, does not move."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    # a posture on the arm's self-motion through q: a few small null-space steps away
+    posture = q.copy()
+    for _ in range(20):
+        J = kin.camera_jacobian(posture)
+        n = np.linalg.svd(J)[2][-1]
+        posture = posture + 0.02 * n
+    assert np.linalg.norm(posture - q) > 0.2
+    cmd = _command(kin, damping=1e-8)
+    cmd.posture = posture
+    qd = cmd.raw(kin.camera_jacobian(q), np.zeros(6), q)
+    h = 1e-4
+    assert np.linalg.norm(posture - (q + h * qd)) < np.linalg.norm(posture - q) - 0.5 * h * \
+        np.linalg.norm(qd)
+    D = invert_transform(kin.camera_pose(q)) @ kin.camera_pose(q + h * qd)
+    Dm = invert_transform(kin.camera_pose(q)) @ kin.camera_pose(q - h * qd)
+    D = invert_transform(Dm) @ D  # central: displacement over 2h
+    assert np.linalg.norm(D[:3, 3]) / h < 1e-6 and np.linalg.norm(matrix_to_rotvec(D[:3, :3])) \
+        / h < 1e-6
+    # the pull follows the posture, not the middle of the ranges: mirrored, it reverses
+    cmd.posture = 2 * q - posture
+    assert np.dot(cmd.raw(kin.camera_jacobian(q), np.zeros(6), q), qd) < 0
+
+
 def test_limits_scale_the_whole_command(spheres_scene):
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     q = spheres_scene.initial_q.copy()

@@ -38,3 +38,19 @@ def test_a_straight_path_without_an_image_of_a_target_ends_with_a_status(tmp_pat
     rec = run_pipeline(scene, strategy="straight").record
     assert rec.status == Status.INFEASIBLE_PLAN, rec.message
     assert "cannot be tracked" in rec.message and "behind the camera" in rec.message
+
+
+def test_the_arm_follows_its_planned_branch_instead_of_drifting_into_a_singularity(
+        tmp_path, monkeypatch):
+    """rotation family, spheres, seed 8017 (a tuning scene): a large roll. With the null
+    space drawn to the middle of the joint ranges, the arm drifts along its self-motion
+    towards a singular configuration and the run times out; drawn to the time law's IK chain
+    (the branch the plan was checked on) it converges."""
+    from vs_mujoco.families import family_scene
+    from vs_mujoco.reference import Tracker
+
+    scene = load_scene(family_scene("rotation", "spheres", 8017, tmp_path))
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.CONVERGED, res.record.message
+    monkeypatch.setattr(Tracker, "posture", lambda self: None)
+    assert run_pipeline(scene, strategy="planned").record.status == Status.TIMEOUT

@@ -48,6 +48,49 @@ def test_time_law_keeps_joint_rates_within_the_limits(spheres_scene):
     assert v.max() <= cfg.max_camera_speed * 1.01
 
 
+def test_time_law_chain_poses_the_camera_on_the_path_and_gives_the_postures(spheres_scene):
+    """The time law's IK chain: Pinocchio's forward kinematics of each configuration is the
+    planned pose there (mm, mrad), the chain starts at the arm's initial configuration and is
+    continuous (no branch jump between neighbours), and the postures interpolate it."""
+    scene = spheres_scene
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    path = PolynomialPath(views.T_initial_desired)
+    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial, n=200)
+    assert law.ik_w is not None and law.ik_q is not None
+    assert law.ik_w[0] == 0.0 and law.ik_w[-1] == 1.0
+    np.testing.assert_allclose(law.ik_q[0], views.q_initial, atol=1e-6)
+    for w, q in zip(law.ik_w, law.ik_q, strict=True):
+        T = views.T_world_initial @ path.pose(w)
+        D = np.linalg.inv(T) @ kin.camera_pose(q)
+        assert np.linalg.norm(D[:3, 3]) < 1e-3 and np.linalg.norm(D[:3, :3] - np.eye(3)) < 1e-3
+    assert np.max(np.abs(np.diff(law.ik_q, axis=0))) < 0.3
+    mid = 0.5 * (law.ik_w[3] + law.ik_w[4])
+    np.testing.assert_allclose(law.posture(np.array([mid]))[0],
+                               0.5 * (law.ik_q[3] + law.ik_q[4]), atol=1e-12)
+    np.testing.assert_allclose(law.posture(law.ik_w), law.ik_q, atol=1e-12)
+
+
+def test_tracker_posture_follows_the_reference_time(spheres_scene):
+    """The tracker's posture is the reference's at tau, interpolated, and the last one after
+    the path's end."""
+    from vs_mujoco.pipeline import run_pipeline as _run  # noqa: F401  (import check only)
+    from vs_mujoco.reference import Reference, Tracker
+
+    feats = np.zeros((3, 2))
+    post = np.array([np.zeros(7), np.ones(7), 3 * np.ones(7)])
+    ref = Reference(feats, [[], [], []], np.array([0.0, 0.5, 1.0]), None,
+                    t=np.array([0.0, 1.0, 2.0]), rates=np.zeros((3, 2)), postures=post)
+    tr = Tracker(ref, dataclasses.replace(spheres_scene.controller, tracking="trajectory"))
+    np.testing.assert_allclose(tr.posture(), np.zeros(7))
+    tr.tau = 1.5
+    np.testing.assert_allclose(tr.posture(), 2 * np.ones(7))
+    tr.tau = 5.0
+    np.testing.assert_allclose(tr.posture(), 3 * np.ones(7))
+    segs = Tracker(ref, dataclasses.replace(spheres_scene.controller, tracking="segments"))
+    assert segs.posture() is None
+
+
 def test_feed_forward_alone_moves_the_features_along_the_reference(quick_sim):
     """With (almost) no feedback and no noise, the features measured on the rendered images
     follow s*(t): the feed-forward term alone carries the camera along the planned path."""

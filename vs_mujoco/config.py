@@ -190,14 +190,15 @@ class ControllerConfig:
         time_limit: simulated time before the run ends with ``timeout``.
         interaction: L^ of the controller (``current``, ``desired`` or ``mean``).
         damping: damped-least-squares damping of the Jacobian inverse.
-        ibvs_damping_px: mu of the feedback's damped least squares [px per unit twist]: a
-            direction of camera motion that moves the image by sigma px per m/s (or rad/s)
-            gets sigma / (sigma^2 + mu^2) of the error instead of 1 / sigma, so feature noise
-            along poorly observable directions does not become camera jitter (no px of error
-            commands more than gain / (2 mu)); applied while the trajectory reference moves,
-            the final view is converged by the plain law; 0 (default): the plain least
-            squares of eq. (56) throughout. (Measured: it shortens jittering paths but leaves
-            larger pose errors on poorly conditioned scenes; see the README.)
+        ibvs_damping_px: mu of the feedback's damped least squares [px per unit twist] in
+            trajectory tracking (the planned and straight strategies, final convergence
+            included): a direction of camera motion that moves the image by sigma px per m/s
+            (or rad/s) gets sigma / (sigma^2 + mu^2) of the error instead of 1 / sigma, so
+            feature noise along poorly observable directions does not become camera jitter
+            (no px of error commands more than gain / (2 mu)). The equilibrium is that of the
+            plain law (D L)^T e = 0; only the approach along weak directions is slower.
+            Classical IBVS and segments mode use the plain least squares of eq. (56). 0: the
+            plain law throughout. Default 20, chosen on tuning scenes (see the README).
         tracking: ``trajectory`` (default): follow s*(t) of the time-parametrised path with
             feed-forward (:mod:`vs_mujoco.trajectory`); ``segments``: the paper's Sect. 4.3,
             s_i* in turn.
@@ -224,7 +225,7 @@ class ControllerConfig:
     time_limit: float = bounded(60.0, 0.0, 3600.0, lo_open=True, unit="s")
     interaction: str = "current"
     damping: float = bounded(1e-3, 0.0, 1.0)
-    ibvs_damping_px: float = bounded(0.0, 0.0, 1e4, unit="px")
+    ibvs_damping_px: float = bounded(20.0, 0.0, 1e4, unit="px")
     tracking: str = "trajectory"
     max_camera_speed: float = bounded(0.1, 0.0, 2.0, lo_open=True, unit="m/s")
     max_camera_rotation_speed: float = bounded(0.5, 0.0, 5.0, lo_open=True, unit="rad/s")

@@ -405,9 +405,10 @@ def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cm
     cmd.posture = tracker.posture()
     try:
         L = _interaction(cfg.interaction, dets, tracker.ref.projections[k], layout, intr_est)
-        # the feedback is damped while a moving reference carries the camera; the final
-        # view is converged by the plain law
-        mu = 0.0 if tracker.final else cfg.ibvs_damping_px
+        # the trajectory tracker's feedback is damped along poorly observable directions (the
+        # final convergence too: the equilibrium is the plain law's); classical IBVS and the
+        # paper's segments use the plain law of eq. (56)
+        mu = cfg.ibvs_damping_px if tracker.timed else 0.0
         twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est, s_rate, tracker.rate,
                               mu)
         qd = cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)

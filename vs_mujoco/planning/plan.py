@@ -105,8 +105,11 @@ class Plan:
         """Why the plan is not feasible: g*, the binding constraints, the notes."""
         worst = ", ".join(f"{c.name} ({c.margin_min:.3g} {c.unit} at w = {c.w_margin:.2f})"
                           for c in self.binding)
-        return (f"no feasible path (g* = {self.g_star:.3g}); binding: {worst}"
-                + "".join(f"; {n}" for n in self.notes))
+        notes = "".join(f"; {n}" for n in self.notes)
+        if self.g_star > 0:  # feasible in the image: the arm check refused it
+            return (f"the path keeps every image constraint (g* = {self.g_star:.3g}), but the "
+                    f"arm cannot follow it{notes}")
+        return f"no feasible path (g* = {self.g_star:.3g}); binding: {worst}{notes}"
 
     def summary(self) -> dict:
         """The plan's summary in result.json (``plan``)."""
