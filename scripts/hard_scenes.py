@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from vs_mujoco.figures import STRATEGY_LABELS, success_figure
@@ -50,14 +51,23 @@ def main() -> int:
               file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
+    from vs_mujoco.signals import Interrupted, handling_signals
+
     summaries = []
-    for family, kind in SWEEPS:
-        s = run_sweep(kind, a.n, a.seed, out / f"{family}_{kind}", jobs=a.jobs,
-                      family=family, progress=False)
-        summaries.append(s)
-        print(f"{family} {kind}: " + ", ".join(
-            f"{label} {r['success']}/{r['scenes']}" for label, r in s["runs"].items()),
-            flush=True)
+    try:
+        with handling_signals():  # SIGINT/SIGTERM stop the workers too; finished runs stay
+            for family, kind in SWEEPS:
+                t0 = time.perf_counter()
+                s = run_sweep(kind, a.n, a.seed, out / f"{family}_{kind}", jobs=a.jobs,
+                              family=family, progress=False)
+                summaries.append(s)
+                print(f"{family} {kind} ({time.perf_counter() - t0:.0f} s): " + ", ".join(
+                    f"{label} {r['success']}/{r['scenes']}" for label, r in s["runs"].items()),
+                    flush=True)
+    except (Interrupted, KeyboardInterrupt) as e:
+        print(f"interrupted ({e}): the finished runs are kept in {out}; run the same command "
+              "again to resume", file=sys.stderr)
+        return e.exit_code if isinstance(e, Interrupted) else 130
     success_figure(summaries, out / "families.png")
     md = table(summaries)
     (out / "families.md").write_text(md + "\n")

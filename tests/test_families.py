@@ -51,6 +51,34 @@ def _inside_px(pts, intr):
                                            pts[:, 1] + 0.5, intr.height - 0.5 - pts[:, 1]])))
 
 
+def test_closed_form_sphere_margin_matches_brute_force_silhouettes():
+    """The generators' closed-form FOV margin of a sphere equals the margin of its sampled
+    3-D silhouette (tangent rays through the pinhole) to within the sampling's error, for
+    random cameras and spheres; a sphere not wholly in front of the camera gives -1e3."""
+    from vs_mujoco.families import _intrinsics, _margin
+    from vs_mujoco.frames import make_transform, rotvec_to_matrix
+
+    rng = np.random.default_rng(3)
+    intr = _intrinsics((320, 240))
+    checked = 0
+    for _ in range(300):
+        T = make_transform(rotvec_to_matrix(rng.normal(size=3)), 0.3 * rng.normal(size=3))
+        o = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(0.1, 0.8)])
+        r = rng.uniform(0.02, 0.04)
+        P = T[:3, :3] @ o + T[:3, 3]
+        m = _margin(P, r, T, intr)
+        if o[2] <= r + 1e-9:
+            assert m == -1e3
+            continue
+        rays = sphere_silhouette_rays(o, r, 20000)
+        xy = project(rays)
+        px = np.column_stack([intr.fx * xy[:, 0] + intr.cx, intr.fy * xy[:, 1] + intr.cy])
+        assert m == pytest.approx(_inside_px(px, intr), abs=0.02)
+        checked += 1
+    assert checked > 250
+    assert _margin(np.zeros(3), 0.03, np.eye(4), intr) == -1e3  # camera inside the sphere
+
+
 def test_fov_scene_loses_a_target_on_the_straight_path_only(tmp_path):
     scene, views = _build("fov", "spheres", 1, tmp_path)
     intr = scene.camera.intrinsics

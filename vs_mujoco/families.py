@@ -93,11 +93,25 @@ def _sphere(rng: np.random.Generator, c: np.ndarray) -> dict:
 
 
 def _margin(P: np.ndarray, r: float, T: np.ndarray, intr: Intrinsics) -> float:
-    try:
-        (p,) = project_targets([Sphere("s", P, r, (1.0, 0.0, 0.0))], T)
-    except ProjectionError:
+    """FOV margin [px] of a sphere (centre P in the world, radius r) seen by the camera at T
+    (``targets.fov_margin_px`` of its projection, in closed form: the image's extreme x are
+    the tangent planes through the camera centre that contain the image's y direction, ``(ox
+    - x oz)^2 = r^2 (1 + x^2)``, and likewise in y); -1e3 where the sphere is not wholly in
+    front of the camera. About 10x faster than building the projection (the generators call
+    it tens of thousands of times per scene)."""
+    R, t = T[:3, :3], T[:3, 3]
+    o = R.T @ (np.asarray(P, dtype=float) - t)
+    ox, oy, oz = float(o[0]), float(o[1]), float(o[2])
+    if ox * ox + oy * oy + oz * oz <= r * r or oz <= r + 1e-9:
         return -1e3
-    return fov_margin_px(p, intr)
+    d = oz * oz - r * r
+    sx = r * np.sqrt(ox * ox + d)
+    sy = r * np.sqrt(oy * oy + d)
+    umin = intr.fx * (ox * oz - sx) / d + intr.cx
+    umax = intr.fx * (ox * oz + sx) / d + intr.cx
+    vmin = intr.fy * (oy * oz - sy) / d + intr.cy
+    vmax = intr.fy * (oy * oz + sy) / d + intr.cy
+    return float(min(umin + 0.5, intr.width - 0.5 - umax, vmin + 0.5, intr.height - 0.5 - vmax))
 
 
 def _gap(a: dict, b: dict, T: np.ndarray, intr: Intrinsics) -> float:
