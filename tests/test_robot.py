@@ -53,3 +53,35 @@ def test_camera_jacobian_matches_finite_differences(circles_scene):
                      matrix_to_rotvec(T0[:3, :3].T @ T[:3, :3])]
 
     np.testing.assert_allclose(J, central_difference(body_offset, q, 1e-6), atol=1e-6)
+
+
+def test_ik_branch_keeps_the_first_seed_away_from_singularities(spheres_scene):
+    """solve_ik_branch: the first seed's solution when it is well conditioned; past a seed
+    whose solution is too close to a singularity, the next seed's; when no solution meets the
+    bound, the best-conditioned one with the reason; every solution poses the camera (checked
+    by forward kinematics)."""
+    from vs_mujoco.exceptions import UnreachablePoseError
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    views = resolve_views(spheres_scene, kin)
+    T = views.T_world_desired
+    q1, s1, why = kin.solve_ik_branch(T, (views.q_desired,), limit_margin=0.0, smin_min=0.0)
+    np.testing.assert_allclose(q1, views.q_desired, atol=1e-6)
+    assert why == "" and s1 == pytest.approx(kin.jacobian_smin(views.q_desired))
+    # a bound the first seed's solution misses but another's meets
+    mid = 0.5 * (kin.q_lower + kin.q_upper)
+    q_mid = kin.solve_ik(T, mid, limit_margin=0.0)
+    s_mid = kin.jacobian_smin(q_mid)
+    if abs(s_mid - s1) > 1e-3:
+        lo, hi = sorted([(s1, views.q_desired), (s_mid, mid)], key=lambda x: x[0])
+        bound = 0.5 * (lo[0] + hi[0])
+        q, s, why = kin.solve_ik_branch(T, (lo[1], hi[1]), limit_margin=0.0, smin_min=bound)
+        assert s == pytest.approx(hi[0], abs=1e-6) and why == ""
+    q, s, why = kin.solve_ik_branch(T, (views.q_desired, mid), limit_margin=0.0, smin_min=10.0)
+    assert s == pytest.approx(max(s1, s_mid), abs=1e-6) and "singular" in why
+    for qq in (q1, q):
+        assert np.linalg.norm(pose_error(kin.camera_pose(qq), T)[0]) < 1e-4
+    far = T.copy()
+    far[:3, 3] += [5.0, 0.0, 0.0]
+    with pytest.raises(UnreachablePoseError):
+        kin.solve_ik_branch(far, (views.q_desired,), limit_margin=0.0, smin_min=0.0)

@@ -146,6 +146,36 @@ class Kinematics:
         q = np.asarray(q, dtype=float)
         return float(np.min(np.minimum(q - self.q_lower, self.q_upper - q)))
 
+    def solve_ik_branch(self, T_world_camera: np.ndarray, seeds, *, limit_margin: float,
+                        smin_min: float) -> tuple[np.ndarray, float, str]:
+        """IK from each seed in turn (:meth:`solve_ik`), keeping the first solution whose
+        camera Jacobian's smallest singular value is at least ``smin_min`` (away from
+        singular configurations); if none is, the solution with the largest one. Returns
+        (q (7,), its smallest singular value, "" or why the last seed failed).
+
+        Raises:
+            UnreachablePoseError: no seed reaches the pose within the limits.
+        """
+        best: tuple[np.ndarray, float] | None = None
+        why, last_error = "", None
+        for seed in seeds:
+            try:
+                q = self.solve_ik(T_world_camera, seed, limit_margin=limit_margin)
+            except UnreachablePoseError as e:
+                why, last_error = str(e), e
+                continue
+            s = self.jacobian_smin(q)
+            if s >= smin_min:
+                return q, s, ""
+            why = (f"near a singular configuration (smallest singular value of the camera "
+                   f"Jacobian {s:.3f} < {smin_min})")
+            if best is None or s > best[1]:
+                best = (q, s)
+        if best is None:
+            assert last_error is not None
+            raise last_error
+        return best[0], best[1], why
+
     def solve_ik(self, T_world_camera: np.ndarray, q_seed: np.ndarray, *,
                  limit_margin: float = 0.05, tol_m: float = 1e-5,
                  tol_rad: float = 1e-5) -> np.ndarray:

@@ -167,6 +167,18 @@ def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> P
                    scene.features)
 
 
+#: path points this close to the planned end (position [m] and rotation [rad]) are not
+#: required reachable: the planned end is the VVS estimate, several cm from the desired view
+#: on random scenes, and beyond the arm's reach there the final convergence on the measured
+#: view takes over; the desired view itself was taken by the arm. Set on the sphere scenes of
+#: seeds 7000-7099 (tuning data since): checking every end but the last refused 5 of 100, on 4
+#: of which the straight strategy, following the same path, converged; the refused points of
+#: spheres_07041 and 07045 were 5.6 and 5.4 cm, 7.4 and 5.4 degrees from the planned end, with
+#: estimates 12.7 and 5.7 cm off.
+END_EXCUSE_M = 0.1
+END_EXCUSE_RAD = 0.2
+
+
 def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int = 40,
                     limit_margin: float = 0.02) -> tuple[bool, str]:
     """Whether the arm can execute the planned camera poses: IK at up to ``max_checks`` evenly
@@ -174,7 +186,8 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
     controller's margin), away from singular configurations. Each is seeded by the previous
     solution (the branch the arm will follow), then, if that fails or lands within
     ``SINGULAR_REGION / 2`` of a singularity (smallest singular value of the camera Jacobian),
-    by the initial configuration and the middle of the joint ranges. The desired view itself
+    by the desired view's configuration, the initial one and the middle of the joint ranges
+    (:func:`branch_seeds`). The desired view itself
     must lie outside the controller's damped region (``SINGULAR_REGION``): there the arm
     cannot follow the commanded twist, and the run would time out."""
     from .control import SINGULAR_REGION
@@ -184,29 +197,36 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
         return False, (f"the desired view needs the arm near a singular configuration "
                        f"(smallest singular value of the camera Jacobian {s_end:.3f} < "
                        f"{SINGULAR_REGION}): it cannot follow a twist precisely there")
-    # the last end is left out: the desired view was taken by the arm, so it is reachable, and
-    # the planned end is only the *estimate* of it (which can sit just past a joint limit)
+    # the last end, and the ends within END_EXCUSE_M / END_EXCUSE_RAD of it, are left out: the
+    # desired view was taken by the arm, so it is reachable, and the planned end is only the
+    # *estimate* of it (which can sit just past a joint limit)
     idx = np.unique(np.linspace(0, plan.num_seg, min(plan.num_seg, max_checks) + 1).round()
                     .astype(int))[:-1]
     q = views.q_initial
-    mid = 0.5 * (kin.q_lower + kin.q_upper)
+    end = plan.poses[-1]
     for i in idx:
+        D = invert_transform(plan.poses[i]) @ end
+        if np.linalg.norm(D[:3, 3]) <= END_EXCUSE_M and \
+                np.linalg.norm(matrix_to_rotvec(D[:3, :3])) <= END_EXCUSE_RAD:
+            continue  # within the estimate's error of the planned end (see END_EXCUSE_M)
         T = views.T_world_initial @ plan.poses[i]
-        err: str | None = None
-        for seed in (q, views.q_initial, mid):
-            try:
-                qi = kin.solve_ik(T, seed, limit_margin=limit_margin)
-            except UnreachablePoseError as e:
-                err = str(e)
-                continue
-            if (si := kin.jacobian_smin(qi)) >= 0.5 * SINGULAR_REGION:
-                q = qi
-                break
-            err = (f"near a singular configuration (smallest singular value of the camera "
-                   f"Jacobian {si:.3f} < {0.5 * SINGULAR_REGION})")
-        else:
+        try:
+            qi, si, err = kin.solve_ik_branch(T, branch_seeds(q, views, kin),
+                                              limit_margin=limit_margin,
+                                              smin_min=0.5 * SINGULAR_REGION)
+        except UnreachablePoseError as e:
+            return False, f"segment end {i} (w = {plan.w[i]:.3f}): {e}"
+        if si < 0.5 * SINGULAR_REGION:
             return False, f"segment end {i} (w = {plan.w[i]:.3f}): {err}"
+        q = qi
     return True, ""
+
+
+def branch_seeds(q_prev: np.ndarray, views: Views, kin: Kinematics) -> tuple[np.ndarray, ...]:
+    """IK seeds along a path, in order: the previous solution (the branch the arm follows),
+    the desired view's configuration (the arm took that view, so that branch reaches the
+    path's end), the initial configuration, the middle of the joint ranges."""
+    return (q_prev, views.q_desired, views.q_initial, 0.5 * (kin.q_lower + kin.q_upper))
 
 
 #: feasible paths re-planned from random starts when the arm cannot follow the first one
@@ -219,9 +239,10 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
     """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
 
     The IK check (``planner.check_ik``, :func:`check_reachable`): when the arm cannot follow
-    the plan, up to ``IK_REPLANS`` other feasible paths are planned from random starts and the
-    first the arm can follow is taken (noted); else the plan is marked infeasible, with a
-    note saying where.
+    the plan, the straight path is taken if it keeps every image constraint and the arm can
+    follow it; else up to ``IK_REPLANS`` other feasible paths are planned from random starts
+    and the first the arm can follow is taken (noted); else the plan is marked infeasible,
+    with a note saying where.
     """
     prob = planning_problem(scene, model, views)
     straight = evaluate_path(PolynomialPath(T_estimate, scene.planner.sigma,
@@ -231,6 +252,12 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
     if scene.planner.check_ik and kin is not None and plan.feasible:
         ok, why = check_reachable(plan, kin, views)
         tried = 0
+        if not ok and straight.feasible and check_reachable(straight, kin, views)[0]:
+            # the unplanned path keeps the image constraints too, and the arm can follow it
+            plan, ok = replace(straight, notes=(
+                *straight.notes, f"the straight path (b = d = 0) is taken: it keeps every "
+                f"image constraint and the arm can follow it, the optimised path not "
+                f"({why})")), True
         while not ok and tried < IK_REPLANS:  # another feasible path, from a random start
             tried += 1
             other = plan_path(T_estimate, prob, np.random.default_rng([tried, 0x1C]),

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import ControllerConfig
-from .control import damped_pinv
+from .control import SINGULAR_REGION, damped_pinv
 from .exceptions import InvalidArgumentError, UnreachablePoseError
 from .features import FeatureLayout
 from .frames import matrix_to_rotvec
@@ -94,13 +94,19 @@ def _camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
-                 T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3
+                 T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3,
+                 q_hint: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (each seeded by the previous),
     the controller's damped inverse of J times xi there (:func:`vs_mujoco.control.damped_pinv`:
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
     as the larger of the two IK points around each sample. Also the chain itself: its path
-    abscissae (P,) and joint angles (P, 7)."""
+    abscissae (P,) and joint angles (P, 7). A point where the previous solution's branch is
+    singular (smallest singular value below SINGULAR_REGION / 2) is solved again from
+    ``q_hint`` (the desired view's configuration), ``q0`` and the middle of the ranges
+    (:meth:`Kinematics.solve_ik_branch`), as the plan's IK check does."""
+    seeds_after = () if q_hint is None else (np.asarray(q_hint, dtype=float), np.asarray(q0),
+                                              0.5 * (kin.q_lower + kin.q_upper))
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     q = np.asarray(q0, dtype=float)
     rates, chain = [], []
@@ -108,7 +114,8 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
         # an unreachable point keeps the last configuration: the plan's IK check covers
         # reachability, this only sizes the joint rates
         with contextlib.suppress(UnreachablePoseError):
-            q = kin.solve_ik(T_world_f0 @ poses[i], q, limit_margin=0.0)
+            q = kin.solve_ik_branch(T_world_f0 @ poses[i], (q, *seeds_after), limit_margin=0.0,
+                                    smin_min=0.5 * SINGULAR_REGION)[0]
         chain.append(q)
         rates.append(np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i]))
     rates_a = np.array(rates)
@@ -118,10 +125,12 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
 
 
 def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
-             T_world_f0: np.ndarray, q0: np.ndarray, n: int = GRID) -> TimeLaw:
+             T_world_f0: np.ndarray, q0: np.ndarray, n: int = GRID,
+             q_hint: np.ndarray | None = None) -> TimeLaw:
     """The fastest w(t) within the camera and joint limits of ``cfg`` (see the module
     docstring). ``T_world_f0``: the initial camera pose (the path's frame F0) in the world;
-    ``q0``: the arm there.
+    ``q0``: the arm there; ``q_hint``: the arm at the desired view (an IK seed where the
+    chain from q0 meets a singular configuration).
 
     Raises:
         InvalidArgumentError: a non-positive limit.
@@ -136,7 +145,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     xi = _camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
-    dq, ik_w, ik_q = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping)
+    dq, ik_w, ik_q = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping, q_hint)
     tiny = 1e-12
     vmax = np.minimum(cfg.max_camera_speed / np.maximum(v, tiny),
                       cfg.max_camera_rotation_speed / np.maximum(om, tiny))
