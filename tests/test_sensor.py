@@ -165,9 +165,10 @@ def test_a_thin_ring_blurred_below_its_colour_is_still_found(tmp_path):
     blur no pixel keeps the ring's full colour, and the colour boxes find nothing; the faint
     hue seeds the ring, fitted to 0.3 px of its analytic ellipse."""
     from vs_mujoco.extraction import ExtractionOptions
-    from vs_mujoco.families import family_scene
 
-    base = family_scene("rotation", "circles", 9000, tmp_path).read_text()
+    # rotation_circles_09000 as the rotation family built it before its ends had to leave
+    # the avoidance region (the study's scene; the seed now builds another one)
+    base = (Path(__file__).parent / "data" / "thin_rings.toml").read_text()
     p = tmp_path / "b.toml"
     p.write_text(base.replace("[camera]\n", "[camera]\nblur_px = 1.0\n", 1))
     scene = load_scene(p)
