@@ -331,3 +331,33 @@ def test_a_joint_at_its_limit_is_held_and_the_others_move_the_camera(spheres_sce
     # the camera still moves as commanded, scaled only by the rate limits
     np.testing.assert_allclose(J @ qd, cmd.last_scale * twist, atol=1e-3 * np.linalg.norm(twist))
     assert cmd.last_scale > 0.1
+
+
+def test_two_joints_at_their_limits_are_both_held(spheres_scene):
+    """Joints 5 and 7 at their margins and a twist that drives both further (as on
+    fov_spheres_08118, where holding one joint only froze the arm): both are held, neither
+    passes its margin, and the other five still move the camera along the twist."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    cmd = _command(kin, null_gain=0.0)
+    q[4] = kin.q_upper[4] - cmd.limit_margin
+    q[6] = kin.q_upper[6] - cmd.limit_margin
+    J = kin.camera_jacobian(q)
+    dt = 1 / 30
+
+    def drives_both(tw):  # both pushed out, and still the other when the worse is held
+        plain = cmd.raw(J, tw, q)
+        if plain[4] <= 0 or plain[6] <= 0:
+            return False
+        one = cmd.raw(J, tw, q, np.arange(7) == (4 if plain[4] > plain[6] else 6))
+        return max(one[4], one[6]) > 1e-3
+
+    rng = np.random.default_rng(0)
+    twist = next(tw for tw in (0.03 * v / np.linalg.norm(v) for v in rng.normal(size=(500, 6)))
+                 if drives_both(tw))
+    qd = cmd(J, twist, q, dt)
+    assert qd[4] == 0.0 and qd[6] == 0.0
+    assert np.all(q + qd * dt <= kin.q_upper - cmd.limit_margin + 1e-12)
+    moved = J @ qd
+    assert cmd.last_scale > 0.05 and np.dot(moved, twist) > 0.9 * np.linalg.norm(moved) * \
+        np.linalg.norm(twist)

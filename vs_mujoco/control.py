@@ -32,6 +32,8 @@ MAX_DAMPING = 0.04
 AVOID_REGION = 2 * SINGULAR_REGION
 #: its joint speed [rad/s] at a singularity, ramping linearly from 0 at AVOID_REGION
 AVOID_SPEED = 0.3
+#: most joints the command holds at their position margins at once (joint clamping)
+MAX_LOCKED = 3
 
 
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
@@ -212,9 +214,11 @@ class JointCommand:
                 and jerk of the command are its changes over this interval.
 
         A joint whose raw command would pass its position margin within dt is held (the
-        joint most over), and the command is solved again with the other six (joint
-        clamping): the camera keeps moving instead of stalling at the limit
-        (``last_locked``: that joint, -1 if none).
+        joint most over), and the command is solved again with the others (joint clamping),
+        up to ``MAX_LOCKED`` joints in turn: the camera keeps moving instead of stalling at
+        the limits (``last_locked``: the first joint held, -1 if none). (With one joint only,
+        fov scenes rolled by 150 degrees froze with joints 5 and 7 both at their margins:
+        fov_spheres_08118.)
 
         The raw command is multiplied by one factor alpha in [0, 1], the largest that keeps
         every joint within its velocity limit, its acceleration and jerk limits (relative to
@@ -233,12 +237,18 @@ class JointCommand:
         hi_q = (self.q_upper - self.limit_margin - q) / dt
         # a joint that would pass its position margin within dt is held, and the other six
         # do the camera's motion (scaling the whole command instead stalls the arm there)
-        over = np.maximum(np.minimum(lo_q, 0.0) - qd, qd - np.maximum(hi_q, 0.0))
         self.last_locked = -1
-        if np.any(over > 1e-12):
+        locked = np.zeros(7, dtype=bool)
+        for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first
+            over = np.maximum(np.minimum(lo_q, 0.0) - qd, qd - np.maximum(hi_q, 0.0))
+            over[locked] = 0.0
+            if not np.any(over > 1e-12):
+                break
             k = int(np.argmax(over))
-            qd = self.raw(J, twist, q, np.arange(7) == k)
-            self.last_locked = k
+            locked[k] = True
+            qd = self.raw(J, twist, q, locked)
+            if self.last_locked < 0:
+                self.last_locked = k
         if not np.all(np.isfinite(qd)):
             raise ControlError("the joint command came out non-finite (singular damped "
                                "least squares); nothing was commanded")

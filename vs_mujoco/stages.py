@@ -211,7 +211,7 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
             continue  # within the estimate's error of the planned end (see END_EXCUSE_M)
         T = views.T_world_initial @ plan.poses[i]
         try:
-            qi, si, err = kin.solve_ik_branch(T, branch_seeds(q, views, kin),
+            qi, si, err = kin.solve_ik_branch(T, branch_seeds(q, float(plan.w[i]), views, kin),
                                               limit_margin=limit_margin,
                                               smin_min=0.5 * SINGULAR_REGION)
         except UnreachablePoseError as e:
@@ -222,11 +222,16 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
     return True, ""
 
 
-def branch_seeds(q_prev: np.ndarray, views: Views, kin: Kinematics) -> tuple[np.ndarray, ...]:
-    """IK seeds along a path, in order: the previous solution (the branch the arm follows),
-    the desired view's configuration (the arm took that view, so that branch reaches the
-    path's end), the initial configuration, the middle of the joint ranges."""
-    return (q_prev, views.q_desired, views.q_initial, 0.5 * (kin.q_lower + kin.q_upper))
+def branch_seeds(q_prev: np.ndarray, w: float, views: Views, kin: Kinematics
+                 ) -> tuple[np.ndarray, ...]:
+    """IK seeds at path abscissa w, in order: the joint-space interpolation from the initial
+    to the desired view's configuration at w (the arm took both views, so that homotopy ends
+    on a branch that reaches the path's end: a chain that only continued the previous
+    solution rode joint 7 into its limit on 150-degree rolls and then jumped to another
+    branch the arm cannot reach in its null space, fov_spheres_08118), the previous solution,
+    the desired configuration, the initial one, the middle of the joint ranges."""
+    return (views.q_initial + w * (views.q_desired - views.q_initial), q_prev, views.q_desired,
+            views.q_initial, 0.5 * (kin.q_lower + kin.q_upper))
 
 
 #: feasible paths re-planned from random starts when the arm cannot follow the first one

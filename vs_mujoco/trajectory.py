@@ -102,19 +102,23 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
     as the larger of the two IK points around each sample. Also the chain itself: its path
     abscissae (P,) and joint angles (P, 7). A point where the previous solution's branch is
-    singular (smallest singular value below SINGULAR_REGION / 2) is solved again from
-    ``q_hint`` (the desired view's configuration), ``q0`` and the middle of the ranges
-    (:meth:`Kinematics.solve_ik_branch`), as the plan's IK check does."""
-    seeds_after = () if q_hint is None else (np.asarray(q_hint, dtype=float), np.asarray(q0),
-                                              0.5 * (kin.q_lower + kin.q_upper))
+    With ``q_hint`` (the desired view's configuration) each point is seeded first by the
+    joint-space interpolation from q0 to it at w, then by the previous solution, q_hint, q0
+    and the middle of the ranges, keeping the first solution away from singularities
+    (:meth:`Kinematics.solve_ik_branch`), as the plan's IK check does
+    (:func:`vs_mujoco.stages.branch_seeds`)."""
+    q0 = np.asarray(q0, dtype=float)
+    q1 = None if q_hint is None else np.asarray(q_hint, dtype=float)
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     q = np.asarray(q0, dtype=float)
     rates, chain = [], []
     for i in idx:
         # an unreachable point keeps the last configuration: the plan's IK check covers
         # reachability, this only sizes the joint rates
+        seeds = (q,) if q1 is None else (q0 + w[i] * (q1 - q0), q, q1, q0,
+                                         0.5 * (kin.q_lower + kin.q_upper))
         with contextlib.suppress(UnreachablePoseError):
-            q = kin.solve_ik_branch(T_world_f0 @ poses[i], (q, *seeds_after), limit_margin=0.0,
+            q = kin.solve_ik_branch(T_world_f0 @ poses[i], seeds, limit_margin=0.0,
                                     smin_min=0.5 * SINGULAR_REGION)[0]
         chain.append(q)
         rates.append(np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i]))
