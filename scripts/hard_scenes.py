@@ -2,9 +2,12 @@
 figure of the success rates with their 95 % intervals and one markdown table.
 
     python scripts/hard_scenes.py [--n 30] [--seed 8000] [--jobs 2] [--out out/families]
+    python scripts/hard_scenes.py --report [--out out/families]
 
 Each sweep is a normal ``vs-mujoco sweep --family F --kind K`` folder under ``--out`` (resumable:
 a rerun skips finished scenes); ``families.png`` and ``families.md`` summarise them.
+``--report`` runs nothing: it summarises the sweep folders already under ``--out`` (each with
+its own n, e.g. sweeps run separately with ``vs-mujoco sweep --family``).
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=8000, help="first seed")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default="out/families")
+    ap.add_argument("--report", action="store_true",
+                    help="only summarise the finished sweep folders under --out")
     a = ap.parse_args()
     out = Path(a.out)
     ours = {f"{f}_{k}" for f, k in SWEEPS} | {"families.png", "families.md", "families.json"}
@@ -50,6 +55,13 @@ def main() -> int:
         print(f"error: {out} holds files this script did not write; choose another --out",
               file=sys.stderr)
         return 2
+    if a.report:
+        summaries = [json.loads((out / f"{f}_{k}" / "summary.json").read_text())
+                     for f, k in SWEEPS if (out / f"{f}_{k}" / "summary.json").is_file()]
+        if not summaries:
+            print(f"error: no finished sweep (summary.json) under {out}", file=sys.stderr)
+            return 2
+        return _write(summaries, out)
     out.mkdir(parents=True, exist_ok=True)
     from vs_mujoco.signals import Interrupted, handling_signals
 
@@ -68,6 +80,10 @@ def main() -> int:
         print(f"interrupted ({e}): the finished runs are kept in {out}; run the same command "
               "again to resume", file=sys.stderr)
         return e.exit_code if isinstance(e, Interrupted) else 130
+    return _write(summaries, out)
+
+
+def _write(summaries: list[dict], out: Path) -> int:
     success_figure(summaries, out / "families.png")
     md = table(summaries)
     (out / "families.md").write_text(md + "\n")
