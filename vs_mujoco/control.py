@@ -235,8 +235,8 @@ class JointCommand:
         qd = self.raw(J, twist, q)
         lo_q = (self.q_lower + self.limit_margin - q) / dt
         hi_q = (self.q_upper - self.limit_margin - q) / dt
-        # a joint that would pass its position margin within dt is held, and the other six
-        # do the camera's motion (scaling the whole command instead stalls the arm there)
+        # a joint that would pass its position margin within dt is held, and the others do
+        # the camera's motion (scaling the whole command instead stalls the arm there)
         self.last_locked = -1
         locked = np.zeros(7, dtype=bool)
         for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first

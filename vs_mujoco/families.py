@@ -269,8 +269,9 @@ def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES)
 
 def _check(family: str):
     """The family's property, on the validated scene: what fails (empty: holds)."""
+    kin = default_kinematics()  # once per scene, not per draw
+
     def check(scene: Scene, views: Views) -> list[str]:
-        kin = default_kinematics()
         bad = [f"the {which} arm configuration is in the controller's avoidance region "
                f"(smallest singular value of the camera Jacobian {s:.3f} < {AVOID_REGION})"
                for which, q in (("initial", views.q_initial), ("desired", views.q_desired))

@@ -154,11 +154,9 @@ class Tracker:
         ref = self.ref
         if not self.timed or ref.t is None or ref.rates is None:
             return ref.features[self.seg], None, self.seg
-        t = ref.t
-        if self.tau >= t[-1]:
+        if self.tau >= ref.t[-1]:
             return ref.features[-1], np.zeros(ref.features.shape[1]), ref.num_seg
-        i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
-        a = (self.tau - t[i]) / (t[i + 1] - t[i])
+        i, a = self._bracket(ref.t)
         s = (1 - a) * ref.features[i] + a * ref.features[i + 1]
         r = (1 - a) * ref.rates[i] + a * ref.rates[i + 1]
         return s, r, i if a < 0.5 else i + 1
@@ -169,12 +167,16 @@ class Tracker:
         ref = self.ref
         if ref.postures is None or not self.timed or ref.t is None:
             return None
-        t = ref.t
-        if self.tau >= t[-1]:
+        if self.tau >= ref.t[-1]:
             return ref.postures[-1]
-        i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
-        a = (self.tau - t[i]) / (t[i + 1] - t[i])
+        i, a = self._bracket(ref.t)
         return (1 - a) * ref.postures[i] + a * ref.postures[i + 1]
+
+    def _bracket(self, t: np.ndarray) -> tuple[int, float]:
+        """The reference rows (i, i + 1) around tau in the row times t, and tau's fraction a
+        of the way from row i to row i + 1."""
+        i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
+        return i, float((self.tau - t[i]) / (t[i + 1] - t[i]))
 
     def pass_segments(self, s, err, layout, intr, window) -> np.ndarray:
         """Segments mode: pass every s_i* already within the threshold; the error to the

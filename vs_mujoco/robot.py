@@ -146,6 +146,20 @@ class Kinematics:
         q = np.asarray(q, dtype=float)
         return float(np.min(np.minimum(q - self.q_lower, self.q_upper - q)))
 
+    def branch_seeds(self, q_prev: np.ndarray, w: float, q_initial: np.ndarray,
+                     q_desired: np.ndarray) -> tuple[np.ndarray, ...]:
+        """IK seeds (7,) at path abscissa w, in order: the joint-space interpolation from the
+        initial to the desired configuration at w (the arm took both views, so that homotopy
+        ends on a branch that reaches the path's end: a chain that only continued the
+        previous solution rode joint 7 into its limit on 150-degree rolls and then jumped to
+        another branch the arm cannot reach in its null space, fov_spheres_08118), the
+        previous solution, the desired configuration, the initial one, the middle of the
+        joint ranges."""
+        q0 = np.asarray(q_initial, dtype=float)
+        q1 = np.asarray(q_desired, dtype=float)
+        return (q0 + w * (q1 - q0), np.asarray(q_prev, dtype=float), q1, q0,
+                0.5 * (self.q_lower + self.q_upper))
+
     def solve_ik_branch(self, T_world_camera: np.ndarray, seeds, *, limit_margin: float,
                         smin_min: float) -> tuple[np.ndarray, float, str]:
         """IK from each seed in turn (:meth:`solve_ik`), keeping the first solution whose

@@ -183,11 +183,10 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
                     limit_margin: float = 0.02) -> tuple[bool, str]:
     """Whether the arm can execute the planned camera poses: IK at up to ``max_checks`` evenly
     spaced segment ends before the last, ``limit_margin`` inside the joint limits (the
-    controller's margin), away from singular configurations. Each is seeded by the previous
-    solution (the branch the arm will follow), then, if that fails or lands within
-    ``SINGULAR_REGION / 2`` of a singularity (smallest singular value of the camera Jacobian),
-    by the desired view's configuration, the initial one and the middle of the joint ranges
-    (:func:`branch_seeds`). The desired view itself
+    controller's margin), away from singular configurations: the first solution, over the
+    seeds of :meth:`Kinematics.branch_seeds` (the interpolation between the two views'
+    configurations, the previous solution, ...), that is not within ``SINGULAR_REGION / 2``
+    of a singularity (smallest singular value of the camera Jacobian). The desired view itself
     must lie outside the controller's damped region (``SINGULAR_REGION``): there the arm
     cannot follow the commanded twist, and the run would time out."""
     from .control import SINGULAR_REGION
@@ -211,7 +210,8 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
             continue  # within the estimate's error of the planned end (see END_EXCUSE_M)
         T = views.T_world_initial @ plan.poses[i]
         try:
-            qi, si, err = kin.solve_ik_branch(T, branch_seeds(q, float(plan.w[i]), views, kin),
+            seeds = kin.branch_seeds(q, float(plan.w[i]), views.q_initial, views.q_desired)
+            qi, si, err = kin.solve_ik_branch(T, seeds,
                                               limit_margin=limit_margin,
                                               smin_min=0.5 * SINGULAR_REGION)
         except UnreachablePoseError as e:
@@ -220,18 +220,6 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
             return False, f"segment end {i} (w = {plan.w[i]:.3f}): {err}"
         q = qi
     return True, ""
-
-
-def branch_seeds(q_prev: np.ndarray, w: float, views: Views, kin: Kinematics
-                 ) -> tuple[np.ndarray, ...]:
-    """IK seeds at path abscissa w, in order: the joint-space interpolation from the initial
-    to the desired view's configuration at w (the arm took both views, so that homotopy ends
-    on a branch that reaches the path's end: a chain that only continued the previous
-    solution rode joint 7 into its limit on 150-degree rolls and then jumped to another
-    branch the arm cannot reach in its null space, fov_spheres_08118), the previous solution,
-    the desired configuration, the initial one, the middle of the joint ranges."""
-    return (views.q_initial + w * (views.q_desired - views.q_initial), q_prev, views.q_desired,
-            views.q_initial, 0.5 * (kin.q_lower + kin.q_upper))
 
 
 #: feasible paths re-planned from random starts when the arm cannot follow the first one

@@ -53,7 +53,7 @@ class TimeLaw:
         wdot: (N,) dw/dt [1/s] (0 at both ends).
         v_per_w, omega_per_w: (N,) camera speed [m] and rotation speed [rad] per unit w.
         ik_w, ik_q: (P,) path abscissae and (P, 7) joint angles [rad] of the IK chain along the
-            path (each solution seeded by the previous one, from the arm's start): the branch
+            path (from the arm's start, :func:`_joint_rates`): the branch
             of the arm's self-motion the plan was checked on, which the joint command's
             null space follows (:meth:`posture`); None where no chain was computed.
     """
@@ -97,26 +97,22 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
                  T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3,
                  q_hint: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (each seeded by the previous),
+    """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (a chain from q0),
     the controller's damped inverse of J times xi there (:func:`vs_mujoco.control.damped_pinv`:
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
     as the larger of the two IK points around each sample. Also the chain itself: its path
-    abscissae (P,) and joint angles (P, 7). A point where the previous solution's branch is
-    With ``q_hint`` (the desired view's configuration) each point is seeded first by the
-    joint-space interpolation from q0 to it at w, then by the previous solution, q_hint, q0
-    and the middle of the ranges, keeping the first solution away from singularities
-    (:meth:`Kinematics.solve_ik_branch`), as the plan's IK check does
-    (:func:`vs_mujoco.stages.branch_seeds`)."""
-    q0 = np.asarray(q0, dtype=float)
-    q1 = None if q_hint is None else np.asarray(q_hint, dtype=float)
+    abscissae (P,) and joint angles (P, 7). With ``q_hint`` (the desired view's
+    configuration) each point takes the first solution away from singularities over the
+    seeds of :meth:`Kinematics.branch_seeds` (the interpolation from q0 to q_hint at w, the
+    previous solution, ...), as the plan's IK check does; without it, the previous solution
+    alone."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     q = np.asarray(q0, dtype=float)
     rates, chain = [], []
     for i in idx:
         # an unreachable point keeps the last configuration: the plan's IK check covers
         # reachability, this only sizes the joint rates
-        seeds = (q,) if q1 is None else (q0 + w[i] * (q1 - q0), q, q1, q0,
-                                         0.5 * (kin.q_lower + kin.q_upper))
+        seeds = (q,) if q_hint is None else kin.branch_seeds(q, float(w[i]), q0, q_hint)
         with contextlib.suppress(UnreachablePoseError):
             q = kin.solve_ik_branch(T_world_f0 @ poses[i], seeds, limit_margin=0.0,
                                     smin_min=0.5 * SINGULAR_REGION)[0]
