@@ -236,3 +236,51 @@ def test_a_converged_wrong_minimum_from_f0_is_not_the_estimate(tmp_path):
     assert est.best.residual_px < first.residual_px - TIE_PX
     dt, dr = pose_error(est.T, v.T_initial_desired)
     assert dt < 1e-4 and dr < 1e-4
+
+
+def test_the_roll_aligned_start_is_the_true_pose_of_a_pure_roll(circles_scene, spheres_scene):
+    """F0 rolled about its optical axis by 60-170 degrees (either way): the image turns
+    rigidly, and the start built from the targets' image centroids is that pose."""
+    from vs_mujoco.estimation import roll_aligned_start
+
+    for scene in (circles_scene, spheres_scene):
+        views = resolve_views(scene)
+        model = targets_in_frame(scene.targets, views.T_world_initial)
+        lay = default_layout(model)
+        for deg in (60.0, -100.0, 170.0):
+            T = make_transform(Rotation.from_euler("z", deg, degrees=True).as_matrix(),
+                               np.zeros(3))
+            s, _ = stacked_features(project_targets(model, T), lay)
+            start = roll_aligned_start(model, s, lay)
+            dt, dr = pose_error(start, T)
+            assert dt < 1e-12 and dr < 1e-9, (deg, dr)
+    one = targets_in_frame(spheres_scene.targets[:1], views.T_world_initial)
+    assert roll_aligned_start(one, np.zeros(3), default_layout(one)) is None
+
+
+def test_an_ambiguous_estimate_goes_to_the_pose_the_arm_can_take():
+    """tests/data/two_rings_roll.toml (two rings, a 109-degree roll; rotation_circles_08217
+    as first built). Without the roll-aligned start no start found the true pose; with it,
+    the true pose is a candidate, but noise makes a wrong one 36 cm away fit better. Given the
+    arm, the estimate takes the candidate it can reach: within 3 cm and 5 degrees of the
+    truth."""
+    from pathlib import Path
+
+    from vs_mujoco.robot import Kinematics
+    from vs_mujoco.scene import load_scene
+    from vs_mujoco.simulation import Simulation
+
+    scene = load_scene(Path(__file__).parent / "data" / "two_rings_roll.toml")
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    with Simulation(scene) as sim:
+        blind = estimate_scene(scene, sim, views)
+        aware = estimate_scene(scene, sim, views, kin=kin)
+    assert blind.estimate.ambiguous and blind.choice == ""
+    assert blind.error[0] > 0.3  # the best fit is the wrong pose
+    assert any(pose_error(T, views.T_initial_desired)[0] < 0.03
+               for T, _ in blind.estimate.candidates)
+    dt, dr = aware.error
+    assert dt < 0.03 and dr < np.deg2rad(5.0), (dt, dr)
+    assert aware.choice.startswith("candidate 1")
+    assert aware.to_dict()["choice"] == aware.choice

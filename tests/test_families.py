@@ -124,3 +124,31 @@ def test_rotation_scene_rolls_about_the_optical_axis(kind, tmp_path):
     assert np.deg2rad(90) - 1e-6 <= angle <= np.deg2rad(170) + 1e-6
     assert abs(rv[2]) / angle > 0.999  # about the optical axis
     assert np.linalg.norm(T[:3, 3]) <= 0.08 + 1e-9
+
+
+def test_a_ring_half_hidden_at_an_end_is_refused(tmp_path):
+    """rotation_circles_08229 as first built: circle1 seen through circle2's hole, 45 % of its
+    outline hidden at the initial view (extracted, but within 0.15 of the limit; the run lost
+    it at frame 1). The render check refuses it; a scene built now keeps every ring's hidden
+    share within half the limit at both ends."""
+    from pathlib import Path
+
+    from vs_mujoco.extraction import MAX_OCCLUDED_FRACTION, detect_targets
+    from vs_mujoco.random_scenes import END_OCCLUDED_SHARE, _render_check
+    from vs_mujoco.simulation import Simulation
+
+    scene = load_scene(Path(__file__).parent / "data" / "overlapping_rings.toml")
+    views = resolve_views(scene, default_kinematics())
+    bad = _render_check(scene, views)
+    assert any(b.startswith("circle1") and "hidden by another target in the initial image" in b
+               for b in bad), bad
+    limit = END_OCCLUDED_SHARE * MAX_OCCLUDED_FRACTION["circle"]
+    for seed in (8229, 8237):
+        built = load_scene(family_scene("rotation", "circles", seed, tmp_path))
+        v = resolve_views(built, default_kinematics())
+        with Simulation(built) as sim:
+            for q in (v.q_initial, v.q_desired):
+                sim.set_q(q)
+                dets = detect_targets(sim.render_camera(), built.targets,
+                                      options=sim.extraction_options)
+                assert all(d.ok and d.occluded_fraction <= limit for d in dets)

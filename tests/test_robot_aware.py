@@ -28,13 +28,20 @@ def test_a_plan_the_arm_cannot_follow_is_replanned(tmp_path):
     assert rec.status == Status.CONVERGED
 
 
-def test_a_straight_path_without_an_image_of_a_target_ends_with_a_status(tmp_path):
-    """rotation family, circles, seed 8017: on the straight path a ring reaches behind the
-    camera, so its reference cannot be computed; the run says so (it used to end as
-    ``error``)."""
+def test_a_straight_path_without_an_image_of_a_target_ends_with_a_status(tmp_path,
+                                                                         monkeypatch):
+    """rotation family, circles, seed 8017, estimated as before the roll-aligned start and
+    the arm-aware choice among ambiguous candidates existed: the estimate is a wrong pose, on
+    whose straight path a ring reaches behind the camera, so its reference cannot be
+    computed; the run says so (it used to end as ``error``). With both, the estimate is
+    right and the run converges."""
+    from vs_mujoco import estimation, stages
     from vs_mujoco.families import family_scene
 
     scene = load_scene(family_scene("rotation", "circles", 8017, tmp_path))
+    assert run_pipeline(scene, strategy="straight").record.status == Status.CONVERGED
+    monkeypatch.setattr(estimation, "roll_aligned_start", lambda *a: None)
+    monkeypatch.setattr(stages, "prefer_reachable", lambda rep, *a: rep)
     rec = run_pipeline(scene, strategy="straight").record
     assert rec.status == Status.INFEASIBLE_PLAN, rec.message
     assert "cannot be tracked" in rec.message and "behind the camera" in rec.message

@@ -169,15 +169,17 @@ def cmd_model(args) -> int:
 def cmd_estimate(args) -> int:
     """Estimate the displacement between the views by VVS; compare with the truth."""
     from .figures import estimate_figures
-    from .pipeline import estimate_scene
+    from .pipeline import believed_kinematics, estimate_scene
     from .run import write_estimate
     from .simulation import Simulation
 
     scene, kin, views = _setup(args)
     with _output(args, scene) as out:
         with Simulation(scene) as sim:
+            kin_b, _ = believed_kinematics(scene, kin, views)
             rep = estimate_scene(scene, sim, views, noise_px=args.noise, seed=args.seed,
-                                 intrinsics="true" if args.true_intrinsics else "estimate")
+                                 intrinsics="true" if args.true_intrinsics else "estimate",
+                                 kin=kin_b)
         write_estimate(out.tmp / "estimate.json", scene, rep)
         rec = {"scene": scene.name, **rep.to_dict()}
         intr = (scene.camera.intrinsics if args.true_intrinsics
@@ -189,15 +191,16 @@ def cmd_estimate(args) -> int:
     return 0 if rec["converged"] else 1
 
 
-def _estimate_or_truth(args, scene, sim, views):
-    """(T_end, model, estimate report or None): the VVS estimate, or the true displacement."""
+def _estimate_or_truth(args, scene, sim, views, kin):
+    """(T_end, model, estimate report or None): the VVS estimate (ambiguities resolved
+    towards what the arm ``kin`` can take), or the true displacement."""
     from .pipeline import estimate_scene
     from .targets import targets_in_frame
 
     if getattr(args, "true_displacement", False):
         return views.T_initial_desired, targets_in_frame(scene.targets,
                                                          views.T_world_initial), None
-    rep = estimate_scene(scene, sim, views, seed=getattr(args, "seed", None))
+    rep = estimate_scene(scene, sim, views, seed=getattr(args, "seed", None), kin=kin)
     return rep.estimate.T, rep.model, rep
 
 
@@ -210,9 +213,9 @@ def cmd_plan(args) -> int:
 
     scene, kin, views = _setup(args)
     with _output(args, scene) as out:
-        with Simulation(scene) as sim:
-            T_end, model, rep = _estimate_or_truth(args, scene, sim, views)
         kin_b, views_b = believed_kinematics(scene, kin, views)
+        with Simulation(scene) as sim:
+            T_end, model, rep = _estimate_or_truth(args, scene, sim, views, kin_b)
         straight, plan = plan_scene(scene, model, views_b, T_end, kin_b)
         intr = scene.camera.intrinsics_estimate
         write_plan(out.tmp / "plan.json", scene, plan, straight, intr,

@@ -32,10 +32,12 @@ noiseless features this recovers the pose far more precisely than a 1 px stop.
 
 Ambiguity: more than one camera frame can give the same view (two coplanar circles are seen
 identically after a half turn about the line through their centres, for example). Besides the
-start at F0, ``restarts`` starts are drawn by rotating F0 rigidly about the targets' centroid
-(which keeps the targets in front of the camera), and the converged poses are clustered; more
-than one cluster is reported as ambiguous, with every candidate. The best estimate is the
-converged start with the smallest residual, or the start at F0 where it is within ``TIE_PX``
+start at F0 and F0 rolled about its optical axis by the turn of the image centroids
+(:func:`roll_aligned_start`: large rolls lie outside F0's basin), ``restarts`` starts are
+drawn by rotating F0 rigidly about the targets' centroid (which keeps the targets in front of
+the camera), and the converged poses are clustered; more than one cluster is reported as
+ambiguous, with every candidate. The best estimate is the converged start with the smallest
+residual, or the first of the two informed starts (F0, then the rolled one) within ``TIE_PX``
 of that.
 """
 
@@ -64,7 +66,7 @@ from .targets import (
 
 __all__ = ["MAX_CONDITION", "SAME_POSE_M", "SAME_POSE_RAD", "STOP_DIVERGED", "STOP_MAX_ITERATIONS",
            "STOP_SINGULAR", "TIE_PX", "STOP_STATIONARY", "STOP_THRESHOLD", "Estimate", "VvsRun",
-           "estimate_displacement", "random_starts", "servo"]
+           "estimate_displacement", "random_starts", "roll_aligned_start", "servo"]
 
 STOP_THRESHOLD = "threshold"
 STOP_STATIONARY = "stationary"
@@ -74,9 +76,9 @@ STOP_SINGULAR = "singular"
 
 #: Two converged poses closer than this are the same candidate (m, rad).
 SAME_POSE_M = 5e-3
-#: The start at F0 (the paper's) is kept as the best unless another converged start explains
-#: the image better by more than this [px] (a tie, e.g. a symmetric view, goes to F0's: the
-#: smaller displacement).
+#: The start at F0 (the paper's), then the roll-aligned one, is kept as the best unless another
+#: converged start explains the image better by more than this [px] (a tie, e.g. a symmetric
+#: view, goes to F0's: the smaller displacement).
 TIE_PX = 0.1
 SAME_POSE_RAD = np.deg2rad(1.0)
 #: cond(L) above this is a singular interaction matrix (the features do not fix the pose).
@@ -128,8 +130,9 @@ class Estimate:
 
     Attributes:
         best: the run whose pose is returned: the converged run with the smallest residual,
-            or the start at F0 when it converged within ``TIE_PX`` of that.
-        runs: every run (the F0 start first).
+            or the start at F0 (else the roll-aligned start) when it converged within
+            ``TIE_PX`` of that.
+        runs: every run (the F0 start first, then the roll-aligned one where there is one).
         candidates: distinct converged poses (4, 4) with their residuals [px], best first: those
             whose residual is within ``threshold_px`` of the best one's.
     """
@@ -147,6 +150,14 @@ class Estimate:
     def ambiguous(self) -> bool:
         """More than one distinct camera pose explains the desired features."""
         return len(self.candidates) > 1
+
+    def choose(self, k: int) -> Estimate:
+        """The same estimate with candidate ``k`` (an index into :attr:`candidates`) as the
+        best, first among the candidates."""
+        T = self.candidates[k][0]
+        run = next(r for r in self.runs if r.converged and np.array_equal(r.T, T))
+        order = [k] + [i for i in range(len(self.candidates)) if i != k]
+        return Estimate(run, self.runs, [self.candidates[i] for i in order])
 
 
 def _const(a: np.ndarray) -> Callable[[], np.ndarray]:
@@ -266,6 +277,33 @@ def random_starts(model: tuple[Target, ...], n: int, rng: np.random.Generator,
     return out
 
 
+def roll_aligned_start(model: tuple[Target, ...], s_desired: np.ndarray,
+                       layout: FeatureLayout) -> np.ndarray | None:
+    """F0 rolled about its optical axis by the angle that best turns the targets' image
+    centroids at F0 into the desired ones (2-D Procrustes about their means, in normalised
+    coordinates), as a (4, 4) pose in F0; None with fewer than two targets or no image at F0.
+
+    A large roll about the optical axis (the rotation family: 90-170 degrees) is outside the
+    basin of the start at F0, and random starts seldom land near it: on rotation_circles_08217
+    (two rings, a 109-degree roll) every one of 9 starts converged to a wrong pose 36 cm
+    and 55 degrees away. The image shows the roll directly: the centroids turn by theta in the
+    image when the camera turns by -theta about z."""
+    names = layout.names
+    rows_x = [i for i, n in enumerate(names) if n.endswith(".Xbar")]
+    rows_y = [i for i, n in enumerate(names) if n.endswith(".Ybar")]
+    if len(rows_x) < 2 or len(rows_x) != len(rows_y):
+        return None
+    try:
+        s0, _ = stacked_features(project_targets(model, np.eye(4)), layout)
+    except ProjectionError:
+        return None
+    a = np.column_stack([s0[rows_x], s0[rows_y]])
+    b = np.column_stack([s_desired[rows_x], s_desired[rows_y]])
+    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
+    theta = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b))
+    return make_transform(Rotation.from_rotvec([0.0, 0.0, -theta]).as_matrix(), np.zeros(3))
+
+
 def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
                           layout: FeatureLayout, intr: Intrinsics, config: EstimationConfig,
                           rng: np.random.Generator | None = None) -> Estimate:
@@ -294,8 +332,11 @@ def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
     first = servo(model, s_desired, layout, intr, config)
     if first.stop == STOP_SINGULAR and first.iterations == 0:
         raise EstimationError(f"virtual visual servoing: {first.message}")
-    runs = [first] + [servo(model, s_desired, layout, intr, config, T0)
-                      for T0 in random_starts(model, config.restarts, rng)]
+    aligned = roll_aligned_start(model, s_desired, layout)
+    informed = [first] + ([] if aligned is None else
+                          [servo(model, s_desired, layout, intr, config, aligned)])
+    runs = informed + [servo(model, s_desired, layout, intr, config, T0)
+                       for T0 in random_starts(model, config.restarts, rng)]
     ok = [r for r in runs if r.converged]
     if not ok:
         detail = "; ".join(f"start {i}: {r.stop} after {r.iterations} iterations, residual "
@@ -306,8 +347,9 @@ def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
     # the best explains the image best (a wrong local minimum can also converge below the
     # threshold: measured on random sphere scenes, 1.3 px against 0.45 px for the true pose)
     best = min(ok, key=lambda r: r.residual_px)
-    if first.converged and first.residual_px <= best.residual_px + TIE_PX:
-        best = first
+    tied = [r for r in informed if r.converged and r.residual_px <= best.residual_px + TIE_PX]
+    if tied:
+        best = tied[0]
     candidates: list[tuple[np.ndarray, float]] = []
     # a candidate explains the image about as well as the best one (within the threshold)
     limit = best.residual_px + config.threshold_px

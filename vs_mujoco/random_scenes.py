@@ -9,7 +9,8 @@ the planner's margins must hold at both ends with room to spare (``END_SLACK``; 
 could be feasible once the ends are estimated), both arm
 configurations must lie outside the controller's damped region around singularities
 (:data:`vs_mujoco.control.SINGULAR_REGION`: the arm cannot follow a twist precisely there), and
-every target must be extracted cleanly from the rendered images at both ends.
+every target must be extracted cleanly from the rendered images at both ends (a ring hidden
+in part by another by at most half the extraction's limit: ``END_OCCLUDED_SHARE``).
 The same (kind, seed, resolution) always gives the same file.
 """
 
@@ -29,9 +30,9 @@ from .robot import Kinematics
 from .scene import load_scene
 from .views import Views, resolve_views
 
-__all__ = ["BASE_Q", "COLORS", "END_SLACK", "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX",
-           "default_kinematics", "initial_configuration", "random_scene", "scene_draw",
-           "write_valid_scene"]
+__all__ = ["BASE_Q", "COLORS", "END_OCCLUDED_SHARE", "END_SLACK", "MIN_RING_ASPECT",
+           "MIN_RING_SEMI_AXIS_PX", "default_kinematics", "initial_configuration", "random_scene",
+           "scene_draw", "write_valid_scene"]
 
 #: initial arm configurations the draws start from (the paper scenes').
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
@@ -45,6 +46,12 @@ MIN_RING_SEMI_AXIS_PX = 8.0
 #: fraction of a pixel made 3 of 100 sphere plans infeasible (seeds 5000-5099)
 END_SLACK = {"px": 3.0, "m": 0.005}
 MIN_RING_ASPECT = 0.35
+#: a ring partly hidden by another at either end may have at most this share of the
+#: extraction's limit (:data:`vs_mujoco.extraction.MAX_OCCLUDED_FRACTION`) of its outline
+#: hidden: the share moves by up to 0.2 between frames a few mm apart (0.45 -> 0.62 on
+#: rotation_circles_08229 at frame 1), and 7 ring scenes of seeds 7100-7199 and 8200-8249 that
+#: started at 0.31-0.57 lost a ring within 18 frames
+END_OCCLUDED_SHARE = 0.5
 
 
 def _look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
@@ -179,17 +186,24 @@ def _end_margins(scene, views) -> list[str]:
 
 
 def _render_check(scene, views) -> list[str]:
-    """Targets not cleanly extracted from the rendered images at either end."""
-    from .extraction import detect_targets
+    """Targets not cleanly extracted from the rendered images at either end, or hidden by
+    another beyond ``END_OCCLUDED_SHARE`` of the extraction's limit."""
+    from .extraction import MAX_OCCLUDED_FRACTION, detect_targets
     from .simulation import Simulation
 
     bad = []
     with Simulation(scene) as sim:
         for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
             sim.set_q(q)
-            bad += [f"{d.name} {d.status} in the {which} image"
-                    for d in detect_targets(sim.render_camera(), scene.targets,
-                                           options=sim.extraction_options) if not d.ok]
+            dets = detect_targets(sim.render_camera(), scene.targets,
+                                  options=sim.extraction_options)
+            for g, d in zip(scene.targets, dets, strict=True):
+                limit = END_OCCLUDED_SHARE * MAX_OCCLUDED_FRACTION.get(g.kind, 0.0)
+                if not d.ok:
+                    bad.append(f"{d.name} {d.status} in the {which} image")
+                elif d.occluded_fraction > limit:
+                    bad.append(f"{d.name} {d.occluded_fraction:.0%} hidden by another target "
+                               f"in the {which} image (at most {limit:.0%} at the ends)")
     return bad
 
 

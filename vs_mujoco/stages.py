@@ -28,7 +28,7 @@ from .targets import layout_for, perturb_model, targets_in_frame
 from .views import Views
 
 __all__ = ["EstimateReport", "Measurement", "check_reachable", "estimate_scene", "measure",
-           "plan_scene", "planning_problem"]
+           "plan_scene", "planning_problem", "prefer_reachable"]
 
 
 @dataclass
@@ -78,6 +78,8 @@ class EstimateReport:
         T_true: (4, 4) the true displacement (from the simulation; for reporting only).
         noise_px, seed: the feature noise and seed used.
         intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
+        choice: why the returned candidate is not the best-fitting one (:func:
+            `prefer_reachable`); empty when it is.
     """
 
     estimate: Estimate
@@ -88,6 +90,7 @@ class EstimateReport:
     noise_px: float
     seed: int
     intrinsics: str = "estimate"
+    choice: str = ""
 
     @property
     def error(self) -> tuple[float, float]:
@@ -112,7 +115,7 @@ class EstimateReport:
             "iterations": b.iterations, "converged": b.converged, "stop": b.stop,
             "final_residual_px": b.residual_px, "noise_px": self.noise_px, "seed": self.seed,
             "intrinsics": self.intrinsics,
-            "ambiguous": est.ambiguous,
+            "ambiguous": est.ambiguous, "choice": self.choice,
             "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
                             "translation_m": c[:3, 3], "residual_px": r,
                             "error_to_true": dict(zip(("translation_m", "rotation_rad"),
@@ -125,12 +128,15 @@ class EstimateReport:
 
 
 def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: float | None = None,
-                   seed: int | None = None, intrinsics: str = "estimate") -> EstimateReport:
+                   seed: int | None = None, intrinsics: str = "estimate",
+                   kin: Kinematics | None = None) -> EstimateReport:
     """Render the desired view, measure its features and estimate the displacement by VVS.
 
     The target model is the scene's targets in the true initial camera frame, perturbed by
     ``scene.estimation.prior_noise_m``; features use the estimated intrinsics (or, with
-    ``intrinsics="true"``, the true ones: the accuracy of the method alone).
+    ``intrinsics="true"``, the true ones: the accuracy of the method alone). With ``kin``
+    (the kinematics the controller believes), an ambiguous estimate goes to the best-fitting
+    candidate the arm can take (:func:`prefer_reachable`).
 
     Raises:
         TargetNotVisibleError: a target is not cleanly visible in the desired image.
@@ -153,8 +159,51 @@ def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: flo
                          for _ in range(scene.camera.desired_frames)], axis=0)
     sim.set_q(q_before)
     est = estimate_displacement(model, s_desired, layout, intr, scene.estimation, rng)
-    return EstimateReport(est, model, layout, s_desired, views.T_initial_desired, noise,
-                          seed, intrinsics)
+    rep = EstimateReport(est, model, layout, s_desired, views.T_initial_desired, noise, seed,
+                         intrinsics)
+    if kin is None:
+        return rep
+    believed = Views(views.q_initial, views.q_desired, kin.camera_pose(views.q_initial),
+                     kin.camera_pose(views.q_desired))
+    return prefer_reachable(rep, kin, believed)
+
+
+def prefer_reachable(report: EstimateReport, kin: Kinematics, views: Views,
+                     limit_margin: float = 0.02) -> EstimateReport:
+    """Among the candidates of an ambiguous estimate (poses that explain the desired image
+    within the VVS threshold), the best-fitting one whose desired view the arm can take: IK
+    ``limit_margin`` inside the joint limits (the controller's margin), away from singular
+    configurations, seeded at the desired view's configuration (the arm took that view). The
+    report unchanged when the estimate is not ambiguous, when its best is reachable, or when
+    no candidate is.
+
+    Noise can make a wrong pose fit better: on rotation_circles_08217 (two rings) the wrong
+    candidate's residual is 0.31 px and the true one's 0.48 px; the wrong one lies 36 cm away,
+    beyond joint 7's limit, and the run timed out against it."""
+    from .control import SINGULAR_REGION
+
+    est = report.estimate
+    if not est.ambiguous:
+        return report
+    seeds = kin.branch_seeds(views.q_desired, 1.0, views.q_initial, views.q_desired)
+    for k, (T, _) in enumerate(est.candidates):
+        try:
+            _, s, _ = kin.solve_ik_branch(views.T_world_initial @ T, seeds,
+                                          limit_margin=limit_margin,
+                                          smin_min=0.5 * SINGULAR_REGION)
+        except UnreachablePoseError:
+            continue
+        if s < 0.5 * SINGULAR_REGION:
+            continue
+        if k == 0:
+            return report
+        r0, rk = est.candidates[0][1], est.candidates[k][1]
+        return replace(
+            report, estimate=est.choose(k),
+            choice=(f"candidate {k} ({rk:.2f} px) chosen: the {k} that fit the image better "
+                    f"(best {r0:.2f} px) need the arm beyond its joint limits or near a "
+                    "singular configuration"))
+    return report
 
 
 def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> Problem:
