@@ -43,6 +43,10 @@ def test_sweep_runs_in_parallel_and_resumes(tmp_path):
     assert (out / "success.png").stat().st_size > 0
     rows = (out / "sweep.csv").read_text().splitlines()
     assert len(rows) == 1 + 9
+    # without figures (the default): every run's records, no figures
+    for run in out.glob("runs/*/*/"):
+        assert (run / "result.json").is_file() and (run / "estimate.json").is_file()
+        assert not (run / "figures").exists()
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/row.json")}
     assert len(stamps) == 3
     s2 = run_sweep("spheres", 3, 0, out, jobs=2, resolution=(160, 120), time_limit=8.0,

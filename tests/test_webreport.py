@@ -66,11 +66,16 @@ def test_compare_and_sweep_reports(tmp_path):
     assert _check_all_links(out / "index.html") > 10
     sw = tmp_path / "sw"
     assert main(["sweep", "--n", "1", "--seed", "3", "--resolution", "160x120", "--quiet",
-                 "--time-limit", "8", "--out", str(sw)]) == 0
+                 "--time-limit", "8", "--out", str(sw), "--figures"]) == 0
     refs = _refs(sw / "index.html")
     assert "success.png" in refs and "sweep.csv" in refs
     assert any(r.startswith("runs/") and r.endswith("/planned/index.html") for r in refs)
     assert _check_all_links(sw / "index.html") > 5
+    # --figures: each run's figures, linked from its page
+    for run in sw.glob("runs/*/*/"):
+        figs = sorted(p.name for p in (run / "figures").glob("*.png"))
+        assert "servo_image.png" in figs and "vvs_pose.png" in figs, run
+        assert all(f"figures/{f}" in _refs(run / "index.html") for f in figs)
 
 
 def test_a_foreign_index_is_not_overwritten(tmp_path, capsys):

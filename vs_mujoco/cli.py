@@ -319,7 +319,8 @@ def cmd_sweep(args) -> int:
         return 2
     s = run_sweep(args.kind, args.n, args.seed, Path(args.out), jobs=args.jobs,
                   resolution=(w, h), time_limit=args.time_limit,
-                  dask_address=args.dask, progress=not args.quiet, family=args.family)
+                  dask_address=args.dask, progress=not args.quiet, family=args.family,
+                  figures=args.figures)
     _report(Path(args.out))
     print(summary_markdown(s))
     print(f"wrote {args.out}/sweep.csv, summary.json, summary.md, success.png, index.html "
@@ -406,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--dask", default=None, metavar="ADDRESS",
                     help="run the scenes on a Dask cluster (scheduler address)")
     sw.add_argument("--quiet", action="store_true")
+    sw.add_argument("--figures", action="store_true",
+                    help="draw every run's figures (off: a quarter of the time; `vs-mujoco run` "
+                    "on a kept scene file replays any run with its figures)")
     sw.add_argument("--out", default=None, help="output folder (default "
                     "out/sweep_<kind>, out/sweep_<family>_<kind> for the hard families)")
     sw.set_defaults(func=cmd_sweep, scene=None)

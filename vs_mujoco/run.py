@@ -54,20 +54,23 @@ EXTERNAL_CAPTION = "orange: planned path  blue: executed  yellow: camera view"
 
 def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
               strategy: str = "planned", seed: int | None = None, video: bool = True,
-              progress: bool = True) -> RunResult:
+              progress: bool = True, figures: bool = True) -> RunResult:
     """Run the scenario (:func:`~vs_mujoco.pipeline.run_pipeline`) and write its outputs into
-    ``out`` (an existing, empty folder)."""
+    ``out`` (an existing, empty folder); ``figures=False`` leaves out the figures/ folder."""
     out = Path(out)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
+    if figures:
+        (out / "figures").mkdir(parents=True, exist_ok=True)
     observer = RunVideoObserver(scene, out / "video.mp4" if video else None, progress)
     result = run_pipeline(scene, strategy=strategy, seed=seed,
                           kin=kin, views=views, observer=observer)
     with signals.deferred():
-        return write_outputs(result, scene, views, out)
+        return write_outputs(result, scene, views, out, figures=figures)
 
 
-def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path) -> RunResult:
-    """Every file of a run into ``out``; returns the result with the writers' warnings."""
+def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path, *,
+                  figures: bool = True) -> RunResult:
+    """Every file of a run into ``out`` (without the figures unless ``figures``); returns the
+    result with the writers' warnings."""
     warnings = list(result.record.warnings)
     intr_est = scene.camera.intrinsics_estimate
     if result.estimate is not None:
@@ -82,7 +85,7 @@ def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path) -> R
     record = result.record.replace(warnings=tuple(warnings))
     write_result(out / "result.json", record.to_dict())
     interrupted = False
-    for name, draw in _figures(result, scene, views, out / "figures"):
+    for name, draw in (_figures(result, scene, views, out / "figures") if figures else ()):
         # a signal while the figures are drawn skips the rest of them (poll() forgets it)
         interrupted = interrupted or signals.poll() is not None
         if interrupted:

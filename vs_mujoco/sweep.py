@@ -59,6 +59,8 @@ class Task:
     resolution: tuple[int, int]
     time_limit: float
     family: str = "easy"
+    #: draw each run's figures (the runs' PNGs: about three quarters of a sweep's time)
+    figures: bool = False
 
 
 def stop_if_interrupted(r: RunRecord) -> None:
@@ -119,7 +121,7 @@ def run_task(task: Task) -> list[dict]:
         d = out / "runs" / name / label
         d.mkdir(parents=True, exist_ok=True)
         r = run_scene(scene, kin, views, d, strategy=strategy, video=False,
-                      progress=False).record
+                      progress=False, figures=task.figures).record
         stop_if_interrupted(r)
         write_marker(d, "run")
         ok, why = run_success(r)
@@ -150,10 +152,14 @@ def run_task(task: Task) -> list[dict]:
 def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
               resolution: tuple[int, int] = (320, 240), time_limit: float = 30.0,
               dask_address: str | None = None, progress: bool = True,
-              family: str = "easy") -> dict:
+              family: str = "easy", figures: bool = False) -> dict:
     """Run (or resume) a sweep of ``n`` scenes of ``family`` with seeds ``seed .. seed + n -
     1``; write ``sweep.csv``, ``summary.json``, ``summary.md`` and ``success.png`` into
     ``out`` and return the summary.
+
+    Each run's folder has its result.json, estimate.json, plan.json and trajectory.npz;
+    with ``figures`` also its figures (``vs-mujoco run`` on the kept scene file replays any
+    run with them: the same seed gives the same run).
 
     Raises:
         InvalidArgumentError: an unknown family, or a kind it does not build (before any
@@ -167,14 +173,14 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
     with FolderLock(out):
         write_marker(out, "sweep", list(SWEEP_ENTRIES))
         return _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address,
-                          progress, family)
+                          progress, family, figures)
 
 
 def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, progress,
-               family):
+               family, figures):
     from .families import scene_name
 
-    tasks = [Task(kind, s, str(out), tuple(resolution), time_limit, family)
+    tasks = [Task(kind, s, str(out), tuple(resolution), time_limit, family, figures)
              for s in range(seed, seed + n)]
     skipped = sum((out / "runs" / scene_name(family, kind, t.seed) / "row.json").is_file()
                   for t in tasks)
