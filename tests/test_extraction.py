@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from vs_mujoco.cracks import ellipse_from_cv
+from vs_mujoco.exceptions import InvalidArgumentError
 from vs_mujoco.extraction import (
     STATUS_CUT,
     STATUS_NOT_VISIBLE,
@@ -12,6 +13,7 @@ from vs_mujoco.extraction import (
     colour_masks,
     detect_targets,
     search_window,
+    search_windows,
 )
 from vs_mujoco.features import feature_values
 from vs_mujoco.targets import project_targets
@@ -197,27 +199,44 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("which", ["circles", "spheres"])
-def test_search_window_gives_the_whole_images_result(which, circles_sim, spheres_sim):
+@pytest.mark.parametrize("per_target", [False, True])
+def test_search_window_gives_the_whole_images_result(which, per_target, circles_sim,
+                                                     spheres_sim):
     """Frames along a path between the views, each searched in the window predicted from
-    the previous frame (a tight margin, so that some frames need the fallback): every result
-    equals the whole image's, and the window was smaller than the image."""
+    the previous frame (one for all targets, or one per target; a tight margin, so that some
+    frames need the fallback): every result equals the whole image's, and the windows were
+    smaller than the image (per target: together no larger than the one for all, smaller on
+    the spheres)."""
     sim, scene = circles_sim if which == "circles" else spheres_sim
     from vs_mujoco.robot import Kinematics
     from vs_mujoco.views import resolve_views
 
     v = resolve_views(scene, Kinematics(scene.camera.T_hand_camera))
     prev, areas = None, []
+    colors = [t.color for t in scene.targets]
     for margin in (1.0, 12.0):
         for a in np.linspace(0.0, 1.0, 25):
             sim.set_q((1 - a) * v.q_initial + a * v.q_desired)
             img = sim.render_camera()
             full = detect_targets(img, scene.targets)
-            win = None if prev is None else search_window(prev, img.shape, margin)
-            if win is not None:
-                areas.append((win[2] - win[0]) * (win[3] - win[1]) / (img.shape[0] * img.shape[1]))
-            _same(detect_targets(img, scene.targets, window=win), full)
+            wins = None if prev is None else search_windows(prev, img.shape, margin, colors)
+            if wins is None:  # a target not ok in the previous frame: the whole image
+                assert prev is None or search_window(prev, img.shape, margin) is None
+                _same(detect_targets(img, scene.targets), full)
+            elif per_target:
+                union = search_window(prev, img.shape, margin)
+                assert union is not None
+                areas.append(sum((w[2] - w[0]) * (w[3] - w[1]) for w in set(wins))
+                             / ((union[2] - union[0]) * (union[3] - union[1])))
+                _same(detect_targets(img, scene.targets, windows=wins), full)
+            else:
+                win = search_window(prev, img.shape, margin)
+                assert win is not None
+                areas.append((win[2] - win[0]) * (win[3] - win[1])
+                             / (img.shape[0] * img.shape[1]))
+                _same(detect_targets(img, scene.targets, window=win), full)
             prev = full
-    assert areas and max(areas) < 1.0
+    assert areas and max(areas) <= (1.0 if per_target and which == "circles" else 0.999)
 
 
 def test_search_window_misses_fall_back_to_the_whole_image(spheres_sim):
@@ -237,6 +256,33 @@ def test_search_window_misses_fall_back_to_the_whole_image(spheres_sim):
                 (0, 150, 650, 360),     # everything, target 0 at the image's own border
                 (0, 0, 800, 600)]:
         _same(detect_targets(img, scene.targets, window=win), full)
+    # per target: each in its own box; target 2 jumped out of its box; target 1 cut by its
+    # box; target 0 at the image's own border (its box there is no edge)
+    for wins in [[(0, 250, 60, 350), (350, 250, 450, 350), (560, 160, 640, 240)],
+                 [(0, 250, 60, 350), (350, 250, 450, 350), (100, 450, 300, 590)],
+                 [(0, 250, 60, 350), (350, 250, 420, 350), (560, 160, 640, 240)]]:
+        _same(detect_targets(img, scene.targets, windows=wins), full)
+    with pytest.raises(InvalidArgumentError, match="one box per target"):
+        detect_targets(img, scene.targets, windows=[(0, 0, 800, 600)])
+
+
+def test_targets_of_one_colour_share_their_search_window():
+    """Two targets of the same colour: their windows are the union of both boxes, so the
+    later target takes every pixel of the colour, as on the whole image."""
+    from vs_mujoco.extraction import Detection
+    from vs_mujoco.projection import Ellipse
+
+    a = Detection("a", "sphere", STATUS_OK, Ellipse.from_axes(100.0, 50.0, 20.0, 10.0, 0.0,
+                                                              units="px"), 600, 100, 0.0, False)
+    b = Detection("b", "sphere", STATUS_OK, Ellipse.from_axes(200.0, 150.0, 10.0, 10.0, 0.0,
+                                                              units="px"), 300, 60, 0.0, False)
+    c = Detection("c", "sphere", STATUS_OK, Ellipse.from_axes(60.0, 60.0, 10.0, 10.0, 0.0,
+                                                              units="px"), 300, 60, 0.0, False)
+    wins = search_windows([a, b, c], (240, 320), 5.0, [(1, 0, 0), (0, 1, 0), (1, 0, 0)])
+    assert wins is not None
+    assert wins[0] == wins[2] == (45, 35, 126, 76)
+    assert wins[1] == (185, 135, 216, 166)
+    assert search_windows([a, b, c], (240, 320), 5.0)[0] == (75, 35, 126, 66)
 
 
 def test_search_window_bounds():

@@ -16,13 +16,14 @@ returns *full* axis lengths and the angle, in degrees, of its first axis from +u
 :func:`vs_mujoco.cracks.ellipse_from_cv` converts (tested in tests/test_extraction.py).
 
 Cost: the colour test is the only full-image pass (one ``cv2.inRange`` per target), or a pass
-over a search window predicted from the previous frame (:func:`search_window`); the rest is
-done in the bounding box of the target pixels, and each target's cracks in its own padded box.
+over each target's search window predicted from the previous frame (:func:`search_windows`);
+the rest is done in the bounding box of the target pixels, and each target's cracks in its own
+padded box.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,7 +38,7 @@ from .cracks import (
     outline_coverage,
     same_selection,
 )
-from .exceptions import TargetNotVisibleError
+from .exceptions import InvalidArgumentError, TargetNotVisibleError
 from .features import FeatureLayout, feature_values
 from .projection import Ellipse, Projection
 
@@ -45,7 +46,7 @@ __all__ = ["MAX_OCCLUDED_FRACTION", "MIN_AREA_PX", "MIN_COVERAGE", "STATUSES", "
            "STATUS_NOT_VISIBLE", "STATUS_OCCLUDED", "STATUS_OK", "STATUS_TOO_SMALL", "Detection",
            "ExtractionOptions",
            "colour_masks", "detect_targets", "measured_features", "measured_projections",
-           "search_window", "window_motion_px"]
+           "search_window", "search_windows", "window_motion_px"]
 
 STATUS_OK = "ok"
 STATUS_NOT_VISIBLE = "not_visible"
@@ -251,47 +252,61 @@ def _half_contrast_masks(sub: np.ndarray, cores: list[np.ndarray], colors, blur_
     return out
 
 
-def _label_crop(image: np.ndarray, targets, window: tuple[int, int, int, int],
+def _label_crop(image: np.ndarray, targets, windows: Sequence[tuple[int, int, int, int]],
                 opts: ExtractionOptions | None = None):
     """Labels (as colour_masks) of the bounding box of all target pixels, padded by one pixel
     (background inside the image, ``_OFF_IMAGE`` beyond it), the image position (x, y) of its
     first pixel, per target the box (x, y, w, h) in the crop of the pixels of its colour (None
-    if none), and whether some target's pixels reach an edge of ``window`` (x0, y0, x1, y1;
-    image px, half-open) that is not the image's; None labels when no pixel in the window has
-    a target's colour. Only the window is searched."""
+    if none), and whether some target's pixels reach an edge of its window that is not the
+    image's; None labels when no pixel has a target's colour. Each target is searched in its
+    own window of ``windows`` (x0, y0, x1, y1; image px, half-open; one per target, or one for
+    all). Under blur every target is searched in the union of the windows: the half-contrast
+    masks are made jointly (:func:`_half_contrast_masks` unmixes targets whose reaches meet)."""
     import cv2
 
     H, W = image.shape[:2]
-    wx0, wy0, wx1, wy1 = window
-    sub = image[wy0:wy1, wx0:wx1]
     opts = opts or ExtractionOptions()
-    masks = [cv2.inRange(sub, *pixel_box(t.color, opts.box_margin)) for t in targets]
+    wins = list(windows) * len(targets) if len(windows) == 1 else list(windows)
+    joint: list[np.ndarray] = []
     if opts.blur_px > 0:
-        masks = _half_contrast_masks(sub, masks, [t.color for t in targets], opts.blur_px)
-    boxes = [cv2.boundingRect(m) for m in masks]
+        u = _union(wins)
+        wins = [u] * len(targets)
+        sub = image[u[1]:u[3], u[0]:u[2]]
+        joint = _half_contrast_masks(
+            sub, [cv2.inRange(sub, *pixel_box(t.color, opts.box_margin)) for t in targets],
+            [t.color for t in targets], opts.blur_px)
+    masks, boxes, reaches = [], [], False
+    for k, (t, (wx0, wy0, wx1, wy1)) in enumerate(zip(targets, wins, strict=True)):
+        m = joint[k] if joint else cv2.inRange(image[wy0:wy1, wx0:wx1],
+                                               *pixel_box(t.color, opts.box_margin))
+        bx, by, bw, bh = cv2.boundingRect(m)
+        masks.append(m)
+        boxes.append((bx + wx0, by + wy0, bw, bh) if bw else (0, 0, 0, 0))  # image px
+        reaches = reaches or bool(bw) and (
+            (bx == 0 and wx0 > 0) or (by == 0 and wy0 > 0)
+            or (bx + bw == wx1 - wx0 and wx1 < W) or (by + bh == wy1 - wy0 and wy1 < H))
     found = [b for b in boxes if b[2] > 0]
     if not found:
         return None, (0, 0), [None] * len(boxes), False
-    x0, y0 = min(b[0] for b in found), min(b[1] for b in found)  # window px
+    x0, y0 = min(b[0] for b in found), min(b[1] for b in found)  # image px
     x1, y1 = max(b[0] + b[2] for b in found), max(b[1] + b[3] for b in found)
-    reaches = ((x0 == 0 and wx0 > 0) or (y0 == 0 and wy0 > 0)
-               or (x1 == wx1 - wx0 and wx1 < W) or (y1 == wy1 - wy0 and wy1 < H))
     crop = np.full((y1 - y0 + 2, x1 - x0 + 2), -1, dtype=np.int8)
-    for i, (m, (bx, by, bw, bh)) in enumerate(zip(masks, boxes, strict=True)):
+    for i, (m, (bx, by, bw, bh), win) in enumerate(zip(masks, boxes, wins, strict=True)):
         if bw:  # later colours win, as in colour_masks
+            mx, my = bx - win[0], by - win[1]
             crop[by - y0 + 1:by - y0 + 1 + bh, bx - x0 + 1:bx - x0 + 1 + bw][
-                m[by:by + bh, bx:bx + bw] > 0] = i
-    if y0 + wy0 == 0:
+                m[my:my + bh, mx:mx + bw] > 0] = i
+    if y0 == 0:
         crop[0] = _OFF_IMAGE
-    if y1 + wy0 == H:
+    if y1 == H:
         crop[-1] = _OFF_IMAGE
-    if x0 + wx0 == 0:
+    if x0 == 0:
         crop[:, 0] = _OFF_IMAGE
-    if x1 + wx0 == W:
+    if x1 == W:
         crop[:, -1] = _OFF_IMAGE
     crop_boxes = [(bx - x0 + 1, by - y0 + 1, bw, bh) if bw else None
                   for bx, by, bw, bh in boxes]
-    return crop, (x0 + wx0 - 1, y0 + wy0 - 1), crop_boxes, reaches
+    return crop, (x0 - 1, y0 - 1), crop_boxes, reaches
 
 
 def window_motion_px(previous: list[Detection], current: list[Detection]) -> float:
@@ -309,23 +324,13 @@ def window_motion_px(previous: list[Detection], current: list[Detection]) -> flo
     return out
 
 
-def search_window(detections: list[Detection], shape: tuple[int, ...], margin_px: float
-                  ) -> tuple[int, int, int, int] | None:
-    """Where to look for the targets in the next frame: the bounding box (x0, y0, x1, y1),
-    image px, half-open, clipped to the image of ``shape`` (H, W, ...), of every detected
-    ellipse grown by ``margin_px``; None (search the whole image) when a target has no
-    ellipse or is not ok."""
-    if not detections or any(not d.ok or d.ellipse_px is None for d in detections):
-        return None
+def _ellipse_box(e: Ellipse, margin_px: float, shape: tuple[int, ...]
+                 ) -> tuple[int, int, int, int] | None:
+    """The bounding box (x0, y0, x1, y1), image px, half-open, of ellipse ``e`` [px] grown by
+    ``margin_px`` and clipped to the image of ``shape``; None if empty or not finite."""
     H, W = shape[:2]
-    lo = np.array([np.inf, np.inf])
-    hi = -lo
-    for d in detections:
-        e = d.ellipse_px
-        assert e is not None
-        half = np.sqrt([max(e.mu20, 0.0), max(e.mu02, 0.0)])
-        lo = np.minimum(lo, [e.xc, e.yc] - half)
-        hi = np.maximum(hi, [e.xc, e.yc] + half)
+    half = np.sqrt([max(e.mu20, 0.0), max(e.mu02, 0.0)])
+    lo, hi = np.array([e.xc, e.yc]) - half, np.array([e.xc, e.yc]) + half
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.isfinite(margin_px)):
         return None
     x0, y0 = (int(v) for v in np.floor(lo - margin_px))
@@ -334,17 +339,58 @@ def search_window(detections: list[Detection], shape: tuple[int, ...], margin_px
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
+def _union(boxes) -> tuple[int, int, int, int]:
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes),
+            max(b[3] for b in boxes))
+
+
+def search_windows(detections: list[Detection], shape: tuple[int, ...], margin_px: float,
+                   colors=None) -> list[tuple[int, int, int, int]] | None:
+    """Where to look for each target in the next frame: per detection, the bounding box
+    (x0, y0, x1, y1), image px, half-open, clipped to the image of ``shape`` (H, W, ...), of
+    its ellipse grown by ``margin_px``; targets of the same colour (``colors``, one per
+    detection) share the union of their boxes. Where the boxes together cover more pixels
+    than their union (large, close targets: the paper's two rings), every target gets the
+    union, searched once per target at no more cost. None (search the whole image) when a
+    target has no ellipse or is not ok."""
+    if not detections or any(not d.ok or d.ellipse_px is None for d in detections):
+        return None
+    found = [_ellipse_box(d.ellipse_px, margin_px, shape)  # type: ignore[arg-type]
+             for d in detections]
+    boxes = [b for b in found if b is not None]
+    if len(boxes) < len(found):
+        return None
+    if colors is not None:
+        keys = [tuple(c) for c in colors]
+        boxes = [_union([b for b, k2 in zip(boxes, keys, strict=True) if k2 == k])
+                 for k in keys]
+    u = _union(boxes)
+    if sum((b[2] - b[0]) * (b[3] - b[1]) for b in boxes) >= (u[2] - u[0]) * (u[3] - u[1]):
+        return [u] * len(boxes)
+    return boxes
+
+
+def search_window(detections: list[Detection], shape: tuple[int, ...], margin_px: float
+                  ) -> tuple[int, int, int, int] | None:
+    """One window for all targets: the union of :func:`search_windows`' boxes; None (search
+    the whole image) when a target has no ellipse or is not ok."""
+    boxes = search_windows(detections, shape, margin_px)
+    return None if boxes is None else _union(boxes)
+
+
 def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
                    window: tuple[int, int, int, int] | None = None,
+                   windows: Sequence[tuple[int, int, int, int]] | None = None,
                    options: ExtractionOptions | None = None) -> list[Detection]:
     """Find every target of the scene in an RGB image (H, W, 3) uint8 and fit its ellipse.
 
     ``window`` (x0, y0, x1, y1; image px, half-open; e.g. from :func:`search_window`) limits
-    the search to where the targets are expected. The result is the whole image's whenever
-    every target's pixels lie inside the window without reaching one of its edges (other than
-    the image's): otherwise (a target not found, or reaching an edge) the whole image is
-    searched again. Only a second, separate blob of a target's colour outside the window could
-    be missed.
+    the search to where the targets are expected; ``windows`` (one such box per target, e.g.
+    from :func:`search_windows`; targets of one colour must share theirs) limits each
+    target's search to its own. The result is the whole image's whenever every target's
+    pixels lie inside its window without reaching one of its edges (other than the image's):
+    otherwise (a target not found, or reaching an edge) the whole image is searched again.
+    Only a second, separate blob of a target's colour outside its window could be missed.
 
     Each ellipse is first fitted to the cracks between the target and the background. A crack
     between two targets lies on the outline of the one in front: it is given to the target
@@ -363,9 +409,12 @@ def detect_targets(image: np.ndarray, targets, *, refine_iterations: int = 6,
     n = len(targets)
     full = (0, 0, W, H)
     opts = options or ExtractionOptions()
-    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, window or full, opts)
-    if window is not None and window != full and (reaches or any(b is None for b in boxes)):
-        labels, (ox, oy), boxes, _ = _label_crop(image, targets, full, opts)
+    if windows is not None and len(windows) != n:
+        raise InvalidArgumentError(f"windows: one box per target ({n}), got {len(windows)}")
+    wins = list(windows) if windows is not None else [window or full]
+    labels, (ox, oy), boxes, reaches = _label_crop(image, targets, wins, opts)
+    if any(w != full for w in wins) and (reaches or any(b is None for b in boxes)):
+        labels, (ox, oy), boxes, _ = _label_crop(image, targets, [full], opts)
     info: list[Any] = [None] * n
     pair = {}
     if labels is not None:

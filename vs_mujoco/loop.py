@@ -55,7 +55,7 @@ from .extraction import (
     Detection,
     detect_targets,
     measured_features,
-    search_window,
+    search_windows,
     window_motion_px,
 )
 from .features import FeatureLayout, add_uniform_noise
@@ -244,7 +244,8 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     max_brake = int(np.ceil(np.max(kin.v_max / PANDA_ACCELERATION_LIMITS) / period)) + 5
     frame = 0
     prev_dets: list[Detection] | None = None
-    search = None  # the extraction's search window
+    search = None  # the extraction's search window per target
+    colors = [t.color for t in scene.targets]
     # the sensor's latency and frame drops: what was captured, and when it arrives
     latency = scene.camera.latency_frames
     inbox: deque[tuple[int, list[Detection], np.ndarray] | None] = deque(maxlen=latency + 1)
@@ -257,11 +258,11 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         q = sim.q
         img = sim.render_camera()
         t1 = time.perf_counter()
-        dets = detect_targets(img, scene.targets, window=search,
+        dets = detect_targets(img, scene.targets, windows=search,
                               options=sim.extraction_options)
         motion = 0.0 if prev_dets is None else window_motion_px(prev_dets, dets)
-        search = search_window(dets, img.shape,
-                               WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion)
+        search = search_windows(dets, img.shape,
+                                WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion, colors)
         prev_dets = dets
         t2 = time.perf_counter()
         now = sim.time - t_sim0
