@@ -230,25 +230,31 @@ class RunVideo:
             raise ValueError("the first video frame needs an external view")
         self._last_external = external
 
-        img = camera.copy()
-        # drawn at full resolution, then scaled
-        pm = self.point_map
+        h = self.height
+        # the camera image scaled to the video's height first (bilinear: a fifth of the cost
+        # of area averaging, the largest cost of a frame at 800 x 600), the overlays drawn
+        # at that scale (pixel centres mapped: x' = (x + 0.5) s - 0.5)
+        s = h / camera.shape[0]
+        img = (camera.copy() if camera.shape[0] == h else
+               cv2.resize(camera, (int(round(camera.shape[1] * s)), h),
+                          interpolation=cv2.INTER_LINEAR))
+        pm0 = self.point_map
+
+        def pm(p: np.ndarray) -> np.ndarray:
+            return ((p if pm0 is None else pm0(p)) + 0.5) * s - 0.5
+
         for tr, c in zip(tracks, colors, strict=True):
             col = tuple(int(255 * x) for x in c)
-            tr = tr if pm is None or not len(tr) else pm(np.asarray(tr, dtype=float))
+            tr = pm(np.asarray(tr, dtype=float)) if len(tr) else np.zeros((0, 2))
             cv2.polylines(img, [np.round(tr).astype(np.int32)], False, col, 1, cv2.LINE_AA)
         for e in desired:
             draw_ellipse(img, e, (255, 255, 255), 1, pm)
         for m in measured:
             if m is not None:
                 draw_ellipse(img, m, (0, 0, 0), 2, pm)
-        h = self.height
         ext = external
         if ext.shape[0] != h:
             ext = cv2.resize(ext, (int(round(ext.shape[1] * h / ext.shape[0])), h),
-                             interpolation=cv2.INTER_AREA)
-        if img.shape[0] != h:
-            img = cv2.resize(img, (int(round(img.shape[1] * h / img.shape[0])), h),
                              interpolation=cv2.INTER_AREA)
         put_text(img, text, (8, 18))  # after scaling, so the text stays readable
         put_text(img, "black: measured  white: desired s*  thin: planned", (8, 38))
