@@ -78,8 +78,8 @@ class EstimateReport:
         T_true: (4, 4) the true displacement (from the simulation; for reporting only).
         noise_px, seed: the feature noise and seed used.
         intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
-        choice: why the returned candidate is not the best-fitting one (:func:
-            `prefer_reachable`); empty when it is.
+        choice: why the returned candidate is not the VVS's best one
+            (:func:`prefer_reachable`); empty when it is.
     """
 
     estimate: Estimate
@@ -200,8 +200,8 @@ def prefer_reachable(report: EstimateReport, kin: Kinematics, views: Views,
         r0, rk = est.candidates[0][1], est.candidates[k][1]
         return replace(
             report, estimate=est.choose(k),
-            choice=(f"candidate {k} ({rk:.2f} px) chosen: the {k} that fit the image better "
-                    f"(best {r0:.2f} px) need the arm beyond its joint limits or near a "
+            choice=(f"candidate {k} ({rk:.2f} px) chosen: the {k} before it (the VVS's best "
+                    f"first, {r0:.2f} px) need the arm beyond its joint limits or near a "
                     "singular configuration"))
     return report
 
