@@ -101,3 +101,25 @@ def test_live_strip_under_the_video(tmp_path):
     v.close()
     frames = iio.imread(tmp_path / "v.mp4")
     assert frames.shape[1:3] == (120 + STRIP_HEIGHT, 320)
+
+
+def test_overlays_land_on_the_scaled_image(tmp_path):
+    """A 320 x 240 camera image in a 120 px high video (scale 1/2): the measured ellipse's
+    black outline lies where the ellipse's points map ((x + 0.5) s - 0.5), not elsewhere."""
+    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, background=False)
+    frames = []
+    v._w.append_data = frames.append  # the composed frame, before encoding
+    cam = np.full((240, 320, 3), 255, np.uint8)
+    e = Ellipse.from_axes(200.0, 170.0, 60.0, 30.0, 0.3)  # below the captions
+    v.add(cam, np.full((120, 160, 3), 255, np.uint8), [e], [], [], [], "")
+    v.close()
+    f = frames[0].astype(int)
+    s = 0.5
+    b = (e.boundary(90) + 0.5) * s - 0.5
+    on = [f[int(round(y)), int(round(x))].sum() for x, y in b]
+    assert max(on) < 3 * 128, max(on)  # dark on the outline
+    # half-way between the centre and the outline, and as far beyond it: white
+    c = (np.array([e.xc, e.yc]) + 0.5) * s - 0.5
+    for k in (0.5, 1.5):
+        p = c + k * (b - c)
+        assert min(f[int(round(y)), int(round(x))].sum() for x, y in p) > 3 * 200
