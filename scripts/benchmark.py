@@ -6,6 +6,9 @@ markdown table. Benchmarks are scripts: no test asserts a time.
   physics between frames, the run record; the whole loop in frames per second; the loop's time
   over the render's alone (measured in the same run: the render is the floor here). Measured
   on a real closed-loop run (planned, no video) of ``--frames`` frames.
+* The floor: the render alone and the extraction alone on the loop's images (what the loop
+  cannot go below here), and the render split (nothing drawn, the floor alone, the targets
+  alone) at 800 x 600.
 * Render with 4x multisampling: its cost and what it buys in feature accuracy (largest
   centroid error against the analytic projection over the run's poses).
 * Planning time for both paper scenes (``--repeats`` runs) and for random scenes.
@@ -69,16 +72,40 @@ def loop_cost(scene, frames: int) -> dict:
             raise SystemExit(f"{scene.name}: the loop did not run: {result.record.message}")
         # the render alone, same poses, same renderer
         qs = res.record["q"]
-        t0 = time.perf_counter()
+        images, render_only = [], 0.0
         for q in qs:
             sim.set_q(q)
-            sim.render_camera()
-        render_only = (time.perf_counter() - t0) / len(qs)
+            t0 = time.perf_counter()
+            img = sim.render_camera()
+            render_only += time.perf_counter() - t0
+            images.append(img.copy())
+        render_only /= len(qs)
+    extraction_only = extraction_alone(scene, images)
     n = res.frames
     ms = {k: 1000 * v / n for k, v in res.stage_time_s.items()}
     loop = res.wall_time_s / n
     return {"frames": n, "stage_ms": ms, "loop_ms": 1000 * loop, "loop_fps": 1 / loop,
-            "render_only_ms": 1000 * render_only, "loop_over_render": loop / render_only}
+            "render_only_ms": 1000 * render_only, "loop_over_render": loop / render_only,
+            "extraction_only_ms": 1000 * extraction_only,
+            "floor_fps": 1 / (render_only + extraction_only)}
+
+
+def extraction_alone(scene, images) -> float:
+    """Seconds per image of the extraction alone on a run's images in order, each searched
+    in the windows predicted from the previous one, as the loop does."""
+    from vs_mujoco.extraction import search_windows, window_motion_px
+    from vs_mujoco.loop import WINDOW_MARGIN_PX, WINDOW_MOTION_FACTOR
+
+    colors = [t.color for t in scene.targets]
+    win, prev = None, None
+    t0 = time.perf_counter()
+    for img in images:
+        dets = detect_targets(img, scene.targets, windows=win)
+        motion = 0.0 if prev is None else window_motion_px(prev, dets)
+        win = search_windows(dets, img.shape, WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion,
+                             colors)
+        prev = dets
+    return (time.perf_counter() - t0) / len(images)
 
 
 def video_cost(scene, frames: int, tmp: Path) -> dict:
@@ -173,6 +200,54 @@ def random_planning(n: int, tmp: Path) -> dict:
     return out
 
 
+def render_floor(scene, n: int = 60) -> dict:
+    """What the loop cannot go below here, at the scene's resolution (ms, median over n
+    joint-space steps between the views, larger than a run's frame to frame): the hand
+    camera's render as the loop calls it; with nothing drawn (clearing and reading back the
+    frame); the floor plane alone; the targets alone."""
+    import mujoco
+
+    from vs_mujoco.model import ARM_GROUP, VISUAL_GROUP
+
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    qs = [(1 - a) * views.q_initial + a * views.q_desired for a in np.linspace(0, 1, n)]
+    intr = scene.camera.intrinsics
+    out = {}
+    with Simulation(scene) as sim:
+        m = sim.model
+        r = mujoco.Renderer(m, height=intr.height, width=intr.width)
+        opt = mujoco.MjvOption()
+        opt.geomgroup[ARM_GROUP] = opt.geomgroup[VISUAL_GROUP] = 0
+        hidden = 5  # a group the option leaves out
+        opt.geomgroup[hidden] = 0
+        group0 = m.geom_group.copy()
+        plane = m.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
+        target = ~plane & (group0 != ARM_GROUP) & (group0 != VISUAL_GROUP)
+
+        def timed(fn) -> float:
+            ts = []
+            for q in qs:
+                sim.set_q(q)
+                t0 = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t0)
+            return 1000 * float(np.median(ts))
+
+        def draw():
+            r.update_scene(sim.data, camera=sim.camera_id, scene_option=opt)
+            return r.render()
+
+        out["loop_render_ms"] = timed(sim.render_camera)
+        for name, show in (("nothing_ms", np.zeros_like(plane)), ("floor_only_ms", plane),
+                           ("targets_only_ms", target)):
+            m.geom_group[:] = np.where(show, group0, hidden)
+            out[name] = timed(draw)
+        m.geom_group[:] = group0
+        r.close()
+    return out
+
+
 def vvs_cost(name: str) -> dict:
     scene = load_scene(ROOT / "scenes" / f"{name}.toml")
     kin = Kinematics(scene.camera.T_hand_camera)
@@ -207,7 +282,14 @@ def main() -> None:
         res["loop"][f"{w}x{h}"] = r
         print(f"loop {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), render alone "
               f"{r['render_only_ms']:.1f} ms, loop/render {r['loop_over_render']:.2f}; per stage "
-              + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms")
+              + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms; "
+              f"extraction alone {r['extraction_only_ms']:.2f} ms, render + extraction alone: "
+              f"{r['floor_fps']:.0f} frames/s")
+    res["floor"] = render_floor(scaled(base, 800, 600))
+    f = res["floor"]
+    print(f"render 800x600, 60 poses between the views: as in the loop "
+          f"{f['loop_render_ms']:.2f} ms; nothing drawn {f['nothing_ms']:.2f}, the floor alone "
+          f"{f['floor_only_ms']:.2f}, the targets alone {f['targets_only_ms']:.2f} ms")
     v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
     res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]
     print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "
