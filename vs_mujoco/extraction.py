@@ -23,6 +23,7 @@ padded box.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -317,10 +318,12 @@ def window_motion_px(previous: list[Detection], current: list[Detection]) -> flo
         if a.ellipse_px is None or b.ellipse_px is None:
             return float("inf")
         ea, eb = a.ellipse_px, b.ellipse_px
-        dc = np.abs([eb.xc - ea.xc, eb.yc - ea.yc])
-        dh = np.abs(np.sqrt([max(eb.mu20, 0.0), max(eb.mu02, 0.0)])
-                    - np.sqrt([max(ea.mu20, 0.0), max(ea.mu02, 0.0)]))
-        out = max(out, float(np.max(dc + dh)))
+        # (scalar arithmetic: a few microseconds, where numpy's small arrays cost 30)
+        dx = abs(eb.xc - ea.xc) + abs(math.sqrt(max(eb.mu20, 0.0))
+                                      - math.sqrt(max(ea.mu20, 0.0)))
+        dy = abs(eb.yc - ea.yc) + abs(math.sqrt(max(eb.mu02, 0.0))
+                                      - math.sqrt(max(ea.mu02, 0.0)))
+        out = max(out, float(dx), float(dy))
     return out
 
 
@@ -329,12 +332,13 @@ def _ellipse_box(e: Ellipse, margin_px: float, shape: tuple[int, ...]
     """The bounding box (x0, y0, x1, y1), image px, half-open, of ellipse ``e`` [px] grown by
     ``margin_px`` and clipped to the image of ``shape``; None if empty or not finite."""
     H, W = shape[:2]
-    half = np.sqrt([max(e.mu20, 0.0), max(e.mu02, 0.0)])
-    lo, hi = np.array([e.xc, e.yc]) - half, np.array([e.xc, e.yc]) + half
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.isfinite(margin_px)):
+    hx, hy = math.sqrt(max(e.mu20, 0.0)), math.sqrt(max(e.mu02, 0.0))
+    lo = (e.xc - hx - margin_px, e.yc - hy - margin_px)
+    hi = (e.xc + hx + margin_px, e.yc + hy + margin_px)
+    if not all(math.isfinite(v) for v in (*lo, *hi)):
         return None
-    x0, y0 = (int(v) for v in np.floor(lo - margin_px))
-    x1, y1 = (int(v) + 1 for v in np.ceil(hi + margin_px))
+    x0, y0 = (math.floor(v) for v in lo)
+    x1, y1 = (math.ceil(v) + 1 for v in hi)
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
