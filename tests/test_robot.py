@@ -85,3 +85,51 @@ def test_ik_branch_keeps_the_first_seed_away_from_singularities(spheres_scene):
     far[:3, 3] += [5.0, 0.0, 0.0]
     with pytest.raises(UnreachablePoseError):
         kin.solve_ik_branch(far, (views.q_desired,), limit_margin=0.0, smin_min=0.0)
+
+
+def test_camera_reach_bounds_every_configuration_and_is_attained():
+    """The camera's reach from the shoulder: no configuration of 5000 others (another seed)
+    lies farther, it is below the triangle inequality over the links and the hand-eye offset,
+    and the farthest sample comes within 5 cm of it (the maximum is real, not inflated)."""
+    from vs_mujoco.random_scenes import default_kinematics
+
+    kin = default_kinematics()
+    reach = kin.camera_reach_m()
+    import pinocchio as pin
+
+    c = kin.shoulder()
+    for q in (kin.q_lower, kin.q_upper, 0.5 * (kin.q_lower + kin.q_upper)):
+        # the shoulder does not move with the joints: joint 1's origin in the world
+        pin.forwardKinematics(kin.model, kin.data, q)
+        np.testing.assert_allclose(kin.data.oMi[1].translation, c, atol=1e-12)
+    rng = np.random.default_rng(12345)
+    d = [np.linalg.norm(kin.camera_pose(q)[:3, 3] - c)
+         for q in rng.uniform(kin.q_lower, kin.q_upper, (5000, 7))]
+    assert max(d) <= reach
+    m = kin.model
+    links = sum(np.linalg.norm(m.jointPlacements[j].translation) for j in range(2, m.njoints))
+    hand = np.linalg.norm(m.frames[kin.camera_frame_id].placement.translation)
+    assert reach <= links + hand
+    assert max(d) >= reach - 0.05
+
+
+def test_a_draw_beyond_the_reach_is_refused_before_the_ik(tmp_path, monkeypatch):
+    """write_valid_scene refuses a desired camera 1.5 m beyond the initial one without
+    calling the IK, and says why."""
+    from vs_mujoco.exceptions import SceneError
+    from vs_mujoco.random_scenes import BASE_Q, default_kinematics, scene_draw, write_valid_scene
+
+    kin = default_kinematics()
+    T_wc = kin.camera_pose(BASE_Q[0])
+    far = np.eye(4)
+    far[2, 3] = 1.5
+    targets = [{"kind": "sphere", "center": np.array([0.0, 0.0, 0.5]), "radius": 0.03}]
+
+    def no_ik(*a, **k):
+        raise AssertionError("the IK was called")
+
+    monkeypatch.setattr(Kinematics, "solve_ik", no_ik)
+    with pytest.raises(SceneError, match="beyond its reach"):
+        write_valid_scene("far", "spheres", 0, tmp_path, (320, 240), 10.0, 3,
+                          lambda: scene_draw(BASE_Q[0], T_wc, targets, far))
+    assert not (tmp_path / "far.toml").exists()

@@ -26,7 +26,7 @@ from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, Scene
 from .control import SINGULAR_REGION
 from .exceptions import InvalidArgumentError, SceneError, VsMujocoError
 from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
-from .robot import Kinematics
+from .robot import REACH_SLACK_M, Kinematics
 from .scene import load_scene
 from .views import Views, resolve_views
 
@@ -252,6 +252,7 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
         SceneError: no valid scene in ``attempts`` draws (the message says what failed last).
     """
     kin = default_kinematics()
+    reach = kin.camera_reach_m() + REACH_SLACK_M
     path = Path(out_dir) / f"{name}.toml"
     last = ""
     for _ in range(attempts):
@@ -259,6 +260,14 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             d = draw()
         except SceneError as e:
             last = str(e)
+            continue
+        # a desired camera farther from the shoulder than the arm reaches: refused before the
+        # IK, which spends most of a family's generation time failing on such draws
+        T_des = kin.camera_pose(d["q0"]) @ transform_from_rotvec(d["rotvec"], d["translation"])
+        far = float(np.linalg.norm(T_des[:3, 3] - kin.shoulder()))
+        if far > reach:
+            last = (f"the desired camera is {far:.3f} m from the arm's shoulder, beyond its "
+                    f"reach ({reach:.3f} m)")
             continue
         path.write_text(_toml(name, kind, seed, d, resolution, time_limit,
                               description(d) if description else None))

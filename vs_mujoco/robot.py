@@ -17,8 +17,8 @@ import numpy as np
 from .exceptions import DependencyError, UnreachablePoseError
 
 __all__ = ["ARM_JOINTS", "CAMERA_FRAME", "FINGER_JOINTS", "HAND_FRAME", "PANDA_ACCELERATION_LIMITS",
-           "PANDA_JERK_LIMITS", "Kinematics", "RobotFiles", "find_panda_files", "urdf_joint_limits",
-           "urdf_text"]
+           "PANDA_JERK_LIMITS", "REACH_SLACK_M", "Kinematics", "RobotFiles", "find_panda_files",
+           "urdf_joint_limits", "urdf_text"]
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
@@ -90,6 +90,12 @@ def urdf_joint_limits() -> dict[str, dict[str, float]]:
     return out
 
 
+#: added to :meth:`Kinematics.camera_reach_m` where a pose is refused for its distance alone
+#: (the numerical maximum could miss a slightly farther configuration)
+REACH_SLACK_M = 0.03
+#: Kinematics.camera_reach_m per hand-eye pose (T_hand_camera's bytes)
+_REACH: dict[bytes, float] = {}
+
 class Kinematics:
     """Pinocchio model of the 7-joint arm (fingers locked closed) with a ``camera`` frame.
 
@@ -140,6 +146,39 @@ class Kinematics:
         """Smallest singular value of the camera Jacobian at q: the arm's distance to a
         singular configuration (the controller damps below control.SINGULAR_REGION)."""
         return float(np.linalg.svd(self.camera_jacobian(q), compute_uv=False)[-1])
+
+    def shoulder(self) -> np.ndarray:
+        """The first joint's origin in the world (3,) [m]: fixed whatever q (the centre the
+        camera's reach is measured from)."""
+        return np.array(self.model.jointPlacements[1].translation, dtype=float)
+
+    def camera_reach_m(self) -> float:
+        """The camera's largest distance [m] from :meth:`shoulder` over the joint ranges,
+        found numerically: the farthest of 2000 seeded random
+        configurations, each of the 5 farthest refined by bounded local maximisation
+        (L-BFGS-B). With the default hand-eye pose it is 0.977 m, against 1.101 m for the
+        triangle inequality over the links. A numerical maximum, not a bound: callers add a
+        margin (:data:`REACH_SLACK_M`). Cached per hand-eye pose for the process."""
+        key = self.T_hand_camera.tobytes()
+        if key in _REACH:
+            return _REACH[key]
+        from scipy.optimize import minimize
+
+        c = self.shoulder()
+
+        def dist(q):
+            return float(np.linalg.norm(self.camera_pose(q)[:3, 3] - c))
+
+        rng = np.random.default_rng(0x5EAC)
+        qs = rng.uniform(self.q_lower, self.q_upper, (2000, 7))
+        d = np.array([dist(q) for q in qs])
+        best = float(d.max())
+        for q0 in qs[np.argsort(-d)[:5]]:
+            r = minimize(lambda q: -dist(q), q0, method="L-BFGS-B",
+                         bounds=list(zip(self.q_lower, self.q_upper, strict=True)))
+            best = max(best, -float(r.fun))
+        _REACH[key] = best
+        return best
 
     def limit_margin(self, q: np.ndarray) -> float:
         """Smallest distance [rad] of q to a joint position limit (negative if outside)."""
