@@ -206,3 +206,17 @@ def test_a_link_in_view_is_rendered(quick_sim):
             break
     assert seen == 5
     sim.set_q(scene.initial_q)
+
+
+@pytest.mark.parametrize("value, expected", [("", "egl"), ("osmesa", "osmesa")])
+def test_mujoco_gl_empty_counts_as_unset(value, expected):
+    """MUJOCO_GL set but empty gets EGL (MuJoCo would take it for GLFW, which needs a
+    display); a backend the user chose is kept."""
+    import subprocess
+    import sys
+
+    env = {**__import__("os").environ, "MUJOCO_GL": value}
+    out = subprocess.run([sys.executable, "-c", "import os, vs_mujoco; "
+                          "print(os.environ['MUJOCO_GL'])"], env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == expected

@@ -18,7 +18,10 @@ random_scenes build on them; cli exposes every stage.
 import os as _os
 
 # Offscreen rendering: EGL unless the user chose a backend (must be set before mujoco loads GL).
-_os.environ.setdefault("MUJOCO_GL", "egl")
+# Set but empty counts as unset: MuJoCo would take it for its default, GLFW, which needs a
+# display.
+if not _os.environ.get("MUJOCO_GL"):
+    _os.environ["MUJOCO_GL"] = "egl"
 
 __version__ = "0.1.0"
 
