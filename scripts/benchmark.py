@@ -93,17 +93,14 @@ def loop_cost(scene, frames: int) -> dict:
 def extraction_alone(scene, images) -> float:
     """Seconds per image of the extraction alone on a run's images in order, each searched
     in the windows predicted from the previous one, as the loop does."""
-    from vs_mujoco.extraction import search_windows, window_motion_px
-    from vs_mujoco.loop import WINDOW_MARGIN_PX, WINDOW_MOTION_FACTOR
+    from vs_mujoco.loop import next_windows
 
     colors = [t.color for t in scene.targets]
     win, prev = None, None
     t0 = time.perf_counter()
     for img in images:
         dets = detect_targets(img, scene.targets, windows=win)
-        motion = 0.0 if prev is None else window_motion_px(prev, dets)
-        win = search_windows(dets, img.shape, WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion,
-                             colors)
+        win = next_windows(prev, dets, img.shape, colors)
         prev = dets
     return (time.perf_counter() - t0) / len(images)
 

@@ -275,7 +275,7 @@ def test_an_ambiguous_estimate_goes_to_the_pose_the_arm_can_take():
     views = resolve_views(scene, kin)
     with Simulation(scene) as sim:
         blind = estimate_scene(scene, sim, views)
-        aware = estimate_scene(scene, sim, views, kin=kin)
+        aware = estimate_scene(scene, sim, views, arm=(kin, views))
     assert blind.estimate.ambiguous and blind.choice == ""
     assert blind.error[0] > 0.3  # the best fit is the wrong pose
     assert any(pose_error(T, views.T_initial_desired)[0] < 0.03

@@ -176,10 +176,9 @@ def cmd_estimate(args) -> int:
     scene, kin, views = _setup(args)
     with _output(args, scene) as out:
         with Simulation(scene) as sim:
-            kin_b, _ = believed_kinematics(scene, kin, views)
             rep = estimate_scene(scene, sim, views, noise_px=args.noise, seed=args.seed,
                                  intrinsics="true" if args.true_intrinsics else "estimate",
-                                 kin=kin_b)
+                                 arm=believed_kinematics(scene, kin, views))
         write_estimate(out.tmp / "estimate.json", scene, rep)
         rec = {"scene": scene.name, **rep.to_dict()}
         intr = (scene.camera.intrinsics if args.true_intrinsics
@@ -191,16 +190,17 @@ def cmd_estimate(args) -> int:
     return 0 if rec["converged"] else 1
 
 
-def _estimate_or_truth(args, scene, sim, views, kin):
+def _estimate_or_truth(args, scene, sim, views, arm):
     """(T_end, model, estimate report or None): the VVS estimate (ambiguities resolved
-    towards what the arm ``kin`` can take), or the true displacement."""
+    towards what the believed ``arm``, (kinematics, views), can take), or the true
+    displacement."""
     from .pipeline import estimate_scene
     from .targets import targets_in_frame
 
     if getattr(args, "true_displacement", False):
         return views.T_initial_desired, targets_in_frame(scene.targets,
                                                          views.T_world_initial), None
-    rep = estimate_scene(scene, sim, views, seed=getattr(args, "seed", None), kin=kin)
+    rep = estimate_scene(scene, sim, views, seed=getattr(args, "seed", None), arm=arm)
     return rep.estimate.T, rep.model, rep
 
 
@@ -215,7 +215,7 @@ def cmd_plan(args) -> int:
     with _output(args, scene) as out:
         kin_b, views_b = believed_kinematics(scene, kin, views)
         with Simulation(scene) as sim:
-            T_end, model, rep = _estimate_or_truth(args, scene, sim, views, kin_b)
+            T_end, model, rep = _estimate_or_truth(args, scene, sim, views, (kin_b, views_b))
         straight, plan = plan_scene(scene, model, views_b, T_end, kin_b)
         intr = scene.camera.intrinsics_estimate
         write_plan(out.tmp / "plan.json", scene, plan, straight, intr,

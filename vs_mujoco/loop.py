@@ -74,7 +74,7 @@ from .targets import (
 __all__ = ["CONVERGED", "DIVERGED", "DIVERGENCE_PX", "ERROR", "INTERRUPTED", "RECORD_FIELDS",
            "AlphaBetaFilter",
            "STATUS_CODES", "TARGET_LOST", "TIMEOUT", "LoopResult", "Reference", "make_reference",
-           "measured_margins", "servo_loop"]
+           "measured_margins", "next_windows", "servo_loop"]
 
 CONVERGED = Status.CONVERGED
 TARGET_LOST = Status.TARGET_LOST
@@ -91,6 +91,18 @@ STATUS_CODES = STATUSES
 #: costs a second, whole-image search, never a different result (extraction.detect_targets).
 WINDOW_MARGIN_PX = 12.0
 WINDOW_MOTION_FACTOR = 3.0
+
+
+def next_windows(previous: list[Detection] | None, current: list[Detection],
+                 shape: tuple[int, ...], colors
+                 ) -> list[tuple[int, int, int, int]] | None:
+    """The next frame's search windows (:func:`~vs_mujoco.extraction.search_windows`; image
+    px): the ``current`` ellipses' boxes grown by ``WINDOW_MARGIN_PX`` plus
+    ``WINDOW_MOTION_FACTOR`` times their motion since ``previous`` (none on the first frame),
+    the targets' ``colors`` sharing windows; None: the whole image."""
+    motion = 0.0 if previous is None else window_motion_px(previous, current)
+    return search_windows(current, shape, WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion,
+                          colors)
 
 
 @dataclass
@@ -260,9 +272,7 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
         t1 = time.perf_counter()
         dets = detect_targets(img, scene.targets, windows=search,
                               options=sim.extraction_options)
-        motion = 0.0 if prev_dets is None else window_motion_px(prev_dets, dets)
-        search = search_windows(dets, img.shape,
-                                WINDOW_MARGIN_PX + WINDOW_MOTION_FACTOR * motion, colors)
+        search = next_windows(prev_dets, dets, img.shape, colors)
         prev_dets = dets
         t2 = time.perf_counter()
         now = sim.time - t_sim0

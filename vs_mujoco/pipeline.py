@@ -164,7 +164,7 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
     kin, views_ctrl = believed_kinematics(scene, kin, views)
     update(stage="estimation")
     try:
-        rep = estimate_scene(scene, sim, views, seed=seed, kin=kin)
+        rep = estimate_scene(scene, sim, views, seed=seed, arm=(kin, views_ctrl))
     except (EstimationError, TargetNotVisibleError) as e:
         return update(status=Status.ESTIMATION_FAILED, message=str(e))
     parts["estimate"] = rep

@@ -96,6 +96,7 @@ REACH_SLACK_M = 0.03
 #: Kinematics.camera_reach_m per hand-eye pose (T_hand_camera's bytes)
 _REACH: dict[bytes, float] = {}
 
+
 class Kinematics:
     """Pinocchio model of the 7-joint arm (fingers locked closed) with a ``camera`` frame.
 

@@ -129,14 +129,15 @@ class EstimateReport:
 
 def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: float | None = None,
                    seed: int | None = None, intrinsics: str = "estimate",
-                   kin: Kinematics | None = None) -> EstimateReport:
+                   arm: tuple[Kinematics, Views] | None = None) -> EstimateReport:
     """Render the desired view, measure its features and estimate the displacement by VVS.
 
     The target model is the scene's targets in the true initial camera frame, perturbed by
     ``scene.estimation.prior_noise_m``; features use the estimated intrinsics (or, with
-    ``intrinsics="true"``, the true ones: the accuracy of the method alone). With ``kin``
-    (the kinematics the controller believes), an ambiguous estimate goes to the best-fitting
-    candidate the arm can take (:func:`prefer_reachable`).
+    ``intrinsics="true"``, the true ones: the accuracy of the method alone). With ``arm``
+    (the kinematics the controller believes and the views through them, as
+    :func:`vs_mujoco.pipeline.believed_kinematics` gives them), an ambiguous estimate goes to
+    the best-fitting candidate the arm can take (:func:`prefer_reachable`).
 
     Raises:
         TargetNotVisibleError: a target is not cleanly visible in the desired image.
@@ -161,11 +162,7 @@ def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: flo
     est = estimate_displacement(model, s_desired, layout, intr, scene.estimation, rng)
     rep = EstimateReport(est, model, layout, s_desired, views.T_initial_desired, noise, seed,
                          intrinsics)
-    if kin is None:
-        return rep
-    believed = Views(views.q_initial, views.q_desired, kin.camera_pose(views.q_initial),
-                     kin.camera_pose(views.q_desired))
-    return prefer_reachable(rep, kin, believed)
+    return rep if arm is None else prefer_reachable(rep, *arm)
 
 
 def prefer_reachable(report: EstimateReport, kin: Kinematics, views: Views,
