@@ -284,3 +284,19 @@ def test_an_ambiguous_estimate_goes_to_the_pose_the_arm_can_take():
     assert dt < 0.03 and dr < np.deg2rad(5.0), (dt, dr)
     assert aware.choice.startswith("candidate 1")
     assert aware.to_dict()["choice"] == aware.choice
+
+
+def test_the_estimate_command_says_which_candidate_it_took(tmp_path, capsys):
+    """`vs-mujoco estimate` on the two-ring roll scene prints why the returned candidate is
+    not the best-fitting one, and writes it into estimate.json."""
+    import json
+    from pathlib import Path
+
+    from vs_mujoco.cli import main
+
+    scene = Path(__file__).parent / "data" / "two_rings_roll.toml"
+    assert main(["estimate", str(scene), "--out", str(tmp_path / "e")]) == 0
+    out = capsys.readouterr().out
+    assert "estimate: candidate 1 (0.48 px) chosen" in out
+    rec = json.loads((tmp_path / "e" / "estimate.json").read_text())
+    assert rec["choice"].startswith("candidate 1")

@@ -30,6 +30,8 @@ def print_estimate(name: str, rec: dict) -> None:
         for c in rec["candidates"]:
             print(f"    r {vec(c['rotation_vector'])} t {vec(100 * np.asarray(c['translation_m']))}"
                   f" cm, residual {c['residual_px']:.3f} px")
+    if rec.get("choice"):
+        print(f"  estimate: {rec['choice']}")
 
 
 def print_plan(name, straight, plan) -> None:
