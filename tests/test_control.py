@@ -86,6 +86,29 @@ def test_null_space_draws_the_arm_towards_the_posture_without_moving_the_camera(
     assert np.dot(cmd.raw(kin.camera_jacobian(q), np.zeros(6), q), qd) < 0
 
 
+def test_posture_rate_feeds_forward_only_the_self_motion(spheres_scene):
+    """With the posture at q (no pull) and a still camera, a posture rate along the arm's
+    self-motion (the null vector of J, from its SVD) comes out as the joint command itself;
+    a rate that would move the camera (J^T of a twist) is removed, and the camera, posed by
+    Pinocchio's forward kinematics a small step either way, does not move."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    n = np.linalg.svd(J)[2][-1]
+    cmd = _command(kin, damping=1e-8)
+    cmd.posture = q.copy()
+    cmd.posture_rate = 0.3 * n
+    np.testing.assert_allclose(cmd.raw(J, np.zeros(6), q), 0.3 * n, atol=1e-9)
+    cmd.posture_rate = J.T @ np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1])
+    assert np.linalg.norm(cmd.raw(J, np.zeros(6), q)) < 1e-9
+    cmd.posture_rate = 0.3 * n + J.T @ np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1])
+    qd = cmd.raw(J, np.zeros(6), q)
+    h = 1e-4
+    D = invert_transform(kin.camera_pose(q - h * qd)) @ kin.camera_pose(q + h * qd)
+    assert np.linalg.norm(D[:3, 3]) / h < 1e-6
+    assert np.linalg.norm(matrix_to_rotvec(D[:3, :3])) / h < 1e-6
+
+
 def test_limits_scale_the_whole_command(spheres_scene):
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     q = spheres_scene.initial_q.copy()
@@ -103,6 +126,41 @@ def test_limits_scale_the_whole_command(spheres_scene):
         assert abs(qd @ raw) >= (1 - 1e-12) * np.linalg.norm(qd) * np.linalg.norm(raw)
         prev = qd
     assert np.abs(qd / kin.v_max).max() == pytest.approx(1.0)  # reaches the velocity limit
+
+
+def test_the_self_motion_never_slows_the_camera(spheres_scene):
+    """Task priority: a posture rate whose null-space part alone would pass the velocity
+    limits is scaled down (the limits hold), while the camera's part is commanded whole --
+    the camera moves with the commanded twist (J qdot = twist, the DLS damping aside) -- and
+    the posture rate is clipped to POSTURE_RATE_FRACTION of the limits."""
+    from vs_mujoco.control import POSTURE_RATE_FRACTION
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    n = np.linalg.svd(J)[2][-1]
+    twist = np.array([0.05, -0.02, 0.03, 0.1, -0.1, 0.2])
+    dt = 1 / 30
+    cmd = _command(kin, damping=1e-8)
+    cmd.posture = q.copy()
+    cmd.reset(cmd.raw(J, twist, q))  # moving already: the acceleration bound allows it
+    task = cmd.raw(J, twist, q)
+    assert np.abs(task / kin.v_max).max() < 0.5  # the camera's part is well within limits
+    # the posture rate: clipped to the fraction, then projected on the self-motion n
+    cmd.posture_rate = 100.0 * n
+    cap = POSTURE_RATE_FRACTION * kin.v_max
+    np.testing.assert_allclose(cmd.raw(J, twist, q) - task,
+                               n * (n @ np.clip(100.0 * n, -cap, cap)), atol=1e-9)
+    # ... and with the fraction lifted, a null part beyond the velocity limits
+    cmd.posture_rate_fraction = 100.0
+    assert np.abs(cmd.raw(J, twist, q) / kin.v_max).max() > 1.0
+    qd = cmd(J, twist, q, dt)
+    assert np.all(np.abs(qd) <= kin.v_max * (1 + 1e-9))
+    np.testing.assert_allclose(J @ qd, twist, atol=1e-6)  # the camera's motion is whole
+    assert abs(n @ qd) > 0.1  # and some self-motion is done with what is left
+    # the single-factor scaling of before would have slowed the camera
+    raw = cmd.raw(J, twist, q)
+    assert np.abs(raw / kin.v_max).max() > 1.5
 
 
 def test_position_limits_are_never_crossed(spheres_scene):

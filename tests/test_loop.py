@@ -174,8 +174,9 @@ def test_non_finite_joint_command_ends_the_run_as_diverged(quick_sim, monkeypatc
     """Item 10: a non-finite command used to become zero silently and idle the arm until
     the timeout; now the run ends at once as diverged."""
     sim, scene = quick_sim
-    res = _faulty_run(sim, scene, monkeypatch, "JointCommand.raw",
-                      lambda self, J, twist, q: np.full(7, np.nan))
+    res = _faulty_run(sim, scene, monkeypatch, "JointCommand.parts",
+                      lambda self, J, twist, q, locked=None: (np.full(7, np.nan),
+                                                              np.zeros(7)))
     assert res.status == "diverged" and "non-finite" in res.message, res.message
     assert res.frame == 0
     assert np.all(res.record["qdot_cmd"] == 0)

@@ -61,3 +61,36 @@ def test_the_arm_follows_its_planned_branch_instead_of_drifting_into_a_singulari
     assert res.record.status == Status.CONVERGED, res.record.message
     monkeypatch.setattr(Tracker, "posture", lambda self: None)
     assert run_pipeline(scene, strategy="planned").record.status == Status.TIMEOUT
+
+
+def test_the_arm_keeps_up_with_its_planned_branch(tmp_path, monkeypatch):
+    """fov family, spheres, seed 8340 (a timeout of the reported seeds 8300-8399, tuning data
+    since): the planned branch moves joint 1 by 3.7 rad in 6 s. With the posture's rate fed
+    forward the arm keeps up and converges; pulled by the posture alone it lags, ends on
+    another branch with joints 5 and 7 held at their margins, and times out."""
+    from vs_mujoco.families import family_scene
+    from vs_mujoco.reference import Tracker
+
+    scene = load_scene(family_scene("fov", "spheres", 8340, tmp_path))
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.CONVERGED, rec.message
+    monkeypatch.setattr(Tracker, "posture_rate", lambda self: None)
+    assert run_pipeline(scene, strategy="planned").record.status == Status.TIMEOUT
+
+
+def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
+    """rotation family, circles, seed 8328 (a timeout of seeds 8300-8399, tuning data since):
+    two rings, whose interaction matrix is ill-conditioned along the path. The planned
+    camera twist fed forward converges; the twist solved from ds*/dt through the measured L^
+    (the paper's feed-forward) commanded six times the planned speed, drove the arm into a
+    singular configuration and timed out."""
+    from vs_mujoco.families import family_scene
+    from vs_mujoco.reference import Tracker
+
+    scene = load_scene(family_scene("rotation", "circles", 8328, tmp_path))
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.CONVERGED, rec.message
+    monkeypatch.setattr(Tracker, "planned_twist", lambda self: None)
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.TIMEOUT
+    assert rec.min_margins is not None and rec.min_margins.jacobian_smin < 0.02

@@ -91,6 +91,78 @@ def test_tracker_posture_follows_the_reference_time(spheres_scene):
     assert segs.posture() is None
 
 
+def test_tracker_feed_forwards_follow_the_reference_time(spheres_scene):
+    """The planned twist is the reference's at tau, interpolated, times the rate at which tau
+    advances; the posture rate is the derivative of the posture in tau (central differences)
+    times that rate; both are zero after the path's end and absent without a timed
+    reference."""
+    from vs_mujoco.reference import Reference, Tracker
+
+    post = np.array([np.zeros(7), np.arange(7.0), 3 * np.ones(7)])
+    tw = np.array([np.zeros(6), np.ones(6), np.zeros(6)])
+    ref = Reference(np.zeros((3, 2)), [[], [], []], np.array([0.0, 0.5, 1.0]), None,
+                    t=np.array([0.0, 1.0, 3.0]), rates=np.zeros((3, 2)), postures=post,
+                    twists=tw)
+    tr = Tracker(ref, dataclasses.replace(spheres_scene.controller, tracking="trajectory"))
+    for tau, rate in ((0.4, 1.0), (1.7, 1.0), (2.2, 0.5)):
+        tr.tau, tr.rate = tau, rate
+        h = 1e-6
+        tr.tau = tau + h
+        p1 = tr.posture()
+        tr.tau = tau - h
+        p0 = tr.posture()
+        tr.tau = tau
+        np.testing.assert_allclose(tr.posture_rate(), rate * (p1 - p0) / (2 * h), atol=1e-6)
+        expected = np.interp(tau, ref.t, [0.0, 1.0, 0.0]) * rate * np.ones(6)
+        np.testing.assert_allclose(tr.planned_twist(), expected, atol=1e-12)
+    tr.tau = 3.5
+    assert not np.any(tr.posture_rate()) and not np.any(tr.planned_twist())
+    segs = Tracker(ref, dataclasses.replace(spheres_scene.controller, tracking="segments"))
+    assert segs.posture_rate() is None and segs.planned_twist() is None
+
+
+def test_reference_twists_integrate_to_the_planned_poses(spheres_scene):
+    """The timed reference's camera twists (camera frame, OpenCV axes), integrated over the
+    reference's times from the first pose (p' = R v, R' = R [omega]x, midpoint steps on a
+    20x finer grid of linear interpolation), give the path's poses at the rows: within 1 mm
+    and 1 mrad along the whole three-sphere path, which moves tens of cm."""
+    from vs_mujoco.frames import rotvec_to_matrix
+    from vs_mujoco.targets import (
+        default_layout,
+        project_targets,
+        stacked_features,
+        targets_in_frame,
+    )
+    from vs_mujoco.trajectory import timed_reference
+
+    scene = spheres_scene
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    # a curved path: the translation's free coefficient bends it sideways
+    path = PolynomialPath(views.T_initial_desired, 2, 2, d=np.array([[0.05, -0.03, 0.02]]))
+    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial, n=200)
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    layout = default_layout(model)
+    ref0 = path.poses(law.w)
+    s_end = stacked_features(project_targets(model, ref0[-1]), layout)[0]
+    ref = timed_reference(path, law, model, layout, s_end)
+    assert ref.twists is not None and ref.twists.shape == (len(law.t), 6)
+    assert not np.any(ref.twists[0]) and not np.any(ref.twists[-1])
+    p, R = ref0[0][:3, 3].copy(), ref0[0][:3, :3].copy()
+    sub = 20
+    for i in range(len(law.t) - 1):
+        dt = (law.t[i + 1] - law.t[i]) / sub
+        for k in range(sub):
+            a = (k + 0.5) / sub
+            xi = (1 - a) * ref.twists[i] + a * ref.twists[i + 1]
+            p = p + R @ xi[:3] * dt
+            R = R @ rotvec_to_matrix(xi[3:] * dt)
+        D = np.linalg.inv(ref0[i + 1][:3, :3]) @ R
+        assert np.linalg.norm(p - ref0[i + 1][:3, 3]) < 1e-3, i
+        assert np.linalg.norm(D - np.eye(3)) < 1e-3, i
+    assert np.linalg.norm(ref0[-1][:3, 3] - ref0[0][:3, 3]) > 0.1
+
+
 def test_feed_forward_alone_moves_the_features_along_the_reference(quick_sim):
     """With (almost) no feedback and no noise, the features measured on the rendered images
     follow s*(t): the feed-forward term alone carries the camera along the planned path."""

@@ -5,9 +5,10 @@
   the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.estimation`). The twist
   ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV axes).
 * :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian, the arm's 7th
-  degree of freedom used in the null space to stay away from joint limits, and the whole
-  command scaled (so the camera's direction of motion is kept) to the joint velocity,
-  acceleration and jerk limits and to the joint position limits.
+  degree of freedom used in the null space (towards the planned branch, at its rate, and away
+  from singular configurations), and the command scaled to the joint velocity, acceleration
+  and jerk limits and to the joint position limits: the camera's part first (one factor, so
+  its direction of motion is kept), then the self-motion with what the limits leave.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from .camera import Intrinsics
 from .exceptions import ControlError
 from .features import FeatureLayout
 
-__all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "SINGULAR_REGION", "JointCommand",
+__all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "POSTURE_RATE_FRACTION",
+           "SINGULAR_REGION", "JointCommand",
            "damped_pinv", "ibvs_twist", "pixel_weighted_solve"]
 
 #: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
@@ -34,6 +36,14 @@ AVOID_REGION = 2 * SINGULAR_REGION
 AVOID_SPEED = 0.3
 #: most joints the command holds at their position margins at once (joint clamping)
 MAX_LOCKED = 3
+#: the posture's rate (the planned branch's joint velocity) is fed forward up to this
+#: fraction of each joint's velocity limit. The IK chain the posture interpolates changes
+#: branch between some of its points (rates of several rad/s there); fed forward whole, that
+#: took the arm's velocity and acceleration budget from the camera's motion
+#: (occlusion_spheres_08215 lost a target), and at half the limits two runs of the tuning
+#: scenes timed out; at a quarter none of 150 tuning scenes changed status (seeds 8200-8229
+#: of every family) and three of the six timeouts of seeds 8300-8399 converged.
+POSTURE_RATE_FRACTION = 0.25
 
 
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
@@ -134,6 +144,12 @@ class JointCommand:
             drifted along its self-motion into a singular configuration on rotation scenes
             (rotation_circles_08024: smallest singular value 0.009, a timeout; with the
             posture at gain 3 it converges in 6.3 s; at gains 1 and 2 it still timed out).
+        posture_rate: d(posture)/dt (7,) [rad/s], fed forward in the null space (set each
+            frame by the loop) so that the arm keeps up with the planned branch instead of
+            lagging it by rate / gain; clipped to ``posture_rate_fraction`` of the velocity
+            limits (see POSTURE_RATE_FRACTION). Without it the arm fell behind where the
+            branch moves fast, and ended on another branch held at joints 5 and 7's limits
+            (fov_spheres_08340, 08394) or at joint 6's (occlusion_spheres_08388), timeouts.
         limit_margin: joint positions are kept this far inside their limits [rad].
         jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
             (smallest singular value below AVOID_REGION) the null-space motion also climbs the
@@ -151,6 +167,8 @@ class JointCommand:
     limit_margin: float = 0.02
     jacobian: Callable[[np.ndarray], np.ndarray] | None = None
     posture: np.ndarray | None = None
+    posture_rate: np.ndarray | None = None
+    posture_rate_fraction: float = POSTURE_RATE_FRACTION
     _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
     _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
     last_scale: float = 1.0
@@ -168,6 +186,14 @@ class JointCommand:
         The damping grows near a singularity (:func:`damped_pinv`). ``locked`` (7,) bool:
         joints held still (their Jacobian columns removed), the others doing the motion.
         """
+        task, null = self.parts(J, twist, q, locked)
+        return task + null
+
+    def parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
+              locked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The two parts (7,) of :meth:`raw`: the DLS solution for the twist (the camera's
+        motion) and the null-space term (the self-motion: the posture's pull and rate, and
+        the climb away from singular configurations)."""
         if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
                 and np.all(np.isfinite(q))):
             which = "Jacobian" if not np.all(np.isfinite(J)) else (
@@ -182,6 +208,9 @@ class JointCommand:
         # gradient descent on sum(((q - goal) / range)^2), projected in the null space
         z = -(self.null_gain if self.posture is None else self.posture_gain) * (q - goal) \
             / (rng**2) * np.mean(rng**2)
+        if self.posture_rate is not None:  # the planned branch's own motion, fed forward
+            cap = self.posture_rate_fraction * self.v_max
+            z = z + np.clip(self.posture_rate, -cap, cap)
         if self.jacobian is not None and smin < AVOID_REGION:
             g = self._manipulability_gradient(Jf, q)
             n = float(np.linalg.norm(g))
@@ -189,7 +218,7 @@ class JointCommand:
                 z = z + AVOID_SPEED * (1.0 - smin / AVOID_REGION) * g / n
         if locked is not None:
             z = np.where(locked, 0.0, z)
-        return J_pinv @ twist + (np.eye(7) - J_pinv @ J) @ z
+        return J_pinv @ twist, (np.eye(7) - J_pinv @ J) @ z
 
     def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
                                  h: float = 1e-5) -> np.ndarray:
@@ -220,10 +249,14 @@ class JointCommand:
         fov scenes rolled by 150 degrees froze with joints 5 and 7 both at their margins:
         fov_spheres_08118.)
 
-        The raw command is multiplied by one factor alpha in [0, 1], the largest that keeps
-        every joint within its velocity limit, its acceleration and jerk limits (relative to
-        the previous command) and its position limits after dt. If no alpha meets the
-        acceleration and jerk bounds (the command reverses faster than the arm may brake),
+        The camera's part of the raw command (:meth:`parts`) is multiplied by one factor
+        alpha in [0, 1], the largest that keeps every joint within its velocity limit, its
+        acceleration and jerk limits (relative to the previous command) and its position
+        limits after dt; the null-space part is then added times the largest factor in
+        [0, 1] that keeps them all (task priority: the self-motion never slows the camera).
+        If the camera's part alone meets no such alpha, the whole raw command is scaled by
+        one factor as above; if no factor meets the acceleration and jerk bounds (the
+        command reverses faster than the arm may brake),
         the output steps from the previous command towards the velocity- and
         position-limited one by one common fraction, as far as the rate limits allow (so the
         camera's twist stays between the previous and the commanded one).
@@ -232,7 +265,8 @@ class JointCommand:
             ControlError: J, the twist or q is not finite, or the command came out non-finite.
         """
         dp = dt if dt_prev is None else dt_prev
-        qd = self.raw(J, twist, q)
+        qt, qn = self.parts(J, twist, q)
+        qd = qt + qn
         lo_q = (self.q_lower + self.limit_margin - q) / dt
         hi_q = (self.q_upper - self.limit_margin - q) / dt
         # a joint that would pass its position margin within dt is held, and the others do
@@ -246,15 +280,31 @@ class JointCommand:
                 break
             k = int(np.argmax(over))
             locked[k] = True
-            qd = self.raw(J, twist, q, locked)
+            qt, qn = self.parts(J, twist, q, locked)
+            qd = qt + qn
             if self.last_locked < 0:
                 self.last_locked = k
         if not np.all(np.isfinite(qd)):
             raise ControlError("the joint command came out non-finite (singular damped "
                                "least squares); nothing was commanded")
+        lo_p, hi_p = np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0)
+        # the camera's motion first: its part alone scaled into every limit, then as much of
+        # the self-motion as the limits leave (task priority: a fast posture rate, where the
+        # planned branch changes quickly, must not slow the camera off its path)
+        lo, hi = _intersect([(0.0, 1.0), *_alpha_bounds(qt, -self.v_max, self.v_max),
+                             *_alpha_bounds(qt, lo_p, hi_p), *self._rate_bounds(qt, dp)])
+        if lo <= hi:
+            alpha = float(np.clip(hi, 0.0, 1.0))
+            base = alpha * qt
+            (a0, a1), (j0, j1) = self._rate_windows(dp)
+            lo2, hi2 = _intersect([(0.0, 1.0)] + [
+                b for a, z in ((-self.v_max, self.v_max), (lo_p, hi_p), (a0, a1), (j0, j1))
+                for b in _alpha_bounds(qn, a - base, z - base)])
+            out = base + (float(np.clip(hi2, 0.0, 1.0)) if lo2 <= hi2 else 0.0) * qn
+            return self._emit(out, alpha, dp)
         bounds = [(0.0, 1.0)]
         bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
-        bounds += _alpha_bounds(qd, np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0))
+        bounds += _alpha_bounds(qd, lo_p, hi_p)
         hard = _intersect(bounds)
         soft = bounds + self._rate_bounds(qd, dp)
         lo, hi = _intersect(soft)
@@ -268,8 +318,7 @@ class JointCommand:
             # segment between the previous twist and the commanded one (clipping each joint
             # on its own would send the camera in a direction nobody commanded).
             alpha = float(np.clip(hard[1], 0.0, 1.0)) if hard[0] <= hard[1] else 0.0
-            out, beta = self._toward(alpha * qd, dp, np.minimum(lo_q, 0.0),
-                                     np.maximum(hi_q, 0.0))
+            out, beta = self._toward(alpha * qd, dp, lo_p, hi_p)
             alpha *= beta
         return self._emit(out, alpha, dp)
 

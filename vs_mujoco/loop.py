@@ -414,14 +414,21 @@ def _control(frame, now, lost, s, err, tracker, window, layout, dets, q, kin, cm
                 np.zeros(6), None, err)
     s_star, s_rate, k = tracker.desired()
     cmd.posture = tracker.posture()
+    cmd.posture_rate = tracker.posture_rate()
     try:
         L = _interaction(cfg.interaction, dets, tracker.ref.projections[k], layout, intr_est)
         # the trajectory tracker's feedback is damped along poorly observable directions (the
         # final convergence too: the equilibrium is the plain law's); classical IBVS and the
         # paper's segments use the plain law of eq. (56)
         mu = cfg.ibvs_damping_px if tracker.timed else 0.0
-        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est, s_rate, tracker.rate,
-                              mu)
+        # the feed-forward is the planned camera twist itself: solving it from ds*/dt through
+        # the measured L^ instead gave 0.65 m/s where 0.1 was planned on two rings, whose L^
+        # is ill-conditioned along the path (rotation_circles_08328: a singular arm, timeout)
+        ff = tracker.planned_twist()
+        twist, _ = ibvs_twist(s, s_star, L, cfg.gain, layout, intr_est,
+                              s_rate if ff is None else None, tracker.rate, mu)
+        if ff is not None:
+            twist = twist + ff
         qd = cmd(kin.camera_jacobian(q), twist, q, dt_next, dt_prev)
     except ControlError as e:
         return DIVERGED, f"frame {frame}: {e}", np.zeros(6), None, err

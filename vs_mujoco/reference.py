@@ -44,6 +44,7 @@ class Reference:
     t: np.ndarray | None = None
     rates: np.ndarray | None = None
     postures: np.ndarray | None = None
+    twists: np.ndarray | None = None
 
     @property
     def num_seg(self) -> int:
@@ -171,6 +172,30 @@ class Tracker:
             return ref.postures[-1]
         i, a = self._bracket(ref.t)
         return (1 - a) * ref.postures[i] + a * ref.postures[i + 1]
+
+    def planned_twist(self) -> np.ndarray | None:
+        """The planned camera twist (6,) [m/s, rad/s] at the current time, in the camera frame
+        (OpenCV axes), times the rate at which tau advances (zero once the path is done), or
+        None without one."""
+        ref = self.ref
+        if ref.twists is None or not self.timed or ref.t is None:
+            return None
+        if self.tau >= ref.t[-1]:
+            return np.zeros(6)
+        i, a = self._bracket(ref.t)
+        return self.rate * ((1 - a) * ref.twists[i] + a * ref.twists[i + 1])
+
+    def posture_rate(self) -> np.ndarray | None:
+        """d(posture)/dt (7,) [rad/s] at the current time: the planned branch's joint rate
+        between the two rows around tau, times the rate at which tau advances (zero once the
+        path is done), or None."""
+        ref = self.ref
+        if ref.postures is None or not self.timed or ref.t is None:
+            return None
+        if self.tau >= ref.t[-1]:
+            return np.zeros(ref.postures.shape[1])
+        i, _ = self._bracket(ref.t)
+        return self.rate * (ref.postures[i + 1] - ref.postures[i]) / (ref.t[i + 1] - ref.t[i])
 
     def _bracket(self, t: np.ndarray) -> tuple[int, float]:
         """The reference rows (i, i + 1) around tau in the row times t, and tau's fraction a

@@ -185,4 +185,5 @@ def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...
     rates[0] = rates[-1] = 0.0  # at rest at both ends
     feats[-1] = s_desired
     return Reference(feats, projs, law.w.copy(), layout, t=law.t.copy(), rates=rates,
-                     postures=law.posture(law.w))
+                     postures=law.posture(law.w),
+                     twists=_camera_rates(poses, law.w) * law.wdot[:, None])
