@@ -113,6 +113,68 @@ def test_camera_reach_bounds_every_configuration_and_is_attained():
     assert max(d) >= reach - 0.05
 
 
+def test_wrist_point_is_fixed_in_the_camera_frame_and_its_reach_bounds_it():
+    """The wrist point (panda_link7's origin, Pinocchio's forward kinematics) has the same
+    camera-frame coordinates at 200 random configurations; its distance from the shoulder
+    over 5000 random configurations (another seed) stays below wrist_reach_m and comes
+    within 5 cm of it; and it is shorter than the camera's reach."""
+    import pinocchio as pin
+
+    from vs_mujoco.random_scenes import default_kinematics
+    from vs_mujoco.robot import WRIST_FRAME
+
+    kin = default_kinematics()
+    w = kin.wrist_in_camera()
+    fid = kin.model.getFrameId(WRIST_FRAME)
+    rng = np.random.default_rng(777)
+    c = kin.shoulder()
+    d = []
+    for i, q in enumerate(rng.uniform(kin.q_lower, kin.q_upper, (5000, 7))):
+        pin.framesForwardKinematics(kin.model, kin.data, q)
+        p = kin.data.oMf[fid].translation
+        d.append(np.linalg.norm(p - c))
+        if i < 200:
+            T = kin.data.oMf[kin.camera_frame_id].homogeneous
+            np.testing.assert_allclose(T[:3, :3] @ w + T[:3, 3], p, atol=1e-12)
+    reach = kin.wrist_reach_m()
+    assert max(d) <= reach and max(d) >= reach - 0.05
+    assert reach < kin.camera_reach_m()
+
+
+def test_a_draw_whose_wrist_is_beyond_the_reach_is_refused_before_the_ik(tmp_path,
+                                                                        monkeypatch):
+    """A desired camera 0.9 m from the shoulder (within the camera's reach) looking at the
+    shoulder: its wrist point, 22 cm behind it, is out of reach; refused without the IK."""
+    from vs_mujoco.exceptions import SceneError
+    from vs_mujoco.frames import invert_transform
+    from vs_mujoco.random_scenes import BASE_Q, default_kinematics, scene_draw, write_valid_scene
+
+    kin = default_kinematics()
+    T_wc = kin.camera_pose(BASE_Q[0])
+    c = kin.shoulder()
+    p = c + np.array([0.9, 0.0, 0.0])
+    z = (c - p) / np.linalg.norm(c - p)  # the optical axis, towards the shoulder
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    T_des = np.eye(4)
+    T_des[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T_des[:3, 3] = p
+    assert np.linalg.norm(p - c) < kin.camera_reach_m()
+    w = T_des[:3, :3] @ kin.wrist_in_camera() + p
+    assert np.linalg.norm(w - c) > kin.wrist_reach_m() + 0.1
+    targets = [{"kind": "sphere", "center": np.array([0.0, 0.0, 0.5]), "radius": 0.03}]
+
+    def no_ik(*a, **k):
+        raise AssertionError("the IK was called")
+
+    monkeypatch.setattr(Kinematics, "solve_ik", no_ik)
+    with pytest.raises(SceneError, match="wrist point"):
+        write_valid_scene("wrist", "spheres", 0, tmp_path, (320, 240), 10.0, 3,
+                          lambda: scene_draw(BASE_Q[0], T_wc, targets,
+                                             invert_transform(T_wc) @ T_des))
+    assert not (tmp_path / "wrist.toml").exists()
+
+
 def test_a_draw_beyond_the_reach_is_refused_before_the_ik(tmp_path, monkeypatch):
     """write_valid_scene refuses a desired camera 1.5 m beyond the initial one without
     calling the IK, and says why."""

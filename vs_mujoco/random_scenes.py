@@ -253,6 +253,7 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
     """
     kin = default_kinematics()
     reach = kin.camera_reach_m() + REACH_SLACK_M
+    wrist, wrist_reach = kin.wrist_in_camera(), kin.wrist_reach_m() + REACH_SLACK_M
     path = Path(out_dir) / f"{name}.toml"
     last = ""
     for _ in range(attempts):
@@ -262,12 +263,20 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             last = str(e)
             continue
         # a desired camera farther from the shoulder than the arm reaches: refused before the
-        # IK, which spends most of a family's generation time failing on such draws
+        # IK, which spends most of a family's generation time failing on such draws (the IK
+        # would fail: the scenes are the same as without these checks)
         T_des = kin.camera_pose(d["q0"]) @ transform_from_rotvec(d["rotvec"], d["translation"])
         far = float(np.linalg.norm(T_des[:3, 3] - kin.shoulder()))
         if far > reach:
             last = (f"the desired camera is {far:.3f} m from the arm's shoulder, beyond its "
                     f"reach ({reach:.3f} m)")
+            continue
+        # its wrist point likewise (whatever joint 7 does): 48 of the 76 IK failures and a
+        # third of the IK time of fov scenes 8200-8209 (tuning seeds)
+        far = float(np.linalg.norm(T_des[:3, :3] @ wrist + T_des[:3, 3] - kin.shoulder()))
+        if far > wrist_reach:
+            last = (f"the desired camera's wrist point is {far:.3f} m from the arm's "
+                    f"shoulder, beyond its reach ({wrist_reach:.3f} m)")
             continue
         path.write_text(_toml(name, kind, seed, d, resolution, time_limit,
                               description(d) if description else None))

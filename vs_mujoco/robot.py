@@ -24,6 +24,8 @@ ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 HAND_FRAME = "panda_hand"
 CAMERA_FRAME = "camera"
+#: the wrist point: its origin lies on joint 7's axis (Kinematics.wrist_in_camera)
+WRIST_FRAME = "panda_link7"
 _URDF_SUFFIX = "robots/panda_description/urdf/panda.urdf"
 
 #: Franka's published joint limits (Franka Control Interface documentation, Panda):
@@ -93,8 +95,8 @@ def urdf_joint_limits() -> dict[str, dict[str, float]]:
 #: added to :meth:`Kinematics.camera_reach_m` where a pose is refused for its distance alone
 #: (the numerical maximum could miss a slightly farther configuration)
 REACH_SLACK_M = 0.03
-#: Kinematics.camera_reach_m per hand-eye pose (T_hand_camera's bytes)
-_REACH: dict[bytes, float] = {}
+#: Kinematics._reach per (point, hand-eye pose (T_hand_camera's bytes))
+_REACH: dict[tuple[str, bytes], float] = {}
 
 
 class Kinematics:
@@ -155,20 +157,45 @@ class Kinematics:
 
     def camera_reach_m(self) -> float:
         """The camera's largest distance [m] from :meth:`shoulder` over the joint ranges,
-        found numerically: the farthest of 2000 seeded random
-        configurations, each of the 5 farthest refined by bounded local maximisation
-        (L-BFGS-B). With the default hand-eye pose it is 0.977 m, against 1.101 m for the
-        triangle inequality over the links. A numerical maximum, not a bound: callers add a
-        margin (:data:`REACH_SLACK_M`). Cached per hand-eye pose for the process."""
-        key = self.T_hand_camera.tobytes()
+        found numerically (:meth:`_reach`). With the default hand-eye pose it is 0.977 m,
+        against 1.101 m for the triangle inequality over the links. A numerical maximum, not
+        a bound: callers add a margin (:data:`REACH_SLACK_M`)."""
+        return self._reach("camera", self.camera_frame_id)
+
+    def wrist_in_camera(self) -> np.ndarray:
+        """The wrist point (3,) [m] in the camera frame: the origin of ``panda_link7``, on
+        joint 7's axis, so the same for every q (joint 7 turns the camera about it)."""
+        pin = self._pin
+        q = 0.5 * (self.q_lower + self.q_upper)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        T_c = self.data.oMf[self.camera_frame_id]
+        return np.array(T_c.actInv(self.data.oMf[self._wrist_frame()].translation))
+
+    def wrist_reach_m(self) -> float:
+        """The wrist point's largest distance [m] from :meth:`shoulder` over the joint ranges
+        (:meth:`_reach`; 0.807 m): a camera pose whose wrist point (:meth:`wrist_in_camera`)
+        lies farther is out of reach whatever its joint 7 angle. A numerical maximum: callers
+        add :data:`REACH_SLACK_M`."""
+        return self._reach("wrist", self._wrist_frame())
+
+    def _wrist_frame(self) -> int:
+        return self.model.getFrameId(WRIST_FRAME)
+
+    def _reach(self, what: str, frame_id: int) -> float:
+        """A frame's largest distance [m] from :meth:`shoulder` over the joint ranges: the
+        farthest of 2000 seeded random configurations, each of the 5 farthest refined by
+        bounded local maximisation (L-BFGS-B). Cached per (frame, hand-eye pose) for the
+        process."""
+        key = (what, self.T_hand_camera.tobytes())
         if key in _REACH:
             return _REACH[key]
         from scipy.optimize import minimize
 
-        c = self.shoulder()
+        pin, c = self._pin, self.shoulder()
 
         def dist(q):
-            return float(np.linalg.norm(self.camera_pose(q)[:3, 3] - c))
+            pin.framesForwardKinematics(self.model, self.data, q)
+            return float(np.linalg.norm(self.data.oMf[frame_id].translation - c))
 
         rng = np.random.default_rng(0x5EAC)
         qs = rng.uniform(self.q_lower, self.q_upper, (2000, 7))
