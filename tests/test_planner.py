@@ -8,7 +8,7 @@ from reference import circle_points, project
 
 from vs_mujoco.analysis import ellipse_gap_px
 from vs_mujoco.camera import Intrinsics
-from vs_mujoco.exceptions import PlanInfeasibleError, ProjectionError
+from vs_mujoco.exceptions import PlanInfeasibleError, ProjectionError, UnreachablePoseError
 from vs_mujoco.frames import invert_transform
 from vs_mujoco.path import PolynomialPath
 from vs_mujoco.planner import (
@@ -263,3 +263,47 @@ def test_infeasible_scene_reports_binding_constraints(spheres_scene):
     assert "obstacle0" in [c.name for c in plan.binding]
     with pytest.raises(PlanInfeasibleError, match="obstacle0"):
         require_feasible(plan)
+
+
+def test_arm_reach_margin_and_polynomial_match_the_wrist_point_by_forward_kinematics(
+        spheres_scene):
+    """The reach constraint on random paths: its margin is radius minus the distance from
+    the shoulder of the wrist point placed by Pinocchio's forward kinematics (the IK's
+    configuration at the pose, panda_link7's origin); its Chebyshev polynomial is
+    Q^2 (radius^2 - d^2) there, so has the margin's sign."""
+    import pinocchio as pin
+
+    from vs_mujoco.path import chebyshev_w
+    from vs_mujoco.planning import ArmReach, Reach, path_terms
+    from vs_mujoco.robot import WRIST_FRAME, Kinematics
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    prob, views = _problem(spheres_scene)
+    T0 = invert_transform(views.T_world_initial)
+    reach = Reach(T0[:3, :3] @ kin.shoulder() + T0[:3, 3], kin.wrist_in_camera(), 0.6)
+    c = ArmReach(reach)
+    fid = kin.model.getFrameId(WRIST_FRAME)
+    rng = np.random.default_rng(11)
+    signs = set()
+    for _ in range(5):
+        path = _random_path(views.T_initial_desired, rng, scale=0.5)
+        w = np.linspace(0.0, 1.0, 7)
+        m = c.margin(path_terms(path, prob, w))
+        poly = c.polynomials(path_terms(path, prob, chebyshev_w()))["arm.reach"]
+        q = views.q_initial
+        for wi, mi, T in zip(w, m, path.poses(w), strict=True):
+            Tw = views.T_world_initial @ T
+            # the wrist point by forward kinematics where the camera is at Tw (if reachable)
+            try:
+                q = kin.solve_ik(Tw, q, limit_margin=0.0)
+            except UnreachablePoseError:
+                continue
+            pin.framesForwardKinematics(kin.model, kin.data, q)
+            d = np.linalg.norm(kin.data.oMf[fid].translation - kin.shoulder())
+            # to the IK's tolerance (1e-5 m and 1e-5 rad, the wrist 0.22 m from the camera)
+            assert mi == pytest.approx(0.6 - d, abs=2e-5)
+            Q = float(sum(qi[0] ** 2 for qi in path.q(np.array([wi]))))
+            signs.add(mi > 0)
+            assert np.sign(poly(wi)) == np.sign(mi)
+            assert poly(wi) == pytest.approx(Q * Q * (0.6**2 - d**2), abs=Q * Q * 4e-5)
+    assert signs == {True, False}

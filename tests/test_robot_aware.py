@@ -94,3 +94,23 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.TIMEOUT
     assert rec.min_margins is not None and rec.min_margins.jacobian_smin < 0.02
+
+
+def test_the_planner_keeps_the_path_within_the_arms_reach(tmp_path, monkeypatch):
+    """occlusion family, spheres, seed 8439 (refused on seeds 8400-8499, tuning data since):
+    the optimised detours around the occlusion leave the arm's reach (the wrist point 0.802 m
+    from the shoulder at w = 0.23, where no configuration within the limits reaches the pose,
+    and so on the four re-planned paths). With the reach in the planning problem the plan
+    stays inside it, the arm follows it, and the run converges."""
+    from vs_mujoco import stages
+    from vs_mujoco.families import family_scene
+
+    scene = load_scene(family_scene("occlusion", "spheres", 8439, tmp_path))
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.CONVERGED, res.record.message
+    reach = [c for c in res.plan.constraints if c.name == "arm.reach"]
+    assert len(reach) == 1 and reach[0].margin_min > 0
+    monkeypatch.setattr(stages, "arm_reach", lambda *a: None)
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN
+    assert "unreachable by the arm" in " ".join(rec.plan["notes"])

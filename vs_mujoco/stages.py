@@ -21,6 +21,7 @@ from .features import FeatureLayout, add_uniform_noise
 from .frames import invert_transform, matrix_to_rotvec, pose_error
 from .path import PolynomialPath
 from .planner import Plan, Problem, evaluate_path, plan_path
+from .planning import Reach
 from .primitives import Obstacle, Target
 from .robot import Kinematics
 from .simulation import Simulation
@@ -203,14 +204,33 @@ def prefer_reachable(report: EstimateReport, kin: Kinematics, views: Views,
     return report
 
 
-def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views) -> Problem:
+def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views,
+                     reach: Reach | None = None) -> Problem:
     """The planner's input: the model in F0, the scene's obstacles moved into F0 (from the
-    initial camera pose, as the model is), the estimated intrinsics, the planner settings."""
+    initial camera pose, as the model is), the estimated intrinsics, the planner settings,
+    and the arm's reach (:func:`arm_reach`) if given."""
     T = invert_transform(views.T_world_initial)
     obstacles = tuple(Obstacle(T[:3, :3] @ o.center + T[:3, 3], o.safe_distance, o.radius)
                       for o in scene.obstacles)
     return Problem(tuple(model), obstacles, scene.camera.intrinsics_estimate, scene.planner,
-                   scene.features)
+                   scene.features, reach)
+
+
+#: the planner keeps the wrist point this far [m] inside the arm's reach (the numerical
+#: maximum, Kinematics.wrist_reach_m), or as far as the path's ends are where they are closer
+REACH_MARGIN_M = 0.02
+
+
+def arm_reach(kin: Kinematics, views: Views, T_estimate: np.ndarray) -> Reach:
+    """The arm's reach in F0 for the planner: the shoulder and the wrist point
+    (:meth:`Kinematics.wrist_in_camera`), radius ``wrist_reach_m - REACH_MARGIN_M``, widened to
+    5 mm beyond the path's ends where they lie farther (the ends are given: the arm took the
+    initial view, and the estimated end is the VVS's, see END_EXCUSE_M)."""
+    T = invert_transform(views.T_world_initial)
+    r = Reach(T[:3, :3] @ kin.shoulder() + T[:3, 3], kin.wrist_in_camera(),
+              kin.wrist_reach_m() - REACH_MARGIN_M)
+    ends = max(r.distance(np.eye(4)), r.distance(T_estimate))
+    return Reach(r.shoulder, r.wrist_in_camera, max(r.radius, ends + 0.005))
 
 
 #: path points this close to the planned end (position [m] and rotation [rad]) are not
@@ -283,7 +303,9 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
     and the first the arm can follow is taken (noted); else the plan is marked infeasible,
     with a note saying where.
     """
-    prob = planning_problem(scene, model, views)
+    reach = arm_reach(kin, views, T_estimate) if scene.planner.check_ik and kin is not None \
+        else None
+    prob = planning_problem(scene, model, views, reach)
     straight = evaluate_path(PolynomialPath(T_estimate, scene.planner.sigma,
                                             1 if scene.planner.straight_line else
                                             scene.planner.tau), prob)

@@ -13,6 +13,7 @@ polynomial(s) and its sampled geometric margin:
 * :mod:`.depth`: ``g1 = Q (z_o - r - margin)``;
 * :mod:`.fov`: g5..g8 with the sign conditions h5..h8 and g_d;
 * :mod:`.obstacle`: ``g2 = |l - t(w)|^2 - S^2``;
+* :mod:`.reach`: the arm's wrist point within its reach of the shoulder (not the paper's);
 * :mod:`.occlusion`: the exact sphere cone test ``P1 P2 - s^2`` and the paper's eq. (47)
   (sampled only);
 * :mod:`.separation`: circle pairs by eq. (47) (sampled only).
@@ -65,13 +66,14 @@ from .occlusion import Eq47Separation, SphereOcclusion, eq47_gap_px
 from .optimize import LENGTH_WEIGHT, OPT_GRID, evaluate_path, plan_path
 from .plan import ConstraintResult, Plan, require_feasible
 from .problem import Problem
+from .reach import ArmReach, Reach
 from .separation import CircleSeparation
 from .terms import build_terms, ellipse_moments, path_terms
 
 __all__ = [
     "GRID", "INVALID_PX", "LENGTH_WEIGHT", "MAX_SEGMENTS", "M_SCALE", "OPT_GRID", "PX_SCALE",
-    "CircleSeparation", "Constraint", "ConstraintResult", "Depth", "Eq47Separation",
-    "FieldOfView", "ObstacleClearance", "Plan", "Problem", "SphereOcclusion", "TargetPair",
+    "ArmReach", "CircleSeparation", "Constraint", "ConstraintResult", "Depth", "Eq47Separation",
+    "FieldOfView", "ObstacleClearance", "Plan", "Problem", "Reach", "SphereOcclusion", "TargetPair",
     "build_terms",
     "constraint_polynomials", "ellipse_moments", "eq47_gap_px", "evaluate", "evaluate_path",
     "g_star", "margins", "pairs", "path_terms", "plan_path", "poly_min", "require_feasible",

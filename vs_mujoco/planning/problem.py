@@ -15,6 +15,7 @@ from .depth import Depth
 from .fov import FieldOfView
 from .obstacle import ObstacleClearance
 from .occlusion import Eq47Separation, SphereOcclusion
+from .reach import ArmReach, Reach
 from .separation import CircleSeparation
 
 __all__ = ["Problem"]
@@ -31,6 +32,8 @@ class Problem:
     #: the features the plan's s_i* are given in (the constraints are geometric: they do not
     #: depend on it)
     features: FeatureConfig = FeatureConfig()
+    #: the arm's reach (None: no arm constraint)
+    reach: Reach | None = None
 
     def box(self) -> tuple[float, float, float, float]:
         """Normalised image box shrunk by the margin: (left, right, top, bottom)."""
@@ -39,13 +42,16 @@ class Problem:
     @cached_property
     def constraints(self) -> tuple[Constraint, ...]:
         """Every constraint of the problem, in the plan's order: per target its depth and field
-        of view, the obstacles, the sphere pairs (``config.occlusion``: exact cone test, or
-        eq. 47 as ``"<a>|<b>.separation"``), the circle pairs (``config.circle_separation``)."""
+        of view, the obstacles, the arm's reach (with ``reach``), the sphere pairs
+        (``config.occlusion``: exact cone test, or eq. 47 as ``"<a>|<b>.separation"``), the
+        circle pairs (``config.circle_separation``)."""
         cfg, intr, box = self.config, self.intr, self.box()
         out: list[Constraint] = []
         for i, g in enumerate(self.model):
             out += [Depth(i, g, cfg.depth_margin), FieldOfView(i, g, box, intr)]
         out += [ObstacleClearance(j, o) for j, o in enumerate(self.obstacles)]
+        if self.reach is not None:
+            out.append(ArmReach(self.reach))
         spheres = pairs(self.model, "sphere")
         mpx = cfg.occlusion_margin_px
         if cfg.occlusion == "exact":

@@ -72,7 +72,8 @@ def path_terms(path: PolynomialPath, prob: Problem, w) -> dict:
             polynomials).
 
     Returns:
-        ``{"w": w, "Q": |q(w)|^2, "t": t(w) (3 terms, F0, m), "targets": [...]}``, per target
+        ``{"w": w, "q": q(w) (4 terms, x y z w), "Q": |q(w)|^2, "t": t(w) (3 terms, F0, m),
+        "targets": [...]}``, per target
         of ``prob.model`` a dict ``x`` (scaled centre Q x_c, camera frame, 3 terms), ``k``
         (conic k0..k5), ``gd``, ``Nx``, ``Ny``, ``V`` (:func:`_ellipse_terms`).
     """
@@ -86,7 +87,7 @@ def path_terms(path: PolynomialPath, prob: Problem, w) -> dict:
         k = _conic(g, x, n, Q)
         gd, Nx, Ny, V = _ellipse_terms(k)
         targets.append({"x": x, "k": k, "gd": gd, "Nx": Nx, "Ny": Ny, "V": V})
-    return {"w": w, "Q": Q, "t": t, "targets": targets}
+    return {"w": w, "q": q, "Q": Q, "t": t, "targets": targets}
 
 
 def ellipse_moments(piece: dict) -> tuple[np.ndarray, ...]:
