@@ -24,7 +24,9 @@ from vs_mujoco.planning import (
     Depth,
     Eq47Separation,
     FieldOfView,
+    ArmReach,
     ObstacleClearance,
+    Reach,
     SphereOcclusion,
     evaluate,
     path_terms,
@@ -45,6 +47,8 @@ POLYNOMIAL_CASES = [
     (FieldOfView, "three_spheres", {}),
     (ObstacleClearance, "obstacle", {}),
     (SphereOcclusion, "three_spheres", {"occlusion_margin_px": 0.0}),
+    # the arm's reach, its radius set where random paths cross it
+    (ArmReach, "three_spheres", {"reach_radius": 0.6}),
 ]
 #: (class, scene, settings, shift [m] of the second target along x of F0: the two rings of
 #: two_circles intersect in space, so unshifted their images always overlap).
@@ -61,13 +65,21 @@ def _scene(name):
     return scene, resolve_views(scene)
 
 
-def _problem(name, shift=0.0, **cfg):
-    """The pipeline's planning problem of a scene (obstacles included), settings changed."""
+def _problem(name, shift=0.0, reach_radius=None, **cfg):
+    """The pipeline's planning problem of a scene (obstacles included), settings changed;
+    with ``reach_radius`` [m], the arm's reach (stages.arm_reach) at that radius."""
+    from vs_mujoco.robot import Kinematics
+    from vs_mujoco.stages import arm_reach
+
     scene, views = _scene(name)
     model = list(targets_in_frame(scene.targets, views.T_world_initial))
     if shift:
         model[1] = dataclasses.replace(model[1], center=model[1].center + [shift, 0.0, 0.0])
-    prob = planning_problem(scene, tuple(model), views)
+    reach = None
+    if reach_radius is not None:
+        r = arm_reach(Kinematics(scene.camera.T_hand_camera), views, views.T_initial_desired)
+        reach = Reach(r.shoulder, r.wrist_in_camera, reach_radius)
+    prob = planning_problem(scene, tuple(model), views, reach)
     return (dataclasses.replace(prob, model=tuple(model),
                                 config=dataclasses.replace(prob.config, **cfg)),
             views.T_initial_desired)

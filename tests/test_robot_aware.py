@@ -16,12 +16,15 @@ def test_a_desired_view_near_a_singularity_is_planned_infeasible():
     assert "singular configuration" in notes and "0.028" in notes
 
 
-def test_a_plan_the_arm_cannot_follow_is_replanned(tmp_path):
-    """occlusion family, seed 8001: the first feasible path passes a pose the arm cannot
-    reach; another feasible path, planned from a random start, is taken, with a note."""
+def test_a_plan_the_arm_cannot_follow_is_replanned(tmp_path, monkeypatch):
+    """occlusion family, seed 8001, planned without the arm's reach (as before it was a
+    constraint): the first feasible path passes a pose the arm cannot reach; another
+    feasible path, planned from a random start, is taken, with a note."""
+    from vs_mujoco import stages
     from vs_mujoco.families import family_scene
 
     scene = load_scene(family_scene("occlusion", "spheres", 8001, tmp_path))
+    monkeypatch.setattr(stages, "arm_reach", lambda *a: None)
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.plan["feasible"], rec.plan["notes"]
     assert any("re-planned" in n and "could not follow" in n for n in rec.plan["notes"])
