@@ -19,12 +19,12 @@ from vs_mujoco.exceptions import ProjectionError
 from vs_mujoco.path import PolynomialPath, chebyshev_w
 from vs_mujoco.pipeline import planning_problem
 from vs_mujoco.planning import (
+    ArmReach,
     CircleSeparation,
     Constraint,
     Depth,
     Eq47Separation,
     FieldOfView,
-    ArmReach,
     ObstacleClearance,
     Reach,
     SphereOcclusion,
