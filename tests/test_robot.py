@@ -145,9 +145,8 @@ def test_a_draw_whose_wrist_is_beyond_the_reach_is_refused_before_the_ik(tmp_pat
                                                                         monkeypatch):
     """A desired camera 0.9 m from the shoulder (within the camera's reach) looking at the
     shoulder: its wrist point, 22 cm behind it, is out of reach; refused without the IK."""
-    from vs_mujoco.exceptions import SceneError
     from vs_mujoco.frames import invert_transform
-    from vs_mujoco.random_scenes import BASE_Q, default_kinematics, scene_draw, write_valid_scene
+    from vs_mujoco.random_scenes import BASE_Q, default_kinematics
 
     kin = default_kinematics()
     T_wc = kin.camera_pose(BASE_Q[0])
@@ -162,36 +161,35 @@ def test_a_draw_whose_wrist_is_beyond_the_reach_is_refused_before_the_ik(tmp_pat
     assert np.linalg.norm(p - c) < kin.camera_reach_m()
     w = T_des[:3, :3] @ kin.wrist_in_camera() + p
     assert np.linalg.norm(w - c) > kin.wrist_reach_m() + 0.1
+    _refused_without_ik(tmp_path, monkeypatch, "wrist", T_wc, invert_transform(T_wc) @ T_des,
+                        "wrist point")
+
+
+def _refused_without_ik(tmp_path, monkeypatch, name, T_wc, T_cd, match):
+    """write_valid_scene refuses the draw (desired camera T_cd in the initial camera T_wc,
+    one sphere) with a message matching ``match``, writes nothing, and never calls the IK."""
+    from vs_mujoco.exceptions import SceneError
+    from vs_mujoco.random_scenes import BASE_Q, scene_draw, write_valid_scene
+
     targets = [{"kind": "sphere", "center": np.array([0.0, 0.0, 0.5]), "radius": 0.03}]
 
     def no_ik(*a, **k):
         raise AssertionError("the IK was called")
 
     monkeypatch.setattr(Kinematics, "solve_ik", no_ik)
-    with pytest.raises(SceneError, match="wrist point"):
-        write_valid_scene("wrist", "spheres", 0, tmp_path, (320, 240), 10.0, 3,
-                          lambda: scene_draw(BASE_Q[0], T_wc, targets,
-                                             invert_transform(T_wc) @ T_des))
-    assert not (tmp_path / "wrist.toml").exists()
+    with pytest.raises(SceneError, match=match):
+        write_valid_scene(name, "spheres", 0, tmp_path, (320, 240), 10.0, 3,
+                          lambda: scene_draw(BASE_Q[0], T_wc, targets, T_cd))
+    assert not (tmp_path / f"{name}.toml").exists()
 
 
 def test_a_draw_beyond_the_reach_is_refused_before_the_ik(tmp_path, monkeypatch):
     """write_valid_scene refuses a desired camera 1.5 m beyond the initial one without
     calling the IK, and says why."""
-    from vs_mujoco.exceptions import SceneError
-    from vs_mujoco.random_scenes import BASE_Q, default_kinematics, scene_draw, write_valid_scene
+    from vs_mujoco.random_scenes import BASE_Q, default_kinematics
 
     kin = default_kinematics()
     T_wc = kin.camera_pose(BASE_Q[0])
     far = np.eye(4)
     far[2, 3] = 1.5
-    targets = [{"kind": "sphere", "center": np.array([0.0, 0.0, 0.5]), "radius": 0.03}]
-
-    def no_ik(*a, **k):
-        raise AssertionError("the IK was called")
-
-    monkeypatch.setattr(Kinematics, "solve_ik", no_ik)
-    with pytest.raises(SceneError, match="beyond its reach"):
-        write_valid_scene("far", "spheres", 0, tmp_path, (320, 240), 10.0, 3,
-                          lambda: scene_draw(BASE_Q[0], T_wc, targets, far))
-    assert not (tmp_path / "far.toml").exists()
+    _refused_without_ik(tmp_path, monkeypatch, "far", T_wc, far, "beyond its reach")

@@ -26,6 +26,7 @@ from .config import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, Scene
 from .control import SINGULAR_REGION
 from .exceptions import InvalidArgumentError, SceneError, VsMujocoError
 from .frames import make_transform, matrix_to_rotvec, transform_from_rotvec
+from .planning import Reach
 from .robot import REACH_SLACK_M, Kinematics
 from .scene import load_scene
 from .views import Views, resolve_views
@@ -253,7 +254,7 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
     """
     kin = default_kinematics()
     reach = kin.camera_reach_m() + REACH_SLACK_M
-    wrist, wrist_reach = kin.wrist_in_camera(), kin.wrist_reach_m() + REACH_SLACK_M
+    wrist = Reach(kin.shoulder(), kin.wrist_in_camera(), kin.wrist_reach_m() + REACH_SLACK_M)
     path = Path(out_dir) / f"{name}.toml"
     last = ""
     for _ in range(attempts):
@@ -273,10 +274,10 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             continue
         # its wrist point likewise (whatever joint 7 does): 48 of the 76 IK failures and a
         # third of the IK time of fov scenes 8200-8209 (tuning seeds)
-        far = float(np.linalg.norm(T_des[:3, :3] @ wrist + T_des[:3, 3] - kin.shoulder()))
-        if far > wrist_reach:
+        far = wrist.distance(T_des)
+        if far > wrist.radius:
             last = (f"the desired camera's wrist point is {far:.3f} m from the arm's "
-                    f"shoulder, beyond its reach ({wrist_reach:.3f} m)")
+                    f"shoulder, beyond its reach ({wrist.radius:.3f} m)")
             continue
         path.write_text(_toml(name, kind, seed, d, resolution, time_limit,
                               description(d) if description else None))

@@ -29,7 +29,8 @@ class Reach:
     """The arm's reach in F0.
 
     Attributes:
-        shoulder: (3,) the centre the reach is measured from, in F0 [m].
+        shoulder: (3,) the centre the reach is measured from [m], in F0 (the planner's) or
+            the world.
         wrist_in_camera: (3,) the wrist point in the camera frame (OpenCV axes) [m].
         radius: the wrist point's largest distance from the shoulder [m].
     """
@@ -38,9 +39,10 @@ class Reach:
     wrist_in_camera: np.ndarray
     radius: float
 
-    def distance(self, T_f0_camera: np.ndarray) -> float:
-        """The wrist point's distance [m] from the shoulder at a camera pose (4, 4) in F0."""
-        T = np.asarray(T_f0_camera, dtype=float)
+    def distance(self, T_camera: np.ndarray) -> float:
+        """The wrist point's distance [m] from the shoulder at a camera pose (4, 4), in the
+        frame the shoulder is given in (F0 for the planner, the world for the generators)."""
+        T = np.asarray(T_camera, dtype=float)
         return float(np.linalg.norm(T[:3, :3] @ self.wrist_in_camera + T[:3, 3]
                                     - self.shoulder))
 
