@@ -43,6 +43,24 @@ def project(P):
     return P[:, :2] / P[:, 2:3]
 
 
+def polygon_signed_gap(A, B):
+    """Signed gap between the convex hulls of two 2-D point sets (n, 2), (m, 2): the origin's
+    signed distance to the hull of their Minkowski difference B - A (every a_i - b_j):
+    > 0 the sets' distance, < 0 minus the smallest translation separating them. Brute force
+    over the hull's edges (scipy's Qhull); uses no support function."""
+    from scipy.spatial import ConvexHull
+
+    D = (np.asarray(B, float)[:, None, :] - np.asarray(A, float)[None, :, :]).reshape(-1, 2)
+    hull = ConvexHull(D)
+    P = D[hull.vertices]  # counter-clockwise
+    Q = np.roll(P, -1, axis=0)
+    e = Q - P
+    s = np.clip(np.einsum("ij,ij->i", -P, e) / np.einsum("ij,ij->i", e, e), 0.0, 1.0)
+    dist = np.min(np.linalg.norm(P + s[:, None] * e, axis=1))
+    inside = np.all(e[:, 0] * -P[:, 1] - e[:, 1] * -P[:, 0] >= 0)
+    return -dist if inside else dist
+
+
 def fit_conic(XY):
     """Least-squares conic through points: (6,) K0..K5 of eq. (6), unit norm (SVD)."""
     X, Y = XY[:, 0], XY[:, 1]

@@ -3,7 +3,7 @@
 
 import numpy as np
 import pytest
-from reference import project, sphere_silhouette_rays
+from reference import polygon_signed_gap, project, sphere_silhouette_rays
 
 from vs_mujoco.families import (
     FOV_IN_PX,
@@ -90,29 +90,20 @@ def test_fov_scene_loses_a_target_on_the_straight_path_only(tmp_path):
         <= -FOV_OUT_PX
 
 
-def _penetration_px(a, b):
-    """How deep silhouette a reaches inside the polygon of silhouette b [px] (0: not)."""
-    from matplotlib.path import Path
-
-    inside = Path(b).contains_points(a)
-    if not inside.any():
-        return 0.0
-    d = np.min(np.linalg.norm(a[inside][:, None] - b[None], axis=-1), axis=1)
-    return float(d.max())
-
-
 def test_occlusion_scene_overlaps_on_the_straight_path_only(tmp_path):
+    """Brute force: the sampled silhouettes' hulls are apart at both ends, and at the straight
+    path's worst sample one must move at least OVERLAP_PX to clear another (the signed gap of
+    the hulls, from their Minkowski difference)."""
     scene, views = _build("occlusion", "spheres", 1, tmp_path)
     m = straight_path_margins(scene, views)
     w_worst = np.linspace(0, 1, len(m["gap_px"]))[np.argmin(m["gap_px"])]
 
-    def deepest(w):
-        s = _silhouettes_px(scene, views, w)
-        return max(max(_penetration_px(s[i], s[j]), _penetration_px(s[j], s[i]))
-                   for i in range(3) for j in range(i))
+    def smallest_gap(w):
+        s = [p[::5] for p in _silhouettes_px(scene, views, w)]  # 400 points each
+        return min(polygon_signed_gap(s[i], s[j]) for i in range(3) for j in range(i))
 
-    assert deepest(0.0) == 0.0 and deepest(1.0) == 0.0
-    assert deepest(w_worst) >= OVERLAP_PX - 1.0  # the sampled polygon's own error
+    assert smallest_gap(0.0) > 0 and smallest_gap(1.0) > 0
+    assert smallest_gap(w_worst) <= -OVERLAP_PX + 0.01  # inscribed polygons: under 1e-3 px
 
 
 @pytest.mark.parametrize("kind", ["spheres", "circles"])

@@ -4,6 +4,7 @@ images run over one another."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vs_mujoco.analysis import straight_path_report
@@ -34,12 +35,15 @@ def test_circles_leave_the_image_on_the_straight_path(circles_sim):
 
 
 def test_spheres_overlap_on_the_straight_path(spheres_sim):
-    """Analytic: two sphere images overlap (gap < 0) while in view; rendered: occluded."""
+    """Analytic: two sphere images overlap (gap < 0) while every image is inside the border;
+    rendered there: a sphere is hidden, in part (occluded) or wholly (not visible)."""
     sim, scene = spheres_sim
     rep = straight_path_report(SCENES / "three_spheres.toml")
     assert rep["min_gap_px"] < -10
+    k = int(np.argmin(np.abs(rep["w"] - rep["w_min_gap"])))
+    assert rep["fov_margin_px"][k] > 0
     dets = _render_at(sim, scene, rep["w_min_gap"])
-    assert sum(d.status == STATUS_OCCLUDED for d in dets) >= 1
+    assert any(d.status in (STATUS_OCCLUDED, STATUS_NOT_VISIBLE) for d in dets)
 
 
 @pytest.mark.parametrize("name", ["two_circles", "three_spheres"])

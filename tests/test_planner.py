@@ -172,7 +172,7 @@ def test_exact_sphere_occlusion_matches_image_overlap(spheres_scene):
                 for b in range(a):
                     key = f"{prob.model[a].name}|{prob.model[b].name}.occlusion"
                     gap = ellipse_gap_px(projs[a].ellipse.to_pixels(INTR),
-                                         projs[b].ellipse.to_pixels(INTR), 240)
+                                         projs[b].ellipse.to_pixels(INTR))
                     if abs(gap) < 0.5:
                         continue
                     checked += 1
@@ -206,7 +206,7 @@ def _dense_check(prob, plan, n=201):
               if g.kind == "sphere"]
         for a in range(len(es)):
             for b in range(a):
-                gap = min(gap, ellipse_gap_px(es[a], es[b], 240))
+                gap = min(gap, ellipse_gap_px(es[a], es[b]))
     return fov, gap
 
 

@@ -151,7 +151,7 @@ def test_sampled_only_margin_is_necessary_for_disjoint_images(kind, scene, cfg, 
                 except ProjectionError:
                     continue
                 gap = ellipse_gap_px(projs[c.ia].ellipse.to_pixels(prob.intr),
-                                     projs[c.ib].ellipse.to_pixels(prob.intr), 240)
+                                     projs[c.ib].ellipse.to_pixels(prob.intr))
                 if abs(gap) < 0.5:
                     continue
                 if gap > 0:

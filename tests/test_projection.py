@@ -6,14 +6,22 @@ from reference import (
     circle_points,
     fit_conic,
     polygon_moments,
+    polygon_signed_gap,
     project,
     random_circle,
     random_sphere,
     sphere_silhouette_rays,
 )
 
-from vs_mujoco.exceptions import ProjectionError
-from vs_mujoco.projection import Ellipse, project_circle, project_sphere, sphere_ellipse_closed_form
+from vs_mujoco.exceptions import InvalidArgumentError, ProjectionError
+from vs_mujoco.projection import (
+    Ellipse,
+    ellipse_gap_px,
+    ellipse_gaps_px,
+    project_circle,
+    project_sphere,
+    sphere_ellipse_closed_form,
+)
 
 N = 200
 
@@ -133,3 +141,54 @@ def test_primitives_behind_camera_raise():
         project_sphere(np.array([0.0, 0.0, 0.05]), 0.1)
     with pytest.raises(ProjectionError):
         project_circle(np.array([0.0, 0.0, 0.05]), np.array([1.0, 0.0, 0.0]), 0.1)
+
+
+def _outline(xc, yc, a, b, phi, n=600):
+    """(n, 2) points of the ellipse of centre, semi-axes a, b and major-axis angle phi."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    u, v = np.array([np.cos(phi), np.sin(phi)]), np.array([-np.sin(phi), np.cos(phi)])
+    return np.array([xc, yc]) + np.outer(a * np.cos(t), u) + np.outer(b * np.sin(t), v)
+
+
+def test_ellipse_gap_matches_minkowski_difference_of_sampled_outlines():
+    """Random pairs apart, crossing and nested: the signed gap equals the origin's signed
+    distance to the hull of the sampled outlines' Minkowski difference (the distance apart,
+    minus the smallest separating translation when overlapping)."""
+    rng = np.random.default_rng(11)
+    kinds = {"apart": 0, "overlap": 0, "nested": 0}
+    rows, refs = [], []
+    for _ in range(150):
+        p1 = (*rng.uniform(0, 120, 2), *sorted(rng.uniform(2, 45, 2))[::-1], rng.uniform(-3, 3))
+        p2 = (*rng.uniform(0, 120, 2), *sorted(rng.uniform(2, 45, 2))[::-1], rng.uniform(-3, 3))
+        if rng.uniform() < 0.2:  # the second one small, inside the first
+            off = 0.2 * p1[3] * rng.uniform(-1, 1, 2)
+            p2 = (p1[0] + off[0], p1[1] + off[1], 0.4 * p1[3], 0.3 * p1[3], rng.uniform(-3, 3))
+        o1, o2 = _outline(*p1), _outline(*p2)
+        refs.append(polygon_signed_gap(o1, o2))
+        e1, e2 = Ellipse.from_axes(*p1), Ellipse.from_axes(*p2)
+        rows.append([[e.xc, e.yc, e.mu20, e.mu11, e.mu02] for e in (e1, e2)])
+        d = o2 - e1.centroid
+        nested = np.all(np.einsum("ni,ij,nj->n", d, np.linalg.inv(e1.shape_matrix), d) < 1)
+        kinds["nested" if nested else "overlap" if refs[-1] < 0 else "apart"] += 1
+        assert ellipse_gap_px(e1, e2) == pytest.approx(refs[-1], abs=0.01)
+    R = np.array(rows)
+    np.testing.assert_allclose(ellipse_gaps_px(R[:, 0], R[:, 1]), refs, atol=0.01)
+    assert min(kinds.values()) >= 15, kinds
+
+
+def test_circle_gap_is_centre_distance_minus_radii():
+    """For circles the signed gap is |c1 - c2| - r1 - r2 in every case, concentric included
+    (a small image inside a large one is overlapped by the sum of the radii)."""
+    rng = np.random.default_rng(12)
+    for d in [0.0, 1.0, 10.0, 35.0, 60.0, 200.0]:
+        r1, r2 = rng.uniform(5, 30, 2)
+        th = rng.uniform(-np.pi, np.pi)
+        e1 = Ellipse.from_axes(10.0, 20.0, r1, r1, 0.0)
+        e2 = Ellipse.from_axes(10.0 + d * np.cos(th), 20.0 + d * np.sin(th), r2, r2, 0.0)
+        assert ellipse_gap_px(e1, e2) == pytest.approx(d - r1 - r2, abs=1e-6)
+
+
+def test_ellipse_gap_refuses_mixed_units():
+    e = Ellipse(0.0, 0.0, 1.0, 0.0, 1.0, "px")
+    with pytest.raises(InvalidArgumentError, match="px and normalised"):
+        ellipse_gap_px(e, Ellipse(0.0, 0.0, 1.0, 0.0, 1.0))

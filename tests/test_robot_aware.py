@@ -1,11 +1,15 @@
 """The planner is robot-aware: a task the arm can only execute through a singular
 configuration is planned infeasible with the reason, rather than left to time out."""
 
+from pathlib import Path
+
 from conftest import SCENES
 
 from vs_mujoco.pipeline import run_pipeline
 from vs_mujoco.records import Status
 from vs_mujoco.scene import load_scene
+
+DATA = Path(__file__).parent / "data"
 
 
 def test_a_desired_view_near_a_singularity_is_planned_infeasible():
@@ -16,14 +20,13 @@ def test_a_desired_view_near_a_singularity_is_planned_infeasible():
     assert "singular configuration" in notes and "0.028" in notes
 
 
-def test_a_plan_the_arm_cannot_follow_is_replanned(tmp_path, monkeypatch):
+def test_a_plan_the_arm_cannot_follow_is_replanned(monkeypatch):
     """occlusion family, seed 8001, planned without the arm's reach (as before it was a
     constraint): the first feasible path passes a pose the arm cannot reach; another
     feasible path, planned from a random start, is taken, with a note."""
     from vs_mujoco import stages
-    from vs_mujoco.families import family_scene
 
-    scene = load_scene(family_scene("occlusion", "spheres", 8001, tmp_path))
+    scene = load_scene(DATA / "occlusion_spheres_08001.toml")  # as built then
     monkeypatch.setattr(stages, "arm_reach", lambda *a: None)
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.plan["feasible"], rec.plan["notes"]
@@ -99,16 +102,15 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     assert rec.min_margins is not None and rec.min_margins.jacobian_smin < 0.02
 
 
-def test_the_planner_keeps_the_path_within_the_arms_reach(tmp_path, monkeypatch):
+def test_the_planner_keeps_the_path_within_the_arms_reach(monkeypatch):
     """occlusion family, spheres, seed 8439 (refused on seeds 8400-8499, tuning data since):
     the optimised detours around the occlusion leave the arm's reach (the wrist point 0.802 m
     from the shoulder at w = 0.23, where no configuration within the limits reaches the pose,
     and so on the four re-planned paths). With the reach in the planning problem the plan
     stays inside it, the arm follows it, and the run converges."""
     from vs_mujoco import stages
-    from vs_mujoco.families import family_scene
 
-    scene = load_scene(family_scene("occlusion", "spheres", 8439, tmp_path))
+    scene = load_scene(DATA / "occlusion_spheres_08439.toml")  # as built then
     res = run_pipeline(scene, strategy="planned")
     assert res.record.status == Status.CONVERGED, res.record.message
     reach = [c for c in res.plan.constraints if c.name == "arm.reach"]

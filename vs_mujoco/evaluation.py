@@ -7,7 +7,7 @@ all frames at once, off the loop's critical path:
 * :func:`fov_margins_px`: the smallest distance of a measured ellipse's extremes to the image
   border, per frame (vectorised over frames and targets);
 * :func:`sphere_gaps_px`: the smallest signed gap between measured sphere images, per frame
-  (vectorised over frames; the same sampling as :func:`vs_mujoco.projection.ellipse_gap_px`);
+  (vectorised over frames: :func:`vs_mujoco.projection.ellipse_gaps_px`);
 * :func:`true_features_px`: the analytic features from the true pose and the true K.
 
 Ellipse arrays are (N, M, 5) ``[xc, yc, mu20, mu11, mu02]`` in pixels (N frames, M targets),
@@ -21,13 +21,10 @@ import numpy as np
 from .camera import Intrinsics
 from .exceptions import ProjectionError
 from .features import FeatureLayout
+from .projection import ellipse_gaps_px
 from .targets import project_targets, stacked_features
 
-__all__ = ["GAP_SAMPLES", "ellipse_rows", "fov_margins_px", "sphere_gaps_px",
-           "true_features_px"]
-
-#: outline samples per ellipse of the sphere-gap test (as the loop always used).
-GAP_SAMPLES = 90
+__all__ = ["ellipse_rows", "fov_margins_px", "sphere_gaps_px", "true_features_px"]
 
 
 def ellipse_rows(detections) -> np.ndarray:
@@ -52,32 +49,7 @@ def fov_margins_px(ellipses: np.ndarray, intr: Intrinsics) -> np.ndarray:
     return np.where(np.isinf(out), np.nan, out)
 
 
-def _boundary(E: np.ndarray, n: int) -> np.ndarray:
-    """(K, n, 2) outline samples of K ellipses (as Ellipse.boundary)."""
-    t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
-    M = np.stack([np.stack([E[:, 2], E[:, 3]], -1), np.stack([E[:, 3], E[:, 4]], -1)], -2)
-    L = np.linalg.cholesky(M)
-    u = np.stack([np.cos(t), np.sin(t)], -1)
-    return E[:, None, :2] + np.einsum("nj,kij->kni", u, L)
-
-
-def _inside_depth(b: np.ndarray, E: np.ndarray) -> np.ndarray:
-    """(K, n) how far each sample of b lies inside ellipse E (< 0: outside), in px."""
-    d = b - E[:, None, :2]
-    M = np.stack([np.stack([E[:, 2], E[:, 3]], -1), np.stack([E[:, 3], E[:, 4]], -1)], -2)
-    rho = np.sqrt(np.einsum("kni,kij,knj->kn", d, np.linalg.inv(M), d))
-    return (1.0 - rho) * np.linalg.norm(d, axis=-1) / np.maximum(rho, 1e-12)
-
-
-def _pair_gaps(E1: np.ndarray, E2: np.ndarray, n: int) -> np.ndarray:
-    """(K,) signed gaps of K ellipse pairs (all finite), as ellipse_gap_px."""
-    b1, b2 = _boundary(E1, n), _boundary(E2, n)
-    pen = np.maximum(_inside_depth(b1, E2).max(axis=1), _inside_depth(b2, E1).max(axis=1))
-    dist = np.min(np.linalg.norm(b1[:, :, None, :] - b2[:, None, :, :], axis=-1), axis=(1, 2))
-    return np.where(pen > 0, -pen, dist)
-
-
-def sphere_gaps_px(ellipses: np.ndarray, kinds: list[str], n: int = GAP_SAMPLES) -> np.ndarray:
+def sphere_gaps_px(ellipses: np.ndarray, kinds: list[str]) -> np.ndarray:
     """(N,) smallest signed gap [px] between the measured images of two spheres per frame
     (over the spheres that have an ellipse; NaN with fewer than two)."""
     E = np.asarray(ellipses, dtype=float)
@@ -89,7 +61,7 @@ def sphere_gaps_px(ellipses: np.ndarray, kinds: list[str], n: int = GAP_SAMPLES)
             a, b = sph[ia], sph[ib]
             ok = ~(np.isnan(E[:, a, 0]) | np.isnan(E[:, b, 0]))
             if np.any(ok):
-                out[ok] = np.minimum(out[ok], _pair_gaps(E[ok, a], E[ok, b], n))
+                out[ok] = np.minimum(out[ok], ellipse_gaps_px(E[ok, a], E[ok, b]))
     return np.where(np.isinf(out), np.nan, out)
 
 

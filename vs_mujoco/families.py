@@ -20,10 +20,11 @@ analytic projection through the true K:
   border (the best of ``FOV_CANDIDATES`` such points by the smaller end margin, refined by a
   shrinking random search).
 * ``occlusion`` (spheres): two sphere images overlap by at least ``OVERLAP_PX`` somewhere on
-  the straight path while all are apart at both ends. The two spheres are placed on one
-  viewing ray of the middle view (one behind the other), the parallax of a 25-40 cm
-  displacement separating them at the ends (the best of ``OCCLUSION_CANDIDATES`` rays and
-  depths by the smaller end gap).
+  the straight path (one must move that far to clear the other:
+  :func:`vs_mujoco.projection.ellipse_gap_px`) while all are apart at both ends. The two
+  spheres are placed on one viewing ray of the middle view (one behind the other), the
+  parallax of a 25-40 cm displacement separating them at the ends (the best of
+  ``OCCLUSION_CANDIDATES`` rays and depths by the smaller end gap).
 * ``rotation`` (spheres or circles): a rotation of 90-170 degrees about the optical axis,
   with at most 8 cm of translation: the case where classical IBVS retreats the camera
   (Chaumette 1998). The targets are kept near the image centre so that any roll keeps them in
@@ -120,7 +121,7 @@ def _gap(a: dict, b: dict, T: np.ndarray, intr: Intrinsics) -> float:
                                   Sphere("b", b["center"], b["radius"], (0, 1, 0))], T)
     except ProjectionError:
         return -1e3
-    return ellipse_gap_px(pa.ellipse.to_pixels(intr), pb.ellipse.to_pixels(intr), 120)
+    return ellipse_gap_px(pa.ellipse.to_pixels(intr), pb.ellipse.to_pixels(intr))
 
 
 def _looking_back(rng: np.random.Generator, centroid: np.ndarray, dist: tuple[float, float],
@@ -203,12 +204,18 @@ def _draw_occlusion(rng, kin, intr) -> dict:
         b = {"kind": "sphere", "center": Tm[:3, 3] + zb * ray, "radius": rng.uniform(0.022, 0.035)}
         if np.linalg.norm(a["center"] - b["center"]) < a["radius"] + b["radius"] + 0.02:
             continue
-        if _gap(a, b, Tm, intr) > -OVERLAP_PX:
+        # end = min(both ends' gaps, the four FOV margins); the cheap terms first, and a
+        # candidate is dropped as soon as one term shows it cannot beat the best (the same
+        # choice as computing every term, at a fraction of the image gaps)
+        end = min(_margin(s["center"], s["radius"], T, intr) - FOV_IN_PX
+                  for s in (a, b) for T in (T0, T1))
+        if end <= best_gap or _gap(a, b, Tm, intr) > -OVERLAP_PX:
             continue
-        end = min(_gap(a, b, T0, intr), _gap(a, b, T1, intr),
-                  *(_margin(s["center"], s["radius"], T, intr) - FOV_IN_PX
-                    for s in (a, b) for T in (T0, T1)))
-        if end > best_gap:
+        for T in (T0, T1):
+            end = min(end, _gap(a, b, T, intr))
+            if end <= best_gap:
+                break
+        else:
             best, best_gap = (a, b), end
     if best is None or best_gap < END_GAP_PX:
         raise SceneError("<occlusion>", "targets", "no pair apart at both ends, overlapping "
@@ -263,7 +270,7 @@ def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES)
                 if t.kind == "sphere"]
         for a in range(len(spheres)):
             for b in range(a):
-                gap[k] = min(gap[k], ellipse_gap_px(ells[a], ells[b], 120))
+                gap[k] = min(gap[k], ellipse_gap_px(ells[a], ells[b]))
     return {"fov_px": fov, "gap_px": gap}
 
 

@@ -204,7 +204,7 @@ def measured_margins(dets: list[Detection], intr, kinds: list[str]) -> tuple[flo
     fov = min(ellipse_margin_px(d.ellipse_px, intr) for d in ok if d.ellipse_px is not None)
     sph = [d.ellipse_px for d, k in zip(dets, kinds, strict=True)
            if k == "sphere" and d.ellipse_px is not None]
-    gap = min((ellipse_gap_px(sph[a], sph[b], 90) for a in range(len(sph))
+    gap = min((ellipse_gap_px(sph[a], sph[b]) for a in range(len(sph))
                for b in range(a)), default=float("nan"))
     return fov, gap
 

@@ -30,9 +30,9 @@ import numpy as np
 from .camera import Intrinsics
 from .exceptions import InvalidArgumentError, ProjectionError
 
-__all__ = ["Ellipse", "Projection", "conic_circle", "conic_sphere", "ellipse_from_conic",
-           "ellipse_gap_px", "project_circle", "project_sphere", "sphere_cone_gap",
-           "sphere_ellipse_closed_form"]
+__all__ = ["GAP_DIRECTIONS", "Ellipse", "Projection", "conic_circle", "conic_sphere",
+           "ellipse_from_conic", "ellipse_gap_px", "ellipse_gaps_px", "project_circle",
+           "project_sphere", "sphere_cone_gap", "sphere_ellipse_closed_form"]
 
 
 @dataclass(frozen=True)
@@ -258,18 +258,56 @@ def sphere_cone_gap(center_a: np.ndarray, radius_a: float, center_b: np.ndarray,
             - np.arcsin(np.clip(radius_b / nb, 0.0, 1.0)))
 
 
-def ellipse_gap_px(e1: Ellipse, e2: Ellipse, n: int = 360) -> float:
-    """Signed gap [px] between two ellipses: the smallest distance between their outlines if
-    they are apart, minus the deepest penetration of one outline into the other if not (dense
-    sampling of both outlines)."""
-    b1, b2 = e1.boundary(n), e2.boundary(n)
+#: directions sampled by :func:`ellipse_gaps_px` before its parabolic refinement.
+GAP_DIRECTIONS = 72
 
-    def inside_depth(b, e):
-        d = b - e.centroid
-        rho = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(e.shape_matrix), d))
-        return (1.0 - rho) * np.linalg.norm(d, axis=1) / np.maximum(rho, 1e-12)
 
-    pen = max(inside_depth(b1, e2).max(), inside_depth(b2, e1).max())
-    if pen > 0:
-        return -float(pen)
-    return float(np.min(np.linalg.norm(b1[:, None, :] - b2[None, :, :], axis=-1)))
+def ellipse_gaps_px(E1: np.ndarray, E2: np.ndarray, n: int = GAP_DIRECTIONS) -> np.ndarray:
+    """(K,) signed gaps between K pairs of ellipses given as rows ``[xc, yc, mu20, mu11,
+    mu02]`` (E1, E2: (K, 5), both in one unit, pixels in every caller; the result in it).
+
+    By the separating-axis theorem for convex sets, the signed gap is the largest, over unit
+    directions u, of the gap between the two ellipses' projections on u,
+    ``g(u) = u . (c2 - c1) - sqrt(u^T M1 u) - sqrt(u^T M2 u)`` (``sqrt(u^T M u)`` is an
+    ellipse's support half-width): the distance between the ellipses when they are apart,
+    minus the smallest translation that separates them (the penetration depth) when they
+    overlap. An image inside another is thus overlapped by the larger image's width there,
+    not by the thin ring between their outlines. The largest of ``n`` directions over [0,
+    2 pi) is refined twice by a parabola through it and its neighbours (error well under
+    0.01 px for the images here; the tests check against Minkowski differences of sampled
+    outlines).
+    """
+    E1, E2 = np.asarray(E1, dtype=float), np.asarray(E2, dtype=float)
+    dc = E2[:, :2] - E1[:, :2]
+
+    def g(th):
+        c, s = np.cos(th), np.sin(th)
+        w1 = E1[:, 2, None] * c * c + 2 * E1[:, 3, None] * c * s + E1[:, 4, None] * s * s
+        w2 = E2[:, 2, None] * c * c + 2 * E2[:, 3, None] * c * s + E2[:, 4, None] * s * s
+        return (c * dc[:, :1] + s * dc[:, 1:]) - np.sqrt(np.maximum(w1, 0.0)) \
+            - np.sqrt(np.maximum(w2, 0.0))
+
+    h = 2.0 * np.pi / n
+    th = np.broadcast_to(np.arange(n) * h, (len(E1), n))
+    vals = g(th)
+    k = np.argmax(vals, axis=1)
+    t0 = th[np.arange(len(E1)), k][:, None]
+    best = vals[np.arange(len(E1)), k]
+    for _ in range(2):
+        gm, g0, gp = g(t0 - h)[:, 0], g(t0)[:, 0], g(t0 + h)[:, 0]
+        curv = gm - 2.0 * g0 + gp
+        step = np.where(curv < 0, 0.5 * h * (gm - gp) / np.where(curv < 0, curv, -1.0), 0.0)
+        t0 = t0 + np.clip(step, -h, h)[:, None]
+        best = np.maximum(best, g(t0)[:, 0])
+        h *= 0.25
+    return best
+
+
+def ellipse_gap_px(e1: Ellipse, e2: Ellipse) -> float:
+    """Signed gap between two ellipses (in their unit, pixels in every caller): the distance
+    between them if apart, minus the smallest translation that separates them if they overlap
+    (:func:`ellipse_gaps_px`)."""
+    if e1.units != e2.units:
+        raise InvalidArgumentError(f"ellipses in {e1.units} and {e2.units}")
+    rows = [[e.xc, e.yc, e.mu20, e.mu11, e.mu02] for e in (e1, e2)]
+    return float(ellipse_gaps_px(np.array(rows[:1]), np.array(rows[1:]))[0])
