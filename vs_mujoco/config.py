@@ -156,6 +156,10 @@ class PlannerConfig:
         g_star_target: the optimiser stops improving g* past this (keeps paths short).
         max_restarts: random restarts of the optimiser when a start fails.
         check_ik: check that the arm reaches every segment end (joint limits included).
+        check_execution: with ``check_ik`` and the trajectory tracker, also execute the plan
+            kinematically under the loop's joint command and require the arm to reach its
+            end (:mod:`vs_mujoco.dry_run`; off by default: it refuses about as many plans
+            the loop executes as plans that time out).
     """
 
     sigma: int = bounded(2, 1, 6)
@@ -171,6 +175,7 @@ class PlannerConfig:
     g_star_target: float = bounded(0.1, 0.0, 10.0)
     max_restarts: int = bounded(8, 0, 1000)
     check_ik: bool = True
+    check_execution: bool = False
 
 
 @dataclass(frozen=True)

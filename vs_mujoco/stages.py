@@ -13,7 +13,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .camera import Intrinsics
-from .config import Scene
+from .config import ControllerConfig, Scene
+from .dry_run import dry_run
 from .estimation import Estimate, estimate_displacement
 from .exceptions import InvalidArgumentError, UnreachablePoseError
 from .extraction import Detection, detect_targets, measured_features
@@ -26,10 +27,11 @@ from .primitives import Obstacle, Target
 from .robot import Kinematics
 from .simulation import Simulation
 from .targets import layout_for, perturb_model, targets_in_frame
+from .trajectory import time_law
 from .views import Views
 
-__all__ = ["EstimateReport", "Measurement", "check_reachable", "estimate_scene", "measure",
-           "plan_scene", "planning_problem", "prefer_reachable"]
+__all__ = ["EstimateReport", "Measurement", "arm_follows", "check_reachable", "estimate_scene",
+           "measure", "plan_scene", "planning_problem", "prefer_reachable"]
 
 
 @dataclass
@@ -292,12 +294,29 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
 IK_REPLANS = 4
 
 
+def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig,
+                execution: bool = False) -> tuple[bool, str]:
+    """Whether the arm can execute ``plan``: every checked pose reachable away from the limits
+    and singular configurations (:func:`check_reachable`) and, with ``execution`` and the
+    trajectory tracker, the plan executed kinematically under the loop's joint command, timed
+    by its time law, reaching the planned end (:func:`vs_mujoco.dry_run.dry_run`: on seeds
+    8500-8599 the four feasible plans that timed out passed the first check and failed the
+    second; ``planner.check_execution``, off by default). Returns (ok, why not)."""
+    ok, why = check_reachable(plan, kin, views)
+    if not ok or not execution or cfg.tracking != "trajectory":
+        return ok, why
+    law = time_law(plan.path, cfg, kin, views.T_world_initial, views.q_initial,
+                   q_hint=views.q_desired)
+    run = dry_run(plan.path, law, kin, views.T_world_initial, views.q_initial, cfg)
+    return run.reached, run.reason()
+
+
 def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate: np.ndarray,
                kin: Kinematics | None = None,
                rng: np.random.Generator | None = None) -> tuple[Plan, Plan]:
     """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
 
-    The IK check (``planner.check_ik``, :func:`check_reachable`): when the arm cannot follow
+    The IK check (``planner.check_ik``, :func:`arm_follows`): when the arm cannot follow
     the plan, the straight path is taken if it keeps every image constraint and the arm can
     follow it; else up to ``IK_REPLANS`` other feasible paths are planned from random starts
     and the first the arm can follow is taken (noted); else the plan is marked infeasible,
@@ -311,9 +330,12 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
                                             scene.planner.tau), prob)
     plan = plan_path(T_estimate, prob, rng)
     if scene.planner.check_ik and kin is not None and plan.feasible:
-        ok, why = check_reachable(plan, kin, views)
+        def follows(p: Plan) -> tuple[bool, str]:
+            return arm_follows(p, kin, views, scene.controller, scene.planner.check_execution)
+
+        ok, why = follows(plan)
         tried = 0
-        if not ok and straight.feasible and check_reachable(straight, kin, views)[0]:
+        if not ok and straight.feasible and follows(straight)[0]:
             # the unplanned path keeps the image constraints too, and the arm can follow it
             plan, ok = replace(straight, notes=(
                 *straight.notes, f"the straight path (b = d = 0) is taken: it keeps every "
@@ -323,7 +345,7 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
             tried += 1
             other = plan_path(T_estimate, prob, np.random.default_rng([tried, 0x1C]),
                               random_first=True)
-            if other.feasible and check_reachable(other, kin, views)[0]:
+            if other.feasible and follows(other)[0]:
                 plan, ok = replace(other, notes=(*other.notes, f"re-planned {tried} time(s): "
                                                  f"the arm could not follow the first path "
                                                  f"({why})")), True

@@ -35,7 +35,7 @@ from .reference import Reference
 from .robot import PANDA_ACCELERATION_LIMITS, Kinematics
 from .targets import project_targets, stacked_features
 
-__all__ = ["TimeLaw", "time_law", "timed_reference"]
+__all__ = ["TimeLaw", "camera_rates", "time_law", "timed_reference"]
 
 #: grid of the time law and of the reference (samples of w)
 GRID = 400
@@ -79,7 +79,7 @@ class TimeLaw:
         return np.stack([np.interp(w, self.ik_w, self.ik_q[:, j]) for j in range(7)], axis=1)
 
 
-def _camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
+def camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per unit w, the camera twist (N, 6) in the camera frame, by central differences."""
     n = len(w)
     xi = np.zeros((n, 6))
@@ -142,7 +142,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
         raise InvalidArgumentError(f"the time law's limits must be > 0, got {lims}")
     w = np.linspace(0.0, 1.0, n)
     poses = path.poses(w)
-    xi = _camera_rates(poses, w)
+    xi = camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
     dq, ik_w, ik_q = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping, q_hint)
@@ -186,4 +186,4 @@ def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...
     feats[-1] = s_desired
     return Reference(feats, projs, law.w.copy(), layout, t=law.t.copy(), rates=rates,
                      postures=law.posture(law.w),
-                     twists=_camera_rates(poses, law.w) * law.wdot[:, None])
+                     twists=camera_rates(poses, law.w) * law.wdot[:, None])

@@ -1,0 +1,73 @@
+"""The kinematic dry run (vs_mujoco.dry_run): a plan the arm can follow is executed to its end
+within the limits; with ``planner.check_execution`` one that stalls the arm at a joint limit
+is planned infeasible, with the reason, instead of timing out."""
+
+from pathlib import Path
+
+import numpy as np
+
+from vs_mujoco.dry_run import END_TOL_M, END_TOL_RAD, dry_run
+from vs_mujoco.frames import invert_transform, matrix_to_rotvec
+from vs_mujoco.path import PolynomialPath
+from vs_mujoco.pipeline import run_pipeline
+from vs_mujoco.records import Status
+from vs_mujoco.robot import Kinematics
+from vs_mujoco.scene import load_scene
+from vs_mujoco.trajectory import time_law
+from vs_mujoco.views import resolve_views
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_a_followable_path_is_executed_to_its_end_within_the_limits(spheres_scene):
+    """The three spheres' straight path to the true desired view: the dry run ends on the
+    path's end (checked by forward kinematics of its last joints, against the true desired
+    camera pose), never inside the controller's joint margin, and on the desired view."""
+    scene = spheres_scene
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    path = PolynomialPath(views.T_initial_desired)
+    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+                   q_hint=views.q_desired)
+    run = dry_run(path, law, kin, views.T_world_initial, views.q_initial, scene.controller)
+    assert run.reached and run.reason() == ""
+    E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_desired
+    assert np.linalg.norm(E[:3, 3]) <= END_TOL_M
+    assert np.linalg.norm(matrix_to_rotvec(E[:3, :3])) <= END_TOL_RAD
+    assert run.min_limit_margin_rad >= 0.02 - 1e-9 and run.limit_joints == ()
+    assert run.behind_w is None
+
+
+def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
+    """rotation_circles_08523 (seeds 8500-8599) timed out after 30 s with 4.7 px left, on a
+    feasible plan whose every pose the IK reaches: on the way to the estimated end of its
+    165-degree roll, joint 7 reaches its margin, where the six joints left are near-singular.
+    With ``planner.check_execution`` the plan and its four re-planned paths are refused, with
+    the reason; the dry run of the refused plan stops short of its end with joint 7 held.
+    (The straight path to the *true* desired view is executed: the dry run does not refuse
+    the task itself.)"""
+    import dataclasses
+
+    scene = load_scene(DATA / "rotation_circles_08523.toml")
+    scene = dataclasses.replace(scene, planner=dataclasses.replace(scene.planner,
+                                                                   check_execution=True))
+    res = run_pipeline(scene, strategy="planned")
+    assert res.status == Status.INFEASIBLE_PLAN
+    notes = " ".join(res.record.plan["notes"])
+    assert "the arm stops" in notes and "held at the limit margin" in notes
+    assert res.plan is not None and res.plan.g_star > 0  # the image constraints hold
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    for path, reached in ((res.plan.path, False), (PolynomialPath(views.T_initial_desired),
+                                                  True)):
+        law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+                       q_hint=views.q_desired)
+        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
+                      scene.controller)
+        assert run.reached == reached, run
+        if not reached:
+            assert 7 in run.limit_joints and "joint(s) 7 held" in run.reason()
+            E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_initial \
+                @ path.pose(1.0)
+            assert np.linalg.norm(E[:3, 3]) > END_TOL_M or \
+                np.linalg.norm(matrix_to_rotvec(E[:3, :3])) > END_TOL_RAD
