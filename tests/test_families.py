@@ -90,6 +90,19 @@ def test_fov_scene_loses_a_target_on_the_straight_path_only(tmp_path):
         <= -FOV_OUT_PX
 
 
+def test_the_fov_sphere_is_placed_above_the_floor(tmp_path):
+    """fov, seed 8606 (the sweep of seeds 8600-8699): the placed sphere used to sink 3 cm
+    into the floor (z = 0), whose plane cut its image to a sliver, and no VVS start
+    converged. It is now placed clear of the floor, and the scene keeps its property."""
+    scene, views = _build("fov", "spheres", 8606, tmp_path)
+    for t in scene.targets:
+        assert t.center[2] - t.radius >= 0.01 - 1e-6, (t.name, t.center, t.radius)
+    intr = scene.camera.intrinsics
+    fov = [min(_inside_px(s, intr) for s in _silhouettes_px(scene, views, w))
+           for w in np.linspace(0.0, 1.0, 41)]
+    assert min(fov[0], fov[-1]) >= FOV_IN_PX and min(fov) <= -FOV_OUT_PX
+
+
 def test_occlusion_scene_overlaps_on_the_straight_path_only(tmp_path):
     """Brute force: the sampled silhouettes' hulls are apart at both ends, and at the straight
     path's worst sample one must move at least OVERLAP_PX to clear another (the signed gap of

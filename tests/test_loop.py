@@ -1,5 +1,7 @@
 """The closed loop on rendered images: convergence, constraints on every frame, faults."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import SCENES
@@ -174,6 +176,8 @@ def test_non_finite_joint_command_ends_the_run_as_diverged(quick_sim, monkeypatc
     """Item 10: a non-finite command used to become zero silently and idle the arm until
     the timeout; now the run ends at once as diverged."""
     sim, scene = quick_sim
+    # (the planner's execution check runs the same joint command: it would refuse the plan)
+    scene = replace(scene, planner=replace(scene.planner, check_execution=False))
     res = _faulty_run(sim, scene, monkeypatch, "JointCommand.parts",
                       lambda self, J, twist, q, locked=None: (np.full(7, np.nan),
                                                               np.zeros(7)))

@@ -37,6 +37,14 @@ CASES = [
     ("bad choice", _edit(r"^occlusion|^\[controller\]", "[controller]\ninteraction = \"best\""),
      "controller.interaction", "one of"),
     ("not toml", "name = [", "file", "TOML"),
+    # rim 0.0716 m from a centre 0.05 m up, in a vertical plane: 2.16 cm below the floor
+    ("circle below the floor", _edit(r"^center = \[0.45706, 0.61551, 0.318486\]",
+                                     "center = [0.45706, 0.61551, 0.05]"),
+     "targets[0].center", "2.2 cm below the floor"),
+    ("sphere below the floor",
+     re.sub(r"^center = \[-0.111478, 0.964948, 0.284967\]", "center = [-0.111478, 0.964948, 0.01]",
+            (SCENES / "three_spheres.toml").read_text(), count=1, flags=re.M),
+     "targets[0].center", "below the floor"),
 ]
 
 

@@ -158,8 +158,10 @@ class PlannerConfig:
         check_ik: check that the arm reaches every segment end (joint limits included).
         check_execution: with ``check_ik`` and the trajectory tracker, also execute the plan
             kinematically under the loop's joint command and require the arm to reach its
-            end (:mod:`vs_mujoco.dry_run`; off by default: it refuses about as many plans
-            the loop executes as plans that time out).
+            end (:mod:`vs_mujoco.dry_run`). On by default: a plan the arm would stall on,
+            at a joint limit or near a singular configuration, is refused with the reason
+            rather than left to time out (on the family sweep's seeds 8600-8699 it refused
+            all six plans that timed out, and three that converged).
     """
 
     sigma: int = bounded(2, 1, 6)
@@ -175,7 +177,7 @@ class PlannerConfig:
     g_star_target: float = bounded(0.1, 0.0, 10.0)
     max_restarts: int = bounded(8, 0, 1000)
     check_ik: bool = True
-    check_execution: bool = False
+    check_execution: bool = True
 
 
 @dataclass(frozen=True)

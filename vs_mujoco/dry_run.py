@@ -19,11 +19,11 @@ Measured on the first plans of 203 scenes that pass the IK check (the four timeo
 converged runs, drawn at random, of seeds 8500-8599, and the 150 tuning scenes of seeds
 8200-8229, every family; tuning data since): 196 reach their end (all within 0.6 mm); of the
 seven that do not, four are the timeouts (18-220 mm left) and three converged in the loop
-(spheres_08215, fov_spheres_08218, 08228: 7-63 mm left), as did two test scenes it refuses
-(rotation_spheres_08017, 27 mm; fov_spheres_08340, 8 mm with joints 5 and 7 held). There
-the loop's image error, not the planned end (the VVS estimate), decides where the arm stops.
-It is therefore off by default (``planner.check_execution``): on, it would refuse about as
-many plans the loop executes as plans that time out.
+(spheres_08215, fov_spheres_08218, 08228: 7-63 mm left). There the loop's image error, not the
+planned end (the VVS estimate), decides where the arm stops. On the untuned seeds 8600-8699
+(``scripts/execution_check.py``, 500 scenes) the check refused all six plans that timed out
+and three that converged. A stall is worse than a refusal, so it is on by default
+(``planner.check_execution``).
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ analytic projection through the true K:
   looks back at the targets rolled by 130-170 degrees, 25-40 cm away: the straight path's
   middle view is turned across the image corners. One sphere is then *placed* where both end
   views see it and the middle view does not: on a viewing ray of the middle view beyond its
-  border (the best of ``FOV_CANDIDATES`` such points by the smaller end margin, refined by a
-  shrinking random search).
+  border and at least ``FLOOR_CLEARANCE_M`` above the floor (the best of ``FOV_CANDIDATES``
+  such points by the smaller end margin, refined by a shrinking random search).
 * ``occlusion`` (spheres): two sphere images overlap by at least ``OVERLAP_PX`` somewhere on
   the straight path (one must move that far to clear the other:
   :func:`vs_mujoco.projection.ellipse_gap_px`) while all are apart at both ends. The two
@@ -69,6 +69,8 @@ OVERLAP_PX = 20.0
 END_GAP_PX = 6.0
 FOV_CANDIDATES = 400
 FOV_REFINE = 150
+#: the placed sphere clears the floor (z = 0) by at least this [m]
+FLOOR_CLEARANCE_M = 0.01
 OCCLUSION_CANDIDATES = 300
 #: samples of the straight path for the family checks
 STRAIGHT_SAMPLES = 81
@@ -153,6 +155,10 @@ def _draw_fov(rng, kin, intr) -> dict:
     path = PolynomialPath(T_cd, 2, 2)
     T0, Tm, T1 = path.poses(np.array([0.0, 0.5, 1.0]))
     r = rng.uniform(0.025, 0.035)
+
+    def above_floor(P: np.ndarray) -> bool:  # P in the initial camera frame
+        return float(T_wc[2, :3] @ P + T_wc[2, 3]) >= r + FLOOR_CLEARANCE_M
+
     best, best_end = None, -np.inf
     for _ in range(FOV_CANDIDATES):
         # a point beyond a border of the middle view, at depth z in it
@@ -163,7 +169,7 @@ def _draw_fov(rng, kin, intr) -> dict:
         v = {2: -0.5 - out, 3: intr.height - 0.5 + out}.get(side, v)
         P = Tm[:3, :3] @ np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z,
                                    z]) + Tm[:3, 3]
-        if _margin(P, r, Tm, intr) > -FOV_OUT_PX:
+        if _margin(P, r, Tm, intr) > -FOV_OUT_PX or not above_floor(P):
             continue
         end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
         if end > best_end:
@@ -172,7 +178,7 @@ def _draw_fov(rng, kin, intr) -> dict:
     step = 0.03
     for _ in range(FOV_REFINE if best is not None else 0):
         P = best + rng.normal(size=3) * step
-        if _margin(P, r, Tm, intr) <= -FOV_OUT_PX - 5.0:
+        if _margin(P, r, Tm, intr) <= -FOV_OUT_PX - 5.0 and above_floor(P):
             end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
             if end > best_end:
                 best, best_end = P, end

@@ -47,6 +47,8 @@ MAX_TARGETS = 24
 #: largest target radius, obstacle distance and |centre| accepted [m]
 MAX_SIZE_M = 10.0
 MAX_DISTANCE_M = 100.0
+#: how far a target may reach below the floor plane (z = 0) [m]: the floor hides what is below
+FLOOR_TOLERANCE_M = 1e-6
 #: a circle's normal is normalised when its norm is within this of 1 (with a warning when it
 #: is off by more than NORMAL_SILENT), else rejected
 NORMAL_TOLERANCE = 1e-3
@@ -93,6 +95,12 @@ def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
                       "unsaturated for the extraction to find; use a saturated colour, e.g. "
                       "color = [1, 0.5, 0]")
     if kind == "sphere":
+        if center[2] < radius - FLOOR_TOLERANCE_M:
+            raise ctx.err(f"{where}.center", f"the sphere (radius {radius:g} m) reaches "
+                          f"{100 * (radius - center[2]):.1f} cm below the floor (z = 0): the "
+                          "floor would cut its image, which is then no ellipse; raise "
+                          f"center[2] to at least the radius, e.g. center = "
+                          f"{toml_value([center[0], center[1], radius], 6)}")
         return Sphere(name, center, radius, color)
     normal = ctx.vector(t, "normal", where, 3)
     nn = float(np.linalg.norm(normal))
@@ -108,6 +116,12 @@ def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
                       f"{toml_value(list(normal / nn), 6)}", UserWarning, stacklevel=2)
     width = ctx.number(t, "width", where, default=0.25 * radius, lo=0.0, hi=radius, lo_open=True,
                        unit="m (at most the radius; width = radius draws a full disc)")
+    n = normal / nn
+    low = float(center[2] - radius * np.sqrt(max(1.0 - n[2] * n[2], 0.0)))  # lowest rim point
+    if low < -FLOOR_TOLERANCE_M:
+        raise ctx.err(f"{where}.center", f"the circle's rim reaches {100 * -low:.1f} cm below "
+                      "the floor (z = 0): the floor would hide part of it; raise center[2] by "
+                      f"at least {-low:.4g} m, or turn its normal towards +z")
     return Circle(name, center, normal / nn, radius, color, width)
 
 

@@ -301,7 +301,7 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     trajectory tracker, the plan executed kinematically under the loop's joint command, timed
     by its time law, reaching the planned end (:func:`vs_mujoco.dry_run.dry_run`: on seeds
     8500-8599 the four feasible plans that timed out passed the first check and failed the
-    second; ``planner.check_execution``, off by default). Returns (ok, why not)."""
+    second; ``planner.check_execution``, on by default). Returns (ok, why not)."""
     ok, why = check_reachable(plan, kin, views)
     if not ok or not execution or cfg.tracking != "trajectory":
         return ok, why
