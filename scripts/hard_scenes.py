@@ -50,7 +50,8 @@ def main() -> int:
                     help="only summarise the finished sweep folders under --out")
     a = ap.parse_args()
     out = Path(a.out)
-    ours = {f"{f}_{k}" for f, k in SWEEPS} | {"families.png", "families.md", "families.json"}
+    ours = {f"{f}_{k}" for f, k in SWEEPS} | {"families.png", "families.md", "families.json",
+                                              "execution_check"}  # scripts/execution_check.py
     if out.is_file() or (out.is_dir() and any(p.name not in ours for p in out.iterdir())):
         print(f"error: {out} holds files this script did not write; choose another --out",
               file=sys.stderr)
