@@ -71,3 +71,32 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
                 @ path.pose(1.0)
             assert np.linalg.norm(E[:3, 3]) > END_TOL_M or \
                 np.linalg.norm(matrix_to_rotvec(E[:3, :3])) > END_TOL_RAD
+
+
+def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
+        tmp_path, monkeypatch):
+    """fov family, spheres, seed 8512 (a tuning scene): on the time law's chain towards the
+    desired view's configuration the arm would stop short of the planned end with joint 7
+    held at its margin. Led towards another configuration at the path's end (IK from the
+    desired view's with joint 7 turned), the dry run reaches the end, the plan keeps it, and
+    the loop converges on it. Without the other configurations the plan is refused."""
+    from vs_mujoco import stages
+    from vs_mujoco.families import family_scene
+
+    scene = load_scene(family_scene("fov", "spheres", 8512, tmp_path))
+    res = run_pipeline(scene, strategy="planned")
+    assert res.status == Status.CONVERGED, res.record.message
+    assert res.plan is not None and res.plan.arm_end is not None
+    notes = " ".join(res.record.plan["notes"])
+    assert "another configuration at the path's end" in notes and "joint(s) 7 held" in notes
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    # the other end configuration places the camera at the planned end (forward kinematics)
+    E = invert_transform(kin.camera_pose(res.plan.arm_end)) @ views.T_world_initial \
+        @ res.plan.path.pose(1.0)
+    assert np.linalg.norm(E[:3, 3]) < 1e-4 and np.linalg.norm(res.plan.arm_end
+                                                               - views.q_desired) > 0.1
+    monkeypatch.setattr(stages, "arm_end_candidates", lambda *a, **k: [])
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN
+    assert "joint(s) 7 held" in " ".join(rec.plan["notes"])

@@ -187,7 +187,8 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
         try:
             if scene.controller.tracking == "trajectory":
                 law = time_law(tracked.path, scene.controller, kin, views_ctrl.T_world_initial,
-                               views.q_initial, q_hint=views.q_desired)
+                               views.q_initial, q_hint=views.q_desired
+                               if tracked.arm_end is None else tracked.arm_end)
                 ref = timed_reference(tracked.path, law, rep.model, rep.layout,
                                       rep.s_desired)
             else:

@@ -294,21 +294,75 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
 IK_REPLANS = 4
 
 
+#: other configurations at the path's end for the time law's IK chain, tried in this order
+#: when the arm does not execute the plan on the desired view's: IK at the planned end seeded
+#: at the desired view's configuration with joint 7, then joint 5, turned by these [rad] (the
+#: joints a 130-170 degree roll holds at their margins), then ARM_END_RANDOM seeded random
+#: configurations. Found on fov_spheres_08512 and 08520 (tuning seeds): refused on the desired
+#: view's branch (joint 7, and joints 4 and 7, held), executed on j7 + 1 and j5 - 2.
+ARM_END_TURNS = ((6, 1.0), (6, -1.0), (6, 2.0), (6, -2.0),
+                 (4, 1.0), (4, -1.0), (4, 2.0), (4, -2.0))
+ARM_END_RANDOM = 4
+
+
+def arm_end_candidates(kin: Kinematics, views: Views, T_end: np.ndarray,
+                       limit_margin: float = 0.05) -> list[tuple[str, np.ndarray]]:
+    """Configurations (name, q (7,) [rad]) placing the camera at ``T_end`` (4, 4, world), on
+    other branches than the desired view's: IK from the seeds of ``ARM_END_TURNS`` and
+    ``ARM_END_RANDOM`` (deterministic), ``limit_margin`` inside the limits, outside the
+    controller's damped region, each at least 0.1 rad (norm) from the desired view's and from
+    the others."""
+    from .control import SINGULAR_REGION
+
+    seeds = []
+    for j, turn in ARM_END_TURNS:
+        q = np.array(views.q_desired, dtype=float)
+        q[j] += turn
+        seeds.append((f"joint {j + 1} {turn:+g} rad", q))
+    rng = np.random.default_rng(0xA4E)
+    seeds += [(f"random {k}", kin.q_lower + rng.uniform(size=7) * (kin.q_upper - kin.q_lower))
+              for k in range(ARM_END_RANDOM)]
+    out: list[tuple[str, np.ndarray]] = []
+    for name, seed in seeds:
+        try:
+            q = kin.solve_ik(T_end, seed, limit_margin=limit_margin)
+        except UnreachablePoseError:
+            continue
+        if kin.jacobian_smin(q) < SINGULAR_REGION:
+            continue
+        if all(np.linalg.norm(q - o) > 0.1 for o in [views.q_desired, *(c for _, c in out)]):
+            out.append((f"from the desired view's with {name}", q))
+    return out
+
+
 def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig,
-                execution: bool = False) -> tuple[bool, str]:
+                execution: bool = False) -> tuple[bool, str, tuple[str, np.ndarray] | None]:
     """Whether the arm can execute ``plan``: every checked pose reachable away from the limits
     and singular configurations (:func:`check_reachable`) and, with ``execution`` and the
     trajectory tracker, the plan executed kinematically under the loop's joint command, timed
     by its time law, reaching the planned end (:func:`vs_mujoco.dry_run.dry_run`: on seeds
     8500-8599 the four feasible plans that timed out passed the first check and failed the
-    second; ``planner.check_execution``, on by default). Returns (ok, why not)."""
+    second; ``planner.check_execution``, on by default). Where it does not on the time law's
+    chain towards the desired view's configuration, the chain towards each of
+    :func:`arm_end_candidates` is executed in turn. Returns (ok, why not, None or the other
+    end configuration (name, q) on which the arm executes it)."""
     ok, why = check_reachable(plan, kin, views)
     if not ok or not execution or cfg.tracking != "trajectory":
-        return ok, why
-    law = time_law(plan.path, cfg, kin, views.T_world_initial, views.q_initial,
-                   q_hint=views.q_desired)
-    run = dry_run(plan.path, law, kin, views.T_world_initial, views.q_initial, cfg)
-    return run.reached, run.reason()
+        return ok, why, None
+
+    def executes(q_end: np.ndarray) -> tuple[bool, str]:
+        law = time_law(plan.path, cfg, kin, views.T_world_initial, views.q_initial,
+                       q_hint=q_end)
+        run = dry_run(plan.path, law, kin, views.T_world_initial, views.q_initial, cfg)
+        return run.reached, run.reason()
+
+    ok, why = executes(views.q_desired)
+    if ok:
+        return True, "", None
+    for name, q in arm_end_candidates(kin, views, views.T_world_initial @ plan.poses[-1]):
+        if executes(q)[0]:
+            return True, why, (name, q)
+    return False, why, None
 
 
 def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate: np.ndarray,
@@ -330,22 +384,34 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
                                             scene.planner.tau), prob)
     plan = plan_path(T_estimate, prob, rng)
     if scene.planner.check_ik and kin is not None and plan.feasible:
-        def follows(p: Plan) -> tuple[bool, str]:
-            return arm_follows(p, kin, views, scene.controller, scene.planner.check_execution)
+        def follows(p: Plan) -> tuple[bool, str, Plan]:
+            """(ok, why not, p with its other end configuration where it needs one)"""
+            ok, why, end = arm_follows(p, kin, views, scene.controller,
+                                       scene.planner.check_execution)
+            if end is not None:
+                p = replace(p, arm_end=end[1], notes=(
+                    *p.notes, f"the arm's joints are led to another configuration at the "
+                    f"path's end ({end[0]}), on which it executes the path; on the chain "
+                    f"towards the desired view's, {why}"))
+            return ok, why, p
 
-        ok, why = follows(plan)
+        ok, why, plan = follows(plan)
         tried = 0
-        if not ok and straight.feasible and follows(straight)[0]:
-            # the unplanned path keeps the image constraints too, and the arm can follow it
-            plan, ok = replace(straight, notes=(
-                *straight.notes, f"the straight path (b = d = 0) is taken: it keeps every "
-                f"image constraint and the arm can follow it, the optimised path not "
-                f"({why})")), True
+        if not ok and straight.feasible:
+            s_ok, _, s_plan = follows(straight)
+            if s_ok:  # the unplanned path keeps the image constraints too, the arm follows it
+                plan, ok = replace(s_plan, notes=(
+                    *s_plan.notes, f"the straight path (b = d = 0) is taken: it keeps every "
+                    f"image constraint and the arm can follow it, the optimised path not "
+                    f"({why})")), True
         while not ok and tried < IK_REPLANS:  # another feasible path, from a random start
             tried += 1
             other = plan_path(T_estimate, prob, np.random.default_rng([tried, 0x1C]),
                               random_first=True)
-            if other.feasible and follows(other)[0]:
+            if not other.feasible:
+                continue
+            o_ok, _, other = follows(other)
+            if o_ok:
                 plan, ok = replace(other, notes=(*other.notes, f"re-planned {tried} time(s): "
                                                  f"the arm could not follow the first path "
                                                  f"({why})")), True

@@ -75,6 +75,9 @@ class Plan:
         evaluations: objective evaluations.
         straight_line: d = 0 (tau = 1).
         notes: remarks on the plan, for the report.
+        arm_end: (7,) the arm's configuration at the path's end that the time law's IK chain
+            aims at [rad], where the arm executes the plan on it and not on the desired
+            view's (:func:`vs_mujoco.stages.arm_follows`); None: the desired view's.
     """
 
     path: PolynomialPath
@@ -92,6 +95,7 @@ class Plan:
     straight_line: bool = False
     notes: tuple[str, ...] = ()
     projections: tuple[tuple[Projection, ...] | None, ...] = ()
+    arm_end: np.ndarray | None = None
 
     @property
     def binding(self) -> list[ConstraintResult]:
@@ -116,7 +120,8 @@ class Plan:
         return {"b": self.path.b, "d": self.path.d, "g_star": self.g_star,
                 "feasible": self.feasible, "path_length_m": self.length_m,
                 "num_seg": self.num_seg, "planning_time_s": self.planning_time_s,
-                "binding": [c.name for c in self.binding], "notes": list(self.notes)}
+                "binding": [c.name for c in self.binding], "notes": list(self.notes),
+                "arm_end": None if self.arm_end is None else [float(v) for v in self.arm_end]}
 
     def to_dict(self, intr: Intrinsics) -> dict:
         """The plan.json record (planned features in px of ``intr``)."""
@@ -132,6 +137,7 @@ class Plan:
                           "features_px": self.layout.to_pixels(s, intr)}
                          for w, T, s in zip(self.w, self.poses, self.features, strict=True)],
             "notes": list(self.notes),
+            "arm_end": None if self.arm_end is None else [float(v) for v in self.arm_end],
         }
 
 
