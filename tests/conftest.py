@@ -26,6 +26,15 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "scenes"
 
 
+def without_execution_check(scene):
+    """The scene with ``planner.check_execution`` off: for the tests of how the controller
+    executes a plan, on plans the check would refuse or with a joint command it would
+    refuse too (its kinematic run uses the loop's)."""
+    from dataclasses import replace
+
+    return replace(scene, planner=replace(scene.planner, check_execution=False))
+
+
 @pytest.fixture(scope="session")
 def circles_scene():
     from vs_mujoco.scene import load_scene

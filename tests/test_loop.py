@@ -1,10 +1,8 @@
 """The closed loop on rendered images: convergence, constraints on every frame, faults."""
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
-from conftest import SCENES
+from conftest import SCENES, without_execution_check
 
 from vs_mujoco.frames import pose_error
 from vs_mujoco.loop import CONVERGED, STATUS_CODES, TARGET_LOST
@@ -177,7 +175,7 @@ def test_non_finite_joint_command_ends_the_run_as_diverged(quick_sim, monkeypatc
     the timeout; now the run ends at once as diverged."""
     sim, scene = quick_sim
     # (the planner's execution check runs the same joint command: it would refuse the plan)
-    scene = replace(scene, planner=replace(scene.planner, check_execution=False))
+    scene = without_execution_check(scene)
     res = _faulty_run(sim, scene, monkeypatch, "JointCommand.parts",
                       lambda self, J, twist, q, locked=None: (np.full(7, np.nan),
                                                               np.zeros(7)))

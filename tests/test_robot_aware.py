@@ -1,23 +1,15 @@
 """The planner is robot-aware: a task the arm can only execute through a singular
 configuration is planned infeasible with the reason, rather than left to time out."""
 
-from dataclasses import replace
 from pathlib import Path
 
-from conftest import SCENES
+from conftest import SCENES, without_execution_check
 
 from vs_mujoco.pipeline import run_pipeline
 from vs_mujoco.records import Status
 from vs_mujoco.scene import load_scene
 
 DATA = Path(__file__).parent / "data"
-
-
-def _without_execution_check(scene):
-    """The scene with ``planner.check_execution`` off: the tests of how the controller
-    executes a plan, on scenes whose plan the check would refuse (its kinematic run stops
-    short of the planned end, where the loop's image error takes the arm on)."""
-    return replace(scene, planner=replace(scene.planner, check_execution=False))
 
 
 def test_a_desired_view_near_a_singularity_is_planned_infeasible():
@@ -70,7 +62,7 @@ def test_the_arm_follows_its_planned_branch_instead_of_drifting_into_a_singulari
     from vs_mujoco.families import family_scene
     from vs_mujoco.reference import Tracker
 
-    scene = _without_execution_check(
+    scene = without_execution_check(
         load_scene(family_scene("rotation", "spheres", 8017, tmp_path)))
     res = run_pipeline(scene, strategy="planned")
     assert res.record.status == Status.CONVERGED, res.record.message
@@ -86,7 +78,7 @@ def test_the_arm_keeps_up_with_its_planned_branch(tmp_path, monkeypatch):
     from vs_mujoco.families import family_scene
     from vs_mujoco.reference import Tracker
 
-    scene = _without_execution_check(
+    scene = without_execution_check(
         load_scene(family_scene("fov", "spheres", 8340, tmp_path)))
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.CONVERGED, rec.message

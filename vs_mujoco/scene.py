@@ -122,7 +122,7 @@ def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
         raise ctx.err(f"{where}.center", f"the circle's rim reaches {100 * -low:.1f} cm below "
                       "the floor (z = 0): the floor would hide part of it; raise center[2] by "
                       f"at least {-low:.4g} m, or turn its normal towards +z")
-    return Circle(name, center, normal / nn, radius, color, width)
+    return Circle(name, center, n, radius, color, width)
 
 
 def load_scene(path: str | Path) -> Scene:

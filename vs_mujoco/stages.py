@@ -8,6 +8,7 @@ used only for reporting, never as input to the estimate, the plan or the control
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -335,8 +336,12 @@ def arm_end_candidates(kin: Kinematics, views: Views, T_end: np.ndarray,
     return out
 
 
+EndCandidates = Callable[[np.ndarray], list[tuple[str, np.ndarray]]]
+
+
 def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig,
-                execution: bool = False) -> tuple[bool, str, tuple[str, np.ndarray] | None]:
+                execution: bool = False, end_candidates: EndCandidates | None = None
+                ) -> tuple[bool, str, tuple[str, np.ndarray] | None]:
     """Whether the arm can execute ``plan``: every checked pose reachable away from the limits
     and singular configurations (:func:`check_reachable`) and, with ``execution`` and the
     trajectory tracker, the plan executed kinematically under the loop's joint command, timed
@@ -344,8 +349,9 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     8500-8599 the four feasible plans that timed out passed the first check and failed the
     second; ``planner.check_execution``, on by default). Where it does not on the time law's
     chain towards the desired view's configuration, the chain towards each of
-    :func:`arm_end_candidates` is executed in turn. Returns (ok, why not, None or the other
-    end configuration (name, q) on which the arm executes it)."""
+    :func:`arm_end_candidates` is executed in turn (``end_candidates``: the same, given the
+    end pose (4, 4, world), e.g. memoised over the paths of one task). Returns (ok, why not,
+    None or the other end configuration (name, q) on which the arm executes it)."""
     ok, why = check_reachable(plan, kin, views)
     if not ok or not execution or cfg.tracking != "trajectory":
         return ok, why, None
@@ -359,7 +365,8 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     ok, why = executes(views.q_desired)
     if ok:
         return True, "", None
-    for name, q in arm_end_candidates(kin, views, views.T_world_initial @ plan.poses[-1]):
+    ends = end_candidates or (lambda T: arm_end_candidates(kin, views, T))
+    for name, q in ends(views.T_world_initial @ plan.poses[-1]):
         if executes(q)[0]:
             return True, why, (name, q)
     return False, why, None
@@ -384,10 +391,19 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
                                             scene.planner.tau), prob)
     plan = plan_path(T_estimate, prob, rng)
     if scene.planner.check_ik and kin is not None and plan.feasible:
+        found: dict[bytes, list[tuple[str, np.ndarray]]] = {}
+
+        def ends(T_end: np.ndarray) -> list[tuple[str, np.ndarray]]:
+            """arm_end_candidates, once per end pose: every path here ends at T_estimate"""
+            key = T_end.tobytes()
+            if key not in found:
+                found[key] = arm_end_candidates(kin, views, T_end)
+            return found[key]
+
         def follows(p: Plan) -> tuple[bool, str, Plan]:
             """(ok, why not, p with its other end configuration where it needs one)"""
             ok, why, end = arm_follows(p, kin, views, scene.controller,
-                                       scene.planner.check_execution)
+                                       scene.planner.check_execution, ends)
             if end is not None:
                 p = replace(p, arm_end=end[1], notes=(
                     *p.notes, f"the arm's joints are led to another configuration at the "
