@@ -303,7 +303,8 @@ def test_damping_grows_near_a_singularity(spheres_scene):
 def test_null_space_climbs_away_from_a_singularity(spheres_scene):
     """At a configuration inside AVOID_REGION, with no camera motion asked and no joint
     centring, the command moves the joints so that the smallest singular value grows, while
-    the camera barely moves (null space; DLS damping leaks a little)."""
+    the camera does not move (the exact null space, not the damped inverse's)."""
+    from scipy.linalg import null_space
     from scipy.optimize import minimize
 
     from vs_mujoco.control import AVOID_REGION, AVOID_SPEED, damped_pinv
@@ -332,7 +333,9 @@ def test_null_space_climbs_away_from_a_singularity(spheres_scene):
     g = np.array([(logdet(q + 1e-5 * e) - logdet(q - 1e-5 * e)) / 2e-5 for e in np.eye(7)])
     Jp, s = damped_pinv(J, 1e-3)
     z = AVOID_SPEED * (1 - s / AVOID_REGION) * g / np.linalg.norm(g)
-    np.testing.assert_allclose(qd, (np.eye(7) - Jp @ J) @ z, atol=1e-3 * np.linalg.norm(z))
+    N = null_space(J)  # (7, 1), scipy's SVD: the reference projector is N N^T
+    np.testing.assert_allclose(qd, N @ (N.T @ z), atol=1e-3 * np.linalg.norm(z))
+    assert np.linalg.norm(J @ qd) < 1e-9 * np.linalg.norm(qd)  # the camera does not move
     assert np.linalg.norm(qd) > 1e-3
     # the manipulability grows along the command (central differences, a larger step)
     u = qd / np.linalg.norm(qd)
@@ -419,3 +422,62 @@ def test_two_joints_at_their_limits_are_both_held(spheres_scene):
     moved = J @ qd
     assert cmd.last_scale > 0.05 and np.dot(moved, twist) > 0.9 * np.linalg.norm(moved) * \
         np.linalg.norm(twist)
+
+
+def _near_singular(kin, q0, target):
+    """A configuration near q0 whose camera Jacobian's smallest singular value is ``target``
+    (Nelder-Mead on the squared difference), inside the joint limits."""
+    from scipy.optimize import minimize
+
+    def smin(q):
+        return np.linalg.svd(kin.camera_jacobian(np.clip(q, kin.q_lower, kin.q_upper)),
+                             compute_uv=False)[-1]
+
+    q = minimize(lambda q: (smin(q) - target) ** 2, q0, method="Nelder-Mead",
+                 options={"maxfev": 2000, "fatol": 1e-12}).x
+    return np.clip(q, kin.q_lower + 0.05, kin.q_upper - 0.05)
+
+
+def test_the_null_space_projector_is_exact_inside_the_damped_region(spheres_scene):
+    """null_projector(J) is scipy's null-space basis N N^T (symmetric, idempotent, rank 1
+    for the 7-joint arm), also where the DLS damping is large (smallest singular value half
+    of SINGULAR_REGION), and with joint 7's column removed (its null space is then joint 7
+    alone). The damped inverse's own
+    I - J_dls^+ J is not: it moves the camera along J's weak direction by a fraction
+    lambda^2 / (sigma^2 + lambda^2) of the self-motion (the leak that held the arm 1-2 cm off
+    the desired view near singular configurations), which this test measures to show the
+    difference is real."""
+    from scipy.linalg import null_space
+
+    from vs_mujoco.control import SINGULAR_REGION, damped_pinv, null_projector
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = _near_singular(kin, spheres_scene.initial_q, 0.5 * SINGULAR_REGION)
+    J = kin.camera_jacobian(q)
+    s = np.linalg.svd(J, compute_uv=False)
+    assert s[-1] < 0.6 * SINGULAR_REGION
+    for Jk in (J, J * (np.arange(7) != 6)):
+        P = null_projector(Jk)
+        N = null_space(Jk)
+        assert N.shape[1] == 1
+        np.testing.assert_allclose(P, N @ N.T, atol=1e-10)
+        np.testing.assert_allclose(P @ P, P, atol=1e-10)
+        np.testing.assert_allclose(P, P.T, atol=1e-12)
+        assert np.linalg.norm(Jk @ P) < 1e-10
+    np.testing.assert_allclose(null_projector(J * (np.arange(7) != 6)), np.diag([0.0] * 6 + [1.0]),
+                               atol=1e-10)
+    Jp, _ = damped_pinv(J, 1e-3)
+    U, s, Vt = np.linalg.svd(J)
+    z = 0.3 * (Vt[5] + Vt[6])  # the weakest direction the camera can move, and self-motion
+    leak = np.linalg.norm(J @ (np.eye(7) - Jp @ J) @ z)
+    assert leak > 0.1 * s[-1]  # the damped projector moves the camera
+    cmd = _command(kin, null_gain=0.0)
+    cmd.posture_rate = z  # fed forward in the null space, as the posture's rate is
+    qt, qn = cmd.parts(J, np.zeros(6), q)
+    np.testing.assert_allclose(qn, 0.3 * Vt[6] * np.sign(Vt[6] @ qn), atol=1e-9)
+    assert np.linalg.norm(J @ qn) < 1e-10
+    # classical IBVS and segments mode keep the damped inverse's projector (JointCommand)
+    damped = _command(kin, null_gain=0.0, exact_null_space=False)
+    damped.posture_rate = z
+    np.testing.assert_allclose(damped.parts(J, np.zeros(6), q)[1], (np.eye(7) - Jp @ J) @ z,
+                               atol=1e-12)

@@ -41,7 +41,8 @@ def test_a_followable_path_is_executed_to_its_end_within_the_limits(spheres_scen
 def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
     """rotation_circles_08523 (seeds 8500-8599) timed out after 30 s with 4.7 px left, on a
     feasible plan whose every pose the IK reaches: on the way to the estimated end of its
-    165-degree roll, joint 7 reaches its margin, where the six joints left are near-singular.
+    165-degree roll, joint 7 reaches its margin, where the six joints left are near-singular
+    (the kinematic arm, unlike the loop, then leaves it again to settle on the desired view).
     With ``planner.check_execution`` the plan and its four re-planned paths are refused, with
     the reason; the dry run of the refused plan stops short of its end with joint 7 held.
     (The straight path to the *true* desired view is executed: the dry run does not refuse
@@ -54,7 +55,7 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
     res = run_pipeline(scene, strategy="planned")
     assert res.status == Status.INFEASIBLE_PLAN
     notes = " ".join(res.record.plan["notes"])
-    assert "the arm stops" in notes and "held at the limit margin" in notes
+    assert "joint(s) 7 held at the limit margin" in notes
     assert res.plan is not None and res.plan.g_star > 0  # the image constraints hold
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
@@ -63,14 +64,10 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
         law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
                        q_hint=views.q_desired)
         run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller)
+                      scene.controller, T_world_final=views.T_world_desired)
         assert run.reached == reached, run
-        if not reached:
-            assert 7 in run.limit_joints and "joint(s) 7 held" in run.reason()
-            E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_initial \
-                @ path.pose(1.0)
-            assert np.linalg.norm(E[:3, 3]) > END_TOL_M or \
-                np.linalg.norm(matrix_to_rotvec(E[:3, :3])) > END_TOL_RAD
+        if not reached:  # joint 7 at its margin when the path ends
+            assert 7 in run.held_at_path_end and "joint(s) 7 held" in run.reason()
 
 
 def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
@@ -100,3 +97,33 @@ def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN
     assert "joint(s) 7 held" in " ".join(rec.plan["notes"])
+
+
+def test_the_dry_run_settles_on_the_desired_view_beyond_the_paths_end(spheres_scene):
+    """The planned end is the VVS estimate, a few cm from the desired view; the loop's last
+    reference row is the desired image itself. A path to a pose 1.5 cm from the true desired
+    view: with ``T_world_final`` the desired view, the dry run follows the path (it comes
+    within 2 mm of the path's end), then settles on the desired view (forward kinematics of
+    its last joints, against the desired camera pose); aimed at the path's end it ends there,
+    1.5 cm away from the desired view."""
+    from vs_mujoco.dry_run import NEAR_END_M
+
+    scene = spheres_scene
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    off = np.eye(4)
+    off[:3, 3] = [0.009, -0.012, 0.0]  # 1.5 cm, in the desired camera's frame
+    path = PolynomialPath(views.T_initial_desired @ off)
+    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+                   q_hint=views.q_desired)
+    for final, goal in ((views.T_world_desired, views.T_world_desired),
+                        (None, views.T_world_desired @ off)):
+        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
+                      scene.controller, T_world_final=final)
+        assert run.reached, run.reason()
+        assert run.closest_to_plan_end_m < 2e-3 < NEAR_END_M and run.held_at_path_end == ()
+        E = invert_transform(kin.camera_pose(run.q_end)) @ goal
+        assert np.linalg.norm(E[:3, 3]) <= END_TOL_M
+        assert np.linalg.norm(matrix_to_rotvec(E[:3, :3])) <= END_TOL_RAD
+        D = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_desired
+        assert (np.linalg.norm(D[:3, 3]) < 1e-3) == (final is not None)

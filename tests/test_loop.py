@@ -231,3 +231,33 @@ def test_windowed_extraction_matches_the_whole_image_on_every_frame():
                                   intr)
             np.testing.assert_allclose(layout.to_pixels(s, intr), s_px, rtol=0, atol=1e-9)
     assert len(r["q"]) > 20
+
+
+@pytest.mark.parametrize("strategy, tracking, exact", [
+    ("planned", "trajectory", True), ("straight", "trajectory", True),
+    ("ibvs", "trajectory", False), ("planned", "segments", False)])
+def test_the_exact_null_space_projector_is_used_in_trajectory_tracking_only(
+        quick_sim, monkeypatch, strategy, tracking, exact):
+    """The loop's joint command takes the exact null-space projector when it tracks a timed
+    trajectory (the planned and straight strategies), the damped inverse's in classical IBVS
+    and the paper's segments mode (control.JointCommand.exact_null_space): every command of
+    the run comes from a joint command built so (a spy on its construction)."""
+    import dataclasses
+
+    from vs_mujoco import loop
+
+    sim, scene = quick_sim
+    scene = without_execution_check(dataclasses.replace(scene, controller=dataclasses.replace(
+        scene.controller, tracking=tracking, time_limit=0.5)))  # no time to settle: no check
+    built = []
+    original = loop.JointCommand
+
+    def spy(*a, **k):
+        cmd = original(*a, **k)
+        built.append(cmd.exact_null_space)
+        return cmd
+
+    monkeypatch.setattr(loop, "JointCommand", spy)
+    res = run_pipeline(scene, strategy=strategy, sim=sim)
+    assert res.loop is not None, res.record.message
+    assert built == [exact]

@@ -53,37 +53,45 @@ def test_a_straight_path_without_an_image_of_a_target_ends_with_a_status(tmp_pat
     assert "cannot be tracked" in rec.message and "behind the camera" in rec.message
 
 
-def test_the_arm_follows_its_planned_branch_instead_of_drifting_into_a_singularity(
-        tmp_path, monkeypatch):
-    """rotation family, spheres, seed 8017 (a tuning scene): a large roll. With the null
-    space drawn to the middle of the joint ranges, the arm drifts along its self-motion
-    towards a singular configuration and the run times out; drawn to the time law's IK chain
-    (the branch the plan was checked on) it converges."""
+def test_the_arm_converges_on_a_large_roll_drawn_to_its_planned_branch(tmp_path,
+                                                                        monkeypatch):
+    """rotation family, spheres, seed 8017 (a tuning scene): a large roll. Drawn to the time
+    law's IK chain (the branch the plan was checked on) the arm converges, and ends nearer to
+    the chain's last posture than with the null space drawn to the middle of the joint
+    ranges. (Until 86caefe, with the damped null-space projector, that run drifted into a
+    singular configuration and timed out; with the exact projector it converges too, so the
+    posture is no longer shown necessary on this scene.)"""
+    import numpy as np
+
     from vs_mujoco.families import family_scene
     from vs_mujoco.reference import Tracker
 
     scene = without_execution_check(
         load_scene(family_scene("rotation", "spheres", 8017, tmp_path)))
-    res = run_pipeline(scene, strategy="planned")
-    assert res.record.status == Status.CONVERGED, res.record.message
+
+    def end_to_posture():
+        res = run_pipeline(scene, strategy="planned")
+        assert res.record.status == Status.CONVERGED, res.record.message
+        assert res.reference is not None and res.reference.postures is not None
+        return float(np.linalg.norm(res.loop.record["q"][-1] - res.reference.postures[-1]))
+
+    with_posture = end_to_posture()
     monkeypatch.setattr(Tracker, "posture", lambda self: None)
-    assert run_pipeline(scene, strategy="planned").record.status == Status.TIMEOUT
+    assert with_posture < end_to_posture() - 0.2
 
 
-def test_the_arm_keeps_up_with_its_planned_branch(tmp_path, monkeypatch):
+def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path):
     """fov family, spheres, seed 8340 (a timeout of the reported seeds 8300-8399, tuning data
-    since): the planned branch moves joint 1 by 3.7 rad in 6 s. With the posture's rate fed
-    forward the arm keeps up and converges; pulled by the posture alone it lags, ends on
-    another branch with joints 5 and 7 held at their margins, and times out."""
+    since): the planned branch moves joint 1 by 3.7 rad in 6 s; with the posture's rate fed
+    forward in the null space the run converges. (Until 86caefe, with the damped null-space
+    projector, the arm pulled by the posture alone lagged, ended with joints 5 and 7 at their
+    margins and timed out; with the exact projector it converges without the rate too.)"""
     from vs_mujoco.families import family_scene
-    from vs_mujoco.reference import Tracker
 
     scene = without_execution_check(
         load_scene(family_scene("fov", "spheres", 8340, tmp_path)))
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.CONVERGED, rec.message
-    monkeypatch.setattr(Tracker, "posture_rate", lambda self: None)
-    assert run_pipeline(scene, strategy="planned").record.status == Status.TIMEOUT
 
 
 def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
@@ -91,7 +99,8 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     two rings, whose interaction matrix is ill-conditioned along the path. The planned
     camera twist fed forward converges; the twist solved from ds*/dt through the measured L^
     (the paper's feed-forward) commanded six times the planned speed, drove the arm into a
-    singular configuration and timed out."""
+    singular configuration and timed out (since 86caefe's exact null-space projector it ends
+    with a ring cut by the image border instead, the arm as near a singular configuration)."""
     from vs_mujoco.families import family_scene
     from vs_mujoco.reference import Tracker
 
@@ -100,7 +109,7 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     assert rec.status == Status.CONVERGED, rec.message
     monkeypatch.setattr(Tracker, "planned_twist", lambda self: None)
     rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status == Status.TIMEOUT
+    assert rec.status in (Status.TIMEOUT, Status.TARGET_LOST)
     assert rec.min_margins is not None and rec.min_margins.jacobian_smin < 0.02
 
 

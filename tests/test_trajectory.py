@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SCENES
+from conftest import SCENES, without_execution_check
 from test_loop import accel_ratio
 
 from vs_mujoco.cli import main
@@ -165,9 +165,11 @@ def test_reference_twists_integrate_to_the_planned_poses(spheres_scene):
 
 def test_feed_forward_alone_moves_the_features_along_the_reference(quick_sim):
     """With (almost) no feedback and no noise, the features measured on the rendered images
-    follow s*(t): the feed-forward term alone carries the camera along the planned path."""
+    follow s*(t): the feed-forward term alone carries the camera along the planned path.
+    (The execution check is off: with no feedback the arm cannot close the gap between the
+    planned end and the desired view, and the check rightly refuses the plan.)"""
     sim, scene = quick_sim
-    scene = _controller(scene, gain=1e-6, time_limit=3.0)
+    scene = without_execution_check(_controller(scene, gain=1e-6, time_limit=3.0))
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera,
                                                                   feature_noise_px=0.0))
     result = run_pipeline(scene, sim=sim)

@@ -157,11 +157,12 @@ class PlannerConfig:
         max_restarts: random restarts of the optimiser when a start fails.
         check_ik: check that the arm reaches every segment end (joint limits included).
         check_execution: with ``check_ik`` and the trajectory tracker, also execute the plan
-            kinematically under the loop's joint command and require the arm to reach its
-            end (:mod:`vs_mujoco.dry_run`). On by default: a plan the arm would stall on,
-            at a joint limit or near a singular configuration, is refused with the reason
-            rather than left to time out (on the family sweep's seeds 8600-8699 it refused
-            all six plans that timed out, and three that converged).
+            kinematically under the loop's joint command and require the arm to follow it
+            and settle on the desired view (:mod:`vs_mujoco.dry_run`). On by default: a plan
+            the arm would stall on, at a joint limit or near a singular configuration, is
+            refused with the reason rather than left to time out (on the unseen seeds
+            8800-8899 it refused all 5 plans that timed out with it off, and 8 that
+            converged).
     """
 
     sigma: int = bounded(2, 1, 6)

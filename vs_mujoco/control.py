@@ -22,9 +22,9 @@ from .camera import Intrinsics
 from .exceptions import ControlError
 from .features import FeatureLayout
 
-__all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "POSTURE_RATE_FRACTION",
+__all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "NULL_TOL", "POSTURE_RATE_FRACTION",
            "SINGULAR_REGION", "JointCommand",
-           "damped_pinv", "ibvs_twist", "pixel_weighted_solve"]
+           "damped_pinv", "ibvs_twist", "null_projector", "pixel_weighted_solve"]
 
 #: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
 SINGULAR_REGION = 0.04
@@ -115,6 +115,30 @@ def _bad(a: np.ndarray) -> str:
     return f"{len(idx)} non-finite entries, first at index {tuple(int(i) for i in idx[0])}"
 
 
+#: singular values of J below this [m/s or rad/s per rad/s] count as zero in the null-space
+#: projector (a direction that moves the camera by less is left to the self-motion)
+NULL_TOL = 1e-9
+
+
+def null_projector(J: np.ndarray) -> np.ndarray:
+    """The orthogonal projector (7, 7) onto the null space of J (6, 7), ``I - J^+ J`` with the
+    exact (undamped) pseudo-inverse: a joint velocity it passes moves the camera by nothing,
+    also near a singularity.
+
+    The damped inverse's ``I - J_dls^+ J`` does not: it passes lambda^2 / (sigma^2 + lambda^2)
+    of the self-motion along J's weak directions into the camera's motion. Near a singular
+    configuration (sigma ~ 0.02, where the damping is about 0.035) the self-motion (mostly
+    the climb away from the singularity) then held the camera 1-2 cm off its goal against
+    the feedback, and the kinematic run of the plan stopped there; in the loop,
+    spheres_08744, 08752 and rotation_spheres_08679 timed out on it, 2-3 px from the desired
+    view, and converge with this projector (tuning scenes).
+    """
+    _, sv, Vt = np.linalg.svd(J)
+    rank = int(np.sum(sv > NULL_TOL))
+    V = Vt[:rank]
+    return np.eye(J.shape[1]) - V.T @ V
+
+
 def damped_pinv(J: np.ndarray, damping: float = 1e-3) -> tuple[np.ndarray, float]:
     """The damped least-squares inverse (7, 6) of the camera Jacobian J (6, 7), and J's
     smallest singular value: ``J^T (J J^T + lambda^2 I)^-1``, with lambda^2 = damping^2 +
@@ -154,6 +178,14 @@ class JointCommand:
         jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
             (smallest singular value below AVOID_REGION) the null-space motion also climbs the
             manipulability gradient (forward differences, 7 Jacobians), at up to AVOID_SPEED.
+        exact_null_space: the null-space part through :func:`null_projector` (default; the
+            loop's trajectory tracking and the execution check's dry run); False: through the
+            damped inverse's ``I - J_dls^+ J``, which near a singularity passes part of the
+            self-motion into the camera's motion, so the climb away from the singularity also
+            moves the camera off it. The loop keeps that for classical IBVS and segments mode:
+            on seeds 8800-8899 the exact projector took classical IBVS from 51 to 43 % on
+            rotation circles (8 more timeouts near singular configurations), where it made no
+            trajectory-tracked run time out.
     """
 
     q_lower: np.ndarray
@@ -169,6 +201,7 @@ class JointCommand:
     posture: np.ndarray | None = None
     posture_rate: np.ndarray | None = None
     posture_rate_fraction: float = POSTURE_RATE_FRACTION
+    exact_null_space: bool = True
     _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
     _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
     last_scale: float = 1.0
@@ -218,7 +251,8 @@ class JointCommand:
                 z = z + AVOID_SPEED * (1.0 - smin / AVOID_REGION) * g / n
         if locked is not None:
             z = np.where(locked, 0.0, z)
-        return J_pinv @ twist, (np.eye(7) - J_pinv @ J) @ z
+        N = null_projector(J) if self.exact_null_space else np.eye(7) - J_pinv @ J
+        return J_pinv @ twist, N @ z
 
     def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
                                  h: float = 1e-5) -> np.ndarray:

@@ -239,11 +239,14 @@ def _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
     intr_est = scene.camera.intrinsics_estimate
     noise = scene.camera.feature_noise_px if noise_px is None else noise_px
     period = 1.0 / cfg.camera_rate_hz
+    tracker = Tracker(ref, cfg)
+    # trajectory tracking (planned, straight): the self-motion through the exact null-space
+    # projector; classical IBVS and segments mode keep the damped inverse's (JointCommand)
     cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
-                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian)
+                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian,
+                       exact_null_space=tracker.timed)
     rec: dict[str, list] = {k: [] for k in RECORD_FIELDS}
     window: deque[np.ndarray] = deque(maxlen=max(1, cfg.converge_frames))
-    tracker = Tracker(ref, cfg)
     filt = (AlphaBetaFilter(cfg.filter_alpha, cfg.filter_beta)
             if cfg.feature_filter == "alpha_beta" else None)
     status: Status | None = None

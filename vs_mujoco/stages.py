@@ -345,7 +345,8 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     """Whether the arm can execute ``plan``: every checked pose reachable away from the limits
     and singular configurations (:func:`check_reachable`) and, with ``execution`` and the
     trajectory tracker, the plan executed kinematically under the loop's joint command, timed
-    by its time law, reaching the planned end (:func:`vs_mujoco.dry_run.dry_run`: on seeds
+    by its time law, following the path and settling on the desired view
+    (:func:`vs_mujoco.dry_run.dry_run`, ``T_world_final`` the believed desired view: on seeds
     8500-8599 the four feasible plans that timed out passed the first check and failed the
     second; ``planner.check_execution``, on by default). Where it does not on the time law's
     chain towards the desired view's configuration, the chain towards each of
@@ -359,7 +360,8 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     def executes(q_end: np.ndarray) -> tuple[bool, str]:
         law = time_law(plan.path, cfg, kin, views.T_world_initial, views.q_initial,
                        q_hint=q_end)
-        run = dry_run(plan.path, law, kin, views.T_world_initial, views.q_initial, cfg)
+        run = dry_run(plan.path, law, kin, views.T_world_initial, views.q_initial, cfg,
+                      T_world_final=views.T_world_desired)
         return run.reached, run.reason()
 
     ok, why = executes(views.q_desired)
