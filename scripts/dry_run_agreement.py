@@ -1,7 +1,7 @@
 """Does the execution check's dry run agree with the loop? For each family scene given, the
 planned run with the check off (what the loop does with the first plan) and the dry run
 (:mod:`vs_mujoco.dry_run`) of that plan, settled on the desired view (what the check does)
-and on the path's end (what it did before 86caefe; the other two conditions, near the path's
+and on the path's end (what it did before 90360ec; the other two conditions, near the path's
 end and no joint held when it ends, apply to both). Prints one row per scene and the table of
 agreement; writes the scenes into a temporary folder that is removed afterwards.
 

@@ -58,7 +58,7 @@ def test_the_arm_converges_on_a_large_roll_drawn_to_its_planned_branch(tmp_path,
     """rotation family, spheres, seed 8017 (a tuning scene): a large roll. Drawn to the time
     law's IK chain (the branch the plan was checked on) the arm converges, and ends nearer to
     the chain's last posture than with the null space drawn to the middle of the joint
-    ranges. (Until 86caefe, with the damped null-space projector, that run drifted into a
+    ranges. (Until 90360ec, with the damped null-space projector, that run drifted into a
     singular configuration and timed out; with the exact projector it converges too, so the
     posture is no longer shown necessary on this scene.)"""
     import numpy as np
@@ -83,7 +83,7 @@ def test_the_arm_converges_on_a_large_roll_drawn_to_its_planned_branch(tmp_path,
 def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path):
     """fov family, spheres, seed 8340 (a timeout of the reported seeds 8300-8399, tuning data
     since): the planned branch moves joint 1 by 3.7 rad in 6 s; with the posture's rate fed
-    forward in the null space the run converges. (Until 86caefe, with the damped null-space
+    forward in the null space the run converges. (Until 90360ec, with the damped null-space
     projector, the arm pulled by the posture alone lagged, ended with joints 5 and 7 at their
     margins and timed out; with the exact projector it converges without the rate too.)"""
     from vs_mujoco.families import family_scene
@@ -99,7 +99,7 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     two rings, whose interaction matrix is ill-conditioned along the path. The planned
     camera twist fed forward converges; the twist solved from ds*/dt through the measured L^
     (the paper's feed-forward) commanded six times the planned speed, drove the arm into a
-    singular configuration and timed out (since 86caefe's exact null-space projector it ends
+    singular configuration and timed out (since 90360ec's exact null-space projector it ends
     with a ring cut by the image border instead, the arm as near a singular configuration)."""
     from vs_mujoco.families import family_scene
     from vs_mujoco.reference import Tracker

@@ -8,6 +8,7 @@ from urllib.parse import unquote
 from conftest import SCENES
 
 from vs_mujoco.cli import main
+from vs_mujoco.outdir import read_marker
 from vs_mujoco.webreport import GENERATOR
 
 
@@ -76,6 +77,11 @@ def test_compare_and_sweep_reports(tmp_path):
         figs = sorted(p.name for p in (run / "figures").glob("*.png"))
         assert "servo_image.png" in figs and "vvs_pose.png" in figs, run
         assert all(f"figures/{f}" in _refs(run / "index.html") for f in figs)
+    # the sweep resumes in its own folder: its index.html is not taken for a user's file
+    # (it was, and `vs-mujoco sweep` then `scripts/hard_scenes.py` on that folder refused it)
+    assert main(["sweep", "--n", "1", "--seed", "3", "--resolution", "160x120", "--quiet",
+                 "--time-limit", "8", "--out", str(sw)]) == 0
+    assert "index.html" in read_marker(sw)["entries"]
 
 
 def test_a_foreign_index_is_not_overwritten(tmp_path, capsys):

@@ -83,6 +83,24 @@ def write_marker(folder: Path, command: str, entries: list[str] | None = None,
     (folder / MARKER).write_text(json.dumps(m, indent=2) + "\n")
 
 
+def add_marker_entry(folder: Path, name: str) -> None:
+    """List ``name`` among the entries vs-mujoco wrote in ``folder``'s marker (nothing if the
+    folder has no marker of ours, or lists it already): for a file written into a finished
+    output folder, e.g. the sweep's ``index.html``, which a resumed sweep must not take for a
+    user's file."""
+    m = read_marker(folder)
+    if m is None or name in m["entries"]:
+        return
+    m["entries"] = sorted([*m["entries"], name])
+    tmp = temporary_sibling(Path(folder) / MARKER)
+    try:
+        tmp.write_text(json.dumps(m, indent=2) + "\n")
+        publish(tmp, Path(folder) / MARKER)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def is_marked(folder: Path) -> bool:
     """Whether ``folder`` is a folder vs-mujoco wrote (it has a valid marker)."""
     return Path(folder).is_dir() and read_marker(folder) is not None

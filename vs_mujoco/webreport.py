@@ -21,7 +21,7 @@ from urllib.parse import quote
 
 from . import __version__
 from .exceptions import OutputError
-from .outdir import publish, temporary_sibling
+from .outdir import add_marker_entry, publish, temporary_sibling
 
 __all__ = ["GENERATOR", "folder_kind", "write_report"]
 
@@ -74,6 +74,7 @@ def _write(folder: Path, html: str) -> Path:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    add_marker_entry(folder, INDEX)  # a resumed sweep knows it as ours
     return path
 
 
