@@ -72,15 +72,19 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
 
 def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
         tmp_path, monkeypatch):
-    """fov family, spheres, seed 8512 (a tuning scene): on the time law's chain towards the
+    """fov family, spheres, seed 8512 (a tuning scene, as built before the family required
+    that the arm follow the straight camera path): on the time law's chain towards the
     desired view's configuration the arm would stop short of the planned end with joint 7
     held at its margin. Led towards another configuration at the path's end (IK from the
     desired view's with joint 7 turned), the dry run reaches the end, the plan keeps it, and
-    the loop converges on it. Without the other configurations the plan is refused."""
+    the loop converges on it. Without the other configurations the plan is refused. (The
+    arm's joint path by continuation, tried first, executes this plan too: it is taken away
+    here, to test the other configurations.)"""
     from vs_mujoco import stages
-    from vs_mujoco.families import family_scene
 
-    scene = load_scene(family_scene("fov", "spheres", 8512, tmp_path))
+    scene = load_scene(Path(__file__).parent / "data" / "fov_spheres_08512.toml")
+    monkeypatch.setattr(Kinematics, "follow_poses",
+                        lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
     res = run_pipeline(scene, strategy="planned")
     assert res.status == Status.CONVERGED, res.record.message
     assert res.plan is not None and res.plan.arm_end is not None

@@ -1,14 +1,18 @@
 """Scene families: each built scene has its family's property, checked by brute force (sampled
 3-D silhouettes projected point by point), and is valid and deterministic."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from reference import polygon_signed_gap, project, sphere_silhouette_rays
 
+from vs_mujoco.dry_run import dry_run
 from vs_mujoco.families import (
     FOV_IN_PX,
     FOV_OUT_PX,
     OVERLAP_PX,
+    arm_follows_straight_path,
     family_scene,
     straight_path_margins,
 )
@@ -17,6 +21,7 @@ from vs_mujoco.path import PolynomialPath
 from vs_mujoco.random_scenes import default_kinematics
 from vs_mujoco.scene import load_scene
 from vs_mujoco.targets import targets_in_frame
+from vs_mujoco.trajectory import time_law
 from vs_mujoco.views import resolve_views
 
 
@@ -25,6 +30,18 @@ def _build(family, kind, seed, tmp_path):
     assert p.read_text() == family_scene(family, kind, seed, tmp_path / "b").read_text()
     scene = load_scene(p)
     return scene, resolve_views(scene, default_kinematics())
+
+
+def _straight_dry_run(scene, views):
+    """The kinematic execution of the straight camera path under the loop's joint command
+    (:func:`vs_mujoco.dry_run.dry_run`, the null space drawn to the arm's joint path by
+    continuation where there is one), settling on the desired view."""
+    kin = default_kinematics()
+    path = PolynomialPath(views.T_initial_desired, 2, 2)
+    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+                   q_hint=views.q_desired, continuation=True)
+    return dry_run(path, law, kin, views.T_world_initial, views.q_initial, scene.controller,
+                   T_world_final=views.T_world_desired)
 
 
 def _silhouettes_px(scene, views, w):
@@ -156,3 +173,28 @@ def test_a_ring_half_hidden_at_an_end_is_refused(tmp_path):
                 dets = detect_targets(sim.render_camera(), built.targets,
                                       options=sim.extraction_options)
                 assert all(d.ok and d.occluded_fraction <= limit for d in dets)
+
+
+@pytest.mark.parametrize(("family", "kind", "seed"), [("fov", "spheres", 8810),
+                                                      ("occlusion", "spheres", 1),
+                                                      ("rotation", "circles", 0)])
+def test_the_arm_carries_the_camera_along_the_straight_path(family, kind, seed, tmp_path):
+    """Every hard-family scene's straight path is one the arm can execute: checked by the
+    kinematic execution under the loop's joint command (joint clamping, limits), not by the
+    generator's IK continuation. fov seed 8810 used to be a scene it could not execute."""
+    scene, views = _build(family, kind, seed, tmp_path)
+    run = _straight_dry_run(scene, views)
+    assert run.reached, run.reason()
+    assert not run.limit_joints and run.end_error_m <= 2e-3
+
+
+def test_a_scene_whose_straight_path_the_arm_cannot_execute_is_refused():
+    """fov_spheres_08810 as built before the check: a 177 degree turn of the camera; the
+    generator's check says where the arm stops following, and executed under the joint
+    command the arm stops short of the desired view with joints held at their margins."""
+    scene = load_scene(Path(__file__).parent / "data" / "fov_spheres_08810.toml")
+    views = resolve_views(scene, default_kinematics())
+    why = arm_follows_straight_path(default_kinematics(), views)
+    assert len(why) == 1 and "cannot follow the straight camera path" in why[0], why
+    run = _straight_dry_run(scene, views)
+    assert not run.reached and run.end_error_m > 0.01 and run.limit_joints, run.reason()

@@ -87,6 +87,33 @@ def test_ik_branch_keeps_the_first_seed_away_from_singularities(spheres_scene):
         kin.solve_ik_branch(far, (views.q_desired,), limit_margin=0.0, smin_min=0.0)
 
 
+def test_follow_poses_stays_on_the_branch_and_stops_where_it_cannot(spheres_scene):
+    """Kinematics.follow_poses: along the camera poses of a smooth joint motion (forward
+    kinematics of a joint-space line, the reference) every pose is reached, each solution
+    next to the last (no jump) and placing the camera there; a pose beyond the reach stops it
+    at that index with the IK's reason; a step larger than ``max_step_rad`` stops it as a
+    jump, naming the joint."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    views = resolve_views(spheres_scene, kin)
+    s = np.linspace(0.0, 1.0, 41)[:, None]
+    q_line = views.q_initial + s * (views.q_desired - views.q_initial)
+    poses = np.array([kin.camera_pose(q) for q in q_line])
+    qs, stop, why = kin.follow_poses(poses[1:], views.q_initial)
+    assert stop is None and why == "" and qs.shape == (41, 7)
+    assert np.abs(np.diff(qs, axis=0)).max() < 0.3
+    for q, T in zip(qs, poses, strict=True):
+        dp, dr = pose_error(kin.camera_pose(q), T)
+        assert np.linalg.norm(dp) < 1e-4 and np.linalg.norm(dr) < 1e-4
+        assert kin.limit_margin(q) >= 0.02 - 1e-9
+    far = poses.copy()
+    far[25, :3, 3] += [5.0, 0.0, 0.0]
+    qs, stop, why = kin.follow_poses(far[1:], views.q_initial)
+    assert stop == 24 and len(qs) == 25 and "no joint configuration" in why
+    step = np.abs(np.diff(q_line, axis=0)).max()
+    qs, stop, why = kin.follow_poses(poses[1:], views.q_initial, max_step_rad=0.2 * step)
+    assert stop == 0 and len(qs) == 1 and "jump" in why and "joint" in why
+
+
 def test_camera_reach_bounds_every_configuration_and_is_attained():
     """The camera's reach from the shoulder: no configuration of 5000 others (another seed)
     lies farther, it is below the triangle inequality over the links and the hand-eye offset,

@@ -3,6 +3,7 @@ configuration is planned infeasible with the reason, rather than left to time ou
 
 from pathlib import Path
 
+import numpy as np
 from conftest import SCENES, without_execution_check
 
 from vs_mujoco.pipeline import run_pipeline
@@ -95,16 +96,16 @@ def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path):
 
 
 def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
-    """rotation family, circles, seed 8328 (a timeout of seeds 8300-8399, tuning data since):
-    two rings, whose interaction matrix is ill-conditioned along the path. The planned
-    camera twist fed forward converges; the twist solved from ds*/dt through the measured L^
-    (the paper's feed-forward) commanded six times the planned speed, drove the arm into a
-    singular configuration and timed out (since 90360ec's exact null-space projector it ends
-    with a ring cut by the image border instead, the arm as near a singular configuration)."""
-    from vs_mujoco.families import family_scene
+    """rotation family, circles, seed 8328 as built then (a timeout of seeds 8300-8399,
+    tuning data since): two rings, whose interaction matrix is ill-conditioned along the
+    path. The planned camera twist fed forward converges; the twist solved from ds*/dt
+    through the measured L^ (the paper's feed-forward) commanded six times the planned
+    speed, drove the arm into a singular configuration and timed out (since 90360ec's exact
+    null-space projector it ends with a ring cut by the image border instead, the arm as
+    near a singular configuration)."""
     from vs_mujoco.reference import Tracker
 
-    scene = load_scene(family_scene("rotation", "circles", 8328, tmp_path))
+    scene = load_scene(DATA / "rotation_circles_08328.toml")  # as built then
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.CONVERGED, rec.message
     monkeypatch.setattr(Tracker, "planned_twist", lambda self: None)
@@ -130,3 +131,21 @@ def test_the_planner_keeps_the_path_within_the_arms_reach(monkeypatch):
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN
     assert "unreachable by the arm" in " ".join(rec.plan["notes"])
+
+
+def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monkeypatch):
+    """fov_spheres_08837 (a tuning scene of seeds 8800-8899): on the IK chain seeded towards
+    the desired view's configuration the arm ends the path with joint 7 held at its margin,
+    and the plan was refused; on the arm's joint path by continuation from its start it
+    executes the path, and the run converges. Without the continuation it is refused again."""
+    from vs_mujoco.robot import Kinematics
+
+    scene = load_scene(DATA / "fov_spheres_08837.toml")
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.CONVERGED, rec.message
+    assert rec.plan["arm_continuation"] and rec.plan["arm_end"] is None
+    assert any("by continuation" in n and "joint(s) 7 held" in n for n in rec.plan["notes"])
+    monkeypatch.setattr(Kinematics, "follow_poses",
+                        lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan["arm_continuation"]

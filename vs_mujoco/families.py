@@ -7,9 +7,11 @@ planner's margins at both ends with room to spare, both ends outside the singula
 for the three hard families, outside the controller's avoidance region
 (:data:`vs_mujoco.control.AVOID_REGION`, where its null space climbs the manipulability and
 the arm converges imprecisely: rotation_circles_08001 timed out there with 3 px left), every
-target cleanly extracted from the rendered images at both ends) and by the family's own
-property, computed on the unplanned straight path (b = d = 0) between the *true* ends with the
-analytic projection through the true K:
+target cleanly extracted from the rendered images at both ends; for the three hard families,
+also an arm that can carry the camera along the straight path between the two views,
+:func:`arm_follows_straight_path`) and by the family's own property, computed on the
+unplanned straight path (b = d = 0) between the *true* ends with the analytic projection
+through the true K:
 
 * ``easy``: :func:`vs_mujoco.random_scenes.random_scene` (the sweep's scenes so far).
 * ``fov`` (spheres): the straight path takes a target at least ``FOV_OUT_PX`` out of the image
@@ -41,7 +43,7 @@ import numpy as np
 
 from .camera import Intrinsics
 from .config import Scene
-from .control import AVOID_REGION
+from .control import AVOID_REGION, JointCommand
 from .exceptions import InvalidArgumentError, ProjectionError, SceneError
 from .frames import make_transform
 from .path import PolynomialPath
@@ -55,11 +57,13 @@ from .random_scenes import (
     scene_draw,
     write_valid_scene,
 )
+from .robot import Kinematics
 from .targets import fov_margin_px, project_targets, targets_in_frame
 from .views import Views
 
-__all__ = ["FAMILIES", "FOV_IN_PX", "FOV_OUT_PX", "OVERLAP_PX", "check_family", "family_scene",
-           "scene_name", "straight_path_margins"]
+__all__ = ["ARM_SAMPLES", "FAMILIES", "FOV_IN_PX", "FOV_OUT_PX", "OVERLAP_PX",
+           "arm_follows_straight_path", "check_family", "family_scene", "scene_name",
+           "straight_path_margins"]
 
 FAMILIES = ("easy", "fov", "occlusion", "rotation")
 FOV_OUT_PX = 30.0
@@ -280,6 +284,33 @@ def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES)
     return {"fov_px": fov, "gap_px": gap}
 
 
+#: camera poses of the straight path the arm must follow from its initial configuration
+ARM_SAMPLES = 2 * STRAIGHT_SAMPLES - 1
+
+
+def arm_follows_straight_path(kin: Kinematics, views: Views, n: int = ARM_SAMPLES) -> list[str]:
+    """Whether the arm can carry the camera along the straight path (b = d = 0) between the
+    true ends: IK by continuation from the initial configuration at ``n`` poses
+    (:meth:`Kinematics.follow_poses`), inside the controller's joint-limit margin
+    (:class:`vs_mujoco.control.JointCommand`), no joint jumping to another branch. Empty if it
+    can, else why not.
+
+    Without it the ``fov`` family drew scenes no camera path of which the arm could execute:
+    on seeds 8800-8899, 6 of the 11 plans the execution check refused (fov_spheres_08810,
+    08811, 08816, 08831, 08880, 08896) were on scenes whose straight path the arm cannot
+    follow (a 150-177 degree turn of the camera takes joint 7 to its limit), and on those the
+    chain followed backwards from the desired view reaches the initial camera pose 3.2-3.7 rad
+    from the initial configuration, too far for a self-motion. A family's promise is about the
+    images (the straight path loses a target, images overlap, IBVS retreats), so its poses
+    must be ones the arm can move between."""
+    poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
+    _, stop, why = kin.follow_poses(views.T_world_initial @ poses[1:], views.q_initial,
+                                    limit_margin=JointCommand.limit_margin)
+    return [] if stop is None else [
+        f"the arm cannot follow the straight camera path from its initial configuration: at "
+        f"w = {(stop + 1) / (n - 1):.3f}, {why}"]
+
+
 def _check(family: str):
     """The family's property, on the validated scene: what fails (empty: holds)."""
     kin = default_kinematics()  # once per scene, not per draw
@@ -289,6 +320,9 @@ def _check(family: str):
                f"(smallest singular value of the camera Jacobian {s:.3f} < {AVOID_REGION})"
                for which, q in (("initial", views.q_initial), ("desired", views.q_desired))
                if (s := kin.jacobian_smin(q)) < AVOID_REGION]
+        if bad:
+            return bad
+        bad = arm_follows_straight_path(kin, views)
         if bad or family == "rotation":
             return bad
         m = straight_path_margins(scene, views)

@@ -188,7 +188,8 @@ def _stages(scene, kin, views, sim, strategy, seed, observer, parts) -> None:
             if scene.controller.tracking == "trajectory":
                 law = time_law(tracked.path, scene.controller, kin, views_ctrl.T_world_initial,
                                views.q_initial, q_hint=views.q_desired
-                               if tracked.arm_end is None else tracked.arm_end)
+                               if tracked.arm_end is None else tracked.arm_end,
+                               continuation=tracked.arm_continuation)
                 ref = timed_reference(tracked.path, law, rep.model, rep.layout,
                                       rep.s_desired)
             else:

@@ -257,6 +257,38 @@ class Kinematics:
             raise last_error
         return best[0], best[1], why
 
+    def follow_poses(self, T_world_cameras: np.ndarray, q0: np.ndarray, *,
+                     limit_margin: float = 0.02, max_step_rad: float = 0.3
+                     ) -> tuple[np.ndarray, int | None, str]:
+        """The arm's joint path along camera poses by continuation: IK at each pose in turn,
+        seeded by the previous solution (:meth:`solve_ik`'s minimum-norm steps stay on its
+        branch), ``limit_margin`` [rad] inside the limits. It stops at the first pose that is
+        reached only beyond the limits or by a jump of more than ``max_step_rad`` in a joint
+        (another branch, which the arm cannot move to while the camera stays on the poses).
+
+        Args:
+            T_world_cameras: (N, 4, 4) camera poses in the world, to follow from ``q0``.
+            q0: (7,) the arm's joints [rad] at the pose before the first.
+        Returns:
+            (qs (k + 1, 7): q0 and the configurations of the poses followed; None or the
+            index of the pose where it stopped; "" or why).
+        """
+        q = np.asarray(q0, dtype=float).copy()
+        qs = [q]
+        for i, T in enumerate(np.asarray(T_world_cameras, dtype=float)):
+            try:
+                qn = self.solve_ik(T, q, limit_margin=limit_margin)
+            except UnreachablePoseError as e:
+                return np.array(qs), i, str(e)
+            step = np.abs(qn - q)
+            if step.max() > max_step_rad:
+                j = int(np.argmax(step))
+                return np.array(qs), i, (f"reached only by a jump of {step[j]:.2f} rad in "
+                                         f"joint {j + 1} (another branch)")
+            q = qn
+            qs.append(q)
+        return np.array(qs), None, ""
+
     def solve_ik(self, T_world_camera: np.ndarray, q_seed: np.ndarray, *,
                  limit_margin: float = 0.05, tol_m: float = 1e-5,
                  tol_rad: float = 1e-5) -> np.ndarray:

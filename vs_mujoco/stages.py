@@ -337,6 +337,8 @@ def arm_end_candidates(kin: Kinematics, views: Views, T_end: np.ndarray,
 
 
 EndCandidates = Callable[[np.ndarray], list[tuple[str, np.ndarray]]]
+#: the name :func:`arm_follows` gives the chain by continuation (the plan's arm_continuation)
+CONTINUATION = "the arm's joint path by continuation from its start"
 
 
 def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig,
@@ -349,17 +351,23 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     (:func:`vs_mujoco.dry_run.dry_run`, ``T_world_final`` the believed desired view: on seeds
     8500-8599 the four feasible plans that timed out passed the first check and failed the
     second; ``planner.check_execution``, on by default). Where it does not on the time law's
-    chain towards the desired view's configuration, the chain towards each of
-    :func:`arm_end_candidates` is executed in turn (``end_candidates``: the same, given the
-    end pose (4, 4, world), e.g. memoised over the paths of one task). Returns (ok, why not,
-    None or the other end configuration (name, q) on which the arm executes it)."""
+    chain towards the desired view's configuration, the chain by continuation from the arm's
+    start (:meth:`Kinematics.follow_poses`; name ``CONTINUATION``) and then the chain towards
+    each of :func:`arm_end_candidates` are executed in turn (``end_candidates``: the same,
+    given the end pose (4, 4, world), e.g. memoised over the paths of one task). The
+    continuation comes first: the seeded chain jumps to the desired view's branch where the
+    two branches do not meet (on fov_spheres_08837, a tuning scene of seeds 8800-8899, it
+    ended the path with joint 7 held at its margin, refused; the continuation executes it).
+    Returns (ok, why not, None or the other chain (name, q) on which the arm executes it)."""
     ok, why = check_reachable(plan, kin, views)
     if not ok or not execution or cfg.tracking != "trajectory":
         return ok, why, None
 
-    def executes(q_end: np.ndarray) -> tuple[bool, str]:
+    def executes(q_end: np.ndarray, continuation: bool = False) -> tuple[bool, str]:
         law = time_law(plan.path, cfg, kin, views.T_world_initial, views.q_initial,
-                       q_hint=q_end)
+                       q_hint=q_end, continuation=continuation)
+        if continuation and not law.continuation:
+            return False, "the arm cannot follow the path by continuation"
         run = dry_run(plan.path, law, kin, views.T_world_initial, views.q_initial, cfg,
                       T_world_final=views.T_world_desired)
         return run.reached, run.reason()
@@ -367,6 +375,8 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     ok, why = executes(views.q_desired)
     if ok:
         return True, "", None
+    if executes(views.q_desired, continuation=True)[0]:
+        return True, why, (CONTINUATION, views.q_desired)
     ends = end_candidates or (lambda T: arm_end_candidates(kin, views, T))
     for name, q in ends(views.T_world_initial @ plan.poses[-1]):
         if executes(q)[0]:
@@ -406,7 +416,11 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
             """(ok, why not, p with its other end configuration where it needs one)"""
             ok, why, end = arm_follows(p, kin, views, scene.controller,
                                        scene.planner.check_execution, ends)
-            if end is not None:
+            if end is not None and end[0] == CONTINUATION:
+                p = replace(p, arm_continuation=True, notes=(
+                    *p.notes, f"the arm's joints follow {CONTINUATION}, on which it executes "
+                    f"the path; on the chain towards the desired view's, {why}"))
+            elif end is not None:
                 p = replace(p, arm_end=end[1], notes=(
                     *p.notes, f"the arm's joints are led to another configuration at the "
                     f"path's end ({end[0]}), on which it executes the path; on the chain "

@@ -56,6 +56,8 @@ class TimeLaw:
             path (from the arm's start, :func:`_joint_rates`): the branch
             of the arm's self-motion the plan was checked on, which the joint command's
             null space follows (:meth:`posture`); None where no chain was computed.
+        continuation: the chain is the arm's joint path by continuation from its start
+            (asked for and found), not the one seeded towards an end configuration.
     """
 
     w: np.ndarray
@@ -65,6 +67,7 @@ class TimeLaw:
     omega_per_w: np.ndarray
     ik_w: np.ndarray | None = None
     ik_q: np.ndarray | None = None
+    continuation: bool = False
 
     @property
     def duration(self) -> float:
@@ -95,8 +98,8 @@ def camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
                  T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3,
-                 q_hint: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 q_hint: np.ndarray | None = None, continuation: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (a chain from q0),
     the controller's damped inverse of J times xi there (:func:`vs_mujoco.control.damped_pinv`:
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
@@ -105,8 +108,22 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
     configuration) each point takes the first solution away from singularities over the
     seeds of :meth:`Kinematics.branch_seeds` (the interpolation from q0 to q_hint at w, the
     previous solution, ...), as the plan's IK check does; without it, the previous solution
-    alone."""
+    alone. With ``continuation`` the chain is the arm's joint path by continuation along
+    every pose of the grid (:meth:`Kinematics.follow_poses`, inside the controller's margin,
+    no jump to another branch), where it reaches the path's end; else as without. The last
+    value returned says whether the chain is the continuation."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
+    if continuation:
+        from .control import JointCommand
+
+        dense, stop, _ = kin.follow_poses(T_world_f0 @ poses[1:], q0,
+                                          limit_margin=JointCommand.limit_margin)
+        if stop is None:  # dense[i]: the arm at poses[i]
+            chain_c = dense[idx]
+            rates_c = np.array([np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0]
+                                       @ xi[i]) for q, i in zip(chain_c, idx, strict=True)])
+            k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
+            return (np.maximum(rates_c[k - 1], rates_c[k]), w[idx].copy(), chain_c, True)
     q = np.asarray(q0, dtype=float)
     rates, chain = [], []
     for i in idx:
@@ -121,16 +138,18 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
     rates_a = np.array(rates)
     # conservative between the IK points (above the linear interpolation there)
     k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
-    return np.maximum(rates_a[k - 1], rates_a[k]), w[idx].copy(), np.array(chain)
+    return np.maximum(rates_a[k - 1], rates_a[k]), w[idx].copy(), np.array(chain), False
 
 
 def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
              T_world_f0: np.ndarray, q0: np.ndarray, n: int = GRID,
-             q_hint: np.ndarray | None = None) -> TimeLaw:
+             q_hint: np.ndarray | None = None, continuation: bool = False) -> TimeLaw:
     """The fastest w(t) within the camera and joint limits of ``cfg`` (see the module
     docstring). ``T_world_f0``: the initial camera pose (the path's frame F0) in the world;
     ``q0``: the arm there; ``q_hint``: the arm at the desired view (an IK seed where the
-    chain from q0 meets a singular configuration).
+    chain from q0 meets a singular configuration); ``continuation``: the IK chain by
+    continuation from q0 (see :func:`_joint_rates`; ``TimeLaw.continuation`` says whether it
+    reached the path's end, else the chain is the seeded one).
 
     Raises:
         InvalidArgumentError: a non-positive limit.
@@ -145,7 +164,8 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     xi = camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
-    dq, ik_w, ik_q = _joint_rates(poses, w, xi, kin, T_world_f0, q0, cfg.damping, q_hint)
+    dq, ik_w, ik_q, by_continuation = _joint_rates(poses, w, xi, kin, T_world_f0, q0,
+                                                   cfg.damping, q_hint, continuation)
     tiny = 1e-12
     vmax = np.minimum(cfg.max_camera_speed / np.maximum(v, tiny),
                       cfg.max_camera_rotation_speed / np.maximum(om, tiny))
@@ -164,7 +184,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     for i in range(n - 2, -1, -1):  # backward: brake to rest
         u[i] = min(u[i], np.sqrt(u[i + 1] ** 2 + 2.0 * min(amax[i], amax[i + 1]) * dw[i]))
     t = np.concatenate([[0.0], np.cumsum(2.0 * dw / np.maximum(u[:-1] + u[1:], tiny))])
-    return TimeLaw(w, t, u, v, om, ik_w, ik_q)
+    return TimeLaw(w, t, u, v, om, ik_w, ik_q, by_continuation)
 
 
 def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...],

@@ -78,6 +78,9 @@ class Plan:
         arm_end: (7,) the arm's configuration at the path's end that the time law's IK chain
             aims at [rad], where the arm executes the plan on it and not on the desired
             view's (:func:`vs_mujoco.stages.arm_follows`); None: the desired view's.
+        arm_continuation: the time law's IK chain is the arm's joint path by continuation
+            from its start (:func:`vs_mujoco.trajectory.time_law`), on which the arm executes
+            the plan and not on the chain towards an end configuration.
     """
 
     path: PolynomialPath
@@ -96,6 +99,7 @@ class Plan:
     notes: tuple[str, ...] = ()
     projections: tuple[tuple[Projection, ...] | None, ...] = ()
     arm_end: np.ndarray | None = None
+    arm_continuation: bool = False
 
     @property
     def binding(self) -> list[ConstraintResult]:
@@ -121,7 +125,8 @@ class Plan:
                 "feasible": self.feasible, "path_length_m": self.length_m,
                 "num_seg": self.num_seg, "planning_time_s": self.planning_time_s,
                 "binding": [c.name for c in self.binding], "notes": list(self.notes),
-                "arm_end": None if self.arm_end is None else [float(v) for v in self.arm_end]}
+                "arm_end": None if self.arm_end is None else [float(v) for v in self.arm_end],
+                "arm_continuation": self.arm_continuation}
 
     def to_dict(self, intr: Intrinsics) -> dict:
         """The plan.json record (planned features in px of ``intr``)."""
@@ -138,6 +143,7 @@ class Plan:
                          for w, T, s in zip(self.w, self.poses, self.features, strict=True)],
             "notes": list(self.notes),
             "arm_end": None if self.arm_end is None else [float(v) for v in self.arm_end],
+            "arm_continuation": self.arm_continuation,
         }
 
 
