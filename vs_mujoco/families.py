@@ -298,10 +298,10 @@ def arm_follows_straight_path(kin: Kinematics, views: Views, n: int = ARM_SAMPLE
     Without it the ``fov`` family drew scenes no camera path of which the arm could execute:
     on seeds 8800-8899, 6 of the 11 plans the execution check refused (fov_spheres_08810,
     08811, 08816, 08831, 08880, 08896) were on scenes whose straight path the arm cannot
-    follow (a 150-177 degree turn of the camera takes joint 7 to its limit); on the two of them where
-    the chain followed backwards from the desired view reaches the initial camera pose at all
-    (08811, 08880), it does so 3.2-3.7 rad from the initial configuration, too far for a
-    self-motion. A family's promise is about the
+    follow (a 150-177 degree turn of the camera takes joint 7 to its limit); on the two of
+    them where the chain followed backwards from the desired view reaches the initial camera
+    pose at all (08811, 08880), it does so 3.2-3.7 rad from the initial configuration, too
+    far for a self-motion. A family's promise is about the
     images (the straight path loses a target, images overlap, IBVS retreats), so its poses
     must be ones the arm can move between."""
     poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
