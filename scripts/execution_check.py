@@ -1,6 +1,8 @@
 """What the execution check (``planner.check_execution``, :mod:`vs_mujoco.dry_run`) changes
 on a finished family sweep: every scene's planned run again with the check set by ``--check``,
-against the sweep's own planned run (made with the scene files' setting: the default, on).
+against the sweep's own planned run (made with the scene files' setting: the default, on), and for
+each scene that changed, where its rerun ended (final pose error) and how far its VVS
+estimate was from the true displacement.
 
     python scripts/execution_check.py --sweeps out/families [--check off] [--jobs 2] [--out DIR]
 
@@ -43,7 +45,8 @@ def check_scene(task: tuple[str, str, bool]) -> dict:
     except SceneError as e:  # e.g. a file this version's loader refuses: no run, said so
         return {**row, "rerun_success": False, "rerun_failure": "scene_error",
                 "rerun_status": "scene_error", "rerun_message": str(e), "rerun_notes": [],
-                "rerun_time_to_converge_s": None}
+                "rerun_time_to_converge_s": None, "rerun_pose_error_m": None,
+                "rerun_pose_error_deg": None, "estimate_error_m": None}
     scene = replace(scene, planner=replace(scene.planner, check_execution=check))
     rec = run_pipeline(scene, strategy="planned").record
     ok, why = run_success(rec)
@@ -51,7 +54,13 @@ def check_scene(task: tuple[str, str, bool]) -> dict:
             "rerun_message": rec.message,
             "rerun_notes": list((rec.plan or {}).get("notes", [])),
             "rerun_time_to_converge_s": (rec.tracking or {}).get("time_to_converge_s")
-            if ok else None}
+            if ok else None,
+            # where the run ended (a run succeeds on its image: a nearly ambiguous one can
+            # converge at another pose) and how far the VVS estimate was from the truth
+            "rerun_pose_error_m": pe.translation_m if (pe := rec.final_pose_error) else None,
+            "rerun_pose_error_deg": pe.rotation_deg if pe else None,
+            "estimate_error_m": ((rec.estimate or {}).get("difference") or {})
+            .get("translation_error_m")}
 
 
 def table(rows: list[dict], check: bool) -> str:
@@ -102,6 +111,15 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(rows, indent=1) + "\n")
     print(table(rows, check))
+    changed = [r for r in rows if (r["sweep_success"], r["sweep_failure"])
+               != (r["rerun_success"], r["rerun_failure"])]
+    if changed:
+        print("\n| scene | rerun | final pose error | VVS estimate's error |\n|---|---|---|---|")
+    for r in changed:
+        pe, est = r["rerun_pose_error_m"], r["estimate_error_m"]
+        print(f"| {r['name']} | {r['rerun_status']} | "
+              + ("-" if pe is None else f"{100 * pe:.1f} cm, {r['rerun_pose_error_deg']:.1f} deg")
+              + " | " + ("-" if est is None else f"{100 * est:.1f} cm") + " |")
     print(f"{len(rows)} scenes in {time.perf_counter() - t0:.0f} s with {a.jobs} jobs; "
           f"wrote {target}")
     return 0
