@@ -301,9 +301,9 @@ def arm_follows_straight_path(kin: Kinematics, views: Views, n: int = ARM_SAMPLE
     follow (a 150-177 degree turn of the camera takes joint 7 to its limit); on the two of
     them where the chain followed backwards from the desired view reaches the initial camera
     pose at all (08811, 08880), it does so 3.2-3.7 rad from the initial configuration, too
-    far for a self-motion. A family's promise is about the
-    images (the straight path loses a target, images overlap, IBVS retreats), so its poses
-    must be ones the arm can move between."""
+    far for a self-motion. A family's promise is about the images (the straight path loses a
+    target, images overlap, IBVS retreats), so its poses must be ones the arm can move
+    between."""
     poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
     _, stop, why = kin.follow_poses(views.T_world_initial @ poses[1:], views.q_initial,
                                     limit_margin=JointCommand.limit_margin)

@@ -113,32 +113,32 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
     no jump to another branch), where it reaches the path's end; else as without. The last
     value returned says whether the chain is the continuation."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
+    chain: np.ndarray | None = None
     if continuation:
         from .control import JointCommand
 
         dense, stop, _ = kin.follow_poses(T_world_f0 @ poses[1:], q0,
                                           limit_margin=JointCommand.limit_margin)
         if stop is None:  # dense[i]: the arm at poses[i]
-            chain_c = dense[idx]
-            rates_c = np.array([np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0]
-                                       @ xi[i]) for q, i in zip(chain_c, idx, strict=True)])
-            k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
-            return (np.maximum(rates_c[k - 1], rates_c[k]), w[idx].copy(), chain_c, True)
-    q = np.asarray(q0, dtype=float)
-    rates, chain = [], []
-    for i in idx:
-        # an unreachable point keeps the last configuration: the plan's IK check covers
-        # reachability, this only sizes the joint rates
-        seeds = (q,) if q_hint is None else kin.branch_seeds(q, float(w[i]), q0, q_hint)
-        with contextlib.suppress(UnreachablePoseError):
-            q = kin.solve_ik_branch(T_world_f0 @ poses[i], seeds, limit_margin=0.0,
-                                    smin_min=0.5 * SINGULAR_REGION)[0]
-        chain.append(q)
-        rates.append(np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i]))
-    rates_a = np.array(rates)
+            chain = dense[idx]
+    by_continuation = chain is not None
+    if chain is None:
+        q = np.asarray(q0, dtype=float)
+        seeded = []
+        for i in idx:
+            # an unreachable point keeps the last configuration: the plan's IK check covers
+            # reachability, this only sizes the joint rates
+            seeds = (q,) if q_hint is None else kin.branch_seeds(q, float(w[i]), q0, q_hint)
+            with contextlib.suppress(UnreachablePoseError):
+                q = kin.solve_ik_branch(T_world_f0 @ poses[i], seeds, limit_margin=0.0,
+                                        smin_min=0.5 * SINGULAR_REGION)[0]
+            seeded.append(q)
+        chain = np.array(seeded)
+    rates = np.array([np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i])
+                      for q, i in zip(chain, idx, strict=True)])
     # conservative between the IK points (above the linear interpolation there)
     k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
-    return np.maximum(rates_a[k - 1], rates_a[k]), w[idx].copy(), np.array(chain), False
+    return np.maximum(rates[k - 1], rates[k]), w[idx].copy(), chain, by_continuation
 
 
 def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
