@@ -9,8 +9,9 @@ from scipy.spatial.transform import Rotation
 
 from vs_mujoco.camera import Intrinsics
 from vs_mujoco.config import EstimationConfig
-from vs_mujoco.estimation import STOP_SINGULAR, estimate_displacement, servo
+from vs_mujoco.estimation import STOP_SINGULAR, estimate_displacement, pose_uncertainty, servo
 from vs_mujoco.exceptions import EstimationError, TargetNotVisibleError
+from vs_mujoco.features import add_uniform_noise
 from vs_mujoco.frames import invert_transform, make_transform, pose_error
 from vs_mujoco.pipeline import estimate_scene, measure
 from vs_mujoco.primitives import Circle, Sphere
@@ -300,3 +301,40 @@ def test_the_estimate_command_says_which_candidate_it_took(tmp_path, capsys):
     assert "estimate: candidate 1 (0.48 px) chosen" in out
     rec = json.loads((tmp_path / "e" / "estimate.json").read_text())
     assert rec["choice"].startswith("candidate 1")
+
+
+@pytest.mark.parametrize("which", ["circles", "spheres"])
+def test_pose_uncertainty_matches_monte_carlo_vvs(which, circles_scene, spheres_scene):
+    """The linearised covariance against the spread of VVS estimates over 300 draws of the
+    uniform feature noise (each a least-squares fit from the true pose, as ``refine`` runs)."""
+    scene = circles_scene if which == "circles" else spheres_scene
+    views = resolve_views(scene)
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    T = views.T_initial_desired
+    s_true, _ = stacked_features(project_targets(model, T), lay)
+    a, frames = 2.0, 2
+    u = pose_uncertainty(model, T, lay, INTR, a, frames)
+    rng = np.random.default_rng(5)
+    cfg = dataclasses.replace(scene.estimation, restarts=0, threshold_px=1e-9)
+    twists = []
+    for _ in range(300):
+        s = np.mean([add_uniform_noise(s_true, lay, INTR, a, rng) for _ in range(frames)], axis=0)
+        run = servo(model, s, lay, INTR, cfg, T)
+        D = invert_transform(T) @ run.T
+        twists.append(np.concatenate([D[:3, 3], Rotation.from_matrix(D[:3, :3]).as_rotvec()]))
+    C = np.cov(np.array(twists).T)
+    sig_t = np.sqrt(np.linalg.eigvalsh(C[:3, :3])[-1])
+    sig_r = np.sqrt(np.linalg.eigvalsh(C[3:, 3:])[-1])
+    assert u.sigma_t_m == pytest.approx(sig_t, rel=0.15), (u.sigma_t_m, sig_t)
+    assert u.sigma_r_rad == pytest.approx(sig_r, rel=0.15), (u.sigma_r_rad, sig_r)
+    # the whole covariance, not only its largest axes: a whitened spread near identity
+    W = np.linalg.inv(np.linalg.cholesky(u.covariance))
+    assert np.allclose(W @ C @ W.T, np.eye(6), atol=0.3)
+
+
+def test_pose_uncertainty_of_a_single_sphere_is_an_error(spheres_scene):
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)[:1]
+    with pytest.raises(EstimationError, match="do not fix the pose"):
+        pose_uncertainty(model, np.eye(4), default_layout(model), INTR, 0.5)

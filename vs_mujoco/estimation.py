@@ -65,8 +65,9 @@ from .targets import (
 )
 
 __all__ = ["MAX_CONDITION", "SAME_POSE_M", "SAME_POSE_RAD", "STOP_DIVERGED", "STOP_MAX_ITERATIONS",
-           "STOP_SINGULAR", "TIE_PX", "STOP_STATIONARY", "STOP_THRESHOLD", "Estimate", "VvsRun",
-           "estimate_displacement", "random_starts", "roll_aligned_start", "servo"]
+           "STOP_SINGULAR", "TIE_PX", "STOP_STATIONARY", "STOP_THRESHOLD", "Estimate",
+           "PoseUncertainty", "VvsRun", "estimate_displacement", "pose_uncertainty",
+           "random_starts", "roll_aligned_start", "servo"]
 
 STOP_THRESHOLD = "threshold"
 STOP_STATIONARY = "stationary"
@@ -357,6 +358,51 @@ def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
         if r.residual_px <= limit and all(not _same_pose(r.T, c) for c, _ in candidates):
             candidates.append((r.T, r.residual_px))
     return Estimate(best, runs, candidates)
+
+
+@dataclass(frozen=True)
+class PoseUncertainty:
+    """The linearised uncertainty of a pose estimated from an image (:func:`pose_uncertainty`).
+
+    Attributes:
+        covariance: (6, 6) covariance of the twist [v (m), omega (rad)] that moves the camera
+            from the true pose to the estimate, in the camera frame at the true pose (OpenCV
+            axes): the estimate is ``T exp(twist)``.
+        sigma_t_m: the standard deviation [m] of the camera centre along its worst direction
+            (square root of the largest eigenvalue of the translation block).
+        sigma_r_rad: the same for the rotation [rad].
+    """
+
+    covariance: np.ndarray
+    sigma_t_m: float
+    sigma_r_rad: float
+
+
+def pose_uncertainty(model: tuple[Target, ...], T: np.ndarray, layout: FeatureLayout,
+                     intr: Intrinsics, noise_px: float, frames: int = 1) -> PoseUncertainty:
+    """How well an image fixes the camera pose that took it: the covariance of the
+    least-squares pose fit (what VVS with ``refine`` converges to) to first order, when each
+    feature's pixel length carries independent uniform noise of half-width ``noise_px``
+    (variance ``noise_px^2 / 3``), averaged over ``frames`` images:
+    ``cov = var (J^T J)^-1``, J (F, 6) the features' pixel-length Jacobian D L at ``T``.
+
+    Args:
+        model: the targets in F0; T: (4, 4) the camera pose in F0 the image is taken from.
+        intr: the intrinsics that turn the features into px.
+
+    Raises:
+        ProjectionError: a target has no image from ``T``.
+        EstimationError: the features do not fix the pose there (J of rank < 6).
+    """
+    s, L = stacked_features(project_targets(model, np.asarray(T, dtype=float)), layout)
+    J = layout.pixel_length_jacobian(s, intr) @ L
+    sv = np.linalg.svd(J, compute_uv=False)
+    if len(sv) < 6 or sv[5] <= sv[0] / MAX_CONDITION:
+        raise EstimationError(f"the features do not fix the pose (singular values "
+                              f"{np.array2string(sv, precision=3)})")
+    cov = noise_px**2 / 3.0 / max(int(frames), 1) * np.linalg.inv(J.T @ J)
+    return PoseUncertainty(cov, float(np.sqrt(np.linalg.eigvalsh(cov[:3, :3])[-1])),
+                           float(np.sqrt(np.linalg.eigvalsh(cov[3:, 3:])[-1])))
 
 
 def _same_pose(A: np.ndarray, B: np.ndarray) -> bool:

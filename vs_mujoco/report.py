@@ -25,6 +25,9 @@ def print_estimate(name: str, rec: dict) -> None:
     print(f"  t estimated {vec(e['translation_cm'])} cm    true {vec(t['translation_cm'])}")
     print(f"  error: {100 * d['translation_error_m']:.3f} cm ({d['translation_error_m']:.5f} m), "
           f"{d['rotation_error_deg']:.3f} deg")
+    if (u := rec.get("uncertainty")) is not None:
+        print(f"  uncertainty under the feature noise (1 sigma, worst direction): "
+              f"{u['sigma_t_cm']:.2f} cm ({u['sigma_t_m']:.4f} m), {u['sigma_r_deg']:.2f} deg")
     if rec["ambiguous"]:
         print(f"  AMBIGUOUS: {len(rec['candidates'])} distinct poses explain the desired view:")
         for c in rec["candidates"]:

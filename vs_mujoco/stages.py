@@ -16,8 +16,13 @@ import numpy as np
 from .camera import Intrinsics
 from .config import ControllerConfig, Scene
 from .dry_run import dry_run
-from .estimation import Estimate, estimate_displacement
-from .exceptions import InvalidArgumentError, UnreachablePoseError
+from .estimation import Estimate, PoseUncertainty, estimate_displacement, pose_uncertainty
+from .exceptions import (
+    EstimationError,
+    InvalidArgumentError,
+    ProjectionError,
+    UnreachablePoseError,
+)
 from .extraction import Detection, detect_targets, measured_features
 from .features import FeatureLayout, add_uniform_noise
 from .frames import invert_transform, matrix_to_rotvec, pose_error
@@ -84,6 +89,9 @@ class EstimateReport:
         intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
         choice: why the returned candidate is not the VVS's best one
             (:func:`prefer_reachable`); empty when it is.
+        uncertainty: the estimate's linearised uncertainty at the estimated pose under the
+            feature noise (:func:`vs_mujoco.estimation.pose_uncertainty`); None where the
+            features do not fix the pose there.
     """
 
     estimate: Estimate
@@ -95,6 +103,7 @@ class EstimateReport:
     seed: int
     intrinsics: str = "estimate"
     choice: str = ""
+    uncertainty: PoseUncertainty | None = None
 
     @property
     def error(self) -> tuple[float, float]:
@@ -120,6 +129,9 @@ class EstimateReport:
             "final_residual_px": b.residual_px, "noise_px": self.noise_px, "seed": self.seed,
             "intrinsics": self.intrinsics,
             "ambiguous": est.ambiguous, "choice": self.choice,
+            "uncertainty": None if (u := self.uncertainty) is None else {
+                "sigma_t_m": u.sigma_t_m, "sigma_t_cm": 100 * u.sigma_t_m,
+                "sigma_r_rad": u.sigma_r_rad, "sigma_r_deg": float(np.rad2deg(u.sigma_r_rad))},
             "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
                             "translation_m": c[:3, 3], "residual_px": r,
                             "error_to_true": dict(zip(("translation_m", "rotation_rad"),
@@ -166,7 +178,13 @@ def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: flo
     est = estimate_displacement(model, s_desired, layout, intr, scene.estimation, rng)
     rep = EstimateReport(est, model, layout, s_desired, views.T_initial_desired, noise, seed,
                          intrinsics)
-    return rep if arm is None else prefer_reachable(rep, *arm)
+    rep = rep if arm is None else prefer_reachable(rep, *arm)
+    try:
+        u = pose_uncertainty(model, rep.estimate.T, layout, intr, noise,
+                             scene.camera.desired_frames)
+    except (EstimationError, ProjectionError):
+        u = None
+    return replace(rep, uncertainty=u)
 
 
 def prefer_reachable(report: EstimateReport, kin: Kinematics, views: Views,
