@@ -11,9 +11,12 @@ from vs_mujoco.dry_run import dry_run
 from vs_mujoco.families import (
     FOV_IN_PX,
     FOV_OUT_PX,
+    MAX_SIGMA_T_M,
     OVERLAP_PX,
+    _check,
     arm_follows_straight_path,
     family_scene,
+    scene_sigma_t,
     straight_path_margins,
 )
 from vs_mujoco.frames import invert_transform, matrix_to_rotvec
@@ -198,3 +201,60 @@ def test_a_scene_whose_straight_path_the_arm_cannot_execute_is_refused():
     assert len(why) == 1 and "cannot follow the straight camera path" in why[0], why
     run = _straight_dry_run(scene, views)
     assert not run.reached and run.end_error_m > 0.01 and run.limit_joints, run.reason()
+
+
+def _vvs_spread_m(scene, views, draws=120):
+    """The spread of VVS fits to noisy desired features: the largest standard deviation [m]
+    of the fitted camera centre (over its principal axes), from ``draws`` draws of the scene's
+    uniform feature noise added to the analytic desired features (true model and K), each fit
+    from the true pose (the least squares VVS converges to)."""
+    import dataclasses
+
+    from vs_mujoco.estimation import servo
+    from vs_mujoco.features import add_uniform_noise
+    from vs_mujoco.targets import layout_for, project_targets, stacked_features
+
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    lay = layout_for(model, scene.features)
+    T, intr = views.T_initial_desired, scene.camera.intrinsics
+    s_true, _ = stacked_features(project_targets(model, T), lay)
+    cfg = dataclasses.replace(scene.estimation, restarts=0, threshold_px=1e-9)
+    rng = np.random.default_rng(11)
+    centres = np.array([servo(model, add_uniform_noise(s_true, lay, intr,
+                                                       scene.camera.feature_noise_px, rng),
+                              lay, intr, cfg, T).T[:3, 3] for _ in range(draws)])
+    return float(np.sqrt(np.linalg.eigvalsh(np.cov(centres.T))[-1]))
+
+
+@pytest.mark.parametrize(("family", "kind", "seed"), [("fov", "spheres", 8959),
+                                                      ("occlusion", "spheres", 1),
+                                                      ("rotation", "spheres", 8958),
+                                                      ("rotation", "circles", 8909)])
+def test_the_desired_view_fixes_its_pose(family, kind, seed, tmp_path):
+    """Each hard-family scene's desired image pins down the camera pose under the scene's
+    feature noise: the spread of noisy VVS fits, not the generator's linearised number, is
+    within MAX_SIGMA_T_M (with 20 % for the sampling of 120 draws). Before the check, the
+    fov and rotation seeds' scenes were ill-posed: VVS ended 37 cm (fov_spheres_08959), 10 cm
+    (rotation_spheres_08958) and 12 cm (rotation_circles_08909) from the true pose."""
+    scene, views = _build(family, kind, seed, tmp_path)
+    assert _vvs_spread_m(scene, views) <= 1.2 * MAX_SIGMA_T_M
+
+
+def test_a_scene_whose_desired_view_does_not_fix_its_pose_is_refused():
+    """fov_spheres_08959 as built before the check (seeds 8900-8999): the desired view's
+    three spheres leave the camera centre uncertain by tens of cm under 0.5 px of feature
+    noise; VVS on the rendered desired image ends 37 cm from the true pose, and the planned
+    run was refused. The family's check refuses the scene, and noisy VVS fits spread as
+    widely."""
+    from vs_mujoco.pipeline import estimate_scene
+    from vs_mujoco.simulation import Simulation
+
+    scene = load_scene(Path(__file__).parent / "data" / "fov_spheres_08959.toml")
+    views = resolve_views(scene, default_kinematics())
+    assert _vvs_spread_m(scene, views) > 3 * MAX_SIGMA_T_M
+    assert scene_sigma_t(scene, views) > 3 * MAX_SIGMA_T_M
+    why = _check("fov")(scene, views)
+    assert len(why) == 1 and "does not fix its pose" in why[0], why
+    with Simulation(scene) as sim:
+        rep = estimate_scene(scene, sim, views)
+    assert rep.error[0] > 0.1

@@ -37,6 +37,7 @@ The same (family, kind, seed, resolution) always gives the same file.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -44,12 +45,14 @@ import numpy as np
 from .camera import Intrinsics
 from .config import Scene
 from .control import AVOID_REGION, JointCommand
-from .exceptions import InvalidArgumentError, ProjectionError, SceneError
+from .estimation import pose_uncertainty
+from .exceptions import EstimationError, InvalidArgumentError, ProjectionError, SceneError
 from .frames import make_transform
 from .path import PolynomialPath
-from .primitives import Sphere
+from .primitives import Circle, Sphere
 from .projection import ellipse_gap_px
 from .random_scenes import (
+    FEATURE_NOISE_PX,
     _look_at_rotation,
     default_kinematics,
     initial_configuration,
@@ -58,12 +61,18 @@ from .random_scenes import (
     write_valid_scene,
 )
 from .robot import Kinematics
-from .targets import fov_margin_px, project_targets, targets_in_frame
+from .targets import (
+    default_layout,
+    fov_margin_px,
+    layout_for,
+    project_targets,
+    targets_in_frame,
+)
 from .views import Views
 
-__all__ = ["ARM_SAMPLES", "FAMILIES", "FOV_IN_PX", "FOV_OUT_PX", "OVERLAP_PX",
-           "arm_follows_straight_path", "check_family", "family_scene", "scene_name",
-           "straight_path_margins"]
+__all__ = ["ARM_SAMPLES", "FAMILIES", "FOV_IN_PX", "FOV_OUT_PX", "MAX_SIGMA_T_M", "OVERLAP_PX",
+           "arm_follows_straight_path", "check_family", "desired_sigma_t", "family_scene",
+           "scene_name", "scene_sigma_t", "straight_path_margins"]
 
 FAMILIES = ("easy", "fov", "occlusion", "rotation")
 FOV_OUT_PX = 30.0
@@ -76,6 +85,15 @@ FOV_REFINE = 150
 #: the placed sphere clears the floor (z = 0) by at least this [m]
 FLOOR_CLEARANCE_M = 0.01
 OCCLUSION_CANDIDATES = 300
+#: the desired view must fix its own pose (:func:`desired_sigma_t`, the scenes' feature noise,
+#: the true targets and K): at most this [m] of 1-sigma uncertainty of the camera centre
+MAX_SIGMA_T_M = 0.03
+#: candidate placements of the targets that are free (all but the fov family's lost sphere and
+#: the occlusion family's pair) compared by that uncertainty
+CONDITION_CANDIDATES = 30
+#: half-extents [m] of the box about the targets' centroid they are placed in
+FOV_SPREAD_M = np.array([0.05, 0.04, 0.05])
+OCCLUSION_SPREAD_M = np.array([0.08, 0.06, 0.06])
 #: samples of the straight path for the family checks
 STRAIGHT_SAMPLES = 81
 _KINDS = {"easy": ("spheres", "circles"), "fov": ("spheres",), "occlusion": ("spheres",),
@@ -150,6 +168,74 @@ def _near_centre(rng: np.random.Generator, centroid: np.ndarray, avoid: list[dic
     raise SceneError("<family>", "targets", "no room for another sphere")
 
 
+def desired_sigma_t(targets: list[dict], T_cd: np.ndarray, intr: Intrinsics,
+                    noise_px: float = FEATURE_NOISE_PX) -> float:
+    """How well the desired view fixes its pose: the linearised 1-sigma uncertainty [m] of the
+    camera centre along its worst direction (:func:`vs_mujoco.estimation.pose_uncertainty`),
+    the targets (dicts, in F0) seen from ``T_cd`` (4, 4, in F0) through ``intr`` with the
+    paper's features and ``noise_px`` of feature noise; inf where they do not fix it."""
+    model = tuple(Sphere(f"s{i}", t["center"], t["radius"], (1, 0, 0)) if t["kind"] == "sphere"
+                  else Circle(f"c{i}", t["center"], t["normal"], t["radius"], (1, 0, 0))
+                  for i, t in enumerate(targets))
+    try:
+        return pose_uncertainty(model, T_cd, default_layout(model), intr, noise_px).sigma_t_m
+    except (EstimationError, ProjectionError):
+        return np.inf
+
+
+def scene_sigma_t(scene: Scene, views: Views) -> float:
+    """:func:`desired_sigma_t` of a loaded scene: its true targets in the initial camera frame,
+    its features, true K, feature noise and desired frames, at the true desired view [m]."""
+    model = targets_in_frame(scene.targets, views.T_world_initial)
+    try:
+        return pose_uncertainty(model, views.T_initial_desired, layout_for(model, scene.features),
+                                scene.camera.intrinsics, scene.camera.feature_noise_px,
+                                scene.camera.desired_frames).sigma_t_m
+    except (EstimationError, ProjectionError):
+        return np.inf
+
+
+def _apart(targets: list[dict], first_new: int, poses: tuple[np.ndarray, ...],
+           intr: Intrinsics) -> bool:
+    """Whether the images of the spheres from index ``first_new`` on are ``END_GAP_PX`` apart
+    from every other sphere's in each view of ``poses`` ((4, 4) in F0)."""
+    spheres = [k for k, t in enumerate(targets) if t["kind"] == "sphere"]
+    return all(_gap(targets[a], targets[b], T, intr) >= END_GAP_PX
+               for a in spheres if a >= first_new for b in spheres if b < a for T in poses)
+
+
+def _well_posed(targets: list[dict], n: int, place: Callable[[list[dict]], dict],
+                T0: np.ndarray, T_cd: np.ndarray, intr: Intrinsics) -> list[dict]:
+    """``targets`` and ``n`` more, each drawn by ``place`` (given the targets so far; it may
+    raise SceneError), placed so that the desired view fixes its pose best: of
+    ``CONDITION_CANDIDATES`` draws that keep the new spheres ``FOV_IN_PX + 5`` px inside both
+    end views (T0, T_cd (4, 4) in F0) and their images ``END_GAP_PX`` apart from the other
+    spheres' there, the one with the smallest :func:`desired_sigma_t` (the first draw if none
+    does: validation decides). Without the gap, the best-posed draws are often spheres one
+    behind the other, which the loader refuses as occluded.
+
+    Raises:
+        SceneError: ``place`` found no room in any draw."""
+    best, best_sigma = None, np.inf
+    for _ in range(CONDITION_CANDIDATES):
+        cand = list(targets)
+        try:
+            for _ in range(n):
+                cand.append(place(cand))
+        except SceneError:
+            continue
+        best = best or cand
+        if any(_margin(t["center"], t["radius"], T, intr) < FOV_IN_PX + 5.0
+               for t in cand[len(targets):] if t["kind"] == "sphere" for T in (T0, T_cd)):
+            continue
+        sigma = desired_sigma_t(cand, T_cd, intr)
+        if sigma < best_sigma and _apart(cand, len(targets), (T0, T_cd), intr):
+            best, best_sigma = cand, sigma
+    if best is None:
+        raise SceneError("<family>", "targets", "no room for the targets near the centroid")
+    return best
+
+
 def _draw_fov(rng, kin, intr) -> dict:
     q0, T_wc = initial_configuration(rng, kin)
     centroid = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03),
@@ -191,10 +277,9 @@ def _draw_fov(rng, kin, intr) -> dict:
     if best is None or best_end < FOV_IN_PX + 5.0:
         raise SceneError("<fov>", "targets", "no point seen at both ends and not mid-path")
     lost = {"kind": "sphere", "center": best, "radius": r}
-    targets = [lost]
-    for _ in range(2):
-        targets.append(_near_centre(rng, centroid, targets, np.array([0.05, 0.04, 0.05])))
-    return scene_draw(q0, T_wc, targets, T_cd)
+    return scene_draw(q0, T_wc, _well_posed(
+        [lost], 2, lambda cand: _near_centre(rng, centroid, cand, FOV_SPREAD_M), T0, T_cd,
+        intr), T_cd)
 
 
 def _draw_occlusion(rng, kin, intr) -> dict:
@@ -230,9 +315,9 @@ def _draw_occlusion(rng, kin, intr) -> dict:
     if best is None or best_gap < END_GAP_PX:
         raise SceneError("<occlusion>", "targets", "no pair apart at both ends, overlapping "
                          "mid-path")
-    targets = list(best)
-    targets.append(_near_centre(rng, centroid, targets, np.array([0.08, 0.06, 0.06])))
-    return scene_draw(q0, T_wc, targets, T_cd)
+    return scene_draw(q0, T_wc, _well_posed(
+        list(best), 1, lambda cand: _near_centre(rng, centroid, cand, OCCLUSION_SPREAD_M), T0,
+        T_cd, intr), T_cd)
 
 
 def _draw_rotation(kind, rng, kin, intr) -> dict:
@@ -242,23 +327,21 @@ def _draw_rotation(kind, rng, kin, intr) -> dict:
     z = rng.uniform(0.4, 0.55)
     centroid = np.array([0.0, 0.0, z])
     n = 3 if kind == "spheres" else int(rng.integers(2, 4))
-    # inside a disc of 0.3 half-heights about the image centre: any roll keeps them in view
-    reach = 0.3 * intr.height / 2 / intr.fy * z
-    targets: list[dict] = []
-    for _ in range(n):
-        if kind == "spheres":
-            targets.append(_near_centre(rng, centroid, targets,
-                                        np.array([reach, reach, 0.05])))
-        else:
-            c = centroid + rng.uniform(-1, 1, 3) * [reach, reach, 0.04]
-            nrm = Rotation.from_rotvec(rng.normal(size=3) * 0.3).apply([0, 0, -1.0])
-            targets.append({"kind": "circle", "center": c, "normal": nrm,
-                            "radius": rng.uniform(0.035, 0.055)})
     angle = rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(90.0, 170.0))
     t = rng.normal(size=3)
     t *= rng.uniform(0.0, 0.08) / np.linalg.norm(t)
-    R = Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix()
-    return scene_draw(q0, T_wc, targets, make_transform(R, t))
+    T_cd = make_transform(Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix(), t)
+    # inside a disc of 0.3 half-heights about the image centre: any roll keeps them in view
+    reach = 0.3 * intr.height / 2 / intr.fy * z
+
+    def place(cand: list[dict]) -> dict:
+        if kind == "spheres":
+            return _near_centre(rng, centroid, cand, np.array([reach, reach, 0.05]))
+        c = centroid + rng.uniform(-1, 1, 3) * [reach, reach, 0.04]
+        nrm = Rotation.from_rotvec(rng.normal(size=3) * 0.3).apply([0, 0, -1.0])
+        return {"kind": "circle", "center": c, "normal": nrm, "radius": rng.uniform(0.035, 0.055)}
+
+    return scene_draw(q0, T_wc, _well_posed([], n, place, np.eye(4), T_cd, intr), T_cd)
 
 
 def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES) -> dict:
@@ -323,6 +406,11 @@ def _check(family: str):
                if (s := kin.jacobian_smin(q)) < AVOID_REGION]
         if bad:
             return bad
+        sigma = scene_sigma_t(scene, views)
+        if sigma > MAX_SIGMA_T_M:
+            return [f"the desired view does not fix its pose: under the scene's feature noise "
+                    f"the camera centre's 1-sigma uncertainty is {100 * sigma:.1f} cm "
+                    f"(> {100 * MAX_SIGMA_T_M:.0f} cm)"]
         bad = arm_follows_straight_path(kin, views)
         if bad or family == "rotation":
             return bad

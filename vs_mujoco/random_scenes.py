@@ -31,9 +31,9 @@ from .robot import REACH_SLACK_M, Kinematics
 from .scene import load_scene
 from .views import Views, resolve_views
 
-__all__ = ["BASE_Q", "COLORS", "END_OCCLUDED_SHARE", "END_SLACK", "MIN_RING_ASPECT",
-           "MIN_RING_SEMI_AXIS_PX", "default_kinematics", "initial_configuration", "random_scene",
-           "scene_draw", "write_valid_scene"]
+__all__ = ["BASE_Q", "COLORS", "END_OCCLUDED_SHARE", "END_SLACK", "FEATURE_NOISE_PX",
+           "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX", "default_kinematics",
+           "initial_configuration", "random_scene", "scene_draw", "write_valid_scene"]
 
 #: initial arm configurations the draws start from (the paper scenes').
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
@@ -119,6 +119,10 @@ def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float
     return scene_draw(q0, T_wc, targets, make_transform(R, d))
 
 
+#: the feature noise [px] (half-width of the uniform noise) the generated scenes are written with
+FEATURE_NOISE_PX = 0.5
+
+
 def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
           time_limit: float, description: str | None = None) -> str:
     W, H = res
@@ -136,7 +140,7 @@ def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
              "[0, 0, 1]]",
              f"intrinsics_estimate = [[{1.005 * f:.3f}, 0, {(W - 1) / 2 + 0.01 * W:.3f}], "
              f"[0, {0.995 * f:.3f}, {(H - 1) / 2 - 0.01 * H:.3f}], [0, 0, 1]]",
-             "feature_noise_px = 0.5", f"seed = {seed}", ""]
+             f"feature_noise_px = {FEATURE_NOISE_PX}", f"seed = {seed}", ""]
     for i, t in enumerate(draw["targets"]):
         lines += ["[[targets]]", f'kind = "{t["kind"]}"', f'name = "{t["kind"]}{i}"',
                   f"center = {v(t['center'])}", f"radius = {t['radius']:.5f}",
