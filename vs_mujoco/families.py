@@ -9,7 +9,8 @@ for the three hard families, outside the controller's avoidance region
 the arm converges imprecisely: rotation_circles_08001 timed out there with 3 px left), every
 target cleanly extracted from the rendered images at both ends; for the three hard families,
 also an arm that can carry the camera along the straight path between the two views,
-:func:`arm_follows_straight_path`) and by the family's own property, computed on the
+:func:`arm_follows_straight_path`, and a desired view that fixes its own pose,
+:func:`scene_sigma_t` at most ``MAX_SIGMA_T_M``) and by the family's own property, computed on the
 unplanned straight path (b = d = 0) between the *true* ends with the analytic projection
 through the true K:
 
@@ -31,6 +32,16 @@ through the true K:
   with at most 8 cm of translation: the case where classical IBVS retreats the camera
   (Chaumette 1998). The targets are kept near the image centre so that any roll keeps them in
   view.
+
+The targets a family does not place for its property (the fov family's two spheres near the
+centroid, the occlusion family's third sphere, the rotation family's targets) are placed for
+the estimate: the best-posed of ``CONDITION_CANDIDATES`` draws (:func:`desired_sigma_t`, in view
+and apart at both ends). Before, the desired image of 19 % of the fov scenes of seeds
+8900-9099 left the VVS estimate more than 5 cm off (up to 89 cm), with a residual within the
+feature noise: a test of the estimation, not of the plan, which the execution check then
+refused (5 of the 7 fov refusals of 8900-8999) or which converged in the image at the wrong
+pose. Of those 200 scenes, 67 had an uncertainty above 3 cm, and all but one of the 38 with an
+estimate more than 5 cm off were among them; of the 200 rotation scenes of 8900-8999, 26.
 
 The same (family, kind, seed, resolution) always gives the same file.
 """
