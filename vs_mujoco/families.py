@@ -33,15 +33,20 @@ through the true K:
   (Chaumette 1998). The targets are kept near the image centre so that any roll keeps them in
   view.
 
-The targets a family does not place for its property (the fov family's two spheres near the
-centroid, the occlusion family's third sphere, the rotation family's targets) are placed for
-the estimate: the best-posed of ``CONDITION_CANDIDATES`` draws (:func:`desired_sigma_t`, in view
-and apart at both ends). Before, the desired image of 19 % of the fov scenes of seeds
-8900-9099 left the VVS estimate more than 5 cm off (up to 89 cm), with a residual within the
-feature noise: a test of the estimation, not of the plan, which the execution check then
-refused (5 of the 7 fov refusals of 8900-8999) or which converged in the image at the wrong
-pose. Of those 200 scenes, 67 had an uncertainty above 3 cm, and all but one of the 38 with an
-estimate more than 5 cm off were among them; of the 200 rotation scenes of 8900-8999, 26.
+The spheres the fov and occlusion families do not place for their property (the fov family's
+two near the centroid, the occlusion family's third) are placed for the estimate: the
+best-posed of ``CONDITION_CANDIDATES`` draws (:func:`desired_sigma_t`, in view and apart at both
+ends). The rotation family's draws are as before, and the check refuses the ill-posed ones:
+placed for the estimate too, its spheres spread across the disc they are drawn in, and
+classical IBVS, which loses a target on about half of its compact clusters, succeeded on 92 of
+100 (seeds 9100-9199); the family is the compact case.
+
+Before, the desired image of 19 % of the fov scenes of seeds 8900-9099 left the VVS estimate
+more than 5 cm off (up to 89 cm), with a residual within the feature noise: a test of the
+estimation, not of the plan, which the execution check then refused (5 of the 7 fov refusals of
+8900-8999) or which converged in the image at the wrong pose. Of those 200 scenes, 67 had an
+uncertainty above 3 cm, and all but one of the 38 with an estimate more than 5 cm off were
+among them; of the 200 rotation scenes of 8900-8999, 26.
 
 The same (family, kind, seed, resolution) always gives the same file.
 """
@@ -338,21 +343,23 @@ def _draw_rotation(kind, rng, kin, intr) -> dict:
     z = rng.uniform(0.4, 0.55)
     centroid = np.array([0.0, 0.0, z])
     n = 3 if kind == "spheres" else int(rng.integers(2, 4))
+    # inside a disc of 0.3 half-heights about the image centre: any roll keeps them in view
+    reach = 0.3 * intr.height / 2 / intr.fy * z
+    targets: list[dict] = []
+    for _ in range(n):
+        if kind == "spheres":
+            targets.append(_near_centre(rng, centroid, targets,
+                                        np.array([reach, reach, 0.05])))
+        else:
+            c = centroid + rng.uniform(-1, 1, 3) * [reach, reach, 0.04]
+            nrm = Rotation.from_rotvec(rng.normal(size=3) * 0.3).apply([0, 0, -1.0])
+            targets.append({"kind": "circle", "center": c, "normal": nrm,
+                            "radius": rng.uniform(0.035, 0.055)})
     angle = rng.choice([-1.0, 1.0]) * np.deg2rad(rng.uniform(90.0, 170.0))
     t = rng.normal(size=3)
     t *= rng.uniform(0.0, 0.08) / np.linalg.norm(t)
-    T_cd = make_transform(Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix(), t)
-    # inside a disc of 0.3 half-heights about the image centre: any roll keeps them in view
-    reach = 0.3 * intr.height / 2 / intr.fy * z
-
-    def place(cand: list[dict]) -> dict:
-        if kind == "spheres":
-            return _near_centre(rng, centroid, cand, np.array([reach, reach, 0.05]))
-        c = centroid + rng.uniform(-1, 1, 3) * [reach, reach, 0.04]
-        nrm = Rotation.from_rotvec(rng.normal(size=3) * 0.3).apply([0, 0, -1.0])
-        return {"kind": "circle", "center": c, "normal": nrm, "radius": rng.uniform(0.035, 0.055)}
-
-    return scene_draw(q0, T_wc, _well_posed([], n, place, np.eye(4), T_cd, intr), T_cd)
+    R = Rotation.from_rotvec([0.0, 0.0, angle]).as_matrix()
+    return scene_draw(q0, T_wc, targets, make_transform(R, t))
 
 
 def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES) -> dict:
