@@ -36,8 +36,8 @@ from .targets import layout_for, perturb_model, targets_in_frame
 from .trajectory import time_law
 from .views import Views
 
-__all__ = ["EstimateReport", "Measurement", "arm_follows", "check_reachable", "estimate_scene",
-           "measure", "plan_scene", "planning_problem", "prefer_reachable"]
+__all__ = ["ArmChain", "EstimateReport", "Measurement", "arm_follows", "check_reachable",
+           "estimate_scene", "measure", "plan_scene", "planning_problem", "prefer_reachable"]
 
 
 @dataclass
@@ -359,9 +359,30 @@ EndCandidates = Callable[[np.ndarray], list[tuple[str, np.ndarray]]]
 CONTINUATION = "the arm's joint path by continuation from its start"
 
 
+@dataclass(frozen=True)
+class ArmChain:
+    """Another IK chain than the default one, on which the arm executes a plan
+    (:func:`arm_follows`).
+
+    Attributes:
+        name: what the chain is, for the plan's notes.
+        q_end: (7,) [rad] the configuration the chain is led to at the path's end
+            (``Plan.arm_end``); None for the chain by continuation from the arm's start
+            (``Plan.arm_continuation``).
+    """
+
+    name: str
+    q_end: np.ndarray | None = None
+
+    @property
+    def continuation(self) -> bool:
+        """Whether this is the chain by continuation."""
+        return self.q_end is None
+
+
 def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig,
                 execution: bool = False, end_candidates: EndCandidates | None = None
-                ) -> tuple[bool, str, tuple[str, np.ndarray] | None]:
+                ) -> tuple[bool, str, ArmChain | None]:
     """Whether the arm can execute ``plan``: every checked pose reachable away from the limits
     and singular configurations (:func:`check_reachable`) and, with ``execution`` and the
     trajectory tracker, the plan executed kinematically under the loop's joint command, timed
@@ -376,7 +397,8 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     continuation comes first: the seeded chain jumps to the desired view's branch where the
     two branches do not meet (on fov_spheres_08837, a tuning scene of seeds 8800-8899, it
     ended the path with joint 7 held at its margin, refused; the continuation executes it).
-    Returns (ok, why not, None or the other chain (name, q) on which the arm executes it)."""
+    Returns (ok, why not on the default chain, None or the other :class:`ArmChain` on which
+    the arm executes it)."""
     ok, why = check_reachable(plan, kin, views)
     if not ok or not execution or cfg.tracking != "trajectory":
         return ok, why, None
@@ -394,11 +416,11 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     if ok:
         return True, "", None
     if executes(views.q_desired, continuation=True)[0]:
-        return True, why, (CONTINUATION, views.q_desired)
+        return True, why, ArmChain(CONTINUATION)
     ends = end_candidates or (lambda T: arm_end_candidates(kin, views, T))
     for name, q in ends(views.T_world_initial @ plan.poses[-1]):
         if executes(q)[0]:
-            return True, why, (name, q)
+            return True, why, ArmChain(name, q)
     return False, why, None
 
 
@@ -434,14 +456,14 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
             """(ok, why not, p with its other end configuration where it needs one)"""
             ok, why, end = arm_follows(p, kin, views, scene.controller,
                                        scene.planner.check_execution, ends)
-            if end is not None and end[0] == CONTINUATION:
+            if end is not None and end.continuation:
                 p = replace(p, arm_continuation=True, notes=(
-                    *p.notes, f"the arm's joints follow {CONTINUATION}, on which it executes "
+                    *p.notes, f"the arm's joints follow {end.name}, on which it executes "
                     f"the path; on the chain towards the desired view's, {why}"))
             elif end is not None:
-                p = replace(p, arm_end=end[1], notes=(
+                p = replace(p, arm_end=end.q_end, notes=(
                     *p.notes, f"the arm's joints are led to another configuration at the "
-                    f"path's end ({end[0]}), on which it executes the path; on the chain "
+                    f"path's end ({end.name}), on which it executes the path; on the chain "
                     f"towards the desired view's, {why}"))
             return ok, why, p
 
