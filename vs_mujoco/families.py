@@ -42,7 +42,7 @@ classical IBVS, which loses a target on about half of its compact clusters, succ
 100 (seeds 9100-9199); the family is the compact case.
 
 Before, the desired image of 19 % of the fov scenes of seeds 8900-9099 left the VVS estimate
-more than 5 cm off (up to 89 cm), with a residual within the feature noise: a test of the
+more than 5 cm off (up to 89 cm), with residuals about the feature noise: a test of the
 estimation, not of the plan, which the execution check then refused (5 of the 7 fov refusals of
 8900-8999) or which converged in the image at the wrong pose. Of those 200 scenes, 67 had an
 uncertainty above 3 cm, and all but one of the 38 with an estimate more than 5 cm off were
