@@ -53,7 +53,6 @@ The same (family, kind, seed, resolution) always gives the same file.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -63,9 +62,10 @@ from .config import Scene
 from .control import AVOID_REGION, JointCommand
 from .estimation import pose_uncertainty
 from .exceptions import EstimationError, InvalidArgumentError, ProjectionError, SceneError
+from .features import FeatureLayout
 from .frames import make_transform
 from .path import PolynomialPath
-from .primitives import Circle, Sphere
+from .primitives import Sphere, Target
 from .projection import ellipse_gap_px
 from .random_scenes import (
     FEATURE_NOISE_PX,
@@ -184,71 +184,74 @@ def _near_centre(rng: np.random.Generator, centroid: np.ndarray, avoid: list[dic
     raise SceneError("<family>", "targets", "no room for another sphere")
 
 
-def desired_sigma_t(targets: list[dict], T_cd: np.ndarray, intr: Intrinsics,
+def _sigma_t(model: tuple[Target, ...], T: np.ndarray, layout: FeatureLayout,
+             intr: Intrinsics, noise_px: float, frames: int = 1) -> float:
+    """:func:`vs_mujoco.estimation.pose_uncertainty`'s ``sigma_t_m``; inf where the features
+    do not fix the pose (or a target has no image)."""
+    try:
+        return pose_uncertainty(model, T, layout, intr, noise_px, frames).sigma_t_m
+    except (EstimationError, ProjectionError):
+        return np.inf
+
+
+def desired_sigma_t(spheres: list[dict], T_cd: np.ndarray, intr: Intrinsics,
                     noise_px: float = FEATURE_NOISE_PX) -> float:
     """How well the desired view fixes its pose: the linearised 1-sigma uncertainty [m] of the
     camera centre along its worst direction (:func:`vs_mujoco.estimation.pose_uncertainty`),
-    the targets (dicts, in F0) seen from ``T_cd`` (4, 4, in F0) through ``intr`` with the
+    the spheres (dicts, in F0) seen from ``T_cd`` (4, 4, in F0) through ``intr`` with the
     paper's features and ``noise_px`` of feature noise; inf where they do not fix it."""
-    model = tuple(Sphere(f"s{i}", t["center"], t["radius"], (1, 0, 0)) if t["kind"] == "sphere"
-                  else Circle(f"c{i}", t["center"], t["normal"], t["radius"], (1, 0, 0))
-                  for i, t in enumerate(targets))
-    try:
-        return pose_uncertainty(model, T_cd, default_layout(model), intr, noise_px).sigma_t_m
-    except (EstimationError, ProjectionError):
-        return np.inf
+    model = tuple(Sphere(f"s{i}", t["center"], t["radius"], (1, 0, 0))
+                  for i, t in enumerate(spheres))
+    return _sigma_t(model, T_cd, default_layout(model), intr, noise_px)
 
 
 def scene_sigma_t(scene: Scene, views: Views) -> float:
     """:func:`desired_sigma_t` of a loaded scene: its true targets in the initial camera frame,
     its features, true K, feature noise and desired frames, at the true desired view [m]."""
     model = targets_in_frame(scene.targets, views.T_world_initial)
-    try:
-        return pose_uncertainty(model, views.T_initial_desired, layout_for(model, scene.features),
-                                scene.camera.intrinsics, scene.camera.feature_noise_px,
-                                scene.camera.desired_frames).sigma_t_m
-    except (EstimationError, ProjectionError):
-        return np.inf
+    return _sigma_t(model, views.T_initial_desired, layout_for(model, scene.features),
+                    scene.camera.intrinsics, scene.camera.feature_noise_px,
+                    scene.camera.desired_frames)
 
 
-def _apart(targets: list[dict], first_new: int, poses: tuple[np.ndarray, ...],
+def _apart(spheres: list[dict], first_new: int, poses: tuple[np.ndarray, ...],
            intr: Intrinsics) -> bool:
     """Whether the images of the spheres from index ``first_new`` on are ``END_GAP_PX`` apart
     from every other sphere's in each view of ``poses`` ((4, 4) in F0)."""
-    spheres = [k for k, t in enumerate(targets) if t["kind"] == "sphere"]
-    return all(_gap(targets[a], targets[b], T, intr) >= END_GAP_PX
-               for a in spheres if a >= first_new for b in spheres if b < a for T in poses)
+    return all(_gap(spheres[a], spheres[b], T, intr) >= END_GAP_PX
+               for a in range(first_new, len(spheres)) for b in range(a) for T in poses)
 
 
-def _well_posed(targets: list[dict], n: int, place: Callable[[list[dict]], dict],
-                T0: np.ndarray, T_cd: np.ndarray, intr: Intrinsics) -> list[dict]:
-    """``targets`` and ``n`` more, each drawn by ``place`` (given the targets so far; it may
-    raise SceneError), placed so that the desired view fixes its pose best: of
-    ``CONDITION_CANDIDATES`` draws that keep the new spheres ``FOV_IN_PX + 5`` px inside both
-    end views (T0, T_cd (4, 4) in F0) and their images ``END_GAP_PX`` apart from the other
-    spheres' there, the one with the smallest :func:`desired_sigma_t` (the first draw if none
-    does: validation decides). Without the gap, the best-posed draws are often spheres one
-    behind the other, which the loader refuses as occluded.
+def _well_posed(spheres: list[dict], n: int, rng: np.random.Generator, centroid: np.ndarray,
+                spread: np.ndarray, T0: np.ndarray, T_cd: np.ndarray,
+                intr: Intrinsics) -> list[dict]:
+    """``spheres`` and ``n`` more near ``centroid`` (:func:`_near_centre`, within ``spread``),
+    placed so that the desired view fixes its pose best: of ``CONDITION_CANDIDATES`` draws
+    that keep the new spheres ``FOV_IN_PX + 5`` px inside both end views (T0, T_cd (4, 4) in
+    F0) and their images ``END_GAP_PX`` apart from the other spheres' there, the one with the
+    smallest :func:`desired_sigma_t` (the first draw if none does: validation decides).
+    Without the gap, the best-posed draws are often spheres one behind the other, which the
+    loader refuses as occluded.
 
     Raises:
-        SceneError: ``place`` found no room in any draw."""
+        SceneError: no room for the spheres in any draw."""
     best, best_sigma = None, np.inf
     for _ in range(CONDITION_CANDIDATES):
-        cand = list(targets)
+        cand = list(spheres)
         try:
             for _ in range(n):
-                cand.append(place(cand))
+                cand.append(_near_centre(rng, centroid, cand, spread))
         except SceneError:
             continue
         best = best or cand
         if any(_margin(t["center"], t["radius"], T, intr) < FOV_IN_PX + 5.0
-               for t in cand[len(targets):] if t["kind"] == "sphere" for T in (T0, T_cd)):
+               for t in cand[len(spheres):] for T in (T0, T_cd)):
             continue
         sigma = desired_sigma_t(cand, T_cd, intr)
-        if sigma < best_sigma and _apart(cand, len(targets), (T0, T_cd), intr):
+        if sigma < best_sigma and _apart(cand, len(spheres), (T0, T_cd), intr):
             best, best_sigma = cand, sigma
     if best is None:
-        raise SceneError("<family>", "targets", "no room for the targets near the centroid")
+        raise SceneError("<family>", "targets", "no room for the spheres near the centroid")
     return best
 
 
@@ -293,9 +296,8 @@ def _draw_fov(rng, kin, intr) -> dict:
     if best is None or best_end < FOV_IN_PX + 5.0:
         raise SceneError("<fov>", "targets", "no point seen at both ends and not mid-path")
     lost = {"kind": "sphere", "center": best, "radius": r}
-    return scene_draw(q0, T_wc, _well_posed(
-        [lost], 2, lambda cand: _near_centre(rng, centroid, cand, FOV_SPREAD_M), T0, T_cd,
-        intr), T_cd)
+    return scene_draw(q0, T_wc, _well_posed([lost], 2, rng, centroid, FOV_SPREAD_M, T0, T_cd,
+                                            intr), T_cd)
 
 
 def _draw_occlusion(rng, kin, intr) -> dict:
@@ -331,9 +333,8 @@ def _draw_occlusion(rng, kin, intr) -> dict:
     if best is None or best_gap < END_GAP_PX:
         raise SceneError("<occlusion>", "targets", "no pair apart at both ends, overlapping "
                          "mid-path")
-    return scene_draw(q0, T_wc, _well_posed(
-        list(best), 1, lambda cand: _near_centre(rng, centroid, cand, OCCLUSION_SPREAD_M), T0,
-        T_cd, intr), T_cd)
+    return scene_draw(q0, T_wc, _well_posed(list(best), 1, rng, centroid, OCCLUSION_SPREAD_M,
+                                            T0, T_cd, intr), T_cd)
 
 
 def _draw_rotation(kind, rng, kin, intr) -> dict:
