@@ -35,16 +35,18 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.camera import Intrinsics
-from vs_mujoco.extraction import detect_targets
-from vs_mujoco.pipeline import estimate_scene, planning_problem, run_pipeline
-from vs_mujoco.planner import plan_path
-from vs_mujoco.random_scenes import random_scene
-from vs_mujoco.robot import Kinematics
-from vs_mujoco.scene import load_scene
-from vs_mujoco.simulation import Simulation
-from vs_mujoco.targets import project_targets, targets_in_frame
-from vs_mujoco.views import resolve_views
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.targets import project_targets, targets_in_frame
+from vs_mujoco.perception.extraction import detect_targets
+from vs_mujoco.pipeline.estimate import estimate_scene
+from vs_mujoco.pipeline.run import run_pipeline
+from vs_mujoco.planning.optimize import plan_path
+from vs_mujoco.planning.scene_planner import planning_problem
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.sim.robot import Kinematics
+from vs_mujoco.sim.simulation import Simulation
+from vs_mujoco.sim.views import resolve_views
+from vs_mujoco.studies.random_scenes import random_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -93,7 +95,7 @@ def loop_cost(scene, frames: int) -> dict:
 def extraction_alone(scene, images) -> float:
     """Seconds per image of the extraction alone on a run's images in order, each searched
     in the windows predicted from the previous one, as the loop does."""
-    from vs_mujoco.loop import next_windows
+    from vs_mujoco.servo.loop import next_windows
 
     colors = [t.color for t in scene.targets]
     win, prev = None, None
@@ -107,7 +109,7 @@ def extraction_alone(scene, images) -> float:
 
 def video_cost(scene, frames: int, tmp: Path) -> dict:
     """The loop's frames per second while the run's video is written (as ``run`` does)."""
-    from vs_mujoco.run import RunVideoObserver
+    from vs_mujoco.outputs.run_folder import RunVideoObserver
 
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
@@ -128,7 +130,7 @@ def video_cost(scene, frames: int, tmp: Path) -> dict:
 
 def sweep_rate(n: int, tmp: Path) -> dict:
     """Scenes per minute of a sweep of n sphere scenes (320 x 240, 2 jobs)."""
-    from vs_mujoco.sweep import run_sweep
+    from vs_mujoco.studies.sweep import run_sweep
 
     t0 = time.perf_counter()
     s = run_sweep("spheres", n, 900, tmp, jobs=2, resolution=(320, 240), progress=False)
@@ -204,7 +206,7 @@ def render_floor(scene, n: int = 60) -> dict:
     frame); the floor plane alone; the targets alone."""
     import mujoco
 
-    from vs_mujoco.model import ARM_GROUP, VISUAL_GROUP
+    from vs_mujoco.sim.model import ARM_GROUP, VISUAL_GROUP
 
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)

@@ -1,6 +1,7 @@
 """Does the execution check's dry run agree with the loop? For each family scene given, the
 planned run with the check off (what the loop does with the first plan) and the dry run
-(:mod:`vs_mujoco.dry_run`) of that plan, settled on the desired view (what the check does)
+(:mod:`vs_mujoco.planning.execution_check`) of that plan, settled on the desired view (what the
+check does)
 and on the path's end (what it did before 90360ec; the other two conditions, near the path's
 end and no joint held when it ends, apply to both). Prints one row per scene and the table of
 agreement; writes the scenes into a temporary folder that is removed afterwards.
@@ -18,7 +19,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from vs_mujoco.sweep import map_tasks
+from vs_mujoco.studies.sweep import map_tasks
 
 #: the tuning scenes (module docstring of vs_mujoco/dry_run.py)
 TUNING = (
@@ -35,13 +36,13 @@ def agreement(task: tuple[str, str, int, str]) -> dict:
     """The loop's status on the first plan (check off) and the dry run's two verdicts."""
     from dataclasses import replace
 
-    from vs_mujoco.dry_run import dry_run
-    from vs_mujoco.families import family_scene
-    from vs_mujoco.pipeline import believed_kinematics, run_pipeline
-    from vs_mujoco.robot import Kinematics
-    from vs_mujoco.scene import load_scene
-    from vs_mujoco.trajectory import time_law
-    from vs_mujoco.views import resolve_views
+    from vs_mujoco.pipeline.run import believed_kinematics, run_pipeline
+    from vs_mujoco.planning.execution_check import dry_run
+    from vs_mujoco.planning.trajectory import time_law
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.sim.robot import Kinematics
+    from vs_mujoco.sim.views import resolve_views
+    from vs_mujoco.studies.families import family_scene
 
     family, kind, seed, out = task
     scene = load_scene(family_scene(family, kind, seed, Path(out)))

@@ -21,21 +21,21 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vs_mujoco.estimation import estimate_displacement
 from vs_mujoco.exceptions import EstimationError, ProjectionError
-from vs_mujoco.extraction import detect_targets, measured_features
-from vs_mujoco.features import add_uniform_noise
-from vs_mujoco.frames import make_transform, pose_error
-from vs_mujoco.scene import load_scene
-from vs_mujoco.simulation import Simulation
-from vs_mujoco.targets import (
-    default_layout,
+from vs_mujoco.geometry.features import add_uniform_noise
+from vs_mujoco.geometry.frames import make_transform, pose_error
+from vs_mujoco.geometry.targets import (
     fov_margin_px,
     project_targets,
     stacked_features,
     targets_in_frame,
 )
-from vs_mujoco.views import resolve_views
+from vs_mujoco.perception.estimation import estimate_displacement
+from vs_mujoco.perception.extraction import detect_targets, measured_features
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.scene.settings import default_layout
+from vs_mujoco.sim.simulation import Simulation
+from vs_mujoco.sim.views import resolve_views
 
 ROOT = Path(__file__).resolve().parent.parent
 # the paper's Sect. 5 reports, for its noisy estimate: (r, t [cm]) -- the truth is not given

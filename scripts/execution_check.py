@@ -1,4 +1,5 @@
-"""What the execution check (``planner.check_execution``, :mod:`vs_mujoco.dry_run`) changes
+"""What the execution check (``planner.check_execution``,
+:mod:`vs_mujoco.planning.execution_check`) changes
 on a finished family sweep: every scene's planned run again with the check set by ``--check``,
 against the sweep's own planned run (made with the scene files' setting: the default, on), and for
 each scene that changed, where its rerun ended (final pose error) and how far its VVS
@@ -23,16 +24,16 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from vs_mujoco.sweep import map_tasks
+from vs_mujoco.studies.sweep import map_tasks
 
 
 def check_scene(task: tuple[str, str, bool]) -> dict:
     """Run one scene file ``task[0]``'s planned strategy with ``planner.check_execution`` set
     to ``task[2]``; compare with the sweep's planned row ``task[1]`` (row.json)."""
     from vs_mujoco.exceptions import SceneError
-    from vs_mujoco.pipeline import run_pipeline
-    from vs_mujoco.scene import load_scene
-    from vs_mujoco.sweep import run_success
+    from vs_mujoco.pipeline.run import run_pipeline
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.studies.sweep import run_success
 
     scene_file, row_file, check = task
     rows = json.loads(Path(row_file).read_text())

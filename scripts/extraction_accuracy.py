@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.analysis import poses_between
+from vs_mujoco.studies.straight_path import poses_between
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -30,11 +30,11 @@ SCENES = Path(__file__).resolve().parent.parent / "scenes"
 def main() -> None:
     import tempfile
 
-    from vs_mujoco.extraction import STATUS_OK, ExtractionOptions, detect_targets
-    from vs_mujoco.robustness import scene_variant
-    from vs_mujoco.scene import load_scene
-    from vs_mujoco.simulation import Simulation
-    from vs_mujoco.targets import project_targets
+    from vs_mujoco.geometry.targets import project_targets
+    from vs_mujoco.perception.extraction import STATUS_OK, ExtractionOptions, detect_targets
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.sim.simulation import Simulation
+    from vs_mujoco.studies.robustness import scene_variant
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--poses", type=int, default=50, help="random poses per scene")

@@ -19,7 +19,7 @@ from pathlib import Path
 def _one(args) -> float:
     family, kind, seed, out = args
     from vs_mujoco.exceptions import SceneError
-    from vs_mujoco.families import family_scene
+    from vs_mujoco.studies.families import family_scene
 
     t0 = time.perf_counter()
     try:
@@ -36,7 +36,7 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--families", default="fov,occlusion,rotation,easy")
     a = ap.parse_args()
-    from vs_mujoco.families import _KINDS
+    from vs_mujoco.studies.families import _KINDS
 
     with tempfile.TemporaryDirectory() as tmp, \
             ProcessPoolExecutor(a.jobs, mp_context=get_context("spawn")) as ex:

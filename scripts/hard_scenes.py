@@ -18,8 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-from vs_mujoco.figures import STRATEGY_LABELS, success_figure
-from vs_mujoco.sweep import run_sweep
+from vs_mujoco.outputs.figures import STRATEGY_LABELS, success_figure
+from vs_mujoco.studies.sweep import run_sweep
 
 SWEEPS = (("easy", "spheres"), ("fov", "spheres"), ("occlusion", "spheres"),
           ("rotation", "spheres"), ("rotation", "circles"))
@@ -64,7 +64,7 @@ def main() -> int:
             return 2
         return _write(summaries, out)
     out.mkdir(parents=True, exist_ok=True)
-    from vs_mujoco.signals import Interrupted, handling_signals
+    from vs_mujoco.servo.signals import Interrupted, handling_signals
 
     summaries = []
     try:

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.path import PolynomialPath
-from vs_mujoco.pipeline import planning_problem
-from vs_mujoco.planner import evaluate_path, plan_path
-from vs_mujoco.scene import load_scene
-from vs_mujoco.targets import targets_in_frame
-from vs_mujoco.views import resolve_views
+from vs_mujoco.geometry.path import PolynomialPath
+from vs_mujoco.geometry.targets import targets_in_frame
+from vs_mujoco.planning.optimize import evaluate_path, plan_path
+from vs_mujoco.planning.scene_planner import planning_problem
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.sim.views import resolve_views
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = {"two_circles": "path_length 36.6011 cm, 183 segments of 0.2 cm (straight line)",

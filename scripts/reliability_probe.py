@@ -216,7 +216,7 @@ def probe_inputs(base: Path) -> None:
 
 
 def accel_ratio(z) -> float:
-    from vs_mujoco.robot import PANDA_ACCELERATION_LIMITS
+    from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
 
     v, t = z["qdot_cmd"], z["t"]
     dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)

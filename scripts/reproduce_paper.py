@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.compare import compare_runs, format_table
-from vs_mujoco.outdir import OutputFolder
-from vs_mujoco.robot import Kinematics
-from vs_mujoco.scene import load_scene
-from vs_mujoco.views import resolve_views
+from vs_mujoco.outputs.outdir import OutputFolder
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.sim.robot import Kinematics
+from vs_mujoco.sim.views import resolve_views
+from vs_mujoco.studies.compare import compare_runs, format_table
 
 ROOT = Path(__file__).resolve().parent.parent
 #: What the paper reports (Sect. 5; r is the rotation vector, t in cm).

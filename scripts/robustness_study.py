@@ -10,7 +10,7 @@ spheres, rotation circles), 320 x 240; without ``--quick`` also the paper's two 
 they are (800 x 600). ``--quick``: the quick scene, two rotation-circles and two occlusion
 scenes, and one level per imperfection besides none (under 10 minutes on two cores).
 
-Resumable: a run whose row exists is not run again (see :mod:`vs_mujoco.robustness`). Writes
+Resumable: a run whose row exists is not run again (see :mod:`vs_mujoco.studies.robustness`). Writes
 ``study.json``, ``study.md`` and ``robustness.png`` into ``--out``.
 """
 
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: the hard families and kinds of vs_mujoco.families used by the study
+#: the hard families and kinds of vs_mujoco.studies.families used by the study
 FAMILIES = (("fov", "spheres"), ("occlusion", "spheres"), ("rotation", "spheres"),
             ("rotation", "circles"))
 QUICK_FAMILIES = (("rotation", "circles"), ("occlusion", "spheres"))
@@ -40,9 +40,9 @@ def main() -> int:
     a = ap.parse_args()
 
     from vs_mujoco.exceptions import OutputError
-    from vs_mujoco.outdir import check_output_path
-    from vs_mujoco.robustness import IMPERFECTIONS
-    from vs_mujoco.signals import Interrupted, handling_signals
+    from vs_mujoco.outputs.outdir import check_output_path
+    from vs_mujoco.servo.signals import Interrupted, handling_signals
+    from vs_mujoco.studies.robustness import IMPERFECTIONS
 
     if a.only and (bad := [x for x in a.only if x not in IMPERFECTIONS]):
         print(f"error: --only: unknown imperfection(s) {bad}; known: {', '.join(IMPERFECTIONS)}",
@@ -68,10 +68,10 @@ def main() -> int:
 def _study(a, out: Path, t0: float) -> int:
     """Generate the scenes, run every cell (resuming), write the tables and the figure."""
     from vs_mujoco.exceptions import SceneError
-    from vs_mujoco.families import family_scene
-    from vs_mujoco.jsonio import write_json
-    from vs_mujoco.outdir import FolderLock, write_marker
-    from vs_mujoco.robustness import (
+    from vs_mujoco.outputs.jsonio import write_json
+    from vs_mujoco.outputs.outdir import FolderLock, write_marker
+    from vs_mujoco.studies.families import family_scene
+    from vs_mujoco.studies.robustness import (
         FEATURE_CHOICES,
         STRATEGIES,
         RunTask,

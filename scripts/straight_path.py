@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.analysis import straight_path_report
+from vs_mujoco.studies.straight_path import straight_path_report
 
 
 def main() -> None:

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.jsonio import write_json
-from vs_mujoco.pipeline import run_pipeline
-from vs_mujoco.robot import Kinematics
-from vs_mujoco.scene import load_scene
-from vs_mujoco.simulation import Simulation
-from vs_mujoco.views import resolve_views
+from vs_mujoco.outputs.jsonio import write_json
+from vs_mujoco.pipeline.run import run_pipeline
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.sim.robot import Kinematics
+from vs_mujoco.sim.simulation import Simulation
+from vs_mujoco.sim.views import resolve_views
 
 ROOT = Path(__file__).resolve().parent.parent
 

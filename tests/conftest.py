@@ -6,10 +6,11 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-# the converted visual meshes (vs_mujoco.meshes) go to a cache of this test session, not the
-# user's (set before any test imports vs_mujoco.meshes; inherited by worker processes)
+# the converted visual meshes (vs_mujoco.sim.meshes) go to a cache of this test session, not the
+# user's (set before any test imports vs_mujoco.sim.meshes; inherited by worker processes)
 if "VS_MUJOCO_CACHE" not in os.environ:
     import atexit
     import shutil
@@ -18,7 +19,8 @@ if "VS_MUJOCO_CACHE" not in os.environ:
     os.environ["VS_MUJOCO_CACHE"] = _cache
     atexit.register(shutil.rmtree, _cache, True)
 
-from vs_mujoco.analysis import poses_between
+from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
+from vs_mujoco.studies.straight_path import poses_between
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -37,21 +39,21 @@ def without_execution_check(scene):
 
 @pytest.fixture(scope="session")
 def circles_scene():
-    from vs_mujoco.scene import load_scene
+    from vs_mujoco.scene.loader import load_scene
 
     return load_scene(SCENES / "two_circles.toml")
 
 
 @pytest.fixture(scope="session")
 def spheres_scene():
-    from vs_mujoco.scene import load_scene
+    from vs_mujoco.scene.loader import load_scene
 
     return load_scene(SCENES / "three_spheres.toml")
 
 
 @pytest.fixture(scope="session")
 def circles_sim(circles_scene):
-    from vs_mujoco.simulation import Simulation
+    from vs_mujoco.sim.simulation import Simulation
 
     sim = Simulation(circles_scene)
     yield sim, circles_scene
@@ -61,8 +63,8 @@ def circles_sim(circles_scene):
 @pytest.fixture(scope="session")
 def quick_sim():
     """The quick scene (320 x 240, three spheres) and a simulation of it."""
-    from vs_mujoco.scene import load_scene
-    from vs_mujoco.simulation import Simulation
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.sim.simulation import Simulation
 
     scene = load_scene(SCENES / "quick.toml")
     sim = Simulation(scene)
@@ -72,7 +74,7 @@ def quick_sim():
 
 @pytest.fixture(scope="session")
 def spheres_sim(spheres_scene):
-    from vs_mujoco.simulation import Simulation
+    from vs_mujoco.sim.simulation import Simulation
 
     sim = Simulation(spheres_scene)
     yield sim, spheres_scene
@@ -87,3 +89,13 @@ def circle_poses(circles_scene):
 @pytest.fixture(scope="session")
 def sphere_poses(spheres_scene):
     return poses_between(spheres_scene, 50, 1)
+
+
+def accel_ratio(record) -> float:
+    """Largest |change of the joint command| / (real time between the two commands) over
+    the acceleration limit, on every frame (the first: from rest, over its own interval)."""
+    v, t = record["qdot_cmd"], record["t"]
+    dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)
+    dt = np.diff(t)
+    dt = np.concatenate([[dt[0]], dt]) if len(dt) else np.array([1.0 / 30])
+    return float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS))

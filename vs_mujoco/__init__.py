@@ -1,18 +1,28 @@
-"""vs_mujoco: visual servoing path-planning with elliptical projections on a simulated Panda.
+"""vs_mujoco: visual servoing path-planning with elliptical projections on a simulated arm.
 
-The data flow, one module per stage::
+One sub-package per layer; a package imports only from the packages before it in this list
+(checked by ``tests/test_layering.py``)::
 
-    scene file -> scene.load_scene -> views.resolve_views
-      -> model.build_model (MuJoCo) / robot.Kinematics (Pinocchio)
-      -> simulation.Simulation.render_camera (sensor.Sensor.capture: distortion, blur, noise)
-      -> extraction.detect_targets (sensor.extraction_options)
-      -> extraction.measured_features (+ features.add_uniform_noise)
-      -> estimation.estimate_displacement -> planner.plan_path (path.PolynomialPath)
-      -> control.ibvs_twist -> control.JointCommand (robot.Kinematics.camera_jacobian)
-      -> simulation.Simulation.step -> next image          (the loop: loop.servo_loop)
+    exceptions   the error types
+    geometry     frames, camera, projection, features, path, distortion
+    scene        settings types, colours, the scene-file loader
+    perception   sensor models, ellipse extraction, VVS estimation
+    sim          kinematics (Pinocchio), MuJoCo model and simulation, the two views
+    servo        IBVS control, reference, the servo loop, evaluation, the run record
+    planning     the polynomial planner, its constraints, time law, arm-awareness
+    pipeline     the stages chained into a run, the strategies
+    outputs      the files of a run: JSON, figures, video, recording, reports
+    studies      compare, random scenes, families, sweeps, robustness
+    cli          the ``vs-mujoco`` command
 
-Chained by pipeline (estimate_scene, plan_scene) and run.run_scene; compare, sweep and
-random_scenes build on them; cli exposes every stage.
+The data flow of a run::
+
+    scene file -> scene.loader.load_scene -> sim.views.resolve_views
+      -> sim.simulation.Simulation.render_camera (perception.sensor.Sensor.capture)
+      -> perception.extraction.detect_targets -> perception.extraction.measured_features
+      -> perception.estimation.estimate_displacement -> planning.scene_planner.plan_scene
+      -> servo.control.ibvs_twist -> servo.control.JointCommand
+      -> sim.simulation.Simulation.step -> next image           (servo.loop.servo_loop)
 """
 
 import os as _os

@@ -3,8 +3,8 @@
 Each subcommand runs one stage of the pipeline and writes JSON beside its pictures (schemas in
 the README). Exit status: 0 success, 1 a run that ended without success, 2 bad input.
 Outputs are written to a temporary folder and moved into place only when complete; a folder
-that holds anything vs-mujoco did not write is never touched (:mod:`vs_mujoco.outdir`).
-SIGINT/SIGTERM end a command with 128 + the signal number (:mod:`vs_mujoco.signals`).
+that holds anything vs-mujoco did not write is never touched (:mod:`vs_mujoco.outputs.outdir`).
+SIGINT/SIGTERM end a command with 128 + the signal number (:mod:`vs_mujoco.servo.signals`).
 """
 
 from __future__ import annotations
@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .exceptions import (
+from vs_mujoco import __version__
+from vs_mujoco.exceptions import (
     DependencyError,
     InvalidArgumentError,
     OutputError,
     SceneError,
     VsMujocoError,
 )
-from .jsonio import write_json
-from .report import print_estimate, print_plan, print_result
+from vs_mujoco.outputs.console import print_estimate, print_plan, print_result
+from vs_mujoco.outputs.jsonio import write_json
 
 __all__ = ["build_parser", "cmd_compare", "cmd_estimate", "cmd_features", "cmd_model", "cmd_plan",
            "cmd_render", "cmd_run", "cmd_sweep", "main"]
@@ -32,8 +32,8 @@ __all__ = ["build_parser", "cmd_compare", "cmd_estimate", "cmd_features", "cmd_m
 
 def _load(args):
     """The validated scene, and the output folder checked before any work is done."""
-    from .outdir import check_output_path
-    from .scene import load_scene
+    from vs_mujoco.outputs.outdir import check_output_path
+    from vs_mujoco.scene.loader import load_scene
 
     scene = load_scene(args.scene)
     check_output_path(args.out, scene.path)
@@ -41,8 +41,8 @@ def _load(args):
 
 
 def _views(scene):
-    from .robot import Kinematics
-    from .views import resolve_views
+    from vs_mujoco.sim.robot import Kinematics
+    from vs_mujoco.sim.views import resolve_views
 
     kin = Kinematics(scene.camera.T_hand_camera)
     return kin, resolve_views(scene, kin)
@@ -54,8 +54,8 @@ def _setup(args):
 
 
 def _output(args, scene, keep_on_error: bool = False):
-    """The command's output folder (:class:`~vs_mujoco.outdir.OutputFolder`)."""
-    from .outdir import OutputFolder
+    """The command's output folder (:class:`~vs_mujoco.outputs.outdir.OutputFolder`)."""
+    from vs_mujoco.outputs.outdir import OutputFolder
 
     return OutputFolder(args.out, args.command, scene.path, keep_on_error=keep_on_error)
 
@@ -64,7 +64,7 @@ def cmd_render(args) -> int:
     """Render the initial and desired camera images and an external view."""
     import imageio.v3 as iio
 
-    from .simulation import Simulation
+    from vs_mujoco.sim.simulation import Simulation
 
     scene, kin, views = _setup(args)
     with _output(args, scene) as out:
@@ -89,12 +89,12 @@ def cmd_features(args) -> int:
     """Extract features in the initial and desired views and compare with the analytic ones."""
     import imageio.v3 as iio
 
-    from .drawing import draw_ellipse, draw_extremes, put_text
-    from .extraction import detect_targets
-    from .features import feature_kind, feature_values
-    from .sensor import image_point_map
-    from .simulation import Simulation
-    from .targets import project_targets
+    from vs_mujoco.geometry.features import feature_kind, feature_values
+    from vs_mujoco.geometry.targets import project_targets
+    from vs_mujoco.outputs.drawing import draw_ellipse, draw_extremes, put_text
+    from vs_mujoco.perception.extraction import detect_targets
+    from vs_mujoco.perception.sensor import image_point_map
+    from vs_mujoco.sim.simulation import Simulation
 
     scene, kin, views = _setup(args)
     intr, intr_est = scene.camera.intrinsics, scene.camera.intrinsics_estimate
@@ -142,20 +142,20 @@ def cmd_features(args) -> int:
 
 
 def _proj_of(ellipse):
-    from .projection import Projection
+    from vs_mujoco.geometry.projection import Projection
 
     return Projection(np.full(6, np.nan), ellipse, np.full(3, np.nan), float("nan"))
 
 
 def _features_px(s, kind, intr):
-    from .features import FeatureLayout
+    from vs_mujoco.geometry.features import FeatureLayout
 
     return FeatureLayout.build(["t"], [kind]).to_pixels(s, intr)
 
 
 def cmd_model(args) -> int:
     """Write the compiled MJCF of a scene."""
-    from .model import build_spec
+    from vs_mujoco.sim.model import build_spec
 
     scene = _load(args)
     with _output(args, scene) as out:
@@ -168,10 +168,11 @@ def cmd_model(args) -> int:
 
 def cmd_estimate(args) -> int:
     """Estimate the displacement between the views by VVS; compare with the truth."""
-    from .figures import estimate_figures
-    from .pipeline import believed_kinematics, estimate_scene
-    from .run import write_estimate
-    from .simulation import Simulation
+    from vs_mujoco.outputs.figures import estimate_figures
+    from vs_mujoco.outputs.run_folder import write_estimate
+    from vs_mujoco.pipeline.estimate import estimate_scene
+    from vs_mujoco.pipeline.run import believed_kinematics
+    from vs_mujoco.sim.simulation import Simulation
 
     scene, kin, views = _setup(args)
     with _output(args, scene) as out:
@@ -194,8 +195,8 @@ def _estimate_or_truth(args, scene, sim, views, arm):
     """(T_end, model, estimate report or None): the VVS estimate (ambiguities resolved
     towards what the believed ``arm``, (kinematics, views), can take), or the true
     displacement."""
-    from .pipeline import estimate_scene
-    from .targets import targets_in_frame
+    from vs_mujoco.geometry.targets import targets_in_frame
+    from vs_mujoco.pipeline.estimate import estimate_scene
 
     if getattr(args, "true_displacement", False):
         return views.T_initial_desired, targets_in_frame(scene.targets,
@@ -206,10 +207,11 @@ def _estimate_or_truth(args, scene, sim, views, arm):
 
 def cmd_plan(args) -> int:
     """Estimate the displacement, plan the path, report the constraints, draw Figs. 5/8."""
-    from .figures import plan_figures
-    from .pipeline import believed_kinematics, plan_scene, planning_problem
-    from .run import write_plan
-    from .simulation import Simulation
+    from vs_mujoco.outputs.figures import plan_figures
+    from vs_mujoco.outputs.run_folder import write_plan
+    from vs_mujoco.pipeline.run import believed_kinematics
+    from vs_mujoco.planning.scene_planner import plan_scene, planning_problem
+    from vs_mujoco.sim.simulation import Simulation
 
     scene, kin, views = _setup(args)
     with _output(args, scene) as out:
@@ -231,12 +233,12 @@ def cmd_plan(args) -> int:
 
 def cmd_run(args) -> int:
     """The whole pipeline on a scene: estimate, plan, servo; result files, video, figures."""
-    from .run import run_scene
+    from vs_mujoco.outputs.run_folder import run_scene
 
     scene, kin, views = _setup(args)
     rerun_path = None
     if args.rerun is not None:
-        from .recording import check_rerun_path
+        from vs_mujoco.outputs.rerun_recording import check_rerun_path
 
         rerun_path = check_rerun_path(args.rerun)  # before the run, not after it
     # a run that fails part-way keeps what it wrote
@@ -246,7 +248,7 @@ def cmd_run(args) -> int:
         _report(out.tmp)
     print_result(result.record, out.out)
     if rerun_path is not None and result.loop is not None and result.loop.frames:
-        from .recording import write_rerun
+        from vs_mujoco.outputs.rerun_recording import write_rerun
 
         try:
             write_rerun(rerun_path, scene, views, result)
@@ -259,13 +261,13 @@ def cmd_run(args) -> int:
 
 def _progress(args) -> bool:
     """Progress shown unless --quiet: a bar on a terminal, plain periodic lines in a log
-    (:func:`vs_mujoco.progress.progress_bar`)."""
+    (:func:`vs_mujoco.outputs.progress.progress_bar`)."""
     return not args.quiet
 
 
 def _exit_code(success: bool) -> int:
     """0 success, 1 a run that ended without success, 128 + N after signal N."""
-    from .signals import received
+    from vs_mujoco.servo.signals import received
 
     sig = received()
     return 128 + sig if sig is not None else (0 if success else 1)
@@ -273,14 +275,14 @@ def _exit_code(success: bool) -> int:
 
 def cmd_compare(args) -> int:
     """Planned run and the classical IBVS baseline on the same scene and seed."""
-    from .compare import compare_runs
+    from vs_mujoco.studies.compare import compare_runs
 
     scene, kin, views = _setup(args)
     with _output(args, scene, keep_on_error=True) as out:
         rows = compare_runs(scene, kin, views, out.tmp, seed=args.seed,
-                            video=not args.no_video, progress=_progress(args))
+                            video=not args.no_video, progress=_progress(args), runs=args.runs)
         _report(out.tmp)
-    from .compare import format_table
+    from vs_mujoco.studies.compare import format_table
 
     print(format_table(rows))
     print(f"wrote {out.out}/compare.json, compare.png, paths_3d.png, index.html, planned/, "
@@ -289,8 +291,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_report(args) -> int:
-    """index.html of an output folder (vs_mujoco.webreport)."""
-    from .webreport import write_report
+    """index.html of an output folder (vs_mujoco.outputs.html)."""
+    from vs_mujoco.outputs.html import write_report
 
     print(f"wrote {write_report(Path(args.folder))}")
     return 0
@@ -298,7 +300,7 @@ def cmd_report(args) -> int:
 
 def _report(folder: Path) -> None:
     """The folder's index.html at the end of a command; a failure is only reported."""
-    from .webreport import write_report
+    from vs_mujoco.outputs.html import write_report
 
     try:
         write_report(folder)
@@ -309,7 +311,7 @@ def _report(folder: Path) -> None:
 
 def cmd_sweep(args) -> int:
     """Random scenes, planned vs classical IBVS, in parallel; resumable."""
-    from .sweep import run_sweep, summary_markdown
+    from vs_mujoco.studies.sweep import run_sweep, summary_markdown
 
     try:
         w, h = (int(x) for x in args.resolution.lower().split("x"))
@@ -320,7 +322,7 @@ def cmd_sweep(args) -> int:
     s = run_sweep(args.kind, args.n, args.seed, Path(args.out), jobs=args.jobs,
                   resolution=(w, h), time_limit=args.time_limit,
                   dask_address=args.dask, progress=not args.quiet, family=args.family,
-                  figures=args.figures)
+                  figures=args.figures, runs=args.runs)
     _report(Path(args.out))
     print(summary_markdown(s))
     print(f"wrote {args.out}/sweep.csv, summary.json, summary.md, success.png, index.html "
@@ -375,11 +377,15 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--rerun", default=None, metavar="FILE.rrd",
                             help="also write a rerun recording of the run (needs the viz "
                             "extra: pip install -e '.[viz]'); open it with: rerun FILE.rrd")
-            sp.add_argument("--strategy", choices=("planned", "ibvs", "straight"), default=None,
+            sp.add_argument("--strategy", default=None, metavar="NAME",
                             help="planned (default): the planned path; ibvs: classical IBVS "
                             "straight to the desired features; straight: the unplanned "
-                            "straight camera path (b = d = 0), tracked like the planned one")
+                            "straight camera path (b = d = 0), tracked like the planned one; "
+                            "or your own as package.module:Name")
             sp.add_argument("--no-plan", action="store_true", help="the same as --strategy ibvs")
+        if name == "compare":
+            sp.add_argument("--strategy", action="append", default=None, metavar="NAME",
+                            help=STRATEGIES_HELP)
         if name in ("estimate", "plan", "run", "compare"):
             sp.add_argument("--seed", type=_nonneg_int, default=None,
                             help="noise seed (default: the scene's)")
@@ -395,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="generated scenes: planned vs classical IBVS vs the "
                         "straight path (resumable)")
     sw.add_argument("--family", choices=("easy", "fov", "occlusion", "rotation"),
-                    default="easy", help="scene family (vs_mujoco.families; fov and "
+                    default="easy", help="scene family (vs_mujoco.studies.families; fov and "
                     "occlusion: spheres only)")
     sw.add_argument("--kind", choices=("spheres", "circles"), default="spheres")
     sw.add_argument("--n", type=_positive_int, default=20, help="number of scenes")
@@ -406,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulated s per run")
     sw.add_argument("--dask", default=None, metavar="ADDRESS",
                     help="run the scenes on a Dask cluster (scheduler address)")
+    sw.add_argument("--strategy", action="append", default=None, metavar="NAME",
+                    help=STRATEGIES_HELP)
     sw.add_argument("--quiet", action="store_true")
     sw.add_argument("--figures", action="store_true",
                     help="draw every run's figures (off: a quarter of the time; `vs-mujoco run` "
@@ -420,6 +428,38 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _resolve_strategies(args: argparse.Namespace) -> None:
+    """``args.strategy`` of run as a strategy, ``args.runs`` of compare and sweep as (label,
+    strategy) pairs (an unknown strategy raises InvalidArgumentError: exit 2, before any
+    work)."""
+    from vs_mujoco.pipeline.strategies import resolve_strategy
+    from vs_mujoco.studies.compare import runs_for
+
+    if args.command == "run":
+        args.strategy = resolve_strategy(args.strategy)
+    elif args.command in ("compare", "sweep"):
+        args.runs = runs_for(args.strategy)
+
+
+def _default_out(args: argparse.Namespace) -> str:
+    """out/<scene>/<command> (a run: out/<scene> for the planned strategy, out/<scene>/no_plan
+    for ibvs, else out/<scene>/<the strategy's name>); out/sweep_<kind> or
+    out/sweep_<family>_<kind> for a sweep."""
+    if args.command == "sweep":
+        return str(Path("out") / ("sweep_" + ("" if args.family == "easy" else
+                                               f"{args.family}_") + args.kind))
+    stem = Path(args.scene).stem
+    sub = args.command
+    if args.command == "run":
+        sub = {"planned": "", "ibvs": "no_plan"}.get(args.strategy.name, args.strategy.name)
+    return str(Path("out") / stem / sub) if sub else str(Path("out") / stem)
+
+
+#: the help of compare's and sweep's --strategy
+STRATEGIES_HELP = ("a strategy to run (repeat it for several): planned, ibvs, straight, or your "
+                   "own as package.module:Name; default: planned, ibvs and straight")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``vs-mujoco``."""
     args = build_parser().parse_args(argv)
@@ -429,19 +469,13 @@ def main(argv: list[str] | None = None) -> int:
                   f"{args.strategy}", file=sys.stderr)
             return 2
         args.strategy = "ibvs" if args.no_plan else (args.strategy or "planned")
-    if args.out is None and args.command == "sweep":
-        args.out = str(Path("out") / ("sweep_" + ("" if args.family == "easy" else
-                                                   f"{args.family}_") + args.kind))
-    if args.out is None:
-        stem = Path(args.scene).stem
-        sub = {"run": {"ibvs": "no_plan", "straight": "straight"}.get(
-            getattr(args, "strategy", ""))}.get(
-            args.command, args.command)
-        args.out = str(Path("out") / stem / sub) if sub else str(Path("out") / stem)
-    from .signals import Interrupted, handling_signals
+    from vs_mujoco.servo.signals import Interrupted, handling_signals
 
     with handling_signals():
         try:
+            _resolve_strategies(args)
+            if args.out is None:
+                args.out = _default_out(args)
             return args.func(args)
         except (SceneError, DependencyError, OutputError, InvalidArgumentError) as e:
             print(f"error: {e}", file=sys.stderr)

@@ -47,35 +47,3 @@ The free coefficients (b, d) are chosen by Nelder-Mead to raise g* (:mod:`.optim
 is feasible when g* > ``g_star_margin`` on the grid *and* every polynomial's exact minimum on
 [0, 1] is positive (:func:`poly_min`).
 """
-
-from ..config import MAX_SEGMENTS
-from .certify import GRID, constraint_polynomials, evaluate, g_star, margins, poly_min
-from .constraint import (
-    INVALID_PX,
-    M_SCALE,
-    PX_SCALE,
-    Constraint,
-    TargetPair,
-    pairs,
-    unit_scale,
-)
-from .depth import Depth
-from .fov import FieldOfView
-from .obstacle import ObstacleClearance
-from .occlusion import Eq47Separation, SphereOcclusion, eq47_gap_px
-from .optimize import LENGTH_WEIGHT, OPT_GRID, evaluate_path, plan_path
-from .plan import ConstraintResult, Plan, require_feasible
-from .problem import Problem
-from .reach import ArmReach, Reach
-from .separation import CircleSeparation
-from .terms import build_terms, ellipse_moments, path_terms
-
-__all__ = [
-    "GRID", "INVALID_PX", "LENGTH_WEIGHT", "MAX_SEGMENTS", "M_SCALE", "OPT_GRID", "PX_SCALE",
-    "ArmReach", "CircleSeparation", "Constraint", "ConstraintResult", "Depth", "Eq47Separation",
-    "FieldOfView", "ObstacleClearance", "Plan", "Problem", "Reach", "SphereOcclusion", "TargetPair",
-    "build_terms",
-    "constraint_polynomials", "ellipse_moments", "eq47_gap_px", "evaluate", "evaluate_path",
-    "g_star", "margins", "pairs", "path_terms", "plan_path", "poly_min", "require_feasible",
-    "unit_scale",
-]

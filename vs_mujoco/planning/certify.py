@@ -13,11 +13,11 @@ import numpy as np
 from numpy.polynomial import Chebyshev
 from scipy.optimize import minimize_scalar
 
-from ..path import PolynomialPath, chebyshev_w
-from .constraint import unit_scale
-from .plan import ConstraintResult
-from .problem import Problem
-from .terms import build_terms, path_terms
+from vs_mujoco.geometry.path import PolynomialPath, chebyshev_w
+from vs_mujoco.planning.constraint import unit_scale
+from vs_mujoco.planning.plan import ConstraintResult
+from vs_mujoco.planning.problem import Problem
+from vs_mujoco.planning.terms import build_terms, path_terms
 
 __all__ = ["GRID", "constraint_polynomials", "evaluate", "g_star", "margins", "poly_min"]
 

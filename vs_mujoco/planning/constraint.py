@@ -5,7 +5,7 @@ A :class:`Constraint` is one condition on the camera path, in two forms from one
 * :meth:`Constraint.polynomials`: the polynomial(s) in the path abscissa w that must stay
   positive on [0, 1] (eq. 44), built with + - * from the shared terms of
   :mod:`vs_mujoco.planning.terms`: exact ``Chebyshev`` polynomials when the terms were built on
-  :func:`~vs_mujoco.path.chebyshev_w`, their values when built on samples. Sampled-only
+  :func:`~vs_mujoco.geometry.path.chebyshev_w`, their values when built on samples. Sampled-only
   constraints have none.
 * :meth:`Constraint.margin`: the geometric margin on samples of w, in the constraint's
   ``unit`` (px in the image, m in space); >= 0 is satisfied.
@@ -21,11 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Intrinsics
-from ..primitives import Target
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.primitives import Target
 
-__all__ = ["INVALID_PX", "M_SCALE", "PX_SCALE", "Constraint", "TargetPair", "pairs",
-           "unit_scale"]
+__all__ = ["INVALID_PX", "M_SCALE", "PX_SCALE", "Constraint", "TargetPair", "pairs", "unit_scale"]
 
 PX_SCALE = 100.0
 M_SCALE = 0.1
@@ -71,7 +70,7 @@ class Constraint(ABC):
 
         Args:
             terms: :func:`~vs_mujoco.planning.terms.path_terms` of the path, on
-                :func:`~vs_mujoco.path.chebyshev_w` (exact ``Chebyshev`` polynomials on
+                :func:`~vs_mujoco.geometry.path.chebyshev_w` (exact ``Chebyshev`` polynomials on
                 [0, 1]; a constant may come out as a float) or on samples (values, (N,)).
 
         Returns:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..primitives import Target
-from .constraint import Constraint
+from vs_mujoco.geometry.primitives import Target
+from vs_mujoco.planning.constraint import Constraint
 
 __all__ = ["Depth"]
 

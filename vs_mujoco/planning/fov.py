@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Intrinsics
-from ..primitives import Target
-from .constraint import INVALID_PX, Constraint
-from .terms import ellipse_moments
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.primitives import Target
+from vs_mujoco.planning.constraint import INVALID_PX, Constraint
+from vs_mujoco.planning.terms import ellipse_moments
 
 __all__ = ["FieldOfView"]
 

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..primitives import Obstacle
-from .constraint import Constraint
-from .terms import _sq
+from vs_mujoco.geometry.primitives import Obstacle
+from vs_mujoco.planning.constraint import Constraint
+from vs_mujoco.planning.terms import _sq
 
 __all__ = ["ObstacleClearance"]
 

@@ -6,7 +6,7 @@
   ``Pi = |oi|^2 - ri^2`` (o the camera-frame centres; scaled by Q here; degree 24 for
   sigma = tau = 2). The polynomial certified is ``P1 P2 - s^2`` (sufficient; and necessary when
   s > 0, i.e. centre rays less than 90 degrees apart, always so for targets in one image). The
-  margin [px] is the cone gap (:func:`~vs_mujoco.projection.sphere_cone_gap`) times
+  margin [px] is the cone gap (:func:`~vs_mujoco.geometry.projection.sphere_cone_gap`) times
   sqrt(fx fy), minus ``occlusion_margin_px``.
 * The paper's eq. (47) (``occlusion = "paper"``, :class:`Eq47Separation`): the centre distance
   minus the two centre-to-boundary distances along the centre line [px], minus
@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import Intrinsics
-from ..projection import sphere_cone_gap
-from .constraint import INVALID_PX, TargetPair
-from .terms import _dot, _sq, ellipse_moments
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.projection import sphere_cone_gap
+from vs_mujoco.planning.constraint import INVALID_PX, TargetPair
+from vs_mujoco.planning.terms import _dot, _sq, ellipse_moments
 
 __all__ = ["Eq47Separation", "SphereOcclusion", "eq47_gap_px"]
 

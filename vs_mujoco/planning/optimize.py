@@ -14,10 +14,10 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from ..path import PolynomialPath
-from .certify import evaluate, g_star
-from .plan import Plan, finish
-from .problem import Problem
+from vs_mujoco.geometry.path import PolynomialPath
+from vs_mujoco.planning.certify import evaluate, g_star
+from vs_mujoco.planning.plan import Plan, finish
+from vs_mujoco.planning.problem import Problem
 
 __all__ = ["LENGTH_WEIGHT", "OPT_GRID", "evaluate_path", "plan_path"]
 

@@ -9,15 +9,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Intrinsics
-from ..config import MAX_SEGMENTS
-from ..exceptions import PlanInfeasibleError, ProjectionError
-from ..features import FeatureLayout
-from ..path import PolynomialPath
-from ..projection import Projection
-from ..targets import layout_for, project_targets, stacked_features
-from .constraint import unit_scale
-from .problem import Problem
+from vs_mujoco.exceptions import PlanInfeasibleError, ProjectionError
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.features import FeatureLayout
+from vs_mujoco.geometry.path import PolynomialPath
+from vs_mujoco.geometry.projection import Projection
+from vs_mujoco.geometry.targets import project_targets, stacked_features
+from vs_mujoco.planning.constraint import unit_scale
+from vs_mujoco.planning.problem import Problem
+from vs_mujoco.scene.settings import MAX_SEGMENTS, layout_for
 
 __all__ = ["ConstraintResult", "Plan", "finish", "require_feasible"]
 
@@ -77,9 +77,10 @@ class Plan:
         notes: remarks on the plan, for the report.
         arm_end: (7,) the arm's configuration at the path's end that the time law's IK chain
             aims at [rad], where the arm executes the plan on it and not on the desired
-            view's (:func:`vs_mujoco.stages.arm_follows`); None: the desired view's.
+            view's (:func:`vs_mujoco.planning.arm.arm_follows`); None: the desired view's.
         arm_continuation: the time law's IK chain is the arm's joint path by continuation
-            from its start (:func:`vs_mujoco.trajectory.time_law`), on which the arm executes
+            from its start (:func:`vs_mujoco.planning.trajectory.time_law`), on which the arm
+            executes
             the plan and not on the chain towards an end configuration.
     """
 

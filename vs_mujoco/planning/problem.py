@@ -7,16 +7,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-from ..camera import Intrinsics
-from ..config import FeatureConfig, PlannerConfig
-from ..primitives import Obstacle, Target
-from .constraint import Constraint, pairs
-from .depth import Depth
-from .fov import FieldOfView
-from .obstacle import ObstacleClearance
-from .occlusion import Eq47Separation, SphereOcclusion
-from .reach import ArmReach, Reach
-from .separation import CircleSeparation
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.primitives import Obstacle, Target
+from vs_mujoco.planning.constraint import Constraint, pairs
+from vs_mujoco.planning.depth import Depth
+from vs_mujoco.planning.fov import FieldOfView
+from vs_mujoco.planning.obstacle import ObstacleClearance
+from vs_mujoco.planning.occlusion import Eq47Separation, SphereOcclusion
+from vs_mujoco.planning.reach import ArmReach, Reach
+from vs_mujoco.planning.separation import CircleSeparation
+from vs_mujoco.scene.settings import FeatureConfig, PlannerConfig
 
 __all__ = ["Problem"]
 

@@ -1,13 +1,13 @@
 """The arm's reach: the wrist point of the camera pose stays within the arm's reach.
 
-The wrist point (:meth:`vs_mujoco.robot.Kinematics.wrist_in_camera`, fixed in the camera
+The wrist point (:meth:`vs_mujoco.sim.robot.Kinematics.wrist_in_camera`, fixed in the camera
 frame ``p_c``) is at ``W(w) = t(w) + R(w) p_c`` in F0; the arm reaches it only within
 ``radius`` of the shoulder ``s`` (in F0). With the scaled rotation ``Rt = Q R`` of eq. (25)
 (``Q = |q(w)|^2``) the condition is the polynomial ``radius^2 Q^2 - |Q (t - s) + Rt p_c|^2``
 (a positive multiple, Q^2, of ``radius^2 - |W - s|^2``); margin [m] ``radius - |W - s|``.
 
 It is a necessary condition (inside it the IK may still fail on the joint limits), so a path
-that keeps it is still checked on the arm (:func:`vs_mujoco.stages.check_reachable`); it
+that keeps it is still checked on the arm (:func:`vs_mujoco.planning.arm.check_reachable`); it
 steers the optimiser away from paths the arm cannot take at all.
 """
 
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..path import scaled_rotation_transpose_apply
-from .constraint import Constraint
-from .terms import _sq
+from vs_mujoco.geometry.path import scaled_rotation_transpose_apply
+from vs_mujoco.planning.constraint import Constraint
+from vs_mujoco.planning.terms import _sq
 
 __all__ = ["ArmReach", "Reach"]
 

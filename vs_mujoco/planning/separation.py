@@ -7,7 +7,7 @@ centre distance minus the two centre-to-boundary distances along the centre line
 
 from __future__ import annotations
 
-from .occlusion import Eq47Separation
+from vs_mujoco.planning.occlusion import Eq47Separation
 
 __all__ = ["CircleSeparation"]
 

@@ -5,7 +5,8 @@ With ``Q = |q(w)|^2`` (degree 2 sigma; |q(w)| != 1) the camera-frame centre and 
 from eq. (25) are ``x = Q x_c`` and ``n = Q n_c``; the radius terms are scaled to match, so the
 conic is ``k = Q^4 delta^2 K(eq. 7)`` for a circle and ``k = -Q^2 K(eq. 9)`` for a sphere
 (positive-definite convention). All is built with + - * only, so the same code gives exact
-``numpy.polynomial.Chebyshev`` polynomials on [0, 1] (w = :func:`~vs_mujoco.path.chebyshev_w`)
+``numpy.polynomial.Chebyshev`` polynomials on [0, 1] (w =
+:func:`~vs_mujoco.geometry.path.chebyshev_w`)
 or values at sample points (w a numpy array).
 """
 
@@ -15,11 +16,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..path import PolynomialPath, scaled_rotation_transpose_apply
-from ..primitives import Circle, Target
+from vs_mujoco.geometry.path import PolynomialPath, scaled_rotation_transpose_apply
+from vs_mujoco.geometry.primitives import Circle, Target
 
 if TYPE_CHECKING:
-    from .problem import Problem
+    from vs_mujoco.planning.problem import Problem
 
 __all__ = ["build_terms", "ellipse_moments", "path_terms"]
 

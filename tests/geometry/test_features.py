@@ -1,0 +1,111 @@
+"""Interaction matrices (vs_mujoco.geometry.features) against central finite differences of the
+projection
+under small camera twists, and the pixel conversions and noise model."""
+
+import numpy as np
+import pytest
+from brute_force import numeric_interaction, random_circle, random_sphere
+
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.features import (
+    FeatureLayout,
+    add_uniform_noise,
+    centroid_rows,
+    feature_values,
+    interaction_matrix,
+)
+from vs_mujoco.geometry.projection import project_circle, project_sphere
+
+N = 120
+
+
+def _rel_row_errors(L, Ln):
+    return np.abs(L - Ln).max(axis=1) / np.abs(Ln).max(axis=1)
+
+
+def _circle_f(c, n, r, kind):
+    def f(R, t):  # camera moved by (R, t): points P -> R^T (P - t), normals n -> R^T n
+        return feature_values(project_circle(R.T @ (c - t), R.T @ n, r), kind)
+    return f
+
+
+def _sphere_f(c, r, kind):
+    def f(R, t):
+        return feature_values(project_sphere(R.T @ (c - t), r), kind)
+    return f
+
+
+@pytest.mark.parametrize("kind", ["circle", "moments"])
+def test_circle_interaction_matrices_match_finite_differences(kind):
+    """Eqs. (15)-(17) for circles (with the corrected L_Ybar), every row, rel. error <= 1e-5."""
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for i in range(N):
+        c, n, r = random_circle(rng, oblique=i % 4 == 0)
+        L = interaction_matrix(project_circle(c, n, r), kind)
+        Ln = numeric_interaction(_circle_f(c, n, r, kind))
+        worst = max(worst, _rel_row_errors(L, Ln).max())
+    assert worst <= 1e-5
+
+
+@pytest.mark.parametrize("kind", ["sphere", "sphere_moments", "circle", "moments"])
+def test_sphere_interaction_matrices_match_finite_differences(kind):
+    """Eqs. (15), (16), (19) for spheres with the limb-plane a, b, c, rel. error <= 1e-5."""
+    rng = np.random.default_rng(12)
+    worst = 0.0
+    for i in range(N):
+        c, r = random_sphere(rng, far_off_axis=i % 3 == 0)
+        L = interaction_matrix(project_sphere(c, r), kind)
+        Ln = numeric_interaction(_sphere_f(c, r, kind))
+        worst = max(worst, _rel_row_errors(L, Ln).max())
+    assert worst <= 1e-5
+
+
+def test_paper_printed_L_Ybar_is_wrong():
+    """Eq. (15) as printed (omega_x entry 1 + Ybar^2 - mu02) disagrees with finite differences."""
+    rng = np.random.default_rng(13)
+    c, n, r = random_circle(rng)
+    p = project_circle(c, n, r)
+    printed = centroid_rows(p)[1].copy()
+    printed[3] = 1 + p.ellipse.yc**2 - p.ellipse.mu02
+    Ln = numeric_interaction(_circle_f(c, n, r, "circle"))[1]
+    assert abs(printed[3] - Ln[3]) > 100 * abs(centroid_rows(p)[1][3] - Ln[3])
+    assert abs(printed[3] - Ln[3]) == pytest.approx(2 * p.ellipse.mu02, rel=1e-4)
+
+
+def test_pixel_conversion_round_trip_and_units():
+    """Pixel features: positions through K, 1/m00 through 1/(fx fy); pixel_error in px."""
+    intr = Intrinsics(448.0, 453.0, 399.0, 302.0, 800, 600)
+    rng = np.random.default_rng(14)
+    c, r = random_sphere(rng)
+    p = project_sphere(c, r)
+    layout = FeatureLayout.build(["s"], ["sphere"])
+    s = feature_values(p, "sphere")
+    s_px = layout.to_pixels(s, intr)
+    e_px = p.ellipse.to_pixels(intr)
+    assert s_px[:2] == pytest.approx([e_px.xc, e_px.yc])
+    assert s_px[2] == pytest.approx(1.0 / e_px.m00)
+    np.testing.assert_allclose(layout.to_normalised(s_px, intr), s)
+    # shifting the image by 1 px in u changes the error of Xbar by exactly 1 px
+    s2 = s.copy()
+    s2[0] += 1.0 / intr.fx
+    assert layout.pixel_error(s2, s, intr)[0] == pytest.approx(1.0)
+
+
+def test_uniform_noise_is_bounded_seeded_and_uniform():
+    """Noise lies in [-a, a] px on every feature's pixel length, is seeded, and is not zero."""
+    intr = Intrinsics(448.0, 453.0, 399.0, 302.0, 800, 600)
+    rng = np.random.default_rng(15)
+    c, n, r = random_circle(rng)
+    layout = FeatureLayout.build(["c"], ["circle"])
+    s = feature_values(project_circle(c, n, r), "circle")
+    errs = np.array([layout.pixel_error(add_uniform_noise(s, layout, intr, 1.0,
+                                                          np.random.default_rng(k)), s, intr)
+                     for k in range(2000)])
+    assert np.abs(errs).max() <= 1.0 + 1e-9
+    assert np.abs(errs).max() > 0.99
+    assert abs(errs.mean()) < 0.05
+    assert np.var(errs) == pytest.approx(1 / 3, rel=0.1)  # variance of U(-1, 1)
+    a = add_uniform_noise(s, layout, intr, 1.0, np.random.default_rng(3))
+    b = add_uniform_noise(s, layout, intr, 1.0, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)

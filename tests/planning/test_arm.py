@@ -1,0 +1,152 @@
+"""The planner is robot-aware: a task the arm can only execute through a singular
+configuration is planned infeasible with the reason, rather than left to time out."""
+
+from pathlib import Path
+
+import numpy as np
+from conftest import SCENES, without_execution_check
+
+from vs_mujoco.pipeline.run import run_pipeline
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.servo.records import Status
+
+DATA = Path(__file__).parents[1] / "data"
+
+
+def test_a_desired_view_near_a_singularity_is_planned_infeasible():
+    scene = load_scene(SCENES / "near_singular.toml")
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN
+    notes = " ".join(rec.plan["notes"])
+    assert "singular configuration" in notes and "0.028" in notes
+
+
+def test_a_plan_the_arm_cannot_follow_is_replanned(monkeypatch):
+    """occlusion family, seed 8001, planned without the arm's reach (as before it was a
+    constraint): the first feasible path passes a pose the arm cannot reach; another
+    feasible path, planned from a random start, is taken, with a note."""
+    from vs_mujoco.planning import scene_planner
+
+    scene = load_scene(DATA / "occlusion_spheres_08001.toml")  # as built then
+    monkeypatch.setattr(scene_planner, "arm_reach", lambda *a: None)
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.plan["feasible"], rec.plan["notes"]
+    assert any("re-planned" in n and "could not follow" in n for n in rec.plan["notes"])
+    assert rec.status == Status.CONVERGED
+
+
+def test_a_straight_path_without_an_image_of_a_target_ends_with_a_status(tmp_path,
+                                                                         monkeypatch):
+    """rotation family, circles, seed 8017, estimated as before the roll-aligned start and
+    the arm-aware choice among ambiguous candidates existed: the estimate is a wrong pose, on
+    whose straight path a ring reaches behind the camera, so its reference cannot be
+    computed; the run says so (it used to end as ``error``). With both, the estimate is
+    right and the run converges."""
+    from vs_mujoco.perception import estimation
+    from vs_mujoco.pipeline import estimate as stages
+    from vs_mujoco.studies.families import family_scene
+
+    scene = load_scene(family_scene("rotation", "circles", 8017, tmp_path))
+    assert run_pipeline(scene, strategy="straight").record.status == Status.CONVERGED
+    monkeypatch.setattr(estimation, "roll_aligned_start", lambda *a: None)
+    monkeypatch.setattr(stages, "prefer_reachable", lambda rep, *a: rep)
+    rec = run_pipeline(scene, strategy="straight").record
+    assert rec.status == Status.INFEASIBLE_PLAN, rec.message
+    assert "cannot be tracked" in rec.message and "behind the camera" in rec.message
+
+
+def test_the_arm_converges_on_a_large_roll_drawn_to_its_planned_branch(tmp_path,
+                                                                        monkeypatch):
+    """rotation family, spheres, seed 8017 (a tuning scene): a large roll. Drawn to the time
+    law's IK chain (the branch the plan was checked on) the arm converges, and ends nearer to
+    the chain's last posture than with the null space drawn to the middle of the joint
+    ranges. (Until 90360ec, with the damped null-space projector, that run drifted into a
+    singular configuration and timed out; with the exact projector it converges too, so the
+    posture is no longer shown necessary on this scene.)"""
+    import numpy as np
+
+    from vs_mujoco.servo.reference import Tracker
+    from vs_mujoco.studies.families import family_scene
+
+    scene = without_execution_check(
+        load_scene(family_scene("rotation", "spheres", 8017, tmp_path)))
+
+    def end_to_posture():
+        res = run_pipeline(scene, strategy="planned")
+        assert res.record.status == Status.CONVERGED, res.record.message
+        assert res.reference is not None and res.reference.postures is not None
+        return float(np.linalg.norm(res.loop.record["q"][-1] - res.reference.postures[-1]))
+
+    with_posture = end_to_posture()
+    monkeypatch.setattr(Tracker, "posture", lambda self: None)
+    assert with_posture < end_to_posture() - 0.2
+
+
+def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path):
+    """fov family, spheres, seed 8340 (a timeout of the reported seeds 8300-8399, tuning data
+    since): the planned branch moves joint 1 by 3.7 rad in 6 s; with the posture's rate fed
+    forward in the null space the run converges. (Until 90360ec, with the damped null-space
+    projector, the arm pulled by the posture alone lagged, ended with joints 5 and 7 at their
+    margins and timed out; with the exact projector it converges without the rate too.)"""
+    from vs_mujoco.studies.families import family_scene
+
+    scene = without_execution_check(
+        load_scene(family_scene("fov", "spheres", 8340, tmp_path)))
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.CONVERGED, rec.message
+
+
+def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
+    """rotation family, circles, seed 8328 as built then (a timeout of seeds 8300-8399,
+    tuning data since): two rings, whose interaction matrix is ill-conditioned along the
+    path. The planned camera twist fed forward converges; the twist solved from ds*/dt
+    through the measured L^ (the paper's feed-forward) commanded six times the planned
+    speed, drove the arm into a singular configuration and timed out (since 90360ec's exact
+    null-space projector it ends with a ring cut by the image border instead, the arm as
+    near a singular configuration)."""
+    from vs_mujoco.servo.reference import Tracker
+
+    scene = load_scene(DATA / "rotation_circles_08328.toml")  # as built then
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.CONVERGED, rec.message
+    monkeypatch.setattr(Tracker, "planned_twist", lambda self: None)
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status in (Status.TIMEOUT, Status.TARGET_LOST)
+    assert rec.min_margins is not None and rec.min_margins.jacobian_smin < 0.02
+
+
+def test_the_planner_keeps_the_path_within_the_arms_reach(monkeypatch):
+    """occlusion family, spheres, seed 8439 (refused on seeds 8400-8499, tuning data since):
+    the optimised detours around the occlusion leave the arm's reach (the wrist point 0.802 m
+    from the shoulder at w = 0.23, where no configuration within the limits reaches the pose,
+    and so on the four re-planned paths). With the reach in the planning problem the plan
+    stays inside it, the arm follows it, and the run converges."""
+    from vs_mujoco.planning import scene_planner
+
+    scene = load_scene(DATA / "occlusion_spheres_08439.toml")  # as built then
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.CONVERGED, res.record.message
+    reach = [c for c in res.plan.constraints if c.name == "arm.reach"]
+    assert len(reach) == 1 and reach[0].margin_min > 0
+    monkeypatch.setattr(scene_planner, "arm_reach", lambda *a: None)
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN
+    assert "unreachable by the arm" in " ".join(rec.plan["notes"])
+
+
+def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monkeypatch):
+    """fov_spheres_08837 (a tuning scene of seeds 8800-8899): on the IK chain seeded towards
+    the desired view's configuration the arm ends the path with joint 7 held at its margin,
+    and the plan was refused; on the arm's joint path by continuation from its start it
+    executes the path, and the run converges. Without the continuation it is refused again."""
+    from vs_mujoco.sim.robot import Kinematics
+
+    scene = load_scene(DATA / "fov_spheres_08837.toml")
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.CONVERGED, rec.message
+    assert rec.plan["arm_continuation"] and rec.plan["arm_end"] is None
+    assert any("by continuation" in n and "joint(s) 7 held" in n for n in rec.plan["notes"])
+    monkeypatch.setattr(Kinematics, "follow_poses",
+                        lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
+    rec = run_pipeline(scene, strategy="planned").record
+    assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan["arm_continuation"]

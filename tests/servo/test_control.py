@@ -1,0 +1,483 @@
+"""IBVS law and the joint-velocity mapping, against MuJoCo and analytic projection."""
+
+import numpy as np
+import pytest
+
+from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec, se3_exp
+from vs_mujoco.geometry.targets import (
+    interaction_with_planes,
+    project_targets,
+    stacked_features,
+    targets_in_frame,
+)
+from vs_mujoco.scene.settings import default_layout
+from vs_mujoco.servo.control import JointCommand, ibvs_twist
+from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.sim.views import resolve_views
+
+
+def _command(kin, **kw):
+    return JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
+                        PANDA_JERK_LIMITS, **kw)
+
+
+def test_joint_velocities_reproduce_the_camera_twist_in_mujoco(spheres_sim):
+    """qdot from the Pinocchio Jacobian moves MuJoCo's camera with the commanded twist
+    (central differences of the MuJoCo camera pose)."""
+    sim, scene = spheres_sim
+    kin = Kinematics(scene.camera.T_hand_camera)
+    cmd = _command(kin, damping=1e-6)
+    rng = np.random.default_rng(0)
+    q0 = scene.initial_q.copy()
+    try:
+        for _ in range(5):
+            q = q0 + rng.normal(0, 0.1, 7)
+            twist = rng.normal(0, 1, 6) * [0.05, 0.05, 0.05, 0.2, 0.2, 0.2]
+            qd = cmd.raw(kin.camera_jacobian(q), twist, q)
+            h = 1e-7  # exp(2h twist) has translation V(2h omega) 2h v: keep h |omega| tiny
+            sim.set_q(q + h * qd)
+            Tp = sim.camera_pose()
+            sim.set_q(q - h * qd)
+            Tm = sim.camera_pose()
+            D = invert_transform(Tm) @ Tp  # displacement over 2h, in the camera frame
+            num = np.concatenate([D[:3, 3], matrix_to_rotvec(D[:3, :3])]) / (2 * h)
+            np.testing.assert_allclose(num, twist, atol=1e-6 * np.abs(twist).max() + 1e-9)
+    finally:
+        sim.set_q(q0)
+
+
+def test_null_space_motion_does_not_move_the_camera(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    q[0] = kin.q_upper[0] - 0.1  # far from the middle: a strong null-space pull
+    J = kin.camera_jacobian(q)
+    qd = _command(kin, damping=1e-8).raw(J, np.zeros(6), q)
+    assert np.linalg.norm(qd) > 1e-3  # it moves the joints ...
+    assert np.abs(J @ qd).max() < 1e-8  # ... but not the camera
+
+
+def test_null_space_draws_the_arm_towards_the_posture_without_moving_the_camera(
+        spheres_scene):
+    """With a posture set, the null-space motion for a still camera reduces the distance to
+    the posture (not to the middle of the ranges), and the camera, posed by Pinocchio's
+    forward kinematics before and after a small step, does not move."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    # a posture on the arm's self-motion through q: a few small null-space steps away
+    posture = q.copy()
+    for _ in range(20):
+        J = kin.camera_jacobian(posture)
+        n = np.linalg.svd(J)[2][-1]
+        posture = posture + 0.02 * n
+    assert np.linalg.norm(posture - q) > 0.2
+    cmd = _command(kin, damping=1e-8)
+    cmd.posture = posture
+    qd = cmd.raw(kin.camera_jacobian(q), np.zeros(6), q)
+    h = 1e-4
+    assert np.linalg.norm(posture - (q + h * qd)) < np.linalg.norm(posture - q) - 0.5 * h * \
+        np.linalg.norm(qd)
+    D = invert_transform(kin.camera_pose(q)) @ kin.camera_pose(q + h * qd)
+    Dm = invert_transform(kin.camera_pose(q)) @ kin.camera_pose(q - h * qd)
+    D = invert_transform(Dm) @ D  # central: displacement over 2h
+    assert np.linalg.norm(D[:3, 3]) / h < 1e-6 and np.linalg.norm(matrix_to_rotvec(D[:3, :3])) \
+        / h < 1e-6
+    # the pull follows the posture, not the middle of the ranges: mirrored, it reverses
+    cmd.posture = 2 * q - posture
+    assert np.dot(cmd.raw(kin.camera_jacobian(q), np.zeros(6), q), qd) < 0
+
+
+def test_posture_rate_feeds_forward_only_the_self_motion(spheres_scene):
+    """With the posture at q (no pull) and a still camera, a posture rate along the arm's
+    self-motion (the null vector of J, from its SVD) comes out as the joint command itself;
+    a rate that would move the camera (J^T of a twist) is removed, and the camera, posed by
+    Pinocchio's forward kinematics a small step either way, does not move."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    n = np.linalg.svd(J)[2][-1]
+    cmd = _command(kin, damping=1e-8)
+    cmd.posture = q.copy()
+    cmd.posture_rate = 0.3 * n
+    np.testing.assert_allclose(cmd.raw(J, np.zeros(6), q), 0.3 * n, atol=1e-9)
+    cmd.posture_rate = J.T @ np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1])
+    assert np.linalg.norm(cmd.raw(J, np.zeros(6), q)) < 1e-9
+    cmd.posture_rate = 0.3 * n + J.T @ np.array([0.1, -0.2, 0.05, 0.3, 0.0, -0.1])
+    qd = cmd.raw(J, np.zeros(6), q)
+    h = 1e-4
+    D = invert_transform(kin.camera_pose(q - h * qd)) @ kin.camera_pose(q + h * qd)
+    assert np.linalg.norm(D[:3, 3]) / h < 1e-6
+    assert np.linalg.norm(matrix_to_rotvec(D[:3, :3])) / h < 1e-6
+
+
+def test_limits_scale_the_whole_command(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    twist = np.array([1.0, -0.5, 0.8, 2.0, 1.0, -1.5])  # far beyond what the arm can do
+    cmd = _command(kin, null_gain=0.0)
+    raw = cmd.raw(J, twist, q)
+    dt = 1 / 30
+    prev = np.zeros(7)
+    for _ in range(60):
+        qd = cmd(J, twist, q, dt)
+        assert np.all(np.abs(qd) <= kin.v_max + 1e-12)
+        assert np.all(np.abs(qd - prev) <= PANDA_ACCELERATION_LIMITS * dt + 1e-9)
+        # same direction as the unlimited command
+        assert abs(qd @ raw) >= (1 - 1e-12) * np.linalg.norm(qd) * np.linalg.norm(raw)
+        prev = qd
+    assert np.abs(qd / kin.v_max).max() == pytest.approx(1.0)  # reaches the velocity limit
+
+
+def test_the_self_motion_never_slows_the_camera(spheres_scene):
+    """Task priority: a posture rate whose null-space part alone would pass the velocity
+    limits is scaled down (the limits hold), while the camera's part is commanded whole --
+    the camera moves with the commanded twist (J qdot = twist, the DLS damping aside) -- and
+    the posture rate is clipped to POSTURE_RATE_FRACTION of the limits."""
+    from vs_mujoco.servo.control import POSTURE_RATE_FRACTION
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    n = np.linalg.svd(J)[2][-1]
+    twist = np.array([0.05, -0.02, 0.03, 0.1, -0.1, 0.2])
+    dt = 1 / 30
+    cmd = _command(kin, damping=1e-8)
+    cmd.posture = q.copy()
+    cmd.reset(cmd.raw(J, twist, q))  # moving already: the acceleration bound allows it
+    task = cmd.raw(J, twist, q)
+    assert np.abs(task / kin.v_max).max() < 0.5  # the camera's part is well within limits
+    # the posture rate: clipped to the fraction, then projected on the self-motion n
+    cmd.posture_rate = 100.0 * n
+    cap = POSTURE_RATE_FRACTION * kin.v_max
+    np.testing.assert_allclose(cmd.raw(J, twist, q) - task,
+                               n * (n @ np.clip(100.0 * n, -cap, cap)), atol=1e-9)
+    # ... and with the fraction lifted, a null part beyond the velocity limits
+    cmd.posture_rate_fraction = 100.0
+    assert np.abs(cmd.raw(J, twist, q) / kin.v_max).max() > 1.0
+    qd = cmd(J, twist, q, dt)
+    assert np.all(np.abs(qd) <= kin.v_max * (1 + 1e-9))
+    np.testing.assert_allclose(J @ qd, twist, atol=1e-6)  # the camera's motion is whole
+    assert abs(n @ qd) > 0.1  # and some self-motion is done with what is left
+    # the single-factor scaling of before would have slowed the camera
+    raw = cmd.raw(J, twist, q)
+    assert np.abs(raw / kin.v_max).max() > 1.5
+
+
+def test_position_limits_are_never_crossed(spheres_scene):
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    cmd = _command(kin, null_gain=0.0)
+    q = spheres_scene.initial_q.copy()
+    q[3] = kin.q_upper[3] - 0.05
+    dt = 1 / 30
+    for _ in range(100):
+        J = kin.camera_jacobian(q)
+        # the twist that the joint-4 motion towards its upper limit produces
+        twist = J @ np.eye(7)[3]
+        qd = cmd(J, twist, q, dt)
+        assert np.all(np.isfinite(qd))
+        q = q + qd * dt
+        assert np.all(q <= kin.q_upper - cmd.limit_margin + 1e-9)
+        assert np.all(q >= kin.q_lower + cmd.limit_margin - 1e-9)
+
+
+def test_non_finite_twist_is_refused_not_zeroed(spheres_scene):
+    """A NaN twist is a fault (issue 12, item 10): it raises, and the command history (what
+    the arm was last sent) is unchanged, so the loop can brake from it."""
+    from vs_mujoco.exceptions import ControlError
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q
+    cmd = _command(kin)
+    J = kin.camera_jacobian(q)
+    v1 = cmd(J, np.array([0.02, 0, 0, 0, 0, 0.05]), q, 1 / 30)
+    with pytest.raises(ControlError, match="twist"):
+        cmd(J, np.full(6, np.nan), q, 1 / 30)
+    with pytest.raises(ControlError, match="Jacobian"):
+        cmd(np.full((6, 7), np.nan), np.zeros(6), q, 1 / 30)
+    np.testing.assert_array_equal(cmd._prev_v, v1)
+
+
+def test_nan_in_the_interaction_matrix_raises_control_error(spheres_scene):
+    """Item 9: a NaN in L gives a ControlError naming the matrix, not a LinAlgError."""
+    from vs_mujoco.exceptions import ControlError
+    from vs_mujoco.servo.control import ibvs_twist
+
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    intr = spheres_scene.camera.intrinsics_estimate
+    s, L = stacked_features(project_targets(model, np.eye(4)), lay)
+    L = L.copy()
+    L[2, 3] = np.nan
+    with pytest.raises(ControlError, match="interaction matrix"):
+        ibvs_twist(s, s, L, 1.0, lay, intr)
+
+
+@pytest.mark.parametrize("dt", [0.032, 0.034, 1 / 30])
+def test_brake_reaches_rest_within_the_acceleration_and_jerk_limits(spheres_scene, dt):
+    """From a fast command, repeated brake() calls reach exactly zero, each change within
+    a_max dt and the jerk limit, and every command a positive multiple of the first (the
+    camera keeps its direction while it slows)."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    cmd = _command(kin)
+    v0 = np.array([1.5, -1.0, 0.8, 1.2, -2.0, 2.4, -2.5])
+    cmd.reset(v0)
+    seq = [v0]
+    for _ in range(200):
+        seq.append(cmd.brake(dt))
+        if not np.any(seq[-1]):
+            break
+    seq = np.array(seq)
+    assert not np.any(seq[-1]), "did not reach rest"
+    acc = np.diff(seq, axis=0) / dt
+    assert np.all(np.abs(acc) <= PANDA_ACCELERATION_LIMITS * (1 + 1e-9))
+    jerk = np.diff(np.vstack([np.zeros(7), acc]), axis=0) / dt
+    assert np.all(np.abs(jerk) <= PANDA_JERK_LIMITS * (1 + 1e-9))
+    ratio = seq[:, 0] / v0[0]
+    np.testing.assert_allclose(seq, ratio[:, None] * v0, atol=1e-12)
+    assert np.all(np.diff(ratio) <= 0)
+    # it brakes as hard as allowed: the tightest joint is at its limit on every full step
+    full = acc[:-1]
+    assert np.all(np.max(np.abs(full) / PANDA_ACCELERATION_LIMITS, axis=1) > 1 - 1e-9)
+
+
+def test_ibvs_step_decreases_the_error_exponentially(spheres_scene):
+    """One small step of eq. (56) with the exact L scales the pixel error by (1 - lambda dt)
+    to first order (analytic projection before and after the motion)."""
+    views = resolve_views(spheres_scene)
+    model = targets_in_frame(spheres_scene.targets, views.T_world_initial)
+    lay = default_layout(model)
+    intr = spheres_scene.camera.intrinsics
+    T_des = se3_exp(np.array([0.004, -0.003, 0.002, 0.004, 0.003, -0.002]))
+    s_star, _ = stacked_features(project_targets(model, T_des), lay)
+    projs = project_targets(model, np.eye(4))
+    s, _ = stacked_features(projs, lay)
+    L = interaction_with_planes([p.ellipse for p in projs], projs, lay)
+    lam, dt = 2.0, 1e-3
+    twist, err = ibvs_twist(s, s_star, L, lam, lay, intr)
+    s2, _ = stacked_features(project_targets(model, se3_exp(twist * dt)), lay)
+    err2 = lay.pixel_error(s2, s_star, intr)
+    np.testing.assert_allclose(err2, (1 - lam * dt) * err, atol=0.02 * np.abs(err).max() * lam
+                               * dt + 1e-9)
+    assert np.abs(err2).max() < np.abs(err).max()
+
+
+def test_acceleration_limit_holds_when_the_command_reverses(spheres_scene):
+    """A twist that flips sign every frame (noise at a near-singular pose) cannot be met by
+    scaling alone; the change per frame must still stay within the acceleration limit."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    cmd = _command(kin, null_gain=0.0)
+    q = spheres_scene.initial_q.copy()
+    J = kin.camera_jacobian(q)
+    dt = 1 / 30
+    prev = np.zeros(7)
+    for k in range(40):
+        twist = (-1) ** k * np.array([0.3, 0.2, -0.2, 1.0, -0.5, 0.8])
+        qd = cmd(J, twist, q, dt)
+        assert np.all(np.abs(qd - prev) <= PANDA_ACCELERATION_LIMITS * dt + 1e-9)
+        assert np.all(np.abs(qd) <= kin.v_max + 1e-12)
+        prev = qd
+
+
+def test_damping_grows_near_a_singularity(spheres_scene):
+    """At a singular configuration (found numerically) the DLS command stays bounded."""
+    from scipy.optimize import minimize
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+
+    def smin(q):
+        return np.linalg.svd(kin.camera_jacobian(np.clip(q, kin.q_lower, kin.q_upper)),
+                             compute_uv=False)[-1]
+
+    q = np.clip(minimize(smin, spheres_scene.initial_q, method="Nelder-Mead",
+                         options={"maxfev": 3000, "xatol": 1e-8, "fatol": 1e-10}).x,
+                kin.q_lower, kin.q_upper)
+    J = kin.camera_jacobian(q)
+    assert np.linalg.svd(J, compute_uv=False)[-1] < 1e-3
+    twist = np.zeros(6)
+    twist[4] = 0.1
+    qd = _command(kin, null_gain=0.0).raw(J, twist, q)
+    assert np.linalg.norm(qd) < 10.0
+
+
+def test_null_space_climbs_away_from_a_singularity(spheres_scene):
+    """At a configuration inside AVOID_REGION, with no camera motion asked and no joint
+    centring, the command moves the joints so that the smallest singular value grows, while
+    the camera does not move (the exact null space, not the damped inverse's)."""
+    from scipy.linalg import null_space
+    from scipy.optimize import minimize
+
+    from vs_mujoco.servo.control import AVOID_REGION, AVOID_SPEED, damped_pinv
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+
+    def smin(q):
+        return np.linalg.svd(kin.camera_jacobian(q), compute_uv=False)[-1]
+
+    target = 0.6 * AVOID_REGION
+    q = minimize(lambda q: (smin(np.clip(q, kin.q_lower, kin.q_upper)) - target) ** 2,
+                 spheres_scene.initial_q, method="Nelder-Mead",
+                 options={"maxfev": 2000, "fatol": 1e-12}).x
+    q = np.clip(q, kin.q_lower + 0.05, kin.q_upper - 0.05)
+    assert smin(q) < AVOID_REGION
+    J = kin.camera_jacobian(q)
+    still = _command(kin, null_gain=0.0).raw(J, np.zeros(6), q)
+    assert np.linalg.norm(still) < 1e-12  # without a Jacobian function: no avoidance
+    qd = _command(kin, null_gain=0.0, jacobian=kin.camera_jacobian).raw(J, np.zeros(6), q)
+
+    def logdet(q):
+        Jq = kin.camera_jacobian(q)
+        return np.linalg.slogdet(Jq @ Jq.T)[1]
+
+    # reference: the gradient by central differences, projected by the damped inverse
+    g = np.array([(logdet(q + 1e-5 * e) - logdet(q - 1e-5 * e)) / 2e-5 for e in np.eye(7)])
+    Jp, s = damped_pinv(J, 1e-3)
+    z = AVOID_SPEED * (1 - s / AVOID_REGION) * g / np.linalg.norm(g)
+    N = null_space(J)  # (7, 1), scipy's SVD: the reference projector is N N^T
+    np.testing.assert_allclose(qd, N @ (N.T @ z), atol=1e-3 * np.linalg.norm(z))
+    assert np.linalg.norm(J @ qd) < 1e-9 * np.linalg.norm(qd)  # the camera does not move
+    assert np.linalg.norm(qd) > 1e-3
+    # the manipulability grows along the command (central differences, a larger step)
+    u = qd / np.linalg.norm(qd)
+    assert (logdet(q + 1e-3 * u) - logdet(q - 1e-3 * u)) / 2e-3 > 0
+    assert smin(q + 0.05 * u) > smin(q)
+    assert np.linalg.norm(J @ qd) < 0.1 * np.linalg.norm(qd)
+
+
+def test_damped_feedback_is_the_closed_form_and_bounded(spheres_scene):
+    """ibvs_twist with damping_px = mu: the twist is -gain V diag(s / (s^2 + mu^2)) U^T e of
+    the pixel-weighted L (its SVD, an independent computation), and no unit pixel error
+    commands more than gain / (2 mu)."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    v = resolve_views(spheres_scene, kin)
+    model = targets_in_frame(spheres_scene.targets, v.T_world_initial)
+    lay = default_layout(model)
+    intr = spheres_scene.camera.intrinsics
+    s, L = stacked_features(project_targets(model, np.eye(4)), lay)
+    s_star, _ = stacked_features(project_targets(model, v.T_initial_desired), lay)
+    gain, mu = 2.0, 10.0
+    twist, err = ibvs_twist(s, s_star, L, gain, lay, intr, damping_px=mu)
+    U, sv, Vt = np.linalg.svd(lay.pixel_length_jacobian(s, intr) @ L,
+                              full_matrices=False)
+    np.testing.assert_allclose(twist, -gain * Vt.T @ ((sv / (sv**2 + mu**2)) * (U.T @ err)),
+                               rtol=1e-9, atol=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(50):  # a unit pixel error in a random direction
+        e = rng.normal(size=len(err))
+        e /= np.linalg.norm(e)
+        t2, _ = ibvs_twist(s, s + np.linalg.solve(lay.pixel_length_jacobian(s, intr), e), L,
+                           gain, lay, intr,
+                           damping_px=mu)
+        assert np.linalg.norm(t2) <= gain / (2 * mu) * (1 + 1e-9)
+    plain, _ = ibvs_twist(s, s_star, L, gain, lay, intr)
+    np.testing.assert_allclose(plain, -gain * Vt.T @ ((U.T @ err) / sv), rtol=1e-9,
+                               atol=1e-12)
+
+
+def test_a_joint_at_its_limit_is_held_and_the_others_move_the_camera(spheres_scene):
+    """Joint 7 at its margin, a twist that would drive it further: scaling the whole command
+    (as before) would stall the camera; with the joint held, the other six give the twist."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    cmd = _command(kin, null_gain=0.0)
+    q[6] = kin.q_upper[6] - cmd.limit_margin
+    J = kin.camera_jacobian(q)
+    twist = 0.05 * J[:, 6] / np.linalg.norm(J[:, 6])  # what joint 7 alone would do
+    dt = 1 / 30
+    plain = cmd.raw(J, twist, q)
+    assert plain[6] > 0  # the plain solution drives joint 7 past its margin
+    qd = cmd(J, twist, q, dt)
+    assert cmd.last_locked == 6 and qd[6] == 0.0
+    assert q[6] + qd[6] * dt <= kin.q_upper[6] - cmd.limit_margin + 1e-12
+    # the camera still moves as commanded, scaled only by the rate limits
+    np.testing.assert_allclose(J @ qd, cmd.last_scale * twist, atol=1e-3 * np.linalg.norm(twist))
+    assert cmd.last_scale > 0.1
+
+
+def test_two_joints_at_their_limits_are_both_held(spheres_scene):
+    """Joints 5 and 7 at their margins and a twist that drives both further (as on
+    fov_spheres_08118, where holding one joint only froze the arm): both are held, neither
+    passes its margin, and the other five still move the camera along the twist."""
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = spheres_scene.initial_q.copy()
+    cmd = _command(kin, null_gain=0.0)
+    q[4] = kin.q_upper[4] - cmd.limit_margin
+    q[6] = kin.q_upper[6] - cmd.limit_margin
+    J = kin.camera_jacobian(q)
+    dt = 1 / 30
+
+    def drives_both(tw):  # both pushed out, and still the other when the worse is held
+        plain = cmd.raw(J, tw, q)
+        if plain[4] <= 0 or plain[6] <= 0:
+            return False
+        one = cmd.raw(J, tw, q, np.arange(7) == (4 if plain[4] > plain[6] else 6))
+        return max(one[4], one[6]) > 1e-3
+
+    rng = np.random.default_rng(0)
+    twist = next(tw for tw in (0.03 * v / np.linalg.norm(v) for v in rng.normal(size=(500, 6)))
+                 if drives_both(tw))
+    qd = cmd(J, twist, q, dt)
+    assert qd[4] == 0.0 and qd[6] == 0.0
+    assert np.all(q + qd * dt <= kin.q_upper - cmd.limit_margin + 1e-12)
+    moved = J @ qd
+    assert cmd.last_scale > 0.05 and np.dot(moved, twist) > 0.9 * np.linalg.norm(moved) * \
+        np.linalg.norm(twist)
+
+
+def _near_singular(kin, q0, target):
+    """A configuration near q0 whose camera Jacobian's smallest singular value is ``target``
+    (Nelder-Mead on the squared difference), inside the joint limits."""
+    from scipy.optimize import minimize
+
+    def smin(q):
+        return np.linalg.svd(kin.camera_jacobian(np.clip(q, kin.q_lower, kin.q_upper)),
+                             compute_uv=False)[-1]
+
+    q = minimize(lambda q: (smin(q) - target) ** 2, q0, method="Nelder-Mead",
+                 options={"maxfev": 2000, "fatol": 1e-12}).x
+    return np.clip(q, kin.q_lower + 0.05, kin.q_upper - 0.05)
+
+
+def test_the_null_space_projector_is_exact_inside_the_damped_region(spheres_scene):
+    """null_projector(J) is scipy's null-space basis N N^T (symmetric, idempotent, rank 1
+    for the 7-joint arm), also where the DLS damping is large (smallest singular value half
+    of SINGULAR_REGION), and with joint 7's column removed (its null space is then joint 7
+    alone). The damped inverse's own
+    I - J_dls^+ J is not: it moves the camera along J's weak direction by a fraction
+    lambda^2 / (sigma^2 + lambda^2) of the self-motion (the leak that held the arm 1-2 cm off
+    the desired view near singular configurations), which this test measures to show the
+    difference is real."""
+    from scipy.linalg import null_space
+
+    from vs_mujoco.servo.control import SINGULAR_REGION, damped_pinv, null_projector
+
+    kin = Kinematics(spheres_scene.camera.T_hand_camera)
+    q = _near_singular(kin, spheres_scene.initial_q, 0.5 * SINGULAR_REGION)
+    J = kin.camera_jacobian(q)
+    s = np.linalg.svd(J, compute_uv=False)
+    assert s[-1] < 0.6 * SINGULAR_REGION
+    for Jk in (J, J * (np.arange(7) != 6)):
+        P = null_projector(Jk)
+        N = null_space(Jk)
+        assert N.shape[1] == 1
+        np.testing.assert_allclose(P, N @ N.T, atol=1e-10)
+        np.testing.assert_allclose(P @ P, P, atol=1e-10)
+        np.testing.assert_allclose(P, P.T, atol=1e-12)
+        assert np.linalg.norm(Jk @ P) < 1e-10
+    np.testing.assert_allclose(null_projector(J * (np.arange(7) != 6)), np.diag([0.0] * 6 + [1.0]),
+                               atol=1e-10)
+    Jp, _ = damped_pinv(J, 1e-3)
+    U, s, Vt = np.linalg.svd(J)
+    z = 0.3 * (Vt[5] + Vt[6])  # the weakest direction the camera can move, and self-motion
+    leak = np.linalg.norm(J @ (np.eye(7) - Jp @ J) @ z)
+    assert leak > 0.1 * s[-1]  # the damped projector moves the camera
+    cmd = _command(kin, null_gain=0.0)
+    cmd.posture_rate = z  # fed forward in the null space, as the posture's rate is
+    qt, qn = cmd.parts(J, np.zeros(6), q)
+    np.testing.assert_allclose(qn, 0.3 * Vt[6] * np.sign(Vt[6] @ qn), atol=1e-9)
+    assert np.linalg.norm(J @ qn) < 1e-10
+    # classical IBVS and segments mode keep the damped inverse's projector (JointCommand)
+    damped = _command(kin, null_gain=0.0, exact_null_space=False)
+    damped.posture_rate = z
+    np.testing.assert_allclose(damped.parts(J, np.zeros(6), q)[1], (np.eye(7) - Jp @ J) @ z,
+                               atol=1e-12)

@@ -1,0 +1,115 @@
+"""The robustness study's pieces (vs_mujoco.studies.robustness): its scene variants load with the
+fields they set, a run is written once and resumed, and the aggregate counts what ran."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.studies.robustness import (
+    FEATURE_CHOICES,
+    IMPERFECTIONS,
+    Condition,
+    RunTask,
+    conditions,
+    run_task,
+    scene_variant,
+    study_figure,
+    summarise,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+QUICK = (ROOT / "scenes" / "quick.toml").read_text()
+
+
+@pytest.mark.parametrize("name", list(IMPERFECTIONS))
+def test_every_condition_gives_a_scene_with_its_field(tmp_path, name):
+    lv = IMPERFECTIONS[name][1][-1]
+    c = Condition(name, lv)
+    p = tmp_path / "s.toml"
+    p.write_text(scene_variant(QUICK, c.camera_fields(), FEATURE_CHOICES["moments"]))
+    s = load_scene(p)
+    cam = s.camera
+    assert s.features.sphere == "moments" and s.features.circle == "moments"
+    got = {"feature_noise": cam.feature_noise_px, "image_noise": cam.image_noise_sigma,
+           "blur": cam.blur_px, "distortion_known": cam.distortion_estimate[0],
+           "distortion_ignored": cam.distortion[0], "latency": cam.latency_frames,
+           "drops": cam.drop_probability, "desired_frames": cam.desired_frames}
+    if name == "hand_eye":
+        rel = np.linalg.inv(cam.T_hand_camera) @ cam.T_hand_camera_believed
+        ang = np.degrees(np.arccos(np.clip((np.trace(rel[:3, :3]) - 1) / 2, -1, 1)))
+        assert ang == pytest.approx(lv)
+    else:
+        assert got[name] == pytest.approx(lv)
+    if name == "distortion_ignored":
+        assert cam.distortion_estimate == (0.0,) * 5
+
+
+def test_the_baseline_is_the_scene_as_written(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(scene_variant(QUICK, Condition("none", 0.0).camera_fields(),
+                               FEATURE_CHOICES["paper"]))
+    a, b = load_scene(p), load_scene(ROOT / "scenes" / "quick.toml")
+    assert a.camera.feature_noise_px == b.camera.feature_noise_px == 0.3
+    assert a.features == b.features
+
+
+def test_conditions_share_one_baseline():
+    cs = conditions(quick=True)
+    assert cs[0] == Condition("none", 0.0)
+    # the baseline, and feature noise set to 0; every other axis's first level is the baseline
+    assert [c.name for c in cs if c.level == IMPERFECTIONS.get(c.imperfection, [0, [0.0]])[1][0]
+            ] == ["none=0", "feature_noise=0"]
+    assert len(cs) == 2 + sum(len(v[2]) - 1 for v in IMPERFECTIONS.values())
+
+
+def test_a_run_is_written_once_and_resumed(tmp_path):
+    t = RunTask(str(tmp_path), "quick", QUICK, Condition("latency", 2.0), "paper", "planned")
+    row = run_task(t)
+    assert row["status"] == "converged" and row["success"]
+    assert (tmp_path / row["scene_file"]).is_file()
+    f = tmp_path / "runs" / "quick" / "latency=2" / "paper" / "planned.json"
+    stamp = f.stat().st_mtime_ns
+    assert run_task(t) == row and f.stat().st_mtime_ns == stamp
+
+
+def test_summary_counts_and_the_figure(tmp_path):
+    def row(im, lv, ok, fs="paper", st="planned"):
+        return {"imperfection": im, "level": lv, "features": fs, "strategy": st,
+                "success": ok, "failure": "" if ok else "timeout", "pose_error_m": 0.001,
+                "pose_error_deg": 0.1, "time_to_converge_s": 1.0 if ok else None}
+
+    rows = [row("none", 0.0, True), row("none", 0.0, False), row("latency", 4.0, False),
+            row("latency", 4.0, False), row("latency", 4.0, True, "moments")]
+    s = summarise(rows)
+    pts = {p["level"]: p for p in s["latency"]["series"]["paper/planned"]}
+    assert (pts[0.0]["success"], pts[0.0]["runs"]) == (1, 2)  # the shared baseline
+    assert (pts[4.0]["success"], pts[4.0]["runs"]) == (0, 2)
+    assert pts[4.0]["failures"] == {"timeout": 2}
+    lo, hi = pts[4.0]["interval_95"]
+    assert lo == 0.0 and 0.6 < hi < 0.7  # Wilson, 0 of 2
+    assert s["latency"]["series"]["moments/planned"][0]["level"] == 4.0
+    png = study_figure(s, tmp_path / "r.png", "test")
+    assert png.stat().st_size > 10_000
+
+
+def test_an_interrupted_run_leaves_no_row(tmp_path, monkeypatch):
+    """A run that ended ``interrupted`` (a signal in its loop) is not a result: no row is
+    written, so the study stops and a rerun runs it again."""
+    import types
+
+    import vs_mujoco.pipeline.run as pipeline
+    from vs_mujoco.servo.records import RunRecord, Status
+    from vs_mujoco.servo.signals import Interrupted
+
+    def interrupted(scene, strategy):
+        rec = RunRecord(scene.name, str(scene.path), scene.sha256, "0", 0, strategy,
+                        Status.INTERRUPTED)
+        return types.SimpleNamespace(record=rec)
+
+    monkeypatch.setattr(pipeline, "run_pipeline", interrupted)
+    t = RunTask(str(tmp_path), "quick", QUICK, Condition("latency", 2.0), "paper", "planned")
+    with pytest.raises(Interrupted):
+        run_task(t)
+    assert not (tmp_path / "runs").exists()  # rows live there; none was written

@@ -1,0 +1,97 @@
+"""Rigid-body helpers and the one place where camera-axis conventions are converted.
+
+Conventions (used everywhere in vs_mujoco):
+
+* ``T_a_b`` is a 4x4 homogeneous transform giving the pose of frame ``b`` in frame ``a``:
+  ``p_a = T_a_b @ p_b``. Rotations ``R_a_b`` likewise.
+* The *camera frame* is the paper's and OpenCV's: x right, y down, z forward (optical axis).
+* MuJoCo cameras look along their -z axis with y up. ``R_MJCAM_CVCAM`` converts: a MuJoCo camera
+  frame and the OpenCV frame at the same pose differ by a rotation of pi about x.
+* Twists are ``[v, omega]`` (m/s, rad/s) expressed in the frame they move.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = ["R_MJCAM_CVCAM", "invert_transform", "make_transform", "matrix_to_rotvec",
+           "pose_error", "quat_wxyz_from_matrix", "rotvec_to_matrix", "se3_exp", "skew",
+           "transform_from_rotvec"]
+
+#: Rotation from MuJoCo camera axes (x right, y up, -z forward) to OpenCV axes (x right,
+#: y down, z forward) at the same pose: ``R_mjcam_cvcam`` (its own inverse).
+R_MJCAM_CVCAM = np.diag([1.0, -1.0, -1.0])
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrix [v]x, shape (3, 3), with ``skew(a) @ b == cross(a, b)``."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """R = exp([r]x) for a rotation vector r (rad), shape (3,) -> (3, 3)."""
+    return Rotation.from_rotvec(np.asarray(rotvec, dtype=float)).as_matrix()
+
+
+def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    """Rotation vector r (rad) with exp([r]x) = R, |r| <= pi; shape (3, 3) -> (3,)."""
+    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+
+
+def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform from rotation (3, 3) and translation (3,) in metres."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform (4, 4)."""
+    R = T[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def transform_from_rotvec(rotvec: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """4x4 transform from a rotation vector (rad) and translation (m)."""
+    return make_transform(rotvec_to_matrix(rotvec), np.asarray(translation, dtype=float))
+
+
+def se3_exp(twist: np.ndarray) -> np.ndarray:
+    """Exponential map of a twist ``[v, omega]`` (6,) to a 4x4 transform (exact, closed form).
+
+    The result is the displacement of a frame moving with the constant body twist for unit time.
+    """
+    v = np.asarray(twist[:3], dtype=float)
+    w = np.asarray(twist[3:], dtype=float)
+    theta = np.linalg.norm(w)
+    W = skew(w)
+    if theta < 1e-9:
+        R = np.eye(3) + W
+        V = np.eye(3) + 0.5 * W
+    else:
+        a = np.sin(theta) / theta
+        b = (1.0 - np.cos(theta)) / theta**2
+        c = (theta - np.sin(theta)) / theta**3
+        R = np.eye(3) + a * W + b * (W @ W)
+        V = np.eye(3) + b * W + c * (W @ W)
+    return make_transform(R, V @ v)
+
+
+def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """Distance between two poses: (translation error in m, rotation angle error in rad)."""
+    dt = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    dR = T_a[:3, :3].T @ T_b[:3, :3]
+    angle = float(np.linalg.norm(matrix_to_rotvec(dR)))
+    return dt, angle
+
+
+def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion in MuJoCo's (w, x, y, z) order from a rotation matrix."""
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])

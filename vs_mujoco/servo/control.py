@@ -1,0 +1,394 @@
+"""IBVS law (eq. 56) and the camera-twist to joint-velocity mapping.
+
+* :func:`ibvs_twist`: ``T = -lambda (D L^)^+ e`` with every feature row and error in px
+  (``D`` the pixel-length gradient; the paper's ``L^+ (s - s*)`` with the rows weighted so that
+  the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.perception.estimation`). The
+  twist
+  ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV axes).
+* :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian, the arm's 7th
+  degree of freedom used in the null space (towards the planned branch, at its rate, and away
+  from singular configurations), and the command scaled to the joint velocity, acceleration
+  and jerk limits and to the joint position limits: the camera's part first (one factor, so
+  its direction of motion is kept), then the self-motion with what the limits leave.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vs_mujoco.exceptions import ControlError
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.features import FeatureLayout
+from vs_mujoco.geometry.least_squares import pixel_weighted_solve
+
+__all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "NULL_TOL", "POSTURE_RATE_FRACTION",
+           "SINGULAR_REGION", "JointCommand", "damped_pinv", "ibvs_twist", "null_projector"]
+
+#: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
+SINGULAR_REGION = 0.04
+MAX_DAMPING = 0.04
+#: below this smallest singular value the null-space motion also climbs the gradient of the
+#: manipulability log det(J J^T) (when the command has a Jacobian function)
+AVOID_REGION = 2 * SINGULAR_REGION
+#: its joint speed [rad/s] at a singularity, ramping linearly from 0 at AVOID_REGION
+AVOID_SPEED = 0.3
+#: most joints the command holds at their position margins at once (joint clamping)
+MAX_LOCKED = 3
+#: the posture's rate (the planned branch's joint velocity) is fed forward up to this
+#: fraction of each joint's velocity limit. The IK chain the posture interpolates changes
+#: branch between some of its points (rates of several rad/s there); fed forward whole, that
+#: took the arm's velocity and acceleration budget from the camera's motion
+#: (occlusion_spheres_08215 lost a target), and at half the limits two runs of the tuning
+#: scenes timed out; at a quarter none of 150 tuning scenes changed status (seeds 8200-8229
+#: of every family) and three of the six timeouts of seeds 8300-8399 converged.
+POSTURE_RATE_FRACTION = 0.25
+
+
+def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
+               layout: FeatureLayout, intr: Intrinsics, s_star_rate: np.ndarray | None = None,
+               feed_forward: float = 1.0, damping_px: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Camera twist (6,) of eq. (56) and the pixel error (F,) it acts on; with
+    ``s_star_rate`` (ds*/dt, (F,), 1/s), plus ``feed_forward`` times the feed-forward twist
+    ``(D L^)^+ D ds*/dt`` that moves the features along a moving reference.
+
+    Args:
+        s, s_star: (F,) current and desired features, normalised with ``intr``.
+        L: (F, 6) the interaction matrix L^ (normalised).
+        gain: lambda [1/s].
+        damping_px: mu of the feedback's damped least squares, in px per unit twist (m/s or
+            rad/s): ``x = argmin |D L x - e|^2 + mu^2 |x|^2``. A direction of the twist that
+            moves the image by sigma px per unit gets sigma / (sigma^2 + mu^2) of the error
+            instead of 1 / sigma, so no pixel of error (or noise) commands more than
+            gain / (2 mu) of twist; 0 is the plain least squares of eq. (56).
+
+    Raises:
+        ControlError: the error or L is not finite, or a least squares fails (nothing is
+            commanded; the loop ends the run as ``diverged`` with the message).
+    """
+    x, err, Lpx = pixel_weighted_solve(L, s, s_star, layout, intr, damping_px)
+    twist = -gain * x
+    if s_star_rate is not None and feed_forward > 0 and np.any(s_star_rate):
+        rate_px = layout.pixel_length_jacobian(s_star, intr) @ s_star_rate
+        try:
+            twist = twist + feed_forward * np.linalg.lstsq(Lpx, rate_px, rcond=None)[0]
+        except np.linalg.LinAlgError as e:
+            raise ControlError(f"feed-forward least squares failed: {e}") from None
+    return twist, err
+
+
+
+
+
+
+#: singular values of J below this [m/s or rad/s per rad/s] count as zero in the null-space
+#: projector (a direction that moves the camera by less is left to the self-motion)
+NULL_TOL = 1e-9
+
+
+def null_projector(J: np.ndarray) -> np.ndarray:
+    """The orthogonal projector (7, 7) onto the null space of J (6, 7), ``I - J^+ J`` with the
+    exact (undamped) pseudo-inverse: a joint velocity it passes moves the camera by nothing,
+    also near a singularity.
+
+    The damped inverse's ``I - J_dls^+ J`` does not: it passes lambda^2 / (sigma^2 + lambda^2)
+    of the self-motion along J's weak directions into the camera's motion. Near a singular
+    configuration (sigma ~ 0.02, where the damping is about 0.035) the self-motion (mostly
+    the climb away from the singularity) then held the camera 1-2 cm off its goal against
+    the feedback, and the kinematic run of the plan stopped there; in the loop,
+    spheres_08744, 08752 and rotation_spheres_08679 timed out on it, 2-3 px from the desired
+    view, and converge with this projector (tuning scenes).
+    """
+    _, sv, Vt = np.linalg.svd(J)
+    rank = int(np.sum(sv > NULL_TOL))
+    V = Vt[:rank]
+    return np.eye(J.shape[1]) - V.T @ V
+
+
+def damped_pinv(J: np.ndarray, damping: float = 1e-3) -> tuple[np.ndarray, float]:
+    """The damped least-squares inverse (7, 6) of the camera Jacobian J (6, 7), and J's
+    smallest singular value: ``J^T (J J^T + lambda^2 I)^-1``, with lambda^2 = damping^2 +
+    (1 - (sigma_min / SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION
+    (Nakamura-Hanafusa / Maciejewski-Klein), damping^2 elsewhere."""
+    smin = float(np.linalg.svd(J, compute_uv=False)[-1])
+    lam2 = damping**2
+    if smin < SINGULAR_REGION:
+        lam2 += (1.0 - (smin / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
+    JJt = J @ J.T + lam2 * np.eye(J.shape[0])
+    return J.T @ np.linalg.solve(JJt, np.eye(J.shape[0])), smin
+
+
+@dataclass
+class JointCommand:
+    """Joint velocities for a camera twist, within the arm's limits.
+
+    Attributes:
+        q_lower, q_upper: joint position limits [rad] (7,).
+        v_max, a_max, j_max: velocity [rad/s], acceleration [rad/s^2], jerk [rad/s^3] limits.
+        damping: DLS damping (in the units of the twist).
+        null_gain: gain [1/s] of the null-space motion towards ``posture``.
+        posture: joint angles (7,) [rad] the null-space motion draws the arm towards (the
+            planned branch of its self-motion, set each frame by the loop); None: the middle
+            of the joint ranges.
+        posture_gain: the null-space gain [1/s] while a posture is set. Without it the arm
+            drifted along its self-motion into a singular configuration on rotation scenes
+            (rotation_circles_08024: smallest singular value 0.009, a timeout; with the
+            posture at gain 3 it converges in 6.3 s; at gains 1 and 2 it still timed out).
+        posture_rate: d(posture)/dt (7,) [rad/s], fed forward in the null space (set each
+            frame by the loop) so that the arm keeps up with the planned branch instead of
+            lagging it by rate / gain; clipped to ``posture_rate_fraction`` of the velocity
+            limits (see POSTURE_RATE_FRACTION). Without it the arm fell behind where the
+            branch moves fast, and ended on another branch held at joints 5 and 7's limits
+            (fov_spheres_08340, 08394) or at joint 6's (occlusion_spheres_08388), timeouts.
+        limit_margin: joint positions are kept this far inside their limits [rad].
+        jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
+            (smallest singular value below AVOID_REGION) the null-space motion also climbs the
+            manipulability gradient (forward differences, 7 Jacobians), at up to AVOID_SPEED.
+        exact_null_space: the null-space part through :func:`null_projector` (default; the
+            loop's trajectory tracking and the execution check's dry run); False: through the
+            damped inverse's ``I - J_dls^+ J``, which near a singularity passes part of the
+            self-motion into the camera's motion, so the climb away from the singularity also
+            moves the camera off it. The loop keeps that for classical IBVS and segments mode:
+            on seeds 8800-8899 the exact projector took classical IBVS from 51 to 43 % on
+            rotation circles (8 more timeouts near singular configurations), where it made no
+            trajectory-tracked run time out.
+    """
+
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+    j_max: np.ndarray
+    damping: float = 1e-3
+    null_gain: float = 0.5
+    posture_gain: float = 3.0
+    limit_margin: float = 0.02
+    jacobian: Callable[[np.ndarray], np.ndarray] | None = None
+    posture: np.ndarray | None = None
+    posture_rate: np.ndarray | None = None
+    posture_rate_fraction: float = POSTURE_RATE_FRACTION
+    exact_null_space: bool = True
+    _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    last_scale: float = 1.0
+    last_locked: int = -1
+
+    def reset(self, qdot: np.ndarray | None = None) -> None:
+        """Forget the command history (the arm at rest, or moving at ``qdot``)."""
+        self._prev_v = np.zeros(7) if qdot is None else np.array(qdot, dtype=float)
+        self._prev_a = np.zeros(7)
+
+    def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
+            locked: np.ndarray | None = None) -> np.ndarray:
+        """DLS solution plus the null-space term, before any limit (7,).
+
+        The damping grows near a singularity (:func:`damped_pinv`). ``locked`` (7,) bool:
+        joints held still (their Jacobian columns removed), the others doing the motion.
+        """
+        task, null = self.parts(J, twist, q, locked)
+        return task + null
+
+    def parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
+              locked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The two parts (7,) of :meth:`raw`: the DLS solution for the twist (the camera's
+        motion) and the null-space term (the self-motion: the posture's pull and rate, and
+        the climb away from singular configurations)."""
+        if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
+                and np.all(np.isfinite(q))):
+            which = "Jacobian" if not np.all(np.isfinite(J)) else (
+                "camera twist" if not np.all(np.isfinite(twist)) else "joint state")
+            raise ControlError(f"non-finite {which}; nothing was commanded")
+        Jf = J
+        if locked is not None and np.any(locked):
+            J = J * ~locked  # the locked joints' columns are zero
+        J_pinv, smin = damped_pinv(J, self.damping)
+        rng = self.q_upper - self.q_lower
+        goal = 0.5 * (self.q_lower + self.q_upper) if self.posture is None else self.posture
+        # gradient descent on sum(((q - goal) / range)^2), projected in the null space
+        z = -(self.null_gain if self.posture is None else self.posture_gain) * (q - goal) \
+            / (rng**2) * np.mean(rng**2)
+        if self.posture_rate is not None:  # the planned branch's own motion, fed forward
+            cap = self.posture_rate_fraction * self.v_max
+            z = z + np.clip(self.posture_rate, -cap, cap)
+        if self.jacobian is not None and smin < AVOID_REGION:
+            g = self._manipulability_gradient(Jf, q)
+            n = float(np.linalg.norm(g))
+            if np.isfinite(n) and n > 0:
+                z = z + AVOID_SPEED * (1.0 - smin / AVOID_REGION) * g / n
+        if locked is not None:
+            z = np.where(locked, 0.0, z)
+        N = null_projector(J) if self.exact_null_space else np.eye(7) - J_pinv @ J
+        return J_pinv @ twist, N @ z
+
+    def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
+                                 h: float = 1e-5) -> np.ndarray:
+        """d/dq of log det(J J^T) (7,), forward differences."""
+        assert self.jacobian is not None
+        f0 = np.linalg.slogdet(J @ J.T)[1]
+        g = np.empty(7)
+        for i in range(7):
+            dq = np.zeros(7)
+            dq[i] = h
+            Ji = self.jacobian(q + dq)
+            g[i] = (np.linalg.slogdet(Ji @ Ji.T)[1] - f0) / h
+        return g
+
+    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float,
+                 dt_prev: float | None = None) -> np.ndarray:
+        """Joint velocities (7,) [rad/s] for the camera twist, held for the next ``dt`` s.
+
+        Args:
+            dt: how long the command will be held [s] (the position limits must hold after it).
+            dt_prev: time since the previous command [s] (default ``dt``): the acceleration
+                and jerk of the command are its changes over this interval.
+
+        A joint whose raw command would pass its position margin within dt is held (the
+        joint most over), and the command is solved again with the others (joint clamping),
+        up to ``MAX_LOCKED`` joints in turn: the camera keeps moving instead of stalling at
+        the limits (``last_locked``: the first joint held, -1 if none). (With one joint only,
+        fov scenes rolled by 150 degrees froze with joints 5 and 7 both at their margins:
+        fov_spheres_08118.)
+
+        The camera's part of the raw command (:meth:`parts`) is multiplied by one factor
+        alpha in [0, 1], the largest that keeps every joint within its velocity limit, its
+        acceleration and jerk limits (relative to the previous command) and its position
+        limits after dt; the null-space part is then added times the largest factor in
+        [0, 1] that keeps them all (task priority: the self-motion never slows the camera).
+        If the camera's part alone meets no such alpha, the whole raw command is scaled by
+        one factor as above; if no factor meets the acceleration and jerk bounds (the
+        command reverses faster than the arm may brake),
+        the output steps from the previous command towards the velocity- and
+        position-limited one by one common fraction, as far as the rate limits allow (so the
+        camera's twist stays between the previous and the commanded one).
+
+        Raises:
+            ControlError: J, the twist or q is not finite, or the command came out non-finite.
+        """
+        dp = dt if dt_prev is None else dt_prev
+        qt, qn = self.parts(J, twist, q)
+        qd = qt + qn
+        lo_q = (self.q_lower + self.limit_margin - q) / dt
+        hi_q = (self.q_upper - self.limit_margin - q) / dt
+        # a joint that would pass its position margin within dt is held, and the others do
+        # the camera's motion (scaling the whole command instead stalls the arm there)
+        self.last_locked = -1
+        locked = np.zeros(7, dtype=bool)
+        for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first
+            over = np.maximum(np.minimum(lo_q, 0.0) - qd, qd - np.maximum(hi_q, 0.0))
+            over[locked] = 0.0
+            if not np.any(over > 1e-12):
+                break
+            k = int(np.argmax(over))
+            locked[k] = True
+            qt, qn = self.parts(J, twist, q, locked)
+            qd = qt + qn
+            if self.last_locked < 0:
+                self.last_locked = k
+        if not np.all(np.isfinite(qd)):
+            raise ControlError("the joint command came out non-finite (singular damped "
+                               "least squares); nothing was commanded")
+        lo_p, hi_p = np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0)
+        # the camera's motion first: its part alone scaled into every limit, then as much of
+        # the self-motion as the limits leave (task priority: a fast posture rate, where the
+        # planned branch changes quickly, must not slow the camera off its path)
+        lo, hi = _intersect([(0.0, 1.0), *_alpha_bounds(qt, -self.v_max, self.v_max),
+                             *_alpha_bounds(qt, lo_p, hi_p), *self._rate_bounds(qt, dp)])
+        if lo <= hi:
+            alpha = float(np.clip(hi, 0.0, 1.0))
+            base = alpha * qt
+            (a0, a1), (j0, j1) = self._rate_windows(dp)
+            lo2, hi2 = _intersect([(0.0, 1.0)] + [
+                b for a, z in ((-self.v_max, self.v_max), (lo_p, hi_p), (a0, a1), (j0, j1))
+                for b in _alpha_bounds(qn, a - base, z - base)])
+            out = base + (float(np.clip(hi2, 0.0, 1.0)) if lo2 <= hi2 else 0.0) * qn
+            return self._emit(out, alpha, dp)
+        bounds = [(0.0, 1.0)]
+        bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
+        bounds += _alpha_bounds(qd, lo_p, hi_p)
+        hard = _intersect(bounds)
+        soft = bounds + self._rate_bounds(qd, dp)
+        lo, hi = _intersect(soft)
+        if lo <= hi:
+            alpha = float(np.clip(hi, 0.0, 1.0))
+            out = alpha * qd
+        else:
+            # no scaling meets the acceleration bound (the command reverses faster than the
+            # arm may brake): step from the previous command towards the hard-limited one,
+            # as far as the rate limits allow. A common step keeps the camera's twist on the
+            # segment between the previous twist and the commanded one (clipping each joint
+            # on its own would send the camera in a direction nobody commanded).
+            alpha = float(np.clip(hard[1], 0.0, 1.0)) if hard[0] <= hard[1] else 0.0
+            out, beta = self._toward(alpha * qd, dp, lo_p, hi_p)
+            alpha *= beta
+        return self._emit(out, alpha, dp)
+
+    def brake(self, dt_prev: float) -> np.ndarray:
+        """The next command of a stop (7,) [rad/s]: the previous command scaled down by one
+        factor (so the camera keeps its direction while it slows), as hard as the
+        acceleration and jerk limits allow over ``dt_prev`` seconds; zero once they allow it.
+        Repeated each frame, it brings the arm to rest within the limits."""
+        v = self._prev_v
+        if not np.any(v):
+            return self._emit(np.zeros(7), 0.0, dt_prev)
+        lo, hi = _intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
+        if lo > hi:  # the jerk bound cannot be met as well: acceleration alone
+            lo = _intersect([(0.0, 1.0), *_alpha_bounds(v, *self._rate_windows(dt_prev)[0])])[0]
+        beta = float(np.clip(lo, 0.0, 1.0))
+        return self._emit(beta * v if beta > 0.0 else np.zeros(7), beta, dt_prev)
+
+    def _toward(self, target: np.ndarray, dt: float, lo_q: np.ndarray,
+                hi_q: np.ndarray) -> tuple[np.ndarray, float]:
+        """(``prev + beta (target - prev)``, beta) with the largest beta in [0, 1] that meets the
+        acceleration, jerk, velocity and position bounds (the jerk bound dropped, then the
+        position bound clipped per joint, where no common beta meets them)."""
+        v = self._prev_v
+        delta = target - v
+        box = [(lo_q, hi_q), (-self.v_max, self.v_max)]
+        acc, jerk = self._rate_windows(dt)
+        for sets in ([acc, jerk, *box], [acc, *box], [acc]):
+            lo, hi = _intersect([(0.0, 1.0), *(b for a, z in sets
+                                               for b in _alpha_bounds(delta, a - v, z - v))])
+            if lo <= hi:
+                break
+        beta = float(np.clip(hi, 0.0, 1.0)) if lo <= hi else 0.0
+        out = np.clip(np.clip(v + beta * delta, lo_q, hi_q), -self.v_max, self.v_max)
+        return out, beta
+
+    def _rate_windows(self, dt: float) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                tuple[np.ndarray, np.ndarray]]:
+        """The (lo, hi) joint velocities [rad/s] (7,) the acceleration and the jerk limits
+        allow for the next command, dt after the last one."""
+        v, a = self._prev_v, self._prev_a
+        return ((v - self.a_max * dt, v + self.a_max * dt),
+                (v + (a - self.j_max * dt) * dt, v + (a + self.j_max * dt) * dt))
+
+    def _rate_bounds(self, qd: np.ndarray, dt: float) -> list[tuple[float, float]]:
+        """Bounds on alpha from the acceleration and jerk limits over dt (vs the last command)."""
+        (a0, a1), (j0, j1) = self._rate_windows(dt)
+        return _alpha_bounds(qd, a0, a1) + _alpha_bounds(qd, j0, j1)
+
+    def _emit(self, out: np.ndarray, scale: float, dt: float) -> np.ndarray:
+        self.last_scale = scale
+        self._prev_a = (out - self._prev_v) / dt
+        self._prev_v = out.copy()
+        return out
+
+
+def _alpha_bounds(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
+    """Bounds on alpha from lo <= alpha qd <= hi, joint by joint."""
+    out = []
+    for v, a, b in zip(qd, lo, hi, strict=True):
+        if abs(v) < 1e-15:
+            out.append((0.0, 1.0) if a <= 0.0 <= b else (np.inf, -np.inf))
+        elif v > 0:
+            out.append((a / v, b / v))
+        else:
+            out.append((b / v, a / v))
+    return out
+
+
+def _intersect(bounds: list[tuple[float, float]]) -> tuple[float, float]:
+    return max(b[0] for b in bounds), min(b[1] for b in bounds)

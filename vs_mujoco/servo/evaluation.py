@@ -1,0 +1,79 @@
+"""The run record's evaluation fields, computed after the loop from what it logged.
+
+The loop logs, per frame, the true camera pose and the measured ellipses (pixels); the ground
+truth features and the measured margins are for evaluation only and are computed here, over
+all frames at once, off the loop's critical path:
+
+* :func:`fov_margins_px`: the smallest distance of a measured ellipse's extremes to the image
+  border, per frame (vectorised over frames and targets);
+* :func:`sphere_gaps_px`: the smallest signed gap between measured sphere images, per frame
+  (vectorised over frames: :func:`vs_mujoco.geometry.projection.ellipse_gaps_px`);
+* :func:`true_features_px`: the analytic features from the true pose and the true K.
+
+Ellipse arrays are (N, M, 5) ``[xc, yc, mu20, mu11, mu02]`` in pixels (N frames, M targets),
+NaN where a target has no fitted ellipse.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vs_mujoco.exceptions import ProjectionError
+from vs_mujoco.geometry.camera import Intrinsics
+from vs_mujoco.geometry.features import FeatureLayout
+from vs_mujoco.geometry.projection import ellipse_gaps_px
+from vs_mujoco.geometry.targets import project_targets, stacked_features
+
+__all__ = ["ellipse_rows", "fov_margins_px", "sphere_gaps_px", "true_features_px"]
+
+
+def ellipse_rows(detections) -> np.ndarray:
+    """(M, 5) ``[xc, yc, mu20, mu11, mu02]`` [px] of each detection's ellipse (NaN: none)."""
+    out = np.full((len(detections), 5), np.nan)
+    for i, d in enumerate(detections):
+        e = d.ellipse_px
+        if e is not None:
+            out[i] = (e.xc, e.yc, e.mu20, e.mu11, e.mu02)
+    return out
+
+
+def fov_margins_px(ellipses: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(N,) smallest distance [px] from a measured ellipse's extremes (eq. 14) to the outer
+    pixel edges of ``intr``'s image, over the targets that have one (< 0: cut; NaN: none)."""
+    E = np.asarray(ellipses, dtype=float)
+    sx, sy = np.sqrt(E[..., 2]), np.sqrt(E[..., 4])
+    m = np.minimum.reduce([E[..., 0] - sx + 0.5, intr.width - 0.5 - (E[..., 0] + sx),
+                           E[..., 1] - sy + 0.5, intr.height - 0.5 - (E[..., 1] + sy)])
+    m = np.where(np.isnan(E[..., 0]), np.inf, m)
+    out = np.min(m, axis=-1) if m.shape[-1] else np.full(m.shape[:-1], np.inf)
+    return np.where(np.isinf(out), np.nan, out)
+
+
+def sphere_gaps_px(ellipses: np.ndarray, kinds: list[str]) -> np.ndarray:
+    """(N,) smallest signed gap [px] between the measured images of two spheres per frame
+    (over the spheres that have an ellipse; NaN with fewer than two)."""
+    E = np.asarray(ellipses, dtype=float)
+    N = E.shape[0]
+    sph = [i for i, k in enumerate(kinds) if k == "sphere"]
+    out = np.full(N, np.inf)
+    for ia in range(len(sph)):
+        for ib in range(ia):
+            a, b = sph[ia], sph[ib]
+            ok = ~(np.isnan(E[:, a, 0]) | np.isnan(E[:, b, 0]))
+            if np.any(ok):
+                out[ok] = np.minimum(out[ok], ellipse_gaps_px(E[ok, a], E[ok, b]))
+    return np.where(np.isinf(out), np.nan, out)
+
+
+def true_features_px(T_world_camera: np.ndarray, targets, layout: FeatureLayout,
+                     intr: Intrinsics) -> np.ndarray:
+    """(N, F) analytic features [px] from the true camera poses (N, 4, 4) and the true K;
+    NaN rows where a target cannot be projected."""
+    out = np.full((len(T_world_camera), layout.size), np.nan)
+    for k, T in enumerate(T_world_camera):
+        try:
+            s, _ = stacked_features(project_targets(targets, T), layout)
+        except ProjectionError:
+            continue
+        out[k] = layout.to_pixels(s, intr)
+    return out

@@ -1,0 +1,173 @@
+"""Typed records of a run: its :class:`Status`, its :class:`Margins` and :class:`PoseError`, and
+the :class:`RunRecord` that ``result.json`` is written from (schema in the README).
+
+Everything that reads a run's outcome (the CLI, :mod:`vs_mujoco.studies.compare`,
+:mod:`vs_mujoco.studies.sweep`) reads these typed fields; :meth:`RunRecord.to_dict` and
+:meth:`RunRecord.from_dict` are the only places that know the JSON keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LOOP_FIELDS", "Margins", "PoseError", "RunRecord", "Status"]
+
+
+class Status(StrEnum):
+    """How a run ended (a ``str``: ``Status.CONVERGED == "converged"``)."""
+
+    CONVERGED = "converged"
+    TARGET_LOST = "target_lost"
+    TIMEOUT = "timeout"
+    DIVERGED = "diverged"
+    INTERRUPTED = "interrupted"
+    ERROR = "error"
+    INFEASIBLE_PLAN = "infeasible_plan"
+    ESTIMATION_FAILED = "estimation_failed"
+
+    @property
+    def success(self) -> bool:
+        """Only ``converged`` is a success."""
+        return self is Status.CONVERGED
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Smallest margins over every executed frame (None: not applicable).
+
+    Attributes:
+        fov_px: measured ellipse extremes to the image border [px] (< 0: cut).
+        occlusion_gap_px: measured gap between sphere images [px] (< 0: overlap).
+        target_depth_m: nearest target surface point's depth (true pose) [m].
+        obstacle_distance_m: camera to the nearest obstacle [m].
+        joint_limit_rad: nearest joint limit [rad].
+        jacobian_smin: smallest singular value of the camera Jacobian (the arm's distance to a
+            singular configuration; the controller damps below 0.04).
+    """
+
+    fov_px: float | None = None
+    occlusion_gap_px: float | None = None
+    target_depth_m: float | None = None
+    obstacle_distance_m: float | None = None
+    joint_limit_rad: float | None = None
+    jacobian_smin: float | None = None
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """Camera pose error against the true desired pose: translation [m], rotation [rad]."""
+
+    translation_m: float
+    rotation_rad: float
+
+    @property
+    def rotation_deg(self) -> float:
+        return float(np.rad2deg(self.rotation_rad))
+
+
+#: result.json keys that exist only once the servo loop ran (None before)
+LOOP_FIELDS = ("frames", "simulated_time_s", "loop_wall_time_s", "executed_path_length_m",
+               "loop_rate_hz", "stage_ms_per_frame", "final_error_px", "final_error_frame",
+               "final_pose_error", "min_margins", "converged", "end_frame", "braking_frames",
+               "last_command_rad_s")
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a run did: the ``result.json`` record, as typed fields.
+
+    Attributes:
+        scene, scene_file, scene_sha256, version, seed, strategy: what ran (``no_plan`` in
+            result.json is ``strategy == "ibvs"``).
+        status, message, stage: how it ended, why, and in which stage (``estimation``,
+            ``planning``, ``servoing``).
+        estimate: the estimate.json record without its per-start list (None if not reached).
+        plan: the plan's summary (None with ``no_plan`` or if not reached).
+        warnings: outputs that could not be written.
+        frames ... last_command_rad_s: the loop's outcome (None if the loop did not run); see
+            the README's result.json table.
+        wall_time_s: the whole run's wall time [s].
+        tracking: how the executed path followed the tracked one
+            (:func:`vs_mujoco.pipeline.run.tracking_metrics`; None if the loop did not run).
+    """
+
+    scene: str
+    scene_file: str
+    scene_sha256: str
+    version: str
+    seed: int
+    strategy: str
+    status: Status
+    message: str = ""
+    stage: str | None = None
+    estimate: dict | None = None
+    plan: dict | None = None
+    warnings: tuple[str, ...] = ()
+    frames: int | None = None
+    simulated_time_s: float | None = None
+    loop_wall_time_s: float | None = None
+    executed_path_length_m: float | None = None
+    loop_rate_hz: float | None = None
+    stage_ms_per_frame: dict[str, float] | None = None
+    final_error_px: float | None = None
+    final_error_frame: int | None = None
+    final_pose_error: PoseError | None = None
+    min_margins: Margins | None = None
+    converged: bool = False
+    end_frame: int | None = None
+    braking_frames: int | None = None
+    last_command_rad_s: tuple[float, ...] | None = None
+    wall_time_s: float | None = None
+    tracking: dict[str, Any] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return Status(self.status).success
+
+    @property
+    def no_plan(self) -> bool:
+        """Classical IBVS, no plan (the ``ibvs`` strategy)."""
+        return self.strategy == "ibvs"
+
+    def replace(self, **changes) -> RunRecord:
+        """A copy with some fields changed (the record is frozen)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """The result.json record (plain JSON types; numpy values allowed)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
+        d["no_plan"] = self.no_plan
+        d["status"] = str(self.status)
+        d["warnings"] = list(self.warnings)
+        d["final_pose_error"] = (dataclasses.asdict(self.final_pose_error)
+                                 if self.final_pose_error is not None else None)
+        d["min_margins"] = (dataclasses.asdict(self.min_margins)
+                            if self.min_margins is not None else None)
+        if self.last_command_rad_s is not None:
+            d["last_command_rad_s"] = [float(x) for x in self.last_command_rad_s]
+        d.update(self.extra)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunRecord:
+        """Read a result.json record back (unknown keys go to ``extra``)."""
+        names = {f.name for f in dataclasses.fields(cls)} - {"extra"}
+        kw = {k: v for k, v in d.items() if k in names}
+        kw["status"] = Status(d["status"])
+        if "strategy" not in d:  # written before the strategies
+            kw["strategy"] = "ibvs" if d.get("no_plan") else "planned"
+        kw["warnings"] = tuple(d.get("warnings") or ())
+        if d.get("final_pose_error") is not None:
+            kw["final_pose_error"] = PoseError(**d["final_pose_error"])
+        if d.get("min_margins") is not None:
+            kw["min_margins"] = Margins(**d["min_margins"])
+        if d.get("last_command_rad_s") is not None:
+            kw["last_command_rad_s"] = tuple(d["last_command_rad_s"])
+        return cls(**kw, extra={k: v for k, v in d.items()
+                                if k not in names and k != "no_plan"})
