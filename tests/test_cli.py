@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.cli import main
+from vs_mujoco.cli.main import main
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
 

@@ -23,7 +23,7 @@ class SceneError(VsMujocoError):
         self.detail = message
         super().__init__(f"{self.path}: [{field}] {message}")
 
-    def __reduce__(self):  # picklable (raised in the sweep's worker processes)
+    def __reduce__(self) -> tuple[type, tuple[object, ...]]:  # picklable (sweep workers)
         return (type(self), (self.path, self.field, self.detail))
 
 
@@ -43,7 +43,7 @@ class UnreachablePoseError(VsMujocoError):
             f"{rotation_residual_rad:.2e} rad)"
         )
 
-    def __reduce__(self):  # picklable
+    def __reduce__(self) -> tuple[type, tuple[object, ...]]:  # picklable
         return (type(self), (self.detail, self.position_residual_m, self.rotation_residual_rad))
 
 

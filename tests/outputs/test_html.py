@@ -7,7 +7,7 @@ from urllib.parse import unquote
 
 from conftest import SCENES
 
-from vs_mujoco.cli import main
+from vs_mujoco.cli.main import main
 from vs_mujoco.outputs.html import GENERATOR
 from vs_mujoco.outputs.outdir import read_marker
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import SCENES
 
-from vs_mujoco.cli import main
+from vs_mujoco.cli.main import main
 from vs_mujoco.exceptions import OutputError
 from vs_mujoco.outputs.outdir import MARKER, FolderLock, OutputFolder, read_marker, write_marker
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import SCENES
 
-from vs_mujoco.cli import main
+from vs_mujoco.cli.main import main
 
 rr = pytest.importorskip("rerun")
 

@@ -294,7 +294,7 @@ def test_the_estimate_command_says_which_candidate_it_took(tmp_path, capsys):
     import json
     from pathlib import Path
 
-    from vs_mujoco.cli import main
+    from vs_mujoco.cli.main import main
 
     scene = Path(__file__).parents[1] / "data" / "two_rings_roll.toml"
     assert main(["estimate", str(scene), "--out", str(tmp_path / "e")]) == 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import SCENES, accel_ratio, without_execution_check
 
-from vs_mujoco.cli import main
+from vs_mujoco.cli.main import main
 from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.pipeline.run import SMOOTHING_FRAMES, run_pipeline
 from vs_mujoco.planning.trajectory import time_law

@@ -9,7 +9,7 @@ import tomllib
 import pytest
 from conftest import SCENES
 
-from vs_mujoco.cli import main
+from vs_mujoco.cli.main import main
 
 QUICK = (SCENES / "quick.toml").read_text()
 CIRCLES = (SCENES / "two_circles.toml").read_text()

@@ -111,7 +111,7 @@ def test_twelve_default_colours_load(tmp_path):
 
 
 def test_close_colours_name_both(tmp_path, capsys):
-    from vs_mujoco.cli import main
+    from vs_mujoco.cli.main import main
 
     p = tmp_path / "close.toml"
     p.write_text(re.sub(r"color = \[0, 0, 1\]", "color = [1, 0.03, 0]", QUICK))

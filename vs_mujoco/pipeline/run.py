@@ -144,7 +144,7 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
             seed: int, observer: LoopObserver | None, parts: dict) -> None:
     """estimate -> plan -> servo; each stage's output goes into ``parts`` as soon as it
     exists, and ``parts["record"]`` says how far the run got."""
-    def update(**kw) -> None:
+    def update(**kw: object) -> None:
         parts["record"] = parts["record"].replace(**kw)
 
     # the controller's belief: its hand-eye pose (camera.hand_eye_error), and so its
@@ -285,6 +285,6 @@ def _polyline_length(p: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
 
 
-def _nanmin(a) -> float | None:
+def _nanmin(a: np.ndarray) -> float | None:
     a = np.asarray(a, dtype=float)
     return float(np.nanmin(a)) if a.size and np.any(np.isfinite(a)) else None
