@@ -21,7 +21,9 @@ on [0, 1], where ``*`` is the convolution of eq. 25 in the Chebyshev basis).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.polynomial import Chebyshev
@@ -31,6 +33,10 @@ __all__ = ["E4", "PolynomialPath", "chebyshev_w", "end_quaternion", "path_pose",
            "scaled_rotation_transpose_apply"]
 
 E4 = np.array([0.0, 0.0, 0.0, 1.0])
+
+#: what the path's components are evaluated on and return: a number, sample points (an array),
+#: or an exact polynomial of w
+PathValue = TypeVar("PathValue", float, np.ndarray, Chebyshev)
 
 
 def end_quaternion(R: np.ndarray) -> np.ndarray:
@@ -58,7 +64,7 @@ class PolynomialPath:
     d: np.ndarray = None  # type: ignore[assignment]
     q_end: np.ndarray = field(init=False, repr=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         b = np.zeros((self.sigma - 1, 4)) if self.b is None else np.asarray(self.b, float)
         d = np.zeros((self.tau - 1, 3)) if self.d is None else np.asarray(self.d, float)
         object.__setattr__(self, "b", b.reshape(self.sigma - 1, 4))
@@ -81,7 +87,7 @@ class PolynomialPath:
         """Flat vector of the free coefficients (b, then d unless ``straight_line``)."""
         return np.concatenate([self.b.ravel()] + ([] if straight_line else [self.d.ravel()]))
 
-    def q(self, w):
+    def q(self, w: PathValue) -> list[PathValue]:
         """The 4 components of q(w) (not unit); w: float, array, or Chebyshev identity."""
         qe = self.q_end
         out = []
@@ -92,7 +98,7 @@ class PolynomialPath:
             out.append(p)
         return out
 
-    def t(self, w):
+    def t(self, w: PathValue) -> list[PathValue]:
         """The 3 components of t(w) [m]."""
         te = self.T_end[:3, 3]
         out = []
@@ -134,7 +140,8 @@ def chebyshev_w() -> Chebyshev:
     return Chebyshev.identity(domain=[0.0, 1.0])
 
 
-def scaled_rotation_transpose_apply(q, p):
+def scaled_rotation_transpose_apply(q: Sequence[PathValue], p: Sequence[PathValue]
+                                    ) -> list[PathValue]:
     """``Rt(w)^T p`` for the scaled rotation ``Rt = |q|^2 Rot(q/|q|)`` of eq. (25), with
     q = (x, y, z, w) and p a 3-vector, using only + - * (degree 2 in q):
     ``(q4^2 - |v|^2) p + 2 v (v . p) - 2 q4 (v x p)``."""

@@ -280,7 +280,7 @@ def ellipse_gaps_px(E1: np.ndarray, E2: np.ndarray, n: int = GAP_DIRECTIONS) -> 
     E1, E2 = np.asarray(E1, dtype=float), np.asarray(E2, dtype=float)
     dc = E2[:, :2] - E1[:, :2]
 
-    def g(th):
+    def g(th: np.ndarray) -> np.ndarray:
         c, s = np.cos(th), np.sin(th)
         w1 = E1[:, 2, None] * c * c + 2 * E1[:, 3, None] * c * s + E1[:, 4, None] * s * s
         w2 = E2[:, 2, None] * c * c + 2 * E2[:, 3, None] * c * s + E2[:, 4, None] * s * s

@@ -16,6 +16,7 @@ pixels with the background; they then fall out of the boxes or into them by thei
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,7 +25,7 @@ __all__ = ["BOX_MARGIN", "LIGHT_FACTOR", "NOISE_MISCLASSIFICATION", "RENDER_SCAL
 
 #: the range of the lighting factor on a target with emission 1 in the scene of
 #: models/scene_base.xml: 1 (emission) + 0.35 (headlight ambient), plus up to 0.5 + 0.5
-#: (headlight and sun diffuse); measured on rendered spheres by tests/test_colours.py
+#: (headlight and sun diffuse)
 LIGHT_FACTOR = (1.35, 2.35)
 #: the material colour is the target's colour times this, so that the brightest pixel
 #: (2.35 x 0.42 = 0.987) does not clip
@@ -33,12 +34,12 @@ RENDER_SCALE = 0.42
 BOX_MARGIN = 3
 
 
-def material_rgba(color) -> list[float]:
+def material_rgba(color: Sequence[float]) -> list[float]:
     """The MuJoCo material rgba of a target of colour ``color`` (3 channels in [0, 1])."""
     return [*(RENDER_SCALE * np.asarray(color, dtype=float)), 1.0]
 
 
-def pixel_box(color, extra: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def pixel_box(color: Sequence[float], extra: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) uint8 (3,) bounds of the rendered pixels of a target of colour ``color``,
     widened by ``extra`` grey levels on each side (image noise: :mod:`vs_mujoco.perception.sensor`).
     The arrays are read-only (one pair per colour and width, computed once)."""
@@ -55,11 +56,14 @@ def _pixel_box(color: tuple[float, ...], extra: int) -> tuple[np.ndarray, np.nda
     return lo, hi
 
 
-def _boxes_meet(a, b) -> bool:
+def _boxes_meet(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
+                ) -> bool:
+    """Whether two colour boxes (lo, hi) intersect in every channel."""
     return bool(np.all(a[0].astype(int) <= b[1]) and np.all(b[0].astype(int) <= a[1]))
 
 
-def palette_conflict(colors, extra: int = 0) -> tuple[int, int | None] | None:
+def palette_conflict(colors: Sequence[Sequence[float]], extra: int = 0
+                     ) -> tuple[int, int | None] | None:
     """The first problem of a set of target colours, or None if the extraction can tell
     every one from the others and from the grey scene: ``(i, None)`` when colour i's pixels
     could be grey (too pale, too dark or too unsaturated), ``(i, j)`` with j < i when
@@ -79,7 +83,8 @@ def palette_conflict(colors, extra: int = 0) -> tuple[int, int | None] | None:
 NOISE_MISCLASSIFICATION = 1e-7
 
 
-def _box_probability(values: np.ndarray, box, sigma: float) -> np.ndarray:
+def _box_probability(values: np.ndarray, box: tuple[np.ndarray, np.ndarray], sigma: float
+                     ) -> np.ndarray:
     """Probability that clean pixel values (N, 3) plus Gaussian noise of std sigma (rounded
     to 8 bits) land in the box (lo, hi), channel by channel, multiplied."""
     from scipy.special import ndtr
@@ -90,7 +95,8 @@ def _box_probability(values: np.ndarray, box, sigma: float) -> np.ndarray:
     return np.prod(np.clip(p, 0.0, 1.0), axis=-1)
 
 
-def noise_conflict(colors, sigma: float, extra: int) -> tuple[int, int | None] | None:
+def noise_conflict(colors: Sequence[Sequence[float]], sigma: float, extra: int
+                   ) -> tuple[int, int | None] | None:
     """The first colour that image noise of std ``sigma`` (grey levels) makes ambiguous when
     each box is widened by ``extra``: ``(i, None)`` when some grey pixel (0..255) lands in
     colour i's box with probability over :data:`NOISE_MISCLASSIFICATION`, ``(i, j)`` when a

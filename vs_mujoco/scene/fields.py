@@ -41,7 +41,8 @@ def toml_value(v: Any, digits: int = 12) -> str:
     return repr(v)
 
 
-def _range_text(lo, hi, lo_open: bool, unit: str) -> str:
+def _range_text(lo: float | None, hi: float | None, lo_open: bool, unit: str) -> str:
+    """The range [lo, hi] (or (lo, hi], >= lo, <= hi) as a message states it."""
     u = f" {unit}" if unit else ""
     if lo is not None and hi is not None:
         return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}]{u}"

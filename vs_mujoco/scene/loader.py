@@ -5,7 +5,7 @@ naming the file, the field and the fix. World frame: the robot base frame (z up)
 radians. Geometry checks that need the robot (joint limits, reachability, targets in view)
 are done by :func:`vs_mujoco.sim.views.resolve_views`.
 
-See the README section "Scene format" for the documented schema.
+The documentation describes the schema.
 """
 
 from __future__ import annotations
@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 
 from vs_mujoco.exceptions import SceneError
+from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FEATURE_SETS
 from vs_mujoco.geometry.frames import transform_from_rotvec
 from vs_mujoco.geometry.primitives import Circle, Obstacle, Sphere, Target
-from vs_mujoco.scene.colours import noise_conflict, palette_conflict
+from vs_mujoco.scene.colours import noise_box_margin, noise_conflict, palette_conflict
 from vs_mujoco.scene.fields import FieldReader, config_table, toml_value
 from vs_mujoco.scene.settings import (
     DEFAULT_HAND_EYE_ROTVEC,
@@ -132,6 +133,41 @@ def load_scene(path: str | Path) -> Scene:
     """
     path = Path(path)
     ctx = FieldReader(path)
+    raw, data = _read_toml(path)
+    ctx.no_unknown(data, {"name", "description", "camera", "targets", "obstacles", "robot",
+                          "desired", "planner", "controller", "estimation", "features"}, "")
+    name = data.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise ctx.err("name", "missing or empty; give the scene a name")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ctx.err("description", "must be a string")
+    camera = _read_camera(ctx, data)
+    targets = _read_targets(ctx, data)
+    obstacles = _read_obstacles(ctx, data)
+    rob = ctx.table(data, "robot", {"initial_q"}, required=True)
+    initial_q = ctx.vector(rob, "initial_q", "robot", 7)
+    desired = _read_desired(ctx, data)
+    planner = config_table(ctx, data, "planner", PlannerConfig,
+                           {"occlusion": ("exact", "paper", "none")})
+    controller = _read_controller(ctx, data)
+    estimation = config_table(ctx, data, "estimation", EstimationConfig,
+                              {"interaction": ("current", "desired", "mean")})
+    features = config_table(ctx, data, "features", FeatureConfig,
+                            {k: tuple(v) for k, v in FEATURE_SETS.items()})
+    if camera.image_noise_sigma > 0:
+        _check_noise_palette(ctx, targets, camera.image_noise_sigma)
+
+    return Scene(path=path, name=name.strip(), description=description, camera=camera,
+                 targets=targets, obstacles=obstacles, initial_q=initial_q,
+                 desired=desired, planner=planner, controller=controller,
+                 estimation=estimation, sha256=hashlib.sha256(raw).hexdigest(),
+                 features=features)
+
+
+def _read_toml(path: Path) -> tuple[bytes, dict[str, Any]]:
+    """The file's bytes and its TOML tables, after checking that it is a regular file of at
+    most :data:`MAX_SCENE_BYTES` bytes of UTF-8 text."""
     try:
         st = path.stat()
     except OSError as e:
@@ -155,16 +191,11 @@ def load_scene(path: str | Path) -> Scene:
                          "UTF-8") from None
     except tomllib.TOMLDecodeError as e:
         raise SceneError(str(path), "file", f"is not valid TOML: {e}") from None
+    return raw, data
 
-    ctx.no_unknown(data, {"name", "description", "camera", "targets", "obstacles", "robot",
-                          "desired", "planner", "controller", "estimation", "features"}, "")
-    name = data.get("name")
-    if not isinstance(name, str) or not name.strip():
-        raise ctx.err("name", "missing or empty; give the scene a name")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise ctx.err("description", "must be a string")
 
+def _read_camera(ctx: FieldReader, data: dict[str, Any]) -> CameraConfig:
+    """The [camera] table: resolution, intrinsics, hand-eye pose, noise and sensor models."""
     cam = ctx.table(data, "camera", {"resolution", "intrinsics", "intrinsics_estimate",
                                       "hand_eye", "feature_noise_px", "seed", "multisample",
                                       *SENSOR_FIELDS}, required=True)
@@ -177,7 +208,7 @@ def load_scene(path: str | Path) -> Scene:
     K_est = ctx.intrinsics(cam, "intrinsics_estimate", "camera", res_i, default=K_true)
     T_hand_camera = _pose(ctx, cam, "hand_eye", DEFAULT_HAND_EYE_ROTVEC,
                           DEFAULT_HAND_EYE_TRANSLATION)
-    camera = CameraConfig(
+    return CameraConfig(
         intrinsics=K_true, intrinsics_estimate=K_est, T_hand_camera=T_hand_camera,
         feature_noise_px=ctx.number(cam, "feature_noise_px", "camera", default=0.0, lo=0.0,
                                     hi=100.0, unit="px"),
@@ -185,6 +216,9 @@ def load_scene(path: str | Path) -> Scene:
         multisample=ctx.boolean(cam, "multisample", "camera", False),
         **_sensor_fields(ctx, cam, K_true, K_est, T_hand_camera))
 
+
+def _read_targets(ctx: FieldReader, data: dict[str, Any]) -> tuple[Target, ...]:
+    """The [[targets]] tables: each target, then unique names and colours told apart."""
     tl = data.get("targets")
     if not isinstance(tl, list) or not tl:
         raise ctx.err("targets", "missing; add at least one [[targets]] table (circle or sphere)")
@@ -198,23 +232,33 @@ def load_scene(path: str | Path) -> Scene:
         if n in names[:i]:
             raise ctx.err(f"targets[{i}].name", f"{toml_value(n)} is already the name of "
                           f"targets[{names.index(n)}]; names must be unique")
+    _check_palette(ctx, targets, tl)
+    return targets
+
+
+def _check_palette(ctx: FieldReader, targets: tuple[Target, ...], tl: list[Any]) -> None:
+    """Every target's colour told apart from every earlier one's (``tl``: the tables read)."""
     colors = [t.color for t in targets]
     clash = palette_conflict(colors)  # the first target whose colour meets an earlier one's
-    if clash is not None:
-        i, j = clash
-        assert j is not None  # each colour alone was checked by _parse_target
-        c = colors[i]
-        free = [toml_value(list(x)) for x in _COLORS
-                if palette_conflict([*colors[:i], x]) is None]
-        given = "color" in tl[i]
-        what = ("is already used by" if c == colors[j] else
-                f"is too close to {toml_value(list(colors[j]))} of")
-        raise ctx.err(f"targets[{i}].color", f"{toml_value(list(c))} "
-                      f"{'' if given else '(the default for this target) '}{what} "
-                      f"targets[{j}] ({targets[j].name!r}): the extraction cannot tell the two "
-                      "apart (their lit renders can give the same pixel); each target needs a "
-                      "colour of its own" + (f", e.g. color = {free[0]}" if free else ""))
+    if clash is None:
+        return
+    i, j = clash
+    assert j is not None  # each colour alone was checked by _parse_target
+    c = colors[i]
+    free = [toml_value(list(x)) for x in _COLORS
+            if palette_conflict([*colors[:i], x]) is None]
+    given = "color" in tl[i]
+    what = ("is already used by" if c == colors[j] else
+            f"is too close to {toml_value(list(colors[j]))} of")
+    raise ctx.err(f"targets[{i}].color", f"{toml_value(list(c))} "
+                  f"{'' if given else '(the default for this target) '}{what} "
+                  f"targets[{j}] ({targets[j].name!r}): the extraction cannot tell the two "
+                  "apart (their lit renders can give the same pixel); each target needs a "
+                  "colour of its own" + (f", e.g. color = {free[0]}" if free else ""))
 
+
+def _read_obstacles(ctx: FieldReader, data: dict[str, Any]) -> tuple[Obstacle, ...]:
+    """The [[obstacles]] tables (none by default)."""
     obstacles = []
     for i, o in enumerate(data.get("obstacles", [])):
         where = f"obstacles[{i}]"
@@ -225,30 +269,31 @@ def load_scene(path: str | Path) -> Scene:
         obstacles.append(Obstacle(ctx.vector(o, "center", where, 3), sd,
                                   ctx.number(o, "radius", where, default=0.3 * sd, lo=0.0,
                                              hi=MAX_SIZE_M, lo_open=True, unit="m")))
+    return tuple(obstacles)
 
-    rob = ctx.table(data, "robot", {"initial_q"}, required=True)
-    initial_q = ctx.vector(rob, "initial_q", "robot", 7)
 
+def _read_desired(ctx: FieldReader, data: dict[str, Any]) -> DesiredConfig:
+    """The [desired] table: joint angles, or a displacement from the initial camera frame."""
     des = ctx.table(data, "desired", {"q", "displacement"}, required=True)
     if ("q" in des) == ("displacement" in des):
         raise ctx.err("desired", "give exactly one of q = [7 angles] or displacement = "
                       "{ rotation_vector = [...], translation = [...] }")
     if "q" in des:
-        desired = DesiredConfig(ctx.vector(des, "q", "desired", 7), None, None)
-    else:
-        disp = des["displacement"]
-        if not isinstance(disp, dict):
-            raise ctx.err("desired.displacement", "must be a table")
-        ctx.no_unknown(disp, {"rotation_vector", "translation"}, "desired.displacement")
-        rv = ctx.vector(disp, "rotation_vector", "desired.displacement", 3)
-        if np.linalg.norm(rv) >= np.pi:
-            raise ctx.err("desired.displacement.rotation_vector", "norm must be < pi rad (a "
-                          f"rotation of less than 180 deg), got {np.linalg.norm(rv):.6g} rad")
-        desired = DesiredConfig(None, rv, ctx.vector(disp, "translation",
-                                                     "desired.displacement", 3))
+        return DesiredConfig(ctx.vector(des, "q", "desired", 7), None, None)
+    disp = des["displacement"]
+    if not isinstance(disp, dict):
+        raise ctx.err("desired.displacement", "must be a table")
+    ctx.no_unknown(disp, {"rotation_vector", "translation"}, "desired.displacement")
+    rv = ctx.vector(disp, "rotation_vector", "desired.displacement", 3)
+    if np.linalg.norm(rv) >= np.pi:
+        raise ctx.err("desired.displacement.rotation_vector", "norm must be < pi rad (a "
+                      f"rotation of less than 180 deg), got {np.linalg.norm(rv):.6g} rad")
+    return DesiredConfig(None, rv, ctx.vector(disp, "translation", "desired.displacement", 3))
 
-    planner = config_table(ctx, data, "planner", PlannerConfig,
-                               {"occlusion": ("exact", "paper", "none")})
+
+def _read_controller(ctx: FieldReader, data: dict[str, Any]) -> ControllerConfig:
+    """The [controller] table, with its cross-checks: the segment threshold against the final
+    one, and the run's frame count."""
     controller = config_table(ctx, data, "controller", ControllerConfig,
                               {"interaction": ("current", "desired", "mean"),
                                "tracking": ("trajectory", "segments"),
@@ -267,19 +312,7 @@ def load_scene(path: str | Path) -> Scene:
                       f"{MAX_FRAMES} a run may take; use time_limit <= "
                       f"{toml_value(MAX_FRAMES / controller.camera_rate_hz)} s at "
                       f"{toml_value(controller.camera_rate_hz)} Hz")
-    estimation = config_table(ctx, data, "estimation", EstimationConfig,
-                                  {"interaction": ("current", "desired", "mean")})
-
-    features = config_table(ctx, data, "features", FeatureConfig,
-                            {k: tuple(v) for k, v in FEATURE_SETS.items()})
-    if camera.image_noise_sigma > 0:
-        _check_noise_palette(ctx, targets, camera.image_noise_sigma)
-
-    return Scene(path=path, name=name.strip(), description=description, camera=camera,
-                 targets=targets, obstacles=tuple(obstacles), initial_q=initial_q,
-                 desired=desired, planner=planner, controller=controller,
-                 estimation=estimation, sha256=hashlib.sha256(raw).hexdigest(),
-                 features=features)
+    return controller
 
 
 #: the [camera] fields of the sensor models (:mod:`vs_mujoco.perception.sensor`)
@@ -290,7 +323,8 @@ SENSOR_FIELDS = ("image_noise_sigma", "blur_px", "distortion", "distortion_estim
 MAX_DISTORTION = 10.0
 
 
-def _pose(ctx: FieldReader, t: dict, key: str, rotvec, translation) -> np.ndarray:
+def _pose(ctx: FieldReader, t: dict[str, Any], key: str, rotvec: tuple[float, float, float],
+          translation: tuple[float, float, float]) -> np.ndarray:
     """A ``{ rotation_vector = [..], translation = [..] }`` table as a 4x4 transform."""
     he = t.get(key, {})
     if not isinstance(he, dict):
@@ -302,7 +336,8 @@ def _pose(ctx: FieldReader, t: dict, key: str, rotvec, translation) -> np.ndarra
         ctx.vector(he, "translation", f"camera.{key}", 3, default=translation))
 
 
-def _sensor_fields(ctx: FieldReader, cam: dict, K_true, K_est, T_hand_camera) -> dict:
+def _sensor_fields(ctx: FieldReader, cam: dict[str, Any], K_true: Intrinsics, K_est: Intrinsics,
+                   T_hand_camera: np.ndarray) -> dict[str, Any]:
     """The sensor models' fields of [camera] (each off by default)."""
     from vs_mujoco.geometry.distortion import check_distortion
 
@@ -340,10 +375,8 @@ def _sensor_fields(ctx: FieldReader, cam: dict, K_true, K_est, T_hand_camera) ->
     return out
 
 
-def _check_noise_palette(ctx: FieldReader, targets, sigma: float) -> None:
+def _check_noise_palette(ctx: FieldReader, targets: tuple[Target, ...], sigma: float) -> None:
     """Image noise widens the colour boxes: the targets' colours must stay apart."""
-    from vs_mujoco.scene.colours import noise_box_margin
-
     margin = noise_box_margin(sigma)
     clash = noise_conflict([t.color for t in targets], sigma, margin)
     if clash is None:

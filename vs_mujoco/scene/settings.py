@@ -8,6 +8,7 @@ messages state the range.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -296,13 +297,13 @@ class Scene:
     features: FeatureConfig = field(default_factory=FeatureConfig)
 
 
-def layout_for(targets, features: FeatureConfig) -> FeatureLayout:
+def layout_for(targets: Sequence[Target], features: FeatureConfig) -> FeatureLayout:
     """The feature layout of ``targets`` under a scene's ``[features]`` choice."""
     choice = {"circle": features.circle, "sphere": features.sphere}
     return FeatureLayout.build([t.name for t in targets],
                                [feature_kind(t.kind, choice[t.kind]) for t in targets])
 
 
-def default_layout(targets) -> FeatureLayout:
+def default_layout(targets: Sequence[Target]) -> FeatureLayout:
     """The paper's features: eq. (13) for circles, eq. (18) for spheres."""
     return layout_for(targets, FeatureConfig())
