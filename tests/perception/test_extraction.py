@@ -12,11 +12,11 @@ from vs_mujoco.perception.extraction import (
     STATUS_NOT_VISIBLE,
     STATUS_OCCLUDED,
     STATUS_OK,
-    colour_masks,
     detect_targets,
     search_window,
     search_windows,
 )
+from vs_mujoco.perception.masks import colour_masks
 
 
 def test_opencv_rotated_rect_convention():

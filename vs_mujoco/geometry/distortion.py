@@ -17,10 +17,8 @@ RENDER_PAD_PX = 2
 
 #: under distortion the pinhole image is rendered at this many times the resolution (the
 #: default of ``camera.distortion_supersample``), so that its nearest-neighbour resampling
-#: places edges to a quarter pixel (at 1x, the fits of small spheres near the border were off
-#: by up to 0.28 px; at 2x by 0.17 px, against 0.13 px for the same spheres without
-#: distortion: tests/test_sensor.py; 3x costs 2.2x the render of 2x and halves the worst
-#: errors on the paper's spheres: README)
+#: places edges to a quarter pixel (a higher factor places them closer, at a higher render
+#: cost)
 SUPERSAMPLE = 2
 
 

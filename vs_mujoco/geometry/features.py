@@ -13,7 +13,7 @@ Feature kinds (per target):
 * ``"sphere_moments"`` Table 1 sphere: ``[Xbar, Ybar, (mu20 + mu02)/2]``
 
 Correction to the paper: eq. (15)'s L_Ybar has ``1 + Ybar^2 - mu02`` in its omega_x entry; the
-finite differences (tests/test_features.py) give ``1 + Ybar^2 + mu02``, used here, and the
+finite differences give ``1 + Ybar^2 + mu02``, used here, and the
 L_Ymax, L_Ymin rows of eq. (17) inherit the fix. Eqs. (16), (17) (X rows) and (19) are as
 printed. mu_ij follow the 4 n_ij convention of :mod:`vs_mujoco.geometry.projection`.
 

@@ -4,11 +4,12 @@
 A *crack* is the edge between a target pixel and a 4-neighbour that is not the target; its
 midpoint is a boundary point. Pixels: OpenCV's convention, origin at the centre of the
 top-left pixel, u right, v down. ``cv2.fitEllipseDirect`` returns *full* axis lengths and the
-angle, in degrees, of its first axis from +u towards +v; :func:`ellipse_from_cv` converts
-(tested in tests/test_extraction.py).
+angle, in degrees, of its first axis from +u towards +v; :func:`ellipse_from_cv` converts.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -24,7 +25,7 @@ MIN_EDGE_POINTS = 24
 ENCLOSED_MAX_PX = 3.0
 
 
-def ellipse_from_cv(box) -> Ellipse:
+def ellipse_from_cv(box: tuple[Sequence[float], Sequence[float], float]) -> Ellipse:
     """OpenCV RotatedRect ((cx, cy), (full_w, full_h), angle_deg) -> Ellipse in px."""
     (cx, cy), (w, h), ang = box
     return Ellipse.from_axes(float(cx), float(cy), 0.5 * float(w), 0.5 * float(h),
@@ -52,7 +53,8 @@ class CrackTable:
     undistortion) maps the crack midpoints (N, 2) [px] to where they are fitted.
     """
 
-    def __init__(self, labels: np.ndarray, origin: tuple[int, int], point_map=None):
+    def __init__(self, labels: np.ndarray, origin: tuple[int, int],
+                 point_map: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         x0, y0 = origin
         a, b = labels[:, :-1], labels[:, 1:]
         xs, ys = _nonzero(a != b)
@@ -84,7 +86,7 @@ class CrackTable:
         steps[2 * nh:2 * nh + nv, 1], steps[2 * nh + nv:, 1] = 1.0, -1.0
         self._pts, self._steps = pts[order], steps[order]
 
-    def of(self, i: int, sides) -> dict:
+    def of(self, i: int, sides: Iterable[int]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Label i's cracks towards each label in ``sides``: {label: (midpoints (N, 2) [px],
         unit steps (N, 2) from the i pixel)}, in the order right, left, down, up, each
         row-major."""
@@ -96,7 +98,8 @@ class CrackTable:
         return out
 
 
-def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray):
+def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The gradient (gx, gy) = M^-1 (p - c) of ellipse e's quadratic form at points (x, y),
     and their approximate distance [px] to its outline (radial, scaled); NaN distances for a
     degenerate ellipse."""
@@ -119,7 +122,7 @@ class CrackCandidates:
     those towards enclosed background, then those towards each other target (one segment per
     other target), with the unit steps from the target's pixel to the other side."""
 
-    def __init__(self, enclosed: tuple[np.ndarray, np.ndarray]):
+    def __init__(self, enclosed: tuple[np.ndarray, np.ndarray]) -> None:
         self._pts, self._dirs = [enclosed[0]], [enclosed[1]]
         self.n_enclosed = len(enclosed[0])
         self.segments: dict[int, tuple[int, int]] = {}  # other target -> slice bounds
@@ -140,12 +143,13 @@ class CrackCandidates:
         self.sx, self.sy = dirs[:, 0].copy(), dirs[:, 1].copy()
         self.n_pair = self.n - self.n_enclosed
 
-    def _dot_dist(self, e: Ellipse):
+    def _dot_dist(self, e: Ellipse) -> tuple[np.ndarray, np.ndarray]:
         """Steps along the gradient of e's form (sign), and distances [px] to e's outline."""
         gx, gy, dist = _radial(e, self.x, self.y)
         return gx * self.sx + gy * self.sy, dist
 
-    def classify(self, outer: Ellipse | None, inner: Ellipse | None, tol: float):
+    def classify(self, outer: Ellipse | None, inner: Ellipse | None, tol: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """Cracks on the outline ``outer`` with the target inside (stepping outwards, so that
         a ring's inner edge never counts), and cracks on the inner edge ``inner`` with the
         target outside it (stepping into the hole; while no inner edge is fitted yet, the
@@ -231,6 +235,3 @@ def outline_coverage(e: Ellipse, support: np.ndarray, n: int = 256, radius: floa
     covered[owner[near]] = True
     return float(np.mean(covered))
 
-
-#: Labels, in the padded label crop of detect_targets, of the pixels beyond the image border
-#: and of the background enclosed by the targets (a ring's hole).

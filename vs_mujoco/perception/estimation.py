@@ -285,10 +285,9 @@ def roll_aligned_start(model: tuple[Target, ...], s_desired: np.ndarray,
     coordinates), as a (4, 4) pose in F0; None with fewer than two targets or no image at F0.
 
     A large roll about the optical axis (the rotation family: 90-170 degrees) is outside the
-    basin of the start at F0, and random starts seldom land near it: on rotation_circles_08217
-    (two rings, a 109-degree roll) every one of 9 starts converged to a wrong pose 36 cm
-    and 55 degrees away. The image shows the roll directly: the centroids turn by theta in the
-    image when the camera turns by -theta about z."""
+    basin of the start at F0, and random starts seldom land near it. The image shows the roll
+    directly: the centroids turn by theta in the image when the camera turns by -theta about
+    z."""
     names = layout.names
     rows_x = [i for i, n in enumerate(names) if n.endswith(".Xbar")]
     rows_y = [i for i, n in enumerate(names) if n.endswith(".Ybar")]
@@ -346,7 +345,7 @@ def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,
         raise EstimationError(f"virtual visual servoing did not converge from any of "
                               f"{len(runs)} starts ({detail})")
     # the best explains the image best (a wrong local minimum can also converge below the
-    # threshold: measured on random sphere scenes, 1.3 px against 0.45 px for the true pose)
+    # threshold, with a larger residual than the true pose's)
     best = min(ok, key=lambda r: r.residual_px)
     tied = [r for r in informed if r.converged and r.residual_px <= best.residual_px + TIE_PX]
     if tied:

@@ -31,6 +31,8 @@ Latency, frame drops and the hand-eye error act in the loop and the kinematics
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from vs_mujoco.geometry.camera import Intrinsics
@@ -47,18 +49,8 @@ from vs_mujoco.scene.settings import CameraConfig
 __all__ = ["Sensor", "extraction_options", "image_point_map", "render_intrinsics"]
 
 
-
-
-
-
-
-
-
-
-
-
-
-def image_point_map(camera: CameraConfig, true: bool = False):
+def image_point_map(camera: CameraConfig, true: bool = False
+                    ) -> Callable[[np.ndarray], np.ndarray] | None:
     """The map (N, 2) -> (N, 2) from the pipeline's undistorted pixels to the camera image,
     for drawing ellipses and tracks on the image where their edges were seen: through the
     estimated intrinsics and distortion (``true``: the true ones, for analytic ellipses from
@@ -68,12 +60,6 @@ def image_point_map(camera: CameraConfig, true: bool = False):
     if not has_distortion(d):
         return None
     return lambda uv: distort_pixels(uv, K, d)
-
-
-
-
-
-
 
 
 def _to_render_pixels(uv: np.ndarray, intr: Intrinsics, ri: Intrinsics) -> np.ndarray:

@@ -162,9 +162,8 @@ class PlannerConfig:
             and settle on the desired view (:mod:`vs_mujoco.planning.execution_check`). On by
             default: a plan
             the arm would stall on, at a joint limit or near a singular configuration, is
-            refused with the reason rather than left to time out (on the unseen seeds
-            8800-8899 it refused all 5 plans that timed out with it off, and 8 that
-            converged).
+            refused with the reason rather than left to time out (it also refuses some
+            plans the arm would have converged on).
     """
 
     sigma: int = bounded(2, 1, 6)
@@ -208,7 +207,7 @@ class ControllerConfig:
             (no px of error commands more than gain / (2 mu)). The equilibrium is that of the
             plain law (D L)^T e = 0; only the approach along weak directions is slower.
             Classical IBVS and segments mode use the plain least squares of eq. (56). 0: the
-            plain law throughout. Default 20, chosen on tuning scenes (see the README).
+            plain law throughout. Default 20 (the documentation explains the choice).
         tracking: ``trajectory`` (default): follow s*(t) of the time-parametrised path with
             feed-forward (:mod:`vs_mujoco.planning.trajectory`); ``segments``: the paper's Sect.
             4.3,
@@ -224,7 +223,7 @@ class ControllerConfig:
         feature_filter: ``none`` (default) or ``alpha_beta``: the measured features filtered
             in feature space by a constant-velocity alpha-beta filter before the law. (On the
             paper scenes at gain 2 it lowers the final error; on random scenes at gain 3 its
-            lag can keep the final convergence chattering: see the README.)
+            lag can keep the final convergence chattering: see the documentation.)
         filter_alpha, filter_beta: its gains (position, velocity), in (0, 1].
     """
 
