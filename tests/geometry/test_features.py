@@ -1,11 +1,15 @@
 """Interaction matrices (vs_mujoco.geometry.features) against central finite differences of the
-projection
-under small camera twists, and the pixel conversions and noise model."""
+projection under small camera twists, the pixel conversions and noise model, and the feature
+sets of [features] end to end."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 from brute_force import numeric_interaction, random_circle, random_sphere
+from conftest import SCENES
 
+from vs_mujoco.exceptions import SceneError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import (
     FeatureLayout,
@@ -15,6 +19,8 @@ from vs_mujoco.geometry.features import (
     interaction_matrix,
 )
 from vs_mujoco.geometry.projection import project_circle, project_sphere
+from vs_mujoco.pipeline.run import run_pipeline
+from vs_mujoco.scene.loader import load_scene
 
 N = 120
 
@@ -109,3 +115,56 @@ def test_uniform_noise_is_bounded_seeded_and_uniform():
     a = add_uniform_noise(s, layout, intr, 1.0, np.random.default_rng(3))
     b = add_uniform_noise(s, layout, intr, 1.0, np.random.default_rng(3))
     np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------- the feature sets, end to end
+def _quick(tmp_path: Path, extra: str) -> Path:
+    """The quick scene with tables appended."""
+    p = tmp_path / "q.toml"
+    p.write_text((SCENES / "quick.toml").read_text() + extra)
+    return p
+
+
+def test_moment_features_run_end_to_end_on_the_quick_scene(tmp_path):
+    from vs_mujoco.geometry.features import feature_values, interaction_matrix
+
+    scene = load_scene(_quick(tmp_path, '\n[features]\nsphere = "moments"\n'))
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == "converged"
+    lay = res.estimate.layout
+    assert set(lay.kinds) == {"sphere_moments"}
+    assert all(n.endswith(("Xbar", "Ybar", "mu_mean")) for n in lay.names)
+    # the plan's reference is in the same features (the tested Table 1 rows)
+    p = res.reference.projections[0][0]
+    np.testing.assert_array_equal(res.reference.features[0][:3],
+                                  feature_values(p, "sphere_moments"))
+    assert interaction_matrix(p, "sphere_moments").shape == (3, 6)
+
+
+def test_circle_moments_run_end_to_end_on_a_circle_scene(tmp_path):
+    """Table 1's circle moments (with mu11) servo a rotation-family circle scene; the loop's
+    features are the moment vectors of the measured ellipses."""
+    from vs_mujoco.studies.families import family_scene
+
+    base = family_scene("rotation", "circles", 9001, tmp_path).read_text()
+    p = tmp_path / "m.toml"
+    p.write_text(base + '\n[features]\ncircle = "moments"\n')
+    res = run_pipeline(load_scene(p), strategy="planned")
+    assert res.record.status == "converged"
+    lay = res.estimate.layout
+    assert set(lay.kinds) == {"moments"}
+    assert [n.split(".")[1] for n in lay.names[:5]] == ["Xbar", "Ybar", "mu20", "mu11", "mu02"]
+    r = res.loop.record
+    k = len(r["t"]) // 2
+    e = r["ellipses_px"][k].reshape(-1, 5)[0]  # the first ring's fitted ellipse, px
+    f = r["features_measured_px"][k][:5]  # its features, px (with 0.5 px of feature noise)
+    np.testing.assert_allclose(f[:2], e[:2], atol=0.5 + 1e-9)
+    np.testing.assert_allclose(np.sqrt(f[[2, 4]]), np.sqrt(e[[2, 4]]), atol=0.5 + 1e-9)
+    n = np.sqrt(0.5 * (e[2] + e[4]))  # mu11's pixel length is mu11 / (2 n)
+    assert abs(f[3] - e[3]) / (2 * n) <= 0.5 + 1e-6
+
+
+def test_an_unknown_feature_set_names_the_choices(tmp_path):
+    with pytest.raises(SceneError, match="features.circle") as e:
+        load_scene(_quick(tmp_path, '\n[features]\ncircle = "corners"\n'))
+    assert '"extremes"' in str(e.value) and '"moments"' in str(e.value)

@@ -243,7 +243,7 @@ def test_a_converged_wrong_minimum_from_f0_is_not_the_estimate(tmp_path):
 def test_the_roll_aligned_start_is_the_true_pose_of_a_pure_roll(circles_scene, spheres_scene):
     """F0 rolled about its optical axis by 60-170 degrees (either way): the image turns
     rigidly, and the start built from the targets' image centroids is that pose."""
-    from vs_mujoco.perception.estimation import roll_aligned_start
+    from vs_mujoco.perception.starts import roll_aligned_start
 
     for scene in (circles_scene, spheres_scene):
         views = resolve_views(scene)

@@ -351,10 +351,10 @@ def test_crack_table_equals_a_full_scan(circles_sim, spheres_sim):
 
 def test_fast_outline_is_the_ellipse_boundary():
     from vs_mujoco.geometry.projection import Ellipse
-    from vs_mujoco.perception.cracks import _outline
+    from vs_mujoco.perception.cracks import outline_points
 
     rng = np.random.default_rng(2)
     for _ in range(20):
         e = Ellipse.from_axes(*rng.uniform(0, 300, 2), *sorted(rng.uniform(1, 80, 2))[::-1],
                               rng.uniform(-np.pi, np.pi))
-        np.testing.assert_allclose(_outline(e, 256), e.boundary(256), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(outline_points(e, 256), e.boundary(256), rtol=0, atol=1e-9)

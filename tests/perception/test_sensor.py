@@ -1,6 +1,5 @@
 """The sensor models (vs_mujoco.perception.sensor and the loop's latency and drops), each on its
-own, on
-rendered images; and the feature sets of [features]."""
+own, on rendered images."""
 
 from pathlib import Path
 
@@ -8,7 +7,7 @@ import numpy as np
 import pytest
 
 from vs_mujoco.exceptions import SceneError
-from vs_mujoco.geometry.distortion import distort_normalised, undistort_pixels
+from vs_mujoco.geometry.distortion import distort_normalised
 from vs_mujoco.geometry.targets import project_targets
 from vs_mujoco.perception.extraction import ExtractionOptions, detect_targets
 from vs_mujoco.pipeline.run import believed_kinematics, run_pipeline
@@ -53,20 +52,6 @@ def test_image_noise_has_the_set_sigma_and_leaves_the_features_alone(tmp_path, q
     # without the widening the noise breaks the colour masks apart
     c = detect_targets(noisy[0].astype(np.uint8), scene.targets)
     assert sum(dc.area_px for dc in c) < 0.9 * sum(da.area_px for da in a)
-
-
-def test_noise_conflict_probability_matches_sampled_noise():
-    """The per-pixel probability the loader bounds, against noise drawn and rounded as the
-    sensor does: a grey of 88 (two_circles' floor) in red's box widened for 14 grey levels."""
-    from vs_mujoco.scene.colours import _box_probability, pixel_box
-
-    box = pixel_box((1, 0, 0), 56)
-    p = _box_probability(np.full((1, 3), 88.0), box, 14.0)[0]
-    rng = np.random.default_rng(1)
-    x = np.clip(np.rint(88.0 + rng.normal(0, 14.0, (2_000_000, 3))), 0, 255)
-    inside = np.all((x >= box[0]) & (x <= box[1]), axis=1).mean()
-    assert 2e-4 < p < 1e-3  # the case that broke two_circles' desired view at 14 levels
-    assert abs(inside - p) < 4 * np.sqrt(p / 2_000_000)
 
 
 def test_at_the_largest_accepted_noise_the_paper_scene_extracts_as_clean(circles_sim,
@@ -285,16 +270,6 @@ def test_undistorted_edge_points_fit_the_true_ellipse(tmp_path):
     assert worst_none > 5.0
 
 
-def test_undistort_pixels_inverts_the_distortion_model():
-    from vs_mujoco.geometry.camera import Intrinsics
-
-    intr = Intrinsics(330, 320, 321.0, 238.0, 640, 480)
-    xy = np.random.default_rng(0).uniform([-0.9, -0.7], [0.9, 0.7], (500, 2))
-    uv_d = intr.normalised_to_pixels(distort_normalised(xy, BARREL))
-    np.testing.assert_allclose(undistort_pixels(uv_d, intr, BARREL),
-                               intr.normalised_to_pixels(xy), atol=1e-6)
-
-
 def test_distortion_supersample_sets_the_pinhole_render(tmp_path):
     from vs_mujoco.perception.sensor import render_intrinsics
 
@@ -400,49 +375,3 @@ def test_desired_frames_average_the_desired_view(tmp_path):
         errs[n] = np.sqrt(np.mean(np.square(dev)))
     # uniform noise on [-1, 1] px has std 0.58 px: 16 frames divide it by 4
     assert errs[16] < 0.45 * errs[1]
-
-
-# ---------------------------------------------------------------------------- features
-def test_moment_features_run_end_to_end_on_the_quick_scene(tmp_path):
-    from vs_mujoco.geometry.features import feature_values, interaction_matrix
-
-    scene = load_scene(_quick(tmp_path, extra='\n[features]\nsphere = "moments"\n'))
-    res = run_pipeline(scene, strategy="planned")
-    assert res.record.status == "converged"
-    lay = res.estimate.layout
-    assert set(lay.kinds) == {"sphere_moments"}
-    assert all(n.endswith(("Xbar", "Ybar", "mu_mean")) for n in lay.names)
-    # the plan's reference is in the same features (the tested Table 1 rows)
-    p = res.reference.projections[0][0]
-    np.testing.assert_array_equal(res.reference.features[0][:3],
-                                  feature_values(p, "sphere_moments"))
-    assert interaction_matrix(p, "sphere_moments").shape == (3, 6)
-
-
-def test_circle_moments_run_end_to_end_on_a_circle_scene(tmp_path):
-    """Table 1's circle moments (with mu11) servo a rotation-family circle scene; the loop's
-    features are the moment vectors of the measured ellipses."""
-    from vs_mujoco.studies.families import family_scene
-
-    base = family_scene("rotation", "circles", 9001, tmp_path).read_text()
-    p = tmp_path / "m.toml"
-    p.write_text(base + '\n[features]\ncircle = "moments"\n')
-    res = run_pipeline(load_scene(p), strategy="planned")
-    assert res.record.status == "converged"
-    lay = res.estimate.layout
-    assert set(lay.kinds) == {"moments"}
-    assert [n.split(".")[1] for n in lay.names[:5]] == ["Xbar", "Ybar", "mu20", "mu11", "mu02"]
-    r = res.loop.record
-    k = len(r["t"]) // 2
-    e = r["ellipses_px"][k].reshape(-1, 5)[0]  # the first ring's fitted ellipse, px
-    f = r["features_measured_px"][k][:5]  # its features, px (with 0.5 px of feature noise)
-    np.testing.assert_allclose(f[:2], e[:2], atol=0.5 + 1e-9)
-    np.testing.assert_allclose(np.sqrt(f[[2, 4]]), np.sqrt(e[[2, 4]]), atol=0.5 + 1e-9)
-    n = np.sqrt(0.5 * (e[2] + e[4]))  # mu11's pixel length is mu11 / (2 n)
-    assert abs(f[3] - e[3]) / (2 * n) <= 0.5 + 1e-6
-
-
-def test_an_unknown_feature_set_names_the_choices(tmp_path):
-    with pytest.raises(SceneError, match="features.circle") as e:
-        load_scene(_quick(tmp_path, extra='\n[features]\ncircle = "corners"\n'))
-    assert '"extremes"' in str(e.value) and '"moments"' in str(e.value)

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 from conftest import SCENES
 
-from vs_mujoco.scene.colours import LIGHT_FACTOR, RENDER_SCALE, palette_conflict, pixel_box
+from vs_mujoco.scene.colours import (
+    LIGHT_FACTOR,
+    RENDER_SCALE,
+    box_probability,
+    palette_conflict,
+    pixel_box,
+)
 
 QUICK = (SCENES / "quick.toml").read_text()
 #: orange, purple, spring green: no channel pattern of 0s and 1s
@@ -119,3 +125,15 @@ def test_close_colours_name_both(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "targets[2].color" in err and "[1, 0.03, 0]" in err and "[1, 0, 0]" in err
     assert "'far'" in err and not (tmp_path / "o").exists()
+
+
+def test_noise_conflict_probability_matches_sampled_noise():
+    """The per-pixel probability the loader bounds, against noise drawn and rounded as the
+    sensor does: a grey of 88 (two_circles' floor) in red's box widened for 14 grey levels."""
+    box = pixel_box((1, 0, 0), 56)
+    p = box_probability(np.full((1, 3), 88.0), box, 14.0)[0]
+    rng = np.random.default_rng(1)
+    x = np.clip(np.rint(88.0 + rng.normal(0, 14.0, (2_000_000, 3))), 0, 255)
+    inside = np.all((x >= box[0]) & (x <= box[1]), axis=1).mean()
+    assert 2e-4 < p < 1e-3  # the case that broke two_circles' desired view at 14 levels
+    assert abs(inside - p) < 4 * np.sqrt(p / 2_000_000)

@@ -16,7 +16,8 @@ import numpy as np
 from vs_mujoco.geometry.projection import Ellipse
 
 __all__ = ["ENCLOSED_MAX_PX", "MIN_EDGE_POINTS", "CrackCandidates", "CrackTable",
-           "ellipse_from_cv", "fit_ellipse", "outline_coverage", "same_selection"]
+           "ellipse_from_cv", "fit_ellipse", "outline_coverage", "outline_points",
+           "same_selection"]
 
 #: Fewest boundary points an ellipse is fitted to.
 MIN_EDGE_POINTS = 24
@@ -182,10 +183,13 @@ class CrackCandidates:
 
 
 def same_selection(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    """Whether two crack selections (bool (n,)) are both made and equal."""
     return a is not None and b is not None and np.array_equal(a, b)
 
 
 def fit_ellipse(pts: np.ndarray) -> Ellipse | None:
+    """The ellipse [px] fitted to boundary points (N, 2) [px] (``cv2.fitEllipseDirect``); None
+    with fewer than :data:`MIN_EDGE_POINTS`."""
     import cv2
 
     if len(pts) < MIN_EDGE_POINTS:
@@ -193,10 +197,11 @@ def fit_ellipse(pts: np.ndarray) -> Ellipse | None:
     return ellipse_from_cv(cv2.fitEllipseDirect(pts.astype(np.float32)))
 
 
+#: the unit circle's points (n, 2) per sample count n, computed once
 _UNIT: dict[int, np.ndarray] = {}
 
 
-def _outline(e: Ellipse, n: int) -> np.ndarray:
+def outline_points(e: Ellipse, n: int) -> np.ndarray:
     """(n, 2) the points of Ellipse.boundary(n) (the 2 x 2 Cholesky factor in closed form and
     a cached unit circle: the same points, at a fraction of the cost)."""
     u = _UNIT.get(n)
@@ -217,7 +222,7 @@ def outline_coverage(e: Ellipse, support: np.ndarray, n: int = 256, radius: floa
     """Share of the fitted outline (``n`` samples) within ``radius`` px of a point used in the
     fit. Exact: the points sorted by x, each sample's candidates are those within ``radius``
     in x (a search-sorted range), their distances computed at once."""
-    b = _outline(e, n)
+    b = outline_points(e, n)
     pts = np.asarray(support, dtype=float)
     if not len(pts):
         return 0.0

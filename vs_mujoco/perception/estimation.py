@@ -21,8 +21,8 @@ Interaction matrix ``L^`` (``EstimationConfig.interaction``):
 
 Weighting: eq. (12)'s ``L^+ (s - s*)`` is a least-squares solve, and the paper's features mix
 scales (1/m00 is ~100 in normalised units where the centroids are ~0.1), so unweighted it
-fits the areas and all but ignores the centroids (it stalls in a 125 px local minimum on the
-three-sphere scene). Each row is therefore expressed in px first (the pixel-length gradient of
+fits the areas and all but ignores the centroids (and stalls in local minima far from the
+pose). Each row is therefore expressed in px first (the pixel-length gradient of
 :meth:`FeatureLayout.pixel_length_jacobian` times L, and the pixel errors): a least-squares
 fit of the image in pixels.
 
@@ -33,12 +33,12 @@ noiseless features this recovers the pose far more precisely than a 1 px stop.
 Ambiguity: more than one camera frame can give the same view (two coplanar circles are seen
 identically after a half turn about the line through their centres, for example). Besides the
 start at F0 and F0 rolled about its optical axis by the turn of the image centroids
-(:func:`roll_aligned_start`: large rolls lie outside F0's basin), ``restarts`` starts are
-drawn by rotating F0 rigidly about the targets' centroid (which keeps the targets in front of
-the camera), and the converged poses are clustered; more than one cluster is reported as
-ambiguous, with every candidate. The best estimate is the converged start with the smallest
-residual, or the first of the two informed starts (F0, then the rolled one) within ``TIE_PX``
-of that.
+(:func:`vs_mujoco.perception.starts.roll_aligned_start`: large rolls lie outside F0's basin),
+``restarts`` starts are drawn by rotating F0 rigidly about the targets' centroid (which keeps
+the targets in front of the camera), and the converged poses are clustered; more than one
+cluster is reported as ambiguous, with every candidate. The best estimate is the converged
+start with the smallest residual, or the first of the two informed starts (F0, then the rolled
+one) within ``TIE_PX`` of that.
 """
 
 from __future__ import annotations
@@ -47,12 +47,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from vs_mujoco.exceptions import ControlError, EstimationError, ProjectionError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout
-from vs_mujoco.geometry.frames import make_transform, pose_error, se3_exp
+from vs_mujoco.geometry.frames import pose_error, se3_exp
 from vs_mujoco.geometry.least_squares import pixel_weighted_solve
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.geometry.projection import Projection
@@ -62,12 +61,13 @@ from vs_mujoco.geometry.targets import (
     project_targets,
     stacked_features,
 )
+from vs_mujoco.perception.starts import random_starts, roll_aligned_start
 from vs_mujoco.scene.settings import EstimationConfig
 
 __all__ = ["MAX_CONDITION", "SAME_POSE_M", "SAME_POSE_RAD", "STOP_DIVERGED",
            "STOP_MAX_ITERATIONS", "STOP_SINGULAR", "TIE_PX", "STOP_STATIONARY", "STOP_THRESHOLD",
            "Estimate", "PoseUncertainty", "VvsRun", "estimate_displacement", "pose_uncertainty",
-           "random_starts", "roll_aligned_start", "servo"]
+           "servo"]
 
 STOP_THRESHOLD = "threshold"
 STOP_STATIONARY = "stationary"
@@ -261,47 +261,6 @@ def servo(model: tuple[Target, ...], s_desired: np.ndarray, layout: FeatureLayou
     if stop == STOP_STATIONARY and not converged:
         message = f"stationary at a {final:.2f} px residual: a local minimum"
     return VvsRun(start, np.array(poses), np.array(feats), errs_a, stop, converged, message)
-
-
-def random_starts(model: tuple[Target, ...], n: int, rng: np.random.Generator,
-                  max_angle_rad: float = np.pi) -> list[np.ndarray]:
-    """n poses of F0 rotated rigidly about the targets' centroid by random rotations (angle
-    uniform up to ``max_angle_rad``, axis uniform): the targets stay in front of the camera."""
-    c = np.mean([g.center for g in model], axis=0)
-    out = []
-    for _ in range(n):
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        R = Rotation.from_rotvec(axis * rng.uniform(0.0, max_angle_rad)).as_matrix()
-        # rotate the camera about c: x -> R (x - c) + c
-        out.append(make_transform(R, c - R @ c))
-    return out
-
-
-def roll_aligned_start(model: tuple[Target, ...], s_desired: np.ndarray,
-                       layout: FeatureLayout) -> np.ndarray | None:
-    """F0 rolled about its optical axis by the angle that best turns the targets' image
-    centroids at F0 into the desired ones (2-D Procrustes about their means, in normalised
-    coordinates), as a (4, 4) pose in F0; None with fewer than two targets or no image at F0.
-
-    A large roll about the optical axis (the rotation family: 90-170 degrees) is outside the
-    basin of the start at F0, and random starts seldom land near it. The image shows the roll
-    directly: the centroids turn by theta in the image when the camera turns by -theta about
-    z."""
-    names = layout.names
-    rows_x = [i for i, n in enumerate(names) if n.endswith(".Xbar")]
-    rows_y = [i for i, n in enumerate(names) if n.endswith(".Ybar")]
-    if len(rows_x) < 2 or len(rows_x) != len(rows_y):
-        return None
-    try:
-        s0, _ = stacked_features(project_targets(model, np.eye(4)), layout)
-    except ProjectionError:
-        return None
-    a = np.column_stack([s0[rows_x], s0[rows_y]])
-    b = np.column_stack([s_desired[rows_x], s_desired[rows_y]])
-    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
-    theta = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b))
-    return make_transform(Rotation.from_rotvec([0.0, 0.0, -theta]).as_matrix(), np.zeros(3))
 
 
 def estimate_displacement(model: tuple[Target, ...], s_desired: np.ndarray,

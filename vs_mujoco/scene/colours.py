@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = ["BOX_MARGIN", "LIGHT_FACTOR", "NOISE_MISCLASSIFICATION", "RENDER_SCALE",
-           "material_rgba", "noise_conflict", "palette_conflict", "pixel_box"]
+           "box_probability", "material_rgba", "noise_conflict", "palette_conflict", "pixel_box"]
 
 #: the range of the lighting factor on a target with emission 1 in the scene of
 #: models/scene_base.xml: 1 (emission) + 0.35 (headlight ambient), plus up to 0.5 + 0.5
@@ -83,8 +83,8 @@ def palette_conflict(colors: Sequence[Sequence[float]], extra: int = 0
 NOISE_MISCLASSIFICATION = 1e-7
 
 
-def _box_probability(values: np.ndarray, box: tuple[np.ndarray, np.ndarray], sigma: float
-                     ) -> np.ndarray:
+def box_probability(values: np.ndarray, box: tuple[np.ndarray, np.ndarray], sigma: float
+                    ) -> np.ndarray:
     """Probability that clean pixel values (N, 3) plus Gaussian noise of std sigma (rounded
     to 8 bits) land in the box (lo, hi), channel by channel, multiplied."""
     from scipy.special import ndtr
@@ -106,10 +106,10 @@ def noise_conflict(colors: Sequence[Sequence[float]], sigma: float, extra: int
     lit = [255.0 * RENDER_SCALE * k[:, None] * np.asarray(c, dtype=float)[None] for c in colors]
     boxes = [pixel_box(c, extra) for c in colors]
     for i, box in enumerate(boxes):
-        if _box_probability(greys, box, sigma).max() > NOISE_MISCLASSIFICATION:
+        if box_probability(greys, box, sigma).max() > NOISE_MISCLASSIFICATION:
             return (i, None)
         for j in range(len(colors)):
-            if j != i and _box_probability(lit[j], box, sigma).max() > NOISE_MISCLASSIFICATION:
+            if j != i and box_probability(lit[j], box, sigma).max() > NOISE_MISCLASSIFICATION:
                 return (i, j) if j < i else (j, i)
     return None
 
