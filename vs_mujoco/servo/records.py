@@ -1,5 +1,5 @@
 """Typed records of a run: its :class:`Status`, its :class:`Margins` and :class:`PoseError`, and
-the :class:`RunRecord` that ``result.json`` is written from (schema in the README).
+the :class:`RunRecord` that ``result.json`` is written from (schema: docs/guide/outputs.md).
 
 Everything that reads a run's outcome (the CLI, :mod:`vs_mujoco.studies.compare`,
 :mod:`vs_mujoco.studies.sweep`) reads these typed fields; :meth:`RunRecord.to_dict` and
@@ -90,7 +90,7 @@ class RunRecord:
         plan: the plan's summary (None with ``no_plan`` or if not reached).
         warnings: outputs that could not be written.
         frames ... last_command_rad_s: the loop's outcome (None if the loop did not run); see
-            the README's result.json table.
+            the result.json table of docs/guide/outputs.md.
         wall_time_s: the whole run's wall time [s].
         tracking: how the executed path followed the tracked one
             (:func:`vs_mujoco.pipeline.run.tracking_metrics`; None if the loop did not run).
