@@ -68,7 +68,8 @@ class FieldReader:
     def table(self, data: dict, key: str, allowed: set[str], required: bool) -> dict:
         if key not in data:
             if required:
-                raise self.err(key, f"missing table [{key}]; add it (see docs/guide/scene-format.md)")
+                raise self.err(key, f"missing table [{key}]; add it (see "
+                               "docs/guide/scene-format.md)")
             return {}
         t = data[key]
         if not isinstance(t, dict):
