@@ -39,6 +39,9 @@ plugins:
           paths: [.]
           options:
             docstring_style: google
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
             show_source: false
             show_root_heading: true
             members_order: source

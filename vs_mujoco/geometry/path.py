@@ -129,7 +129,7 @@ class PolynomialPath:
         return self.poses(np.array([w]))[0]
 
     def length(self, n: int = 2001) -> float:
-        """Arc length of the translation t(w) over [0, 1] [m]: the sum of the chords of an
+        """Arc length [m] of the translation t(w) for w in [0, 1]: the sum of the chords of an
         n-point polyline (a slight under-estimate)."""
         p = self.poses(np.linspace(0.0, 1.0, n))[:, :3, 3]
         return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
