@@ -91,7 +91,8 @@ def _samples(prob, T_end, seed, n_paths, n_w):
     for _ in range(n_paths):
         path = _random_path(T_end, rng)
         w = rng.uniform(0, 1, n_w)
-        yield path, w, path_terms(path, prob, chebyshev_w()), path_terms(path, prob, w)
+        yield (path, w, path_terms(path, prob.model, chebyshev_w()),
+               path_terms(path, prob.model, w))
 
 
 def _values(p, w):
@@ -165,7 +166,7 @@ def test_each_polynomial_result_carries_its_own_constraints_margin():
     path = _random_path(T_end, np.random.default_rng(13))
     _, results = evaluate(path, prob)
     by_name = {r.name: r for r in results}
-    exact = path_terms(path, prob, chebyshev_w())
+    exact = path_terms(path, prob.model, chebyshev_w())
     n = 0
     for c in prob.constraints:
         for name in c.polynomials(exact):

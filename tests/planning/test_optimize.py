@@ -13,11 +13,10 @@ from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Obstacle
 from vs_mujoco.geometry.projection import ellipse_gap_px
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets, targets_in_frame
-from vs_mujoco.planning.certify import constraint_polynomials, poly_min
+from vs_mujoco.planning.certify import build_terms, constraint_polynomials, poly_min
 from vs_mujoco.planning.optimize import evaluate_path, plan_path
 from vs_mujoco.planning.plan import require_feasible
 from vs_mujoco.planning.problem import Problem
-from vs_mujoco.planning.terms import build_terms
 from vs_mujoco.sim.views import resolve_views
 
 INTR = Intrinsics(448.0, 453.0, 399.0, 302.0, 800, 600)
@@ -88,7 +87,7 @@ def test_polynomials_are_the_true_geometry_despite_non_unit_q(which, circles_sce
         path = _random_path(views.T_initial_desired, rng, scale=0.6)
         w = np.linspace(0.05, 0.95, 7)
         values, pieces = build_terms(path, prob, w)
-        Q = pieces["Q"]
+        Q = pieces.Q
         assert np.abs(Q - 1).max() > 0.05  # the case the fix is for
         for i, T in enumerate(path.poses(w)):
             T_cw = invert_transform(T)
@@ -96,16 +95,16 @@ def test_polynomials_are_the_true_geometry_despite_non_unit_q(which, circles_sce
                 projs = project_targets(prob.model, T)
             except ProjectionError:
                 continue
-            for g, pr, pc in zip(prob.model, projs, pieces["targets"], strict=True):
+            for g, pr, pc in zip(prob.model, projs, pieces.targets, strict=True):
                 z = (T_cw[:3, :3] @ g.center + T_cw[:3, 3])[2]
                 np.testing.assert_allclose(values[f"{g.name}.depth"][i] / Q[i],
                                            z - g.radius - prob.config.depth_margin, atol=1e-12)
-                k = np.array([c[i] for c in pc["k"]])
+                k = np.array([c[i] for c in pc.k])
                 ratio = k / pr.conic
                 assert np.ptp(ratio) <= 1e-8 * np.abs(ratio).max()
                 if g.kind == "circle":
                     assert ratio[0] > 0
-                gd = pc["gd"][i]
+                gd = pc.gd[i]
                 e = pr.ellipse
                 np.testing.assert_allclose(values[f"{g.name}.fov_right"][i] / gd**3,
                                            (R - e.xc) ** 2 - e.mu20, rtol=1e-7, atol=1e-12)
@@ -285,8 +284,8 @@ def test_arm_reach_margin_and_polynomial_match_the_wrist_point_by_forward_kinema
     for _ in range(5):
         path = _random_path(views.T_initial_desired, rng, scale=0.5)
         w = np.linspace(0.0, 1.0, 7)
-        m = c.margin(path_terms(path, prob, w))
-        poly = c.polynomials(path_terms(path, prob, chebyshev_w()))["arm.reach"]
+        m = c.margin(path_terms(path, prob.model, w))
+        poly = c.polynomials(path_terms(path, prob.model, chebyshev_w()))["arm.reach"]
         q = views.q_initial
         for wi, mi, T in zip(w, m, path.poses(w), strict=True):
             Tw = views.T_world_initial @ T

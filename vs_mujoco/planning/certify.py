@@ -17,23 +17,43 @@ from vs_mujoco.geometry.path import PolynomialPath, chebyshev_w
 from vs_mujoco.planning.constraint import unit_scale
 from vs_mujoco.planning.plan import ConstraintResult
 from vs_mujoco.planning.problem import Problem
-from vs_mujoco.planning.terms import build_terms, path_terms
+from vs_mujoco.planning.terms import PathTerms, Term, path_terms
 
-__all__ = ["GRID", "constraint_polynomials", "evaluate", "g_star", "margins", "poly_min"]
+__all__ = ["GRID", "build_terms", "constraint_polynomials", "evaluate", "g_star", "margins",
+           "poly_min"]
 
 GRID = 201  # samples for the reported margins
 
 
-def _chebyshev(p) -> Chebyshev:
+def _chebyshev(p: Chebyshev | float) -> Chebyshev:
     """A constraint polynomial as a Chebyshev polynomial on [0, 1] (constants included)."""
     return p if isinstance(p, Chebyshev) else Chebyshev([p], domain=[0, 1])
+
+
+def build_terms(path: PolynomialPath, prob: Problem,
+                w: Term) -> tuple[dict[str, Term], PathTerms[Term]]:
+    """The constraint polynomials (or their values at w) and the path's terms.
+
+    Args:
+        w: a numpy array of abscissae (values) or :func:`chebyshev_w` (exact polynomials).
+
+    Returns:
+        (polys, terms): ``polys`` maps constraint polynomial name -> polynomial (must be > 0),
+        from every constraint of ``prob.constraints``; ``terms`` is :func:`path_terms` of
+        ``prob.model``.
+    """
+    terms = path_terms(path, prob.model, w)
+    polys: dict[str, Term] = {}
+    for c in prob.constraints:
+        polys.update(c.polynomials(terms))
+    return polys, terms
 
 
 def margins(path: PolynomialPath, prob: Problem,
             w: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     """Geometric margins on the samples ``w`` (N,): name -> (values (N,), unit). >= 0 is
     satisfied."""
-    terms = path_terms(path, prob, w)
+    terms = path_terms(path, prob.model, w)
     return {c.name: (c.margin(terms), c.unit) for c in prob.constraints}
 
 
@@ -85,14 +105,14 @@ def evaluate(path: PolynomialPath, prob: Problem, certify: bool = True,
         named ``"<polynomial> (polynomial)"``, with its constraint's margin and its minimum.
     """
     w = np.linspace(0.0, 1.0, grid)
-    terms = path_terms(path, prob, w)
+    terms = path_terms(path, prob.model, w)
     ms = [(c, c.margin(terms)) for c in prob.constraints]
     results = []
     for c, v in ms:
         i = int(np.argmin(v))
         results.append(ConstraintResult(c.name, c.unit, float(v[i]), float(w[i])))
     if certify:
-        exact = path_terms(path, prob, chebyshev_w())
+        exact = path_terms(path, prob.model, chebyshev_w())
         for c, v in ms:
             i = int(np.argmin(v))
             for name, p in c.polynomials(exact).items():

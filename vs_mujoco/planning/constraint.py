@@ -23,6 +23,7 @@ import numpy as np
 
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.primitives import Target
+from vs_mujoco.planning.terms import PathTerms, Term
 
 __all__ = ["INVALID_PX", "M_SCALE", "PX_SCALE", "Constraint", "TargetPair", "pairs", "unit_scale"]
 
@@ -65,7 +66,7 @@ class Constraint(ABC):
         return unit_scale(self.unit)
 
     @abstractmethod
-    def polynomials(self, terms: dict) -> dict:
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
         """Polynomial name -> polynomial that must stay > 0 on [0, 1].
 
         Args:
@@ -77,7 +78,7 @@ class Constraint(ABC):
             ``{}`` for a sampled-only constraint. Only the sign of a polynomial matters.
         """
 
-    def margin(self, terms: dict) -> np.ndarray:
+    def margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
         """The geometric margin [``unit``] on the samples: (N,), >= 0 where satisfied.
 
         Args:
@@ -87,7 +88,7 @@ class Constraint(ABC):
             return self._margin(terms)
 
     @abstractmethod
-    def _margin(self, terms: dict) -> np.ndarray:
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
         """:meth:`margin` without the floating-point warnings switched off."""
 
 

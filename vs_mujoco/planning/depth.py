@@ -14,6 +14,7 @@ import numpy as np
 
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.planning.constraint import Constraint
+from vs_mujoco.planning.terms import PathTerms, Term
 
 __all__ = ["Depth"]
 
@@ -32,13 +33,13 @@ class Depth(Constraint):
     def name(self) -> str:
         return f"{self.target.name}.depth"
 
-    def _value(self, terms: dict):
+    def _value(self, terms: PathTerms[Term]) -> Term:
         """``Q (z_o - r - margin)``: a polynomial or (N,) values, as ``terms``."""
-        x = terms["targets"][self.index]["x"]
-        return x[2] - (self.target.radius + self.depth_margin) * terms["Q"]
+        x = terms.targets[self.index].x
+        return x[2] - (self.target.radius + self.depth_margin) * terms.Q
 
-    def polynomials(self, terms: dict) -> dict:
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
         return {self.name: self._value(terms)}
 
-    def _margin(self, terms: dict) -> np.ndarray:
-        return self._value(terms) / terms["Q"]
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
+        return self._value(terms) / terms.Q

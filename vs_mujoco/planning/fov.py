@@ -25,7 +25,7 @@ import numpy as np
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.planning.constraint import INVALID_PX, Constraint
-from vs_mujoco.planning.terms import ellipse_moments
+from vs_mujoco.planning.terms import PathTerms, Term, ellipse_moments
 
 __all__ = ["FieldOfView"]
 
@@ -45,9 +45,9 @@ class FieldOfView(Constraint):
     def name(self) -> str:
         return f"{self.target.name}.fov"
 
-    def polynomials(self, terms: dict) -> dict:
-        p = terms["targets"][self.index]
-        k, gd, Nx, Ny, V = p["k"], p["gd"], p["Nx"], p["Ny"], p["V"]
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
+        p = terms.targets[self.index]
+        k, gd, Nx, Ny, V = p.k, p.gd, p.Nx, p.Ny, p.V
         L, R, T, B = self.box
         nm = self.target.name
         return {
@@ -62,11 +62,12 @@ class FieldOfView(Constraint):
             f"{nm}.fov_top_side": Ny - T * gd,
         }
 
-    def _margin(self, terms: dict) -> np.ndarray:
-        X, Y, m20, _, m02, valid = ellipse_moments(terms["targets"][self.index])
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
+        e = ellipse_moments(terms.targets[self.index])
+        X, Y, valid = e.X, e.Y, e.valid
         L, R, T, B = self.box
         intr = self.intr
-        sx, sy = np.sqrt(np.where(valid, m20, 1.0)), np.sqrt(np.where(valid, m02, 1.0))
+        sx, sy = np.sqrt(np.where(valid, e.mu20, 1.0)), np.sqrt(np.where(valid, e.mu02, 1.0))
         fov = np.minimum.reduce([intr.fx * (R - X - sx), intr.fx * (X - sx - L),
                                  intr.fy * (B - Y - sy), intr.fy * (Y - sy - T)])
         return np.where(valid, fov, INVALID_PX)

@@ -12,7 +12,7 @@ import numpy as np
 
 from vs_mujoco.geometry.primitives import Obstacle
 from vs_mujoco.planning.constraint import Constraint
-from vs_mujoco.planning.terms import _sq
+from vs_mujoco.planning.terms import PathTerms, Term, norm_sq
 
 __all__ = ["ObstacleClearance"]
 
@@ -29,14 +29,14 @@ class ObstacleClearance(Constraint):
     def name(self) -> str:
         return f"obstacle{self.index}"
 
-    def _distance_sq(self, terms: dict):
+    def _distance_sq(self, terms: PathTerms[Term]) -> Term:
         """``|l - t(w)|^2`` [m^2]: a polynomial or (N,) values, as ``terms``."""
-        return _sq([self.obstacle.center[i] - terms["t"][i] for i in range(3)])
+        return norm_sq([self.obstacle.center[i] - terms.t[i] for i in range(3)])
 
-    def polynomials(self, terms: dict) -> dict:
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
         # + 0 Q: a polynomial (not a constant) even where t(w) is constant
         return {self.name: self._distance_sq(terms) - self.obstacle.safe_distance**2
-                + 0.0 * terms["Q"]}
+                + 0.0 * terms.Q}
 
-    def _margin(self, terms: dict) -> np.ndarray:
-        return np.sqrt(self._distance_sq(terms)) - self.obstacle.safe_distance + 0.0 * terms["w"]
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
+        return np.sqrt(self._distance_sq(terms)) - self.obstacle.safe_distance + 0.0 * terms.w

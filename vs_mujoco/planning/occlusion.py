@@ -21,7 +21,7 @@ import numpy as np
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.projection import sphere_cone_gap
 from vs_mujoco.planning.constraint import INVALID_PX, TargetPair
-from vs_mujoco.planning.terms import _dot, _sq, ellipse_moments
+from vs_mujoco.planning.terms import EllipseMoments, PathTerms, Term, dot, ellipse_moments, norm_sq
 
 __all__ = ["Eq47Separation", "SphereOcclusion", "eq47_gap_px"]
 
@@ -32,45 +32,43 @@ class SphereOcclusion(TargetPair):
 
     what = "occlusion"
 
-    def polynomials(self, terms: dict) -> dict:
-        Q = terms["Q"]
-        xa, xb = terms["targets"][self.ia]["x"], terms["targets"][self.ib]["x"]
-        s = _dot(xa, xb) + self.a.radius * self.b.radius * Q * Q
-        Pa = _sq(xa) - self.a.radius**2 * Q * Q
-        Pb = _sq(xb) - self.b.radius**2 * Q * Q
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
+        Q = terms.Q
+        xa, xb = terms.targets[self.ia].x, terms.targets[self.ib].x
+        s = dot(xa, xb) + self.a.radius * self.b.radius * Q * Q
+        Pa = norm_sq(xa) - self.a.radius**2 * Q * Q
+        Pb = norm_sq(xb) - self.b.radius**2 * Q * Q
         return {self.name: Pa * Pb - s * s}
 
-    def _margin(self, terms: dict) -> np.ndarray:
-        Q = terms["Q"]
-        gap = sphere_cone_gap(np.array(terms["targets"][self.ia]["x"]) / Q, self.a.radius,
-                              np.array(terms["targets"][self.ib]["x"]) / Q, self.b.radius)
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
+        Q = terms.Q
+        gap = sphere_cone_gap(np.array(terms.targets[self.ia].x) / Q, self.a.radius,
+                              np.array(terms.targets[self.ib].x) / Q, self.b.radius)
         return np.sqrt(self.intr.fx * self.intr.fy) * gap - self.margin_px
 
 
-def eq47_gap_px(e1, e2, intr: Intrinsics) -> np.ndarray:
+def eq47_gap_px(e1: EllipseMoments, e2: EllipseMoments, intr: Intrinsics) -> np.ndarray:
     """The paper's eq. (47): centre distance minus the two centre-to-boundary distances along
     the centre line [px] (necessary, not sufficient, for disjoint ellipses).
 
     Args:
         e1, e2: :func:`~vs_mujoco.planning.terms.ellipse_moments` of the two targets
-            (normalised coordinates), each entry (N,).
+            (normalised coordinates), each field (N,).
         intr: gives the px (fx, fy).
 
     Returns:
         (N,) [px], INVALID_PX where either image is not a real ellipse.
     """
-    X1, Y1, a1, b1, c1, v1 = e1
-    X2, Y2, a2, b2, c2, v2 = e2
-    dx, dy = intr.fx * (X2 - X1), intr.fy * (Y2 - Y1)
+    dx, dy = intr.fx * (e2.X - e1.X), intr.fy * (e2.Y - e1.Y)
     dist = np.hypot(dx, dy)
     ux, uy = dx / dist, dy / dist
 
-    def reach(a, b, c):  # 1 / sqrt(u^T S^-1 u), S the px shape matrix
-        A, Bm, C = a * intr.fx**2, b * intr.fx * intr.fy, c * intr.fy**2
+    def reach(e: EllipseMoments) -> np.ndarray:  # 1 / sqrt(u^T S^-1 u), S the px shape matrix
+        A, Bm, C = e.mu20 * intr.fx**2, e.mu11 * intr.fx * intr.fy, e.mu02 * intr.fy**2
         det = A * C - Bm * Bm
         return 1.0 / np.sqrt((C * ux * ux - 2 * Bm * ux * uy + A * uy * uy) / det)
 
-    return np.where(v1 & v2, dist - reach(a1, b1, c1) - reach(a2, b2, c2), INVALID_PX)
+    return np.where(e1.valid & e2.valid, dist - reach(e1) - reach(e2), INVALID_PX)
 
 
 class Eq47Separation(TargetPair):
@@ -79,10 +77,10 @@ class Eq47Separation(TargetPair):
 
     what = "separation"
 
-    def polynomials(self, terms: dict) -> dict:
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
         return {}
 
-    def _margin(self, terms: dict) -> np.ndarray:
-        e1 = ellipse_moments(terms["targets"][self.ia])
-        e2 = ellipse_moments(terms["targets"][self.ib])
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
+        e1 = ellipse_moments(terms.targets[self.ia])
+        e2 = ellipse_moments(terms.targets[self.ib])
         return eq47_gap_px(e1, e2, self.intr) - self.margin_px

@@ -48,7 +48,7 @@ def plan_path(T_end: np.ndarray, prob: Problem, rng: np.random.Generator | None 
 
     chord = max(float(np.linalg.norm(T_end[:3, 3])), 1e-3)
 
-    def objective(x):
+    def objective(x: np.ndarray) -> float:
         nonlocal n_eval
         n_eval += 1
         p = base.with_free(x)

@@ -19,7 +19,7 @@ import numpy as np
 
 from vs_mujoco.geometry.path import scaled_rotation_transpose_apply
 from vs_mujoco.planning.constraint import Constraint
-from vs_mujoco.planning.terms import _sq
+from vs_mujoco.planning.terms import PathTerms, Term, norm_sq
 
 __all__ = ["ArmReach", "Reach"]
 
@@ -58,18 +58,18 @@ class ArmReach(Constraint):
     def name(self) -> str:
         return "arm.reach"
 
-    def _scaled_offset(self, terms: dict) -> list:
+    def _scaled_offset(self, terms: PathTerms[Term]) -> list[Term]:
         """``Q (t - s) + Rt p_c`` (3 terms): Q times the wrist point's offset from the
         shoulder. ``Rt p = Rt(q*)^T p`` with the conjugate quaternion q*."""
-        q = terms["q"]
+        q = terms.q
         rp = scaled_rotation_transpose_apply([-q[0], -q[1], -q[2], q[3]],
                                              list(self.reach.wrist_in_camera))
-        Q, t, s = terms["Q"], terms["t"], self.reach.shoulder
+        Q, t, s = terms.Q, terms.t, self.reach.shoulder
         return [Q * (t[i] - s[i]) + rp[i] for i in range(3)]
 
-    def polynomials(self, terms: dict) -> dict:
-        Q = terms["Q"]
-        return {self.name: self.reach.radius**2 * Q * Q - _sq(self._scaled_offset(terms))}
+    def polynomials(self, terms: PathTerms[Term]) -> dict[str, Term]:
+        Q = terms.Q
+        return {self.name: self.reach.radius**2 * Q * Q - norm_sq(self._scaled_offset(terms))}
 
-    def _margin(self, terms: dict) -> np.ndarray:
-        return self.reach.radius - np.sqrt(_sq(self._scaled_offset(terms))) / terms["Q"]
+    def _margin(self, terms: PathTerms[np.ndarray]) -> np.ndarray:
+        return self.reach.radius - np.sqrt(norm_sq(self._scaled_offset(terms))) / terms.Q
