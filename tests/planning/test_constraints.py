@@ -63,7 +63,7 @@ def _scene(name):
 
 def _problem(name, shift=0.0, reach_radius=None, **cfg):
     """The pipeline's planning problem of a scene (obstacles included), settings changed;
-    with ``reach_radius`` [m], the arm's reach (stages.arm_reach) at that radius."""
+    with ``reach_radius`` [m], the arm's reach (arm.arm_reach) at that radius."""
     from vs_mujoco.planning.arm import arm_reach
     from vs_mujoco.sim.robot import Kinematics
 

@@ -2,7 +2,8 @@
 (the paper's Sections 4.1-4.2).
 
 Every constraint is a polynomial in the path abscissa w that must stay positive on [0, 1]
-(eq. 44). They are built with + - * from the path's q(w) and t(w) (:mod:`vs_mujoco.path`):
+(eq. 44). They are built with + - * from the path's q(w) and t(w)
+(:mod:`vs_mujoco.geometry.path`):
 as exact ``numpy.polynomial.Chebyshev`` polynomials on [0, 1] (the products are convolutions
 in the Chebyshev basis, well conditioned where the paper's monomial coefficients reach 1e35),
 or, by the very same code, as values at sample points.
@@ -19,10 +20,14 @@ polynomial(s) and its sampled geometric margin:
 * :mod:`.separation`: circle pairs by eq. (47) (sampled only).
 
 The rest: :mod:`.terms` (the shared q(w), t(w), conics and ellipse terms), :mod:`.problem`
-(:class:`Problem` and its constraints), :mod:`.certify` (margins, g*, exact minima),
-:mod:`.optimize` (Nelder-Mead on g*), :mod:`.plan` (:class:`Plan`, segmentation, plan.json).
+(:class:`~.problem.Problem` and its constraints), :mod:`.certify` (margins, g*, exact
+minima), :mod:`.optimize` (Nelder-Mead on g*), :mod:`.plan` (:class:`~.plan.Plan`,
+segmentation, plan.json), :mod:`.trajectory` (the time law and the timed reference),
+:mod:`.execution_check` (the kinematic dry run), :mod:`.arm` (the arm's reach, IK and
+execution checks), :mod:`.scene_planner` (a scene's planning task).
 
-Corrections to the paper (../shared/notes/seed-math.md, checked in tests/test_planner.py):
+Corrections to the paper (see the documentation; checked in tests/planning/test_optimize.py
+and tests/planning/test_constraints.py):
 
 * |q(w)| != 1. With ``Q = |q(w)|^2`` (degree 2 sigma) the camera-frame centre and normal built
   from eq. (25) are ``Q x`` and ``Q n``; the radius terms are scaled to match (``r Q``,
@@ -45,5 +50,5 @@ m in space), computed on a dense grid of w. ``g*`` is the smallest margin over c
 w, each divided by its unit scale (100 px; 0.1 m): dimensionless, > 0 iff every margin holds.
 The free coefficients (b, d) are chosen by Nelder-Mead to raise g* (:mod:`.optimize`). A plan
 is feasible when g* > ``g_star_margin`` on the grid *and* every polynomial's exact minimum on
-[0, 1] is positive (:func:`poly_min`).
+[0, 1] is positive (:func:`~.certify.poly_min`).
 """

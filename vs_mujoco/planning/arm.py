@@ -1,6 +1,7 @@
-"""The planner's arm-awareness: the arm's reach as a planning constraint, whether the arm's
-IK chain can follow a planned camera path (and execute it), and the other joint
-configurations tried at the path's end when it cannot.
+"""The planner's arm-awareness: the arm's reach as a planning constraint
+(:func:`arm_reach`), whether the arm can follow a planned camera path and execute it
+(:func:`check_reachable`, :func:`arm_follows`), and the other joint configurations tried at
+the path's end when it cannot (:func:`arm_end_candidates`).
 """
 
 from __future__ import annotations
@@ -10,24 +11,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vs_mujoco.exceptions import (
-    UnreachablePoseError,
-)
+from vs_mujoco.exceptions import UnreachablePoseError
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec
 from vs_mujoco.planning.execution_check import dry_run
 from vs_mujoco.planning.plan import Plan
 from vs_mujoco.planning.reach import Reach
 from vs_mujoco.planning.trajectory import time_law
 from vs_mujoco.scene.settings import ControllerConfig
+from vs_mujoco.servo.control import SINGULAR_REGION
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import Views
+
+__all__ = ["ARM_END_RANDOM", "ARM_END_TURNS", "CONTINUATION", "END_EXCUSE_M", "END_EXCUSE_RAD",
+           "REACH_MARGIN_M", "ArmChain", "EndCandidates", "arm_end_candidates", "arm_follows",
+           "arm_reach", "check_reachable"]
 
 #: the planner keeps the wrist point this far [m] inside the arm's reach (the numerical
 #: maximum, Kinematics.wrist_reach_m), or as far as the path's ends are where they are closer
 REACH_MARGIN_M = 0.02
 
+#: the end configurations to try for an end pose (4, 4, world): (name, q (7,) [rad]) each, as
+#: :func:`arm_end_candidates` gives them
 EndCandidates = Callable[[np.ndarray], list[tuple[str, np.ndarray]]]
-
 
 
 def arm_reach(kin: Kinematics, views: Views, T_estimate: np.ndarray) -> Reach:
@@ -45,14 +50,10 @@ def arm_reach(kin: Kinematics, views: Views, T_estimate: np.ndarray) -> Reach:
 #: path points this close to the planned end (position [m] and rotation [rad]) are not
 #: required reachable: the planned end is the VVS estimate, several cm from the desired view
 #: on random scenes, and beyond the arm's reach there the final convergence on the measured
-#: view takes over; the desired view itself was taken by the arm. Set on the sphere scenes of
-#: seeds 7000-7099 (tuning data since): checking every end but the last refused 5 of 100, on 4
-#: of which the straight strategy, following the same path, converged; the refused points of
-#: spheres_07041 and 07045 were 5.6 and 5.4 cm, 7.4 and 5.4 degrees from the planned end, with
-#: estimates 12.7 and 5.7 cm off.
+#: view takes over; the desired view itself was taken by the arm. Without the excuse the
+#: check refuses paths the arm does follow to convergence, at points a few cm and degrees from
+#: a planned end several cm off the desired view.
 END_EXCUSE_M = 0.1
-
-
 END_EXCUSE_RAD = 0.2
 
 
@@ -66,8 +67,6 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
     of a singularity (smallest singular value of the camera Jacobian). The desired view itself
     must lie outside the controller's damped region (``SINGULAR_REGION``): there the arm
     cannot follow the commanded twist, and the run would time out."""
-    from vs_mujoco.servo.control import SINGULAR_REGION
-
     s_end = kin.jacobian_smin(views.q_desired)
     if s_end < SINGULAR_REGION:
         return False, (f"the desired view needs the arm near a singular configuration "
@@ -102,13 +101,11 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
 #: other configurations at the path's end for the time law's IK chain, tried in this order
 #: when the arm does not execute the plan on the desired view's: IK at the planned end seeded
 #: at the desired view's configuration with joint 7, then joint 5, turned by these [rad] (the
-#: joints a 130-170 degree roll holds at their margins), then ARM_END_RANDOM seeded random
-#: configurations. Found on fov_spheres_08512 and 08520 (tuning seeds): refused on the desired
-#: view's branch (joint 7, and joints 4 and 7, held), executed on j7 + 1 and j5 - 2.
+#: joints a large camera roll holds at their margins), then ARM_END_RANDOM seeded random
+#: configurations. A plan refused on the desired view's branch, with those joints held, can
+#: execute on a branch with joint 7 or 5 turned by one or two radians.
 ARM_END_TURNS = ((6, 1.0), (6, -1.0), (6, 2.0), (6, -2.0),
                  (4, 1.0), (4, -1.0), (4, 2.0), (4, -2.0))
-
-
 ARM_END_RANDOM = 4
 
 
@@ -119,8 +116,6 @@ def arm_end_candidates(kin: Kinematics, views: Views, T_end: np.ndarray,
     ``ARM_END_RANDOM`` (deterministic), ``limit_margin`` inside the limits, outside the
     controller's damped region, each at least 0.1 rad (norm) from the desired view's and from
     the others."""
-    from vs_mujoco.servo.control import SINGULAR_REGION
-
     seeds = []
     for j, turn in ARM_END_TURNS:
         q = np.array(views.q_desired, dtype=float)
@@ -175,16 +170,15 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     trajectory tracker, the plan executed kinematically under the loop's joint command, timed
     by its time law, following the path and settling on the desired view
     (:func:`vs_mujoco.planning.execution_check.dry_run`, ``T_world_final`` the believed desired
-    view: on seeds
-    8500-8599 the four feasible plans that timed out passed the first check and failed the
-    second; ``planner.check_execution``, on by default). Where it does not on the time law's
-    chain towards the desired view's configuration, the chain by continuation from the arm's
-    start (:meth:`Kinematics.follow_poses`; name ``CONTINUATION``) and then the chain towards
-    each of :func:`arm_end_candidates` are executed in turn (``end_candidates``: the same,
-    given the end pose (4, 4, world), e.g. memoised over the paths of one task). The
-    continuation comes first: the seeded chain jumps to the desired view's branch where the
-    two branches do not meet (on fov_spheres_08837, a tuning scene of seeds 8800-8899, it
-    ended the path with joint 7 held at its margin, refused; the continuation executes it).
+    view; ``planner.check_execution``, on by default: a plan can pass the first check and
+    still stall the arm). Where it does not on the time law's chain towards the desired view's
+    configuration, the chain by continuation from the arm's start
+    (:meth:`Kinematics.follow_poses`; name ``CONTINUATION``) and then the chain towards each of
+    :func:`arm_end_candidates` are executed in turn (``end_candidates``: the same, given the
+    end pose (4, 4, world), e.g. memoised over the paths of one task). The continuation comes
+    first: the seeded chain jumps to the desired view's branch where the two branches do not
+    meet, and can end the path with a joint held at its margin where the continuation
+    executes it.
     Returns (ok, why not on the default chain, None or the other :class:`ArmChain` on which
     the arm executes it)."""
     ok, why = check_reachable(plan, kin, views)

@@ -1,12 +1,10 @@
 """Kinematic dry run: can the arm, under the loop's own joint command, execute a timed plan?
 
-The plan's IK check (:func:`vs_mujoco.planning.arm.check_reachable`) asks whether each sampled pose
-has *a* configuration within the limits; the arm, though, moves continuously from its start,
-its self-motion drawn by the null space, joints clamped at their margins. On the family
-sweep's seeds 8500-8599 all four runs that timed out on a feasible plan had every pose
-reachable and still stalled: the camera rolled by 130-170 degrees took joint 7 (or 5) to its
-margin on the arm's branch, and the joints left were near-singular there (the smallest
-singular value of the six remaining columns 0.013 on rotation_circles_08523).
+The plan's IK check (:func:`vs_mujoco.planning.arm.check_reachable`) asks whether each sampled
+pose has *a* configuration within the limits; the arm, though, moves continuously from its
+start, its self-motion drawn by the null space, joints clamped at their margins. A plan can
+have every pose reachable and still stall the arm: a large camera roll takes a joint (7 or 5)
+to its margin on the arm's branch, and the joints left can be near-singular there.
 
 :func:`dry_run` integrates the arm kinematically (no images, no dynamics) at the camera rate
 with the loop's :class:`~vs_mujoco.servo.control.JointCommand` (the same limits, task priority,
@@ -22,23 +20,15 @@ executable if, until the run's time limit, the camera
 * ends the path (at the time law's duration) with no joint within ``HELD_RAD`` of its margin,
 * and settles within ``END_TOL_M`` and ``END_TOL_RAD`` of ``T_world_final``.
 
-Why so (20 tuning scenes of seeds 8200-8799 where the check and the loop disagreed or
-the loop timed out; planned runs with the check off and the dry run of their first plans):
-aimed at the estimate, the check refused 10 of the 13 plans the loop executed. The estimate
-lies 1-16 cm from the desired view and, where the desired view is near the edge of the
-arm's reach, beyond it (the IK at the planned end fails: spheres_08715, 08744, 08752), so
-the kinematic arm stopped 0.4-6 cm short of it while the loop, led by the image to the
-desired view, converged. Settling on the desired view accepts those; the other two
-conditions refuse the 7 plans that timed out: joints held at their margins when the path
-ends (fov_spheres_08605, 08654, 08742, 08514: joint 5; rotation_circles_08523: joint 7) or
-an arm that never came near the path's end (rotation_circles_08789: 2.1 cm, re-planned and
-converged; rotation_spheres_08523: 4.1 cm). They also refuse 4 plans the loop executed
-(spheres_08215: 5.8 cm; fov_spheres_08218, 08228, 08677: joints 4, 2, and 2, 4, 7 held).
-With the check on, these 20 scenes give 10 converged runs, 10 refusals and no timeout. All
-of this is with the joint command's exact null-space projector
-(:func:`vs_mujoco.servo.control.null_projector`); with the damped one, the loop timed out on three
-more of them and the dry run passed fov_spheres_08742, which timed out. A stall is worse
-than a refusal, so the check is on by default (``planner.check_execution``).
+Why so: the path's end is the estimate, which lies a few cm from the desired view and, where
+the desired view is near the edge of the arm's reach, beyond it; a kinematic arm aimed at the
+estimate stops short of it where the loop, led by the image to the desired view, converges.
+Settling on the desired view accepts those plans. The other two conditions refuse the plans
+the loop stalls on: joints held at their margins when the path ends, or an arm that never
+comes near the path's end. The joint command's null-space projector is the exact one
+(:func:`vs_mujoco.servo.control.null_projector`): with a damped one the loop stalls on more
+plans and the dry run misses some of those stalls. A stall is worse than a refusal, so the
+check is on by default (``planner.check_execution``).
 """
 
 from __future__ import annotations
@@ -56,6 +46,7 @@ from vs_mujoco.servo.control import JointCommand
 from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 
 __all__ = ["END_TOL_M", "END_TOL_RAD", "NEAR_END_M", "DryRun", "dry_run"]
+
 #: how close to the final pose (the desired view, or the path's end) the camera must settle
 #: [m], [rad]
 END_TOL_M = 2e-3
@@ -148,51 +139,122 @@ def dry_run(path: PolynomialPath, law: TimeLaw, kin: Kinematics, T_world_f0: np.
     reached."""
     cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
                        PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian)
-    dt = 1.0 / cfg.camera_rate_hz
+    plan = _timed_plan(path, law, T_world_f0, T_world_final)
+    if settle_s is None:
+        settle_s = max(cfg.time_limit - law.duration, 0.0)
+    trace = _integrate(plan, kin, cmd, cfg, np.asarray(q0, dtype=float).copy(), settle_s)
+    return _outcome(plan, trace, kin, cmd, to_desired_view=T_world_final is not None)
+
+
+@dataclass(frozen=True)
+class _TimedPlan:
+    """The plan as the dry run commands it, on the time law's grid (N,).
+
+    Attributes:
+        path, law: the path and its time law.
+        T_world_f0: (4, 4) the path's start F0 in the world.
+        T_plan_end: (4, 4) the path's end in the world.
+        T_end: (4, 4) the pose to settle on once the path is done (world).
+        twists: (N, 6) the planned camera twist [m/s, rad/s], camera frame.
+        postures, rates: (N, 7) the time law's IK chain [rad] and its rate [rad/s]; None
+            without a chain.
+    """
+
+    path: PolynomialPath
+    law: TimeLaw
+    T_world_f0: np.ndarray
+    T_plan_end: np.ndarray
+    T_end: np.ndarray
+    twists: np.ndarray
+    postures: np.ndarray | None
+    rates: np.ndarray | None
+
+    def planned_pose(self, tau: float) -> np.ndarray:
+        """The planned camera pose (4, 4, world) at the time ``tau`` [s] of the path."""
+        return self.T_world_f0 @ self.path.pose(float(np.interp(tau, self.law.t, self.law.w)))
+
+    def feed_forward(self, cmd: JointCommand, tau: float, moving: bool) -> np.ndarray:
+        """The planned twist (6,) at ``tau`` [s] (zero once the path is done); sets the joint
+        command's posture and posture rate there (the rate zero once done)."""
+        law = self.law
+        ff = np.array([np.interp(tau, law.t, self.twists[:, j]) for j in range(6)]) if moving \
+            else np.zeros(6)
+        if self.postures is not None and self.rates is not None:
+            cmd.posture = np.array([np.interp(tau, law.t, self.postures[:, j])
+                                    for j in range(7)])
+            cmd.posture_rate = (np.array([np.interp(tau, law.t, self.rates[:, j])
+                                          for j in range(7)]) if moving else np.zeros(7))
+        return ff
+
+
+def _timed_plan(path: PolynomialPath, law: TimeLaw, T_world_f0: np.ndarray,
+                T_world_final: np.ndarray | None) -> _TimedPlan:
+    """The plan's twists and postures on the time law's grid, its end and the pose to settle
+    on (``T_world_final``, default the path's end)."""
     poses = path.poses(law.w)
     twists = camera_rates(poses, law.w) * law.wdot[:, None]
     postures = law.posture(law.w)
     rates = None if postures is None else np.gradient(postures, law.t, axis=0)
     T_plan_end = T_world_f0 @ poses[-1]
     T_end = T_plan_end if T_world_final is None else np.asarray(T_world_final)
-    p_plan_end = T_plan_end[:3, 3]
+    return _TimedPlan(path, law, T_world_f0, T_plan_end, T_end, twists, postures, rates)
+
+
+@dataclass(frozen=True)
+class _Trace:
+    """What the integration saw (:func:`_integrate`).
+
+    Attributes:
+        q: (7,) the joints at the last step [rad].
+        closest_m: the camera's closest approach to the path's end before the last step [m].
+        behind_w: see :attr:`DryRun.behind_w`; ``behind_to_end``: (m, rad) from the planned
+            pose there to the planned end, (None, None) where never behind.
+        held_at_path_end: the joints held when the path ended (None: it did not end).
+        min_limit_margin_rad, min_jacobian_smin: the smallest on the way.
+    """
+
+    q: np.ndarray
+    closest_m: float
+    behind_w: float | None
+    behind_to_end: tuple[float | None, float | None]
+    held_at_path_end: tuple[int, ...] | None
+    min_limit_margin_rad: float
+    min_jacobian_smin: float
+
+
+def _held_joints(q: np.ndarray, kin: Kinematics, cmd: JointCommand) -> tuple[int, ...]:
+    """The joints (1-based) within HELD_RAD of their margins at q (7,) [rad]."""
+    margin = np.minimum(q - kin.q_lower, kin.q_upper - q) - cmd.limit_margin
+    return tuple(int(j) + 1 for j in np.flatnonzero(margin < HELD_RAD))
+
+
+def _integrate(plan: _TimedPlan, kin: Kinematics, cmd: JointCommand, cfg: ControllerConfig,
+               q: np.ndarray, settle_s: float) -> _Trace:
+    """Step the arm at the camera rate from the joints ``q`` (7,) [rad] along the path, then
+    ``settle_s`` [s] on ``plan.T_end``: the planned twist plus ``cfg.gain`` times the pose
+    error, through the joint command; until settled, refused or out of time."""
+    law, dt, dur = plan.law, 1.0 / cfg.camera_rate_hz, plan.law.duration
+    p_plan_end = plan.T_plan_end[:3, 3]
     closest = np.inf
     held_at_end: tuple[int, ...] | None = None
-
-    def held_joints(q: np.ndarray) -> tuple[int, ...]:
-        """The joints (1-based) within HELD_RAD of their margins at q."""
-        margin = np.minimum(q - kin.q_lower, kin.q_upper - q) - cmd.limit_margin
-        return tuple(int(j) + 1 for j in np.flatnonzero(margin < HELD_RAD))
-
-    q = np.asarray(q0, dtype=float).copy()
-    dur = law.duration
-    if settle_s is None:
-        settle_s = max(cfg.time_limit - dur, 0.0)
     behind: float | None = None
     behind_end: tuple[float | None, float | None] = (None, None)
     min_m, min_s = kin.limit_margin(q), kin.jacobian_smin(q)
     t = 0.0
     while t < dur + settle_s:
         tau = min(t, dur)
-        k = min(int(np.searchsorted(law.t, tau)), len(law.t) - 1)
-        T_ref = T_world_f0 @ path.pose(float(np.interp(tau, law.t, law.w))) if t < dur \
-            else T_end
+        moving = t < dur
+        T_ref = plan.planned_pose(tau) if moving else plan.T_end
         T_cam = kin.camera_pose(q)
         closest = min(closest, float(np.linalg.norm(T_cam[:3, 3] - p_plan_end)))
         E = invert_transform(T_cam) @ T_ref
         e = np.concatenate([E[:3, 3], matrix_to_rotvec(E[:3, :3])])
-        if behind is None and t < dur and np.linalg.norm(e[:3]) > BEHIND_M:
-            behind = float(law.w[k])
-            D = invert_transform(T_ref) @ T_plan_end
+        if behind is None and moving and np.linalg.norm(e[:3]) > BEHIND_M:
+            behind = float(law.w[min(int(np.searchsorted(law.t, tau)), len(law.t) - 1)])
+            D = invert_transform(T_ref) @ plan.T_plan_end
             behind_end = (float(np.linalg.norm(D[:3, 3])),
                           float(np.linalg.norm(matrix_to_rotvec(D[:3, :3]))))
-        moving = t < dur
-        ff = np.array([np.interp(tau, law.t, twists[:, j]) for j in range(6)]) if moving \
-            else np.zeros(6)
-        if postures is not None and rates is not None:
-            cmd.posture = np.array([np.interp(tau, law.t, postures[:, j]) for j in range(7)])
-            cmd.posture_rate = (np.array([np.interp(tau, law.t, rates[:, j])
-                                          for j in range(7)]) if moving else np.zeros(7))
+        ff = plan.feed_forward(cmd, tau, moving)
         if not moving and np.linalg.norm(e[:3]) < 0.1 * END_TOL_M and \
                 np.linalg.norm(e[3:]) < 0.1 * END_TOL_RAD:
             break  # settled on the end
@@ -203,17 +265,26 @@ def dry_run(path: PolynomialPath, law: TimeLaw, kin: Kinematics, T_world_f0: np.
         q = q + qd * dt
         t += dt
         if t >= dur and held_at_end is None:  # the path is done: where is the arm?
-            held_at_end = held_joints(q)
+            held_at_end = _held_joints(q, kin, cmd)
         min_m, min_s = min(min_m, kin.limit_margin(q)), min(min_s, kin.jacobian_smin(q))
+    return _Trace(q, closest, behind, behind_end, held_at_end, min_m, min_s)
+
+
+def _outcome(plan: _TimedPlan, trace: _Trace, kin: Kinematics, cmd: JointCommand,
+             to_desired_view: bool) -> DryRun:
+    """The dry run's result from the arm's last step: the error to ``plan.T_end``, the joints
+    held there and what the others can still correct, and the three conditions."""
+    q = trace.q
     T_cam = kin.camera_pose(q)
-    closest = min(closest, float(np.linalg.norm(T_cam[:3, 3] - p_plan_end)))
-    E = invert_transform(T_cam) @ T_end
+    closest = min(trace.closest_m, float(np.linalg.norm(T_cam[:3, 3] - plan.T_plan_end[:3, 3])))
+    E = invert_transform(T_cam) @ plan.T_end
     de, dr = float(np.linalg.norm(E[:3, 3])), float(np.linalg.norm(matrix_to_rotvec(E[:3, :3])))
-    held = held_joints(q)
+    held = _held_joints(q, kin, cmd)
     free = np.delete(kin.camera_jacobian(q), [j - 1 for j in held], axis=1)
     free_smin = float(np.linalg.svd(free, compute_uv=False)[-1]) if free.shape[1] >= 6 \
         else 0.0
-    held_at_end = held if held_at_end is None else held_at_end
+    held_at_end = held if trace.held_at_path_end is None else trace.held_at_path_end
     return DryRun(de <= END_TOL_M and dr <= END_TOL_RAD and closest <= NEAR_END_M
-                  and not held_at_end, de, dr, behind, float(min_m), float(min_s), q, held,
-                  *behind_end, free_smin, closest, held_at_end, T_world_final is not None)
+                  and not held_at_end, de, dr, trace.behind_w, float(trace.min_limit_margin_rad),
+                  float(trace.min_jacobian_smin), q, held, *trace.behind_to_end, free_smin,
+                  closest, held_at_end, to_desired_view)

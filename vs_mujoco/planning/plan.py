@@ -80,8 +80,7 @@ class Plan:
             view's (:func:`vs_mujoco.planning.arm.arm_follows`); None: the desired view's.
         arm_continuation: the time law's IK chain is the arm's joint path by continuation
             from its start (:func:`vs_mujoco.planning.trajectory.time_law`), on which the arm
-            executes
-            the plan and not on the chain towards an end configuration.
+            executes the plan and not on the chain towards an end configuration.
     """
 
     path: PolynomialPath

@@ -1,5 +1,6 @@
-"""A scene's planning task: the planning problem from the scene and the estimate, and the plan
-the arm can follow (the optimised path, the straight one, or a re-planned one).
+"""A scene's planning task: the planning problem from the scene and the estimate
+(:func:`planning_problem`), and the plan the arm can follow (:func:`plan_scene`: the optimised
+path, the straight one, or a re-planned one).
 """
 
 from __future__ import annotations
@@ -20,12 +21,14 @@ from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import Views
 
+__all__ = ["IK_REPLANS", "plan_scene", "planning_problem"]
+
 
 def planning_problem(scene: Scene, model: tuple[Target, ...], views: Views,
                      reach: Reach | None = None) -> Problem:
     """The planner's input: the model in F0, the scene's obstacles moved into F0 (from the
     initial camera pose, as the model is), the estimated intrinsics, the planner settings,
-    and the arm's reach (:func:`arm_reach`) if given."""
+    and the arm's reach (:func:`~vs_mujoco.planning.arm.arm_reach`) if given."""
     T = invert_transform(views.T_world_initial)
     obstacles = tuple(Obstacle(T[:3, :3] @ o.center + T[:3, 3], o.safe_distance, o.radius)
                       for o in scene.obstacles)
@@ -42,11 +45,11 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
                rng: np.random.Generator | None = None) -> tuple[Plan, Plan]:
     """The straight (b = d = 0) evaluation and the planned path from F0 to ``T_estimate``.
 
-    The IK check (``planner.check_ik``, :func:`arm_follows`): when the arm cannot follow
-    the plan, the straight path is taken if it keeps every image constraint and the arm can
-    follow it; else up to ``IK_REPLANS`` other feasible paths are planned from random starts
-    and the first the arm can follow is taken (noted); else the plan is marked infeasible,
-    with a note saying where.
+    The IK check (``planner.check_ik``, :func:`~vs_mujoco.planning.arm.arm_follows`): when
+    the arm cannot follow the plan, the straight path is taken if it keeps every image
+    constraint and the arm can follow it; else up to ``IK_REPLANS`` other feasible paths are
+    planned from random starts and the first the arm can follow is taken (noted); else the
+    plan is marked infeasible, with a note saying where.
     """
     reach = arm_reach(kin, views, T_estimate) if scene.planner.check_ik and kin is not None \
         else None

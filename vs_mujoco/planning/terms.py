@@ -6,11 +6,8 @@ from eq. (25) are ``x = Q x_c`` and ``n = Q n_c``; the radius terms are scaled t
 conic is ``k = Q^4 delta^2 K(eq. 7)`` for a circle and ``k = -Q^2 K(eq. 9)`` for a sphere
 (positive-definite convention). All is built with + - * only, so the same code gives exact
 ``numpy.polynomial.Chebyshev`` polynomials on [0, 1] (w =
-:func:`~vs_mujoco.geometry.path.chebyshev_w`)
-or values at sample points (w a numpy array).
-
-Each term is of the type ``Term`` of w: a ``Chebyshev`` polynomial on [0, 1], or an array (N,)
-of values at the N samples.
+:func:`~vs_mujoco.geometry.path.chebyshev_w`) or values at sample points (w a numpy array (N,)):
+each term has the type ``Term`` of w.
 """
 
 from __future__ import annotations

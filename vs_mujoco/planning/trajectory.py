@@ -11,10 +11,9 @@ every command in any case.)
 
 The reference's features are the model's at the planned poses and ds*/dt their central
 difference in time; its last row is the measured desired view itself, which the loop then
-converges to as in segments mode. (Blending the offset between the planned end and the measured
-view into the whole path, ``s + w (s_desired - s(1))``, was measured and dropped: on
-two_circles, seeds 0-3, it took the camera 1.1-2.4 cm off the planned line against 0.5-1.0 cm
-without it, for the same time to converge.)
+converges to as in segments mode. (The offset between the planned end and the measured view
+is not blended into the whole path, ``s + w (s_desired - s(1))``: that takes the camera
+farther off the planned line, for no faster convergence.)
 """
 
 from __future__ import annotations
@@ -31,7 +30,7 @@ from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.geometry.targets import project_targets, stacked_features
 from vs_mujoco.scene.settings import ControllerConfig
-from vs_mujoco.servo.control import SINGULAR_REGION, damped_pinv
+from vs_mujoco.servo.control import SINGULAR_REGION, JointCommand, damped_pinv
 from vs_mujoco.servo.reference import Reference
 from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, Kinematics
 
@@ -53,9 +52,9 @@ class TimeLaw:
         wdot: (N,) dw/dt [1/s] (0 at both ends).
         v_per_w, omega_per_w: (N,) camera speed [m] and rotation speed [rad] per unit w.
         ik_w, ik_q: (P,) path abscissae and (P, 7) joint angles [rad] of the IK chain along the
-            path (from the arm's start, :func:`_joint_rates`): the branch
-            of the arm's self-motion the plan was checked on, which the joint command's
-            null space follows (:meth:`posture`); None where no chain was computed.
+            path (from the arm's start, :func:`_joint_rates`): the branch of the arm's
+            self-motion the plan was checked on, which the joint command's null space follows
+            (:meth:`posture`); None where no chain was computed.
         continuation: the chain is the arm's joint path by continuation from its start
             (asked for and found), not the one seeded towards an end configuration.
     """
@@ -100,9 +99,8 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
                  T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3,
                  q_hint: np.ndarray | None = None, continuation: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (a chain from q0),
-    the controller's damped inverse of J times xi there
-    (:func:`vs_mujoco.servo.control.damped_pinv`:
+    """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (a chain from q0), the
+    controller's damped inverse of J times xi there (:func:`vs_mujoco.servo.control.damped_pinv`:
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
     as the larger of the two IK points around each sample. Also the chain itself: its path
     abscissae (P,) and joint angles (P, 7). With ``q_hint`` (the desired view's
@@ -116,8 +114,6 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     chain: np.ndarray | None = None
     if continuation:
-        from vs_mujoco.servo.control import JointCommand
-
         dense, stop, _ = kin.follow_poses(T_world_f0 @ poses[1:], q0,
                                           limit_margin=JointCommand.limit_margin)
         if stop is None:  # dense[i]: the arm at poses[i]
