@@ -149,14 +149,16 @@ def path_terms(path: PolynomialPath, model: Sequence[Target], w: Term) -> PathTe
     Q = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
     targets = []
     for g in model:
-        x = tuple(scaled_rotation_transpose_apply(q, [g.center[i] - t[i] for i in range(3)]))
+        xs = scaled_rotation_transpose_apply(q, [g.center[i] - t[i] for i in range(3)])
+        x = (xs[0], xs[1], xs[2])
         if isinstance(g, Circle):
-            n = tuple(scaled_rotation_transpose_apply(q, list(g.normal)))
+            ns = scaled_rotation_transpose_apply(q, list(g.normal))
+            n = (ns[0], ns[1], ns[2])
             k = _circle_conic(g.radius, x, n, Q)
         else:
             k = _sphere_conic(g.radius, x, Q)
         targets.append(_target_terms(x, k))
-    return PathTerms(w, tuple(q), Q, tuple(t), tuple(targets))
+    return PathTerms(w, (q[0], q[1], q[2], q[3]), Q, (t[0], t[1], t[2]), tuple(targets))
 
 
 def ellipse_moments(piece: TargetTerms[np.ndarray]) -> EllipseMoments:
