@@ -7,8 +7,12 @@ from conftest import SCENES
 from vs_mujoco.geometry.projection import Ellipse
 from vs_mujoco.perception.extraction import STATUS_OK, Detection
 from vs_mujoco.scene.loader import load_scene
-from vs_mujoco.servo.evaluation import ellipse_rows, fov_margins_px, sphere_gaps_px
-from vs_mujoco.servo.loop import measured_margins
+from vs_mujoco.servo.evaluation import (
+    ellipse_rows,
+    fov_margins_px,
+    measured_margins,
+    sphere_gaps_px,
+)
 
 
 def _detections(rows, kinds):
@@ -63,7 +67,7 @@ def test_empty_and_single_frame_records(frames):
 
 
 def test_largest_semi_axis_equals_the_ellipses_own():
-    from vs_mujoco.servo.loop import largest_semi_axis_px
+    from vs_mujoco.servo.evaluation import largest_semi_axis_px
 
     rng = np.random.default_rng(4)
     es = [Ellipse.from_axes(*rng.uniform(0, 300, 2), *sorted(rng.uniform(1, 80, 2))[::-1],

@@ -131,21 +131,18 @@ def test_time_limit_ends_the_run_with_timeout(spheres_sim):
     assert accel_ratio(res.record) <= 1.0 + 1e-9
 
 
-def _faulty_run(sim, scene, monkeypatch, target, replacement):
-    import vs_mujoco.servo.loop as loop
-
-    monkeypatch.setattr(loop if target.startswith("_") else loop.JointCommand,
-                        target.split(".")[-1], replacement)
+def _faulty_run(sim, scene, monkeypatch, owner, name, replacement):
+    monkeypatch.setattr(owner, name, replacement)
     return _run(sim, scene)[0]
 
 
 def test_nan_in_the_interaction_matrix_ends_the_run_as_diverged(quick_sim, monkeypatch):
     """Item 9: a NaN in L at frame 5 ends the run at once as diverged with the cause; the
     record up to that frame is kept, and nothing non-finite was sent."""
-    import vs_mujoco.servo.loop as loop
+    import vs_mujoco.servo.decision as decision
 
     sim, scene = quick_sim
-    real = loop._interaction
+    real = decision.interaction_matrix
     calls = {"n": 0}
 
     def nan_after_5(*a, **kw):
@@ -153,7 +150,7 @@ def test_nan_in_the_interaction_matrix_ends_the_run_as_diverged(quick_sim, monke
         L = real(*a, **kw)
         return L * np.nan if calls["n"] > 5 else L
 
-    res = _faulty_run(sim, scene, monkeypatch, "_interaction", nan_after_5)
+    res = _faulty_run(sim, scene, monkeypatch, decision, "interaction_matrix", nan_after_5)
     assert res.status == "diverged" and "interaction matrix" in res.message, res.message
     assert res.frame == 5 and f"frame {res.frame}" in res.message
     r = res.record
@@ -167,7 +164,9 @@ def test_non_finite_joint_command_ends_the_run_as_diverged(quick_sim, monkeypatc
     sim, scene = quick_sim
     # (the planner's execution check runs the same joint command: it would refuse the plan)
     scene = without_execution_check(scene)
-    res = _faulty_run(sim, scene, monkeypatch, "JointCommand.parts",
+    from vs_mujoco.servo.control import JointCommand
+
+    res = _faulty_run(sim, scene, monkeypatch, JointCommand, "parts",
                       lambda self, J, twist, q, locked=None: (np.full(7, np.nan),
                                                               np.zeros(7)))
     assert res.status == "diverged" and "non-finite" in res.message, res.message
@@ -182,7 +181,7 @@ def test_exception_inside_a_frame_ends_the_run_with_error_and_the_record(quick_s
     import vs_mujoco.servo.loop as loop
 
     sim, scene = quick_sim
-    monkeypatch.setattr(loop, "_control", _raise_at(loop._control, 3))
+    monkeypatch.setattr(loop, "control_frame", _raise_at(loop.control_frame, 3))
     res = _run(sim, scene)[0]
     assert res.status == "error" and "ZeroDivisionError: injected" in res.message
     assert res.frame == 3 and len(res.record["t"]) > 3
@@ -190,10 +189,11 @@ def test_exception_inside_a_frame_ends_the_run_with_error_and_the_record(quick_s
 
 
 def _raise_at(fn, frame):
-    def wrapped(k, *a, **kw):
-        if k == frame:
+    """``fn`` (the loop's phase ``fn(ctx, state, ...)``), raising at ``frame``."""
+    def wrapped(ctx, st, *a, **kw):
+        if st.frame == frame:
             raise ZeroDivisionError("injected")
-        return fn(k, *a, **kw)
+        return fn(ctx, st, *a, **kw)
 
     return wrapped
 

@@ -8,7 +8,12 @@ all frames at once, off the loop's critical path:
   border, per frame (vectorised over frames and targets);
 * :func:`sphere_gaps_px`: the smallest signed gap between measured sphere images, per frame
   (vectorised over frames: :func:`vs_mujoco.geometry.projection.ellipse_gaps_px`);
-* :func:`true_features_px`: the analytic features from the true pose and the true K.
+* :func:`true_features_px`: the analytic features from the true pose and the true K;
+* :func:`evaluation_fields`: the :data:`EVALUATION_FIELDS` of a record, from the above and the
+  camera Jacobian at the logged joints.
+
+:func:`measured_margins` is the per-frame reference of the two margins, and
+:func:`largest_semi_axis_px` the largest semi-axis among the measured ellipses.
 
 Ellipse arrays are (N, M, 5) ``[xc, yc, mu20, mu11, mu02]`` in pixels (N frames, M targets),
 NaN where a target has no fitted ellipse.
@@ -16,18 +21,28 @@ NaN where a target has no fitted ellipse.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from vs_mujoco.exceptions import ProjectionError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout
-from vs_mujoco.geometry.projection import ellipse_gaps_px
-from vs_mujoco.geometry.targets import project_targets, stacked_features
+from vs_mujoco.geometry.primitives import Target
+from vs_mujoco.geometry.projection import ellipse_gap_px, ellipse_gaps_px
+from vs_mujoco.geometry.targets import ellipse_margin_px, project_targets, stacked_features
+from vs_mujoco.perception.extraction import Detection
+from vs_mujoco.scene.settings import Scene
+from vs_mujoco.sim.robot import Kinematics
 
-__all__ = ["ellipse_rows", "fov_margins_px", "sphere_gaps_px", "true_features_px"]
+__all__ = ["EVALUATION_FIELDS", "ellipse_rows", "evaluation_fields", "fov_margins_px",
+           "largest_semi_axis_px", "measured_margins", "sphere_gaps_px", "true_features_px"]
+
+#: record fields computed after the loop from the logged poses and ellipses (evaluation).
+EVALUATION_FIELDS = ("features_true_px", "fov_margin_px", "occlusion_gap_px", "jacobian_smin")
 
 
-def ellipse_rows(detections) -> np.ndarray:
+def ellipse_rows(detections: Sequence[Detection]) -> np.ndarray:
     """(M, 5) ``[xc, yc, mu20, mu11, mu02]`` [px] of each detection's ellipse (NaN: none)."""
     out = np.full((len(detections), 5), np.nan)
     for i, d in enumerate(detections):
@@ -65,7 +80,8 @@ def sphere_gaps_px(ellipses: np.ndarray, kinds: list[str]) -> np.ndarray:
     return np.where(np.isinf(out), np.nan, out)
 
 
-def true_features_px(T_world_camera: np.ndarray, targets, layout: FeatureLayout,
+def true_features_px(T_world_camera: np.ndarray, targets: tuple[Target, ...] | list[Target],
+                     layout: FeatureLayout,
                      intr: Intrinsics) -> np.ndarray:
     """(N, F) analytic features [px] from the true camera poses (N, 4, 4) and the true K;
     NaN rows where a target cannot be projected."""
@@ -77,3 +93,44 @@ def true_features_px(T_world_camera: np.ndarray, targets, layout: FeatureLayout,
             continue
         out[k] = layout.to_pixels(s, intr)
     return out
+
+
+def evaluation_fields(record: dict[str, np.ndarray], scene: Scene, layout: FeatureLayout,
+                      kin: Kinematics) -> dict[str, np.ndarray]:
+    """The :data:`EVALUATION_FIELDS` of a record, from its ``T_world_camera``, ``ellipses_px``
+    (true K) and ``q``: the same values the per-frame :func:`measured_margins`, the analytic
+    projection and the Jacobian give, over all frames at once."""
+    intr = scene.camera.intrinsics
+    E = record["ellipses_px"].reshape(len(record["t"]), len(scene.targets), 5)
+    return {"features_true_px": true_features_px(
+                record["T_world_camera"].reshape(-1, 4, 4), scene.targets, layout, intr),
+            "fov_margin_px": fov_margins_px(E, intr),
+            "occlusion_gap_px": sphere_gaps_px(E, [t.kind for t in scene.targets]),
+            "jacobian_smin": np.array([kin.jacobian_smin(q) for q in record["q"]])}
+
+
+def largest_semi_axis_px(ellipses: np.ndarray) -> float:
+    """The largest semi-axis [px] among ellipse rows (..., 5) ``[xc, yc, mu20, mu11, mu02]``
+    (NaN rows skipped; 0 without any): the square root of the larger eigenvalue of the shape
+    matrix."""
+    E = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+    E = E[~np.isnan(E[:, 0])]
+    if not len(E):
+        return 0.0
+    a, b, c = E[:, 2], E[:, 3], E[:, 4]
+    return float(np.sqrt(np.max(0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b))))
+
+
+def measured_margins(dets: list[Detection], intr: Intrinsics,
+                     kinds: list[str]) -> tuple[float, float]:
+    """(FOV margin [px], smallest sphere-image gap [px]) measured on the extracted ellipses of
+    one frame (the reference for :func:`evaluation_fields`)."""
+    ok = [d for d in dets if d.ellipse_px is not None]
+    if not ok:
+        return float("nan"), float("nan")
+    fov = min(ellipse_margin_px(d.ellipse_px, intr) for d in ok if d.ellipse_px is not None)
+    sph = [d.ellipse_px for d, k in zip(dets, kinds, strict=True)
+           if k == "sphere" and d.ellipse_px is not None]
+    gap = min((ellipse_gap_px(sph[a], sph[b]) for a in range(len(sph))
+               for b in range(a)), default=float("nan"))
+    return fov, gap
