@@ -194,7 +194,7 @@ def test_non_finite_twist_is_refused_not_zeroed(spheres_scene):
         cmd(J, np.full(6, np.nan), q, 1 / 30)
     with pytest.raises(ControlError, match="Jacobian"):
         cmd(np.full((6, 7), np.nan), np.zeros(6), q, 1 / 30)
-    np.testing.assert_array_equal(cmd._prev_v, v1)
+    np.testing.assert_array_equal(cmd.last_command, v1)
 
 
 def test_nan_in_the_interaction_matrix_raises_control_error(spheres_scene):

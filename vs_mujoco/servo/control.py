@@ -2,9 +2,9 @@
 
 * :func:`ibvs_twist`: ``T = -lambda (D L^)^+ e`` with every feature row and error in px
   (``D`` the pixel-length gradient; the paper's ``L^+ (s - s*)`` with the rows weighted so that
-  the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.perception.estimation`). The
-  twist
-  ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV axes).
+  the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.perception.estimation`).
+  The twist ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV
+  axes).
 * :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian, the arm's 7th
   degree of freedom used in the null space (towards the planned branch, at its rate, and away
   from singular configurations), and the command scaled to the joint velocity, acceleration
@@ -38,12 +38,9 @@ AVOID_SPEED = 0.3
 #: most joints the command holds at their position margins at once (joint clamping)
 MAX_LOCKED = 3
 #: the posture's rate (the planned branch's joint velocity) is fed forward up to this
-#: fraction of each joint's velocity limit. The IK chain the posture interpolates changes
-#: branch between some of its points (rates of several rad/s there); fed forward whole, that
-#: took the arm's velocity and acceleration budget from the camera's motion
-#: (occlusion_spheres_08215 lost a target), and at half the limits two runs of the tuning
-#: scenes timed out; at a quarter none of 150 tuning scenes changed status (seeds 8200-8229
-#: of every family) and three of the six timeouts of seeds 8300-8399 converged.
+#: fraction of each joint's velocity limit. The IK chain the posture interpolates may change
+#: branch between two of its points, with rates of several rad/s there; fed forward whole,
+#: such a rate takes the arm's velocity and acceleration budget from the camera's motion.
 POSTURE_RATE_FRACTION = 0.25
 
 
@@ -80,10 +77,6 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
     return twist, err
 
 
-
-
-
-
 #: singular values of J below this [m/s or rad/s per rad/s] count as zero in the null-space
 #: projector (a direction that moves the camera by less is left to the self-motion)
 NULL_TOL = 1e-9
@@ -97,10 +90,8 @@ def null_projector(J: np.ndarray) -> np.ndarray:
     The damped inverse's ``I - J_dls^+ J`` does not: it passes lambda^2 / (sigma^2 + lambda^2)
     of the self-motion along J's weak directions into the camera's motion. Near a singular
     configuration (sigma ~ 0.02, where the damping is about 0.035) the self-motion (mostly
-    the climb away from the singularity) then held the camera 1-2 cm off its goal against
-    the feedback, and the kinematic run of the plan stopped there; in the loop,
-    spheres_08744, 08752 and rotation_spheres_08679 timed out on it, 2-3 px from the desired
-    view, and converge with this projector (tuning scenes).
+    the climb away from the singularity) then holds the camera off its goal against the
+    feedback, a few px from the desired view.
     """
     _, sv, Vt = np.linalg.svd(J)
     rank = int(np.sum(sv > NULL_TOL))
@@ -133,16 +124,14 @@ class JointCommand:
         posture: joint angles (7,) [rad] the null-space motion draws the arm towards (the
             planned branch of its self-motion, set each frame by the loop); None: the middle
             of the joint ranges.
-        posture_gain: the null-space gain [1/s] while a posture is set. Without it the arm
-            drifted along its self-motion into a singular configuration on rotation scenes
-            (rotation_circles_08024: smallest singular value 0.009, a timeout; with the
-            posture at gain 3 it converges in 6.3 s; at gains 1 and 2 it still timed out).
+        posture_gain: the null-space gain [1/s] while a posture is set: strong enough that the
+            arm follows the planned branch instead of drifting along its self-motion into a
+            singular configuration.
         posture_rate: d(posture)/dt (7,) [rad/s], fed forward in the null space (set each
             frame by the loop) so that the arm keeps up with the planned branch instead of
-            lagging it by rate / gain; clipped to ``posture_rate_fraction`` of the velocity
-            limits (see POSTURE_RATE_FRACTION). Without it the arm fell behind where the
-            branch moves fast, and ended on another branch held at joints 5 and 7's limits
-            (fov_spheres_08340, 08394) or at joint 6's (occlusion_spheres_08388), timeouts.
+            lagging it by rate / gain (and falling behind where the branch moves fast, onto
+            another branch held at joint limits); clipped to ``posture_rate_fraction`` of the
+            velocity limits (see POSTURE_RATE_FRACTION).
         limit_margin: joint positions are kept this far inside their limits [rad].
         jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
             (smallest singular value below AVOID_REGION) the null-space motion also climbs the
@@ -151,10 +140,8 @@ class JointCommand:
             loop's trajectory tracking and the execution check's dry run); False: through the
             damped inverse's ``I - J_dls^+ J``, which near a singularity passes part of the
             self-motion into the camera's motion, so the climb away from the singularity also
-            moves the camera off it. The loop keeps that for classical IBVS and segments mode:
-            on seeds 8800-8899 the exact projector took classical IBVS from 51 to 43 % on
-            rotation circles (8 more timeouts near singular configurations), where it made no
-            trajectory-tracked run time out.
+            moves the camera off it. The loop keeps that for classical IBVS and segments mode,
+            where the exact projector leaves more runs stalled near singular configurations.
     """
 
     q_lower: np.ndarray
@@ -175,6 +162,11 @@ class JointCommand:
     _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
     last_scale: float = 1.0
     last_locked: int = -1
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """The last joint velocities sent (7,) [rad/s] (a copy; zero after :meth:`reset`)."""
+        return self._prev_v.copy()
 
     def reset(self, qdot: np.ndarray | None = None) -> None:
         """Forget the command history (the arm at rest, or moving at ``qdot``)."""
@@ -238,46 +230,48 @@ class JointCommand:
 
     def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float,
                  dt_prev: float | None = None) -> np.ndarray:
-        """Joint velocities (7,) [rad/s] for the camera twist, held for the next ``dt`` s.
+        """Joint velocities (7,) [rad/s] for the camera twist, held for the next ``dt`` s,
+        within the velocity, acceleration and jerk limits (relative to the previous command)
+        and the position limits after dt: joints held at their margins
+        (:meth:`_clamped_parts`), then the camera's part of the command scaled first
+        (:meth:`_task_first`) or, where that fails, the whole command (:meth:`_scaled_whole`).
 
         Args:
             dt: how long the command will be held [s] (the position limits must hold after it).
             dt_prev: time since the previous command [s] (default ``dt``): the acceleration
                 and jerk of the command are its changes over this interval.
 
-        A joint whose raw command would pass its position margin within dt is held (the
-        joint most over), and the command is solved again with the others (joint clamping),
-        up to ``MAX_LOCKED`` joints in turn: the camera keeps moving instead of stalling at
-        the limits (``last_locked``: the first joint held, -1 if none). (With one joint only,
-        fov scenes rolled by 150 degrees froze with joints 5 and 7 both at their margins:
-        fov_spheres_08118.)
-
-        The camera's part of the raw command (:meth:`parts`) is multiplied by one factor
-        alpha in [0, 1], the largest that keeps every joint within its velocity limit, its
-        acceleration and jerk limits (relative to the previous command) and its position
-        limits after dt; the null-space part is then added times the largest factor in
-        [0, 1] that keeps them all (task priority: the self-motion never slows the camera).
-        If the camera's part alone meets no such alpha, the whole raw command is scaled by
-        one factor as above; if no factor meets the acceleration and jerk bounds (the
-        command reverses faster than the arm may brake),
-        the output steps from the previous command towards the velocity- and
-        position-limited one by one common fraction, as far as the rate limits allow (so the
-        camera's twist stays between the previous and the commanded one).
-
         Raises:
             ControlError: J, the twist or q is not finite, or the command came out non-finite.
         """
         dp = dt if dt_prev is None else dt_prev
+        # the position bounds [rad/s]: the joint velocities that reach the margins in dt (a
+        # joint already past its margin may stand still)
+        lo_p = np.minimum((self.q_lower + self.limit_margin - q) / dt, 0.0)
+        hi_p = np.maximum((self.q_upper - self.limit_margin - q) / dt, 0.0)
+        qt, qn = self._clamped_parts(J, twist, q, lo_p, hi_p)
+        out = self._task_first(qt, qn, dp, lo_p, hi_p)
+        return out if out is not None else self._scaled_whole(qt + qn, dp, lo_p, hi_p)
+
+    def _clamped_parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
+                       lo_p: np.ndarray, hi_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The two parts (7,) of the raw command (:meth:`parts`), joints clamped: a joint
+        whose raw command passes its position bounds ``lo_p``, ``hi_p`` (7,) [rad/s] is held
+        (the one most over), and the command solved again with the others, up to
+        ``MAX_LOCKED`` joints in turn, so that the camera keeps moving instead of stalling
+        at the limits as a scaled whole command would (several joints may reach their
+        margins together: on large rolls, joints 5 and 7). ``last_locked``: the first joint
+        held, -1 if none.
+
+        Raises:
+            ControlError: the command came out non-finite.
+        """
         qt, qn = self.parts(J, twist, q)
         qd = qt + qn
-        lo_q = (self.q_lower + self.limit_margin - q) / dt
-        hi_q = (self.q_upper - self.limit_margin - q) / dt
-        # a joint that would pass its position margin within dt is held, and the others do
-        # the camera's motion (scaling the whole command instead stalls the arm there)
         self.last_locked = -1
         locked = np.zeros(7, dtype=bool)
         for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first
-            over = np.maximum(np.minimum(lo_q, 0.0) - qd, qd - np.maximum(hi_q, 0.0))
+            over = np.maximum(lo_p - qd, qd - hi_p)
             over[locked] = 0.0
             if not np.any(over > 1e-12):
                 break
@@ -290,21 +284,32 @@ class JointCommand:
         if not np.all(np.isfinite(qd)):
             raise ControlError("the joint command came out non-finite (singular damped "
                                "least squares); nothing was commanded")
-        lo_p, hi_p = np.minimum(lo_q, 0.0), np.maximum(hi_q, 0.0)
-        # the camera's motion first: its part alone scaled into every limit, then as much of
-        # the self-motion as the limits leave (task priority: a fast posture rate, where the
-        # planned branch changes quickly, must not slow the camera off its path)
+        return qt, qn
+
+    def _task_first(self, qt: np.ndarray, qn: np.ndarray, dp: float, lo_p: np.ndarray,
+                    hi_p: np.ndarray) -> np.ndarray | None:
+        """The camera's part ``qt`` (7,) times the largest alpha in [0, 1] that keeps every
+        limit (one factor: its direction is kept), plus the self-motion ``qn`` times the
+        largest factor in [0, 1] that still keeps them (emitted); None if no alpha meets
+        them all (``lo_p``, ``hi_p``: the position bounds [rad/s]). Task priority: a fast
+        posture rate, where the planned branch changes quickly, never slows the camera."""
         lo, hi = _intersect([(0.0, 1.0), *_alpha_bounds(qt, -self.v_max, self.v_max),
                              *_alpha_bounds(qt, lo_p, hi_p), *self._rate_bounds(qt, dp)])
-        if lo <= hi:
-            alpha = float(np.clip(hi, 0.0, 1.0))
-            base = alpha * qt
-            (a0, a1), (j0, j1) = self._rate_windows(dp)
-            lo2, hi2 = _intersect([(0.0, 1.0)] + [
-                b for a, z in ((-self.v_max, self.v_max), (lo_p, hi_p), (a0, a1), (j0, j1))
-                for b in _alpha_bounds(qn, a - base, z - base)])
-            out = base + (float(np.clip(hi2, 0.0, 1.0)) if lo2 <= hi2 else 0.0) * qn
-            return self._emit(out, alpha, dp)
+        if lo > hi:
+            return None
+        alpha = float(np.clip(hi, 0.0, 1.0))
+        base = alpha * qt
+        (a0, a1), (j0, j1) = self._rate_windows(dp)
+        lo2, hi2 = _intersect([(0.0, 1.0)] + [
+            b for a, z in ((-self.v_max, self.v_max), (lo_p, hi_p), (a0, a1), (j0, j1))
+            for b in _alpha_bounds(qn, a - base, z - base)])
+        out = base + (float(np.clip(hi2, 0.0, 1.0)) if lo2 <= hi2 else 0.0) * qn
+        return self._emit(out, alpha, dp)
+
+    def _scaled_whole(self, qd: np.ndarray, dp: float, lo_p: np.ndarray,
+                      hi_p: np.ndarray) -> np.ndarray:
+        """The whole raw command ``qd`` (7,) scaled by one factor into every limit, or a step
+        from the previous command towards it (emitted)."""
         bounds = [(0.0, 1.0)]
         bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
         bounds += _alpha_bounds(qd, lo_p, hi_p)
