@@ -5,7 +5,10 @@ current desired features from it, and the :class:`AlphaBetaFilter` of the measur
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -15,8 +18,29 @@ from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.geometry.projection import Ellipse, Projection
 from vs_mujoco.geometry.targets import project_targets, stacked_features
+from vs_mujoco.scene.settings import ControllerConfig
 
-__all__ = ["AlphaBetaFilter", "Reference", "Tracker", "make_reference"]
+__all__ = ["AlphaBetaFilter", "PlannedPath", "Reference", "Tracker", "make_reference"]
+
+
+class PlannedPath(Protocol):
+    """What :meth:`Reference.from_plan` reads of a plan
+    (:class:`vs_mujoco.planning.plan.Plan`)."""
+
+    @property
+    def w(self) -> np.ndarray:
+        """(S + 1,) path abscissae of the segment ends."""
+
+    @property
+    def features(self) -> np.ndarray:
+        """(S + 1, F) planned features (normalised, estimated K)."""
+
+    @property
+    def layout(self) -> FeatureLayout: ...
+
+    @property
+    def projections(self) -> Sequence[Sequence[Projection] | None]:
+        """Per segment end, the model's projections there (None: a target has no image)."""
 
 
 @dataclass
@@ -62,7 +86,7 @@ class Reference:
                 for i in range(len(rows[0]) if rows else 0)]
 
     @classmethod
-    def from_plan(cls, plan, s_desired: np.ndarray) -> Reference:
+    def from_plan(cls, plan: PlannedPath, s_desired: np.ndarray) -> Reference:
         """Track a plan's own segment features and projections (nothing is re-projected);
         the last row's features are the measured desired ones (the desired view itself).
 
@@ -78,8 +102,8 @@ class Reference:
                                        f"layout {plan.layout.size} features")
         feats = np.array(plan.features, dtype=float)
         feats[-1] = s_desired
-        return cls(feats, [list(p) for p in plan.projections], np.asarray(plan.w, dtype=float),
-                   plan.layout)
+        projections = [list(p) for p in plan.projections if p is not None]  # all, checked
+        return cls(feats, projections, np.asarray(plan.w, dtype=float), plan.layout)
 
     @classmethod
     def straight(cls, T_end: np.ndarray, model: tuple[Target, ...], layout: FeatureLayout,
@@ -135,7 +159,7 @@ class Tracker:
     feed-forward is scaled by r.
     """
 
-    def __init__(self, ref: Reference, cfg):
+    def __init__(self, ref: Reference, cfg: ControllerConfig):
         self.ref, self.cfg = ref, cfg
         self.timed = ref.t is not None and ref.rates is not None and \
             cfg.tracking == "trajectory"
@@ -203,9 +227,11 @@ class Tracker:
         i = int(np.clip(np.searchsorted(t, self.tau, side="right") - 1, 0, len(t) - 2))
         return i, float((self.tau - t[i]) / (t[i + 1] - t[i]))
 
-    def pass_segments(self, s, err, layout, intr, window) -> np.ndarray:
-        """Segments mode: pass every s_i* already within the threshold; the error to the
-        current one."""
+    def pass_segments(self, s: np.ndarray, err: np.ndarray, layout: FeatureLayout,
+                      intr: Intrinsics, window: deque[np.ndarray]) -> np.ndarray:
+        """Segments mode: pass every s_i* already within the threshold (the convergence
+        ``window`` cleared at each); the error (F,) [px] of the measured features ``s`` (F,)
+        to the current one (``err``: to the one before)."""
         while not self.timed and self.seg < self.ref.num_seg and \
                 np.max(np.abs(err)) < self.cfg.segment_threshold_px:
             self.seg += 1

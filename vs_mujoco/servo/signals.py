@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from types import FrameType
 from typing import Any
 
 __all__ = ["Interrupted", "deferred", "handling_signals", "poll", "received"]
@@ -41,7 +42,7 @@ class Interrupted(BaseException):  # noqa: N818 -- like KeyboardInterrupt, not a
         return 128 + self.signum
 
 
-def _handler(signum, frame) -> None:
+def _handler(signum: int, frame: FrameType | None) -> None:
     first = _state["received"] is None
     if first:
         _state["received"] = signum

@@ -12,10 +12,14 @@ as a capsule, whatever its size; a path is therefore thinned to :data:`MAX_POINT
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vs_mujoco.geometry.camera import Intrinsics
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = ["EXECUTED_RGBA", "EXECUTED_WIDTH", "FRUSTUM_RGBA", "FRUSTUM_WIDTH", "MAX_POINTS",
            "PLANNED_RGBA", "PLANNED_WIDTH", "STRATEGY_RGBA", "Polyline", "add_polylines",
@@ -55,7 +59,8 @@ def thin(points: np.ndarray, max_points: int = MAX_POINTS) -> np.ndarray:
 
 
 def frustum_polylines(T_world_camera: np.ndarray, intr: Intrinsics, depth: float = 0.1,
-                      rgba=FRUSTUM_RGBA, width: float = FRUSTUM_WIDTH) -> list[Polyline]:
+                      rgba: tuple[float, float, float, float] = FRUSTUM_RGBA,
+                      width: float = FRUSTUM_WIDTH) -> list[Polyline]:
     """The camera's viewing pyramid, cut at ``depth`` [m] along its optical axis: four
     edges from the camera centre to the image corners' rays and the rectangle joining them.
     ``T_world_camera`` (4, 4), OpenCV axes; ``intr`` in pixels."""
@@ -70,7 +75,7 @@ def frustum_polylines(T_world_camera: np.ndarray, intr: Intrinsics, depth: float
     return lines
 
 
-def add_polylines(scene, polylines: list[Polyline]) -> int:
+def add_polylines(scene: mujoco.MjvScene, polylines: list[Polyline]) -> int:
     """Append each polyline's segments (thinned by :func:`thin`) to an ``mujoco.MjvScene``
     as lines (after ``update_scene``); segments beyond the scene's ``maxgeom`` are dropped.
     Returns the number of segments added."""

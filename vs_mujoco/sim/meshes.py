@@ -29,11 +29,14 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vs_mujoco.sim.robot import urdf_text
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_root", "convert_visual_meshes",
            "urdf_visuals", "visual_parts"]
@@ -134,7 +137,7 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
     return parts
 
 
-def _decimate(mesh):
+def _decimate(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """The mesh with :data:`FACE_FRACTION` of its faces (unchanged if small, or if
     fast-simplification is not installed)."""
     if len(mesh.faces) < MIN_DECIMATED_FACES:

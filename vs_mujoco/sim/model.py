@@ -12,15 +12,20 @@ from __future__ import annotations
 import re
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from vs_mujoco.geometry.primitives import Circle
 from vs_mujoco.perception.sensor import render_intrinsics
 from vs_mujoco.scene.colours import material_rgba
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = ["ARM_GROUP", "VISUAL_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES",
            "PATH_RADIUS_FACTOR", "TESSELLATION_TOLERANCE_PX", "largest_sphere_radius_px",
@@ -68,7 +73,7 @@ def _base_xml() -> str:
     return path.read_text()
 
 
-def _arm_spec():
+def _arm_spec() -> mujoco.MjSpec:
     import mujoco
 
     text = re.sub(r"(<robot[^>]*>)", r"\1<mujoco><compiler strippath='false' "
@@ -77,7 +82,7 @@ def _arm_spec():
     return mujoco.MjSpec.from_string(text)
 
 
-def build_spec(scene: Scene, arm_visual: bool = False):
+def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
     """The scene as an ``mujoco.MjSpec`` (not compiled).
 
     With ``arm_visual``, the arm's visual meshes (:func:`vs_mujoco.sim.meshes.visual_parts`) are
@@ -273,14 +278,14 @@ def largest_sphere_radius_px(scene: Scene) -> float | None:
     return out
 
 
-def build_model(scene: Scene, arm_visual: bool = False):
+def build_model(scene: Scene, arm_visual: bool = False) -> mujoco.MjModel:
     """Compile the scene to an ``mujoco.MjModel`` (``arm_visual``: see :func:`build_spec`)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return build_spec(scene, arm_visual).compile()
 
 
-def _add_visual_meshes(arm) -> None:
+def _add_visual_meshes(arm: mujoco.MjSpec) -> None:
     """Add the converted visual meshes to the arm's bodies; nothing where they are
     unavailable (:func:`vs_mujoco.sim.meshes.visual_parts` warned; the model then has no geom in
     :data:`VISUAL_GROUP`)."""
@@ -304,7 +309,7 @@ def _add_visual_meshes(arm) -> None:
         g.rgba = list(p.rgba)
 
 
-def _set_intrinsics(cam, intr) -> None:
+def _set_intrinsics(cam: mujoco.MjsCamera, intr: Intrinsics) -> None:
     """Pinhole intrinsics from pixel focal lengths and principal point (see
     :func:`principal_pixel_offset` for the principal point's sign)."""
     W, H = intr.width, intr.height
@@ -314,7 +319,7 @@ def _set_intrinsics(cam, intr) -> None:
     cam.principal_pixel = [*principal_pixel_offset(intr)]
 
 
-def principal_pixel_offset(intr) -> tuple[float, float]:
+def principal_pixel_offset(intr: Intrinsics) -> tuple[float, float]:
     """MuJoCo ``principalpixel`` for an OpenCV principal point (cx, cy), pixel-centre origin.
 
     Measured, not read: rendered markers land at ``u = fx X + cx`` (rows top-down as
@@ -341,7 +346,7 @@ def _quat_z_to(n: np.ndarray) -> np.ndarray:
     return np.array([w, x, y, zq])
 
 
-def _look_at(cam, eye: np.ndarray, target: np.ndarray) -> None:
+def _look_at(cam: mujoco.MjsCamera, eye: np.ndarray, target: np.ndarray) -> None:
     """Place a MuJoCo camera at ``eye`` looking at ``target`` with world z up in the image."""
     f = target - eye
     f /= np.linalg.norm(f)

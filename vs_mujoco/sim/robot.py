@@ -8,6 +8,7 @@ locked) with an operational frame ``camera`` (OpenCV axes) placed by the hand-ey
 from __future__ import annotations
 
 import importlib.metadata
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -193,7 +194,7 @@ class Kinematics:
 
         pin, c = self._pin, self.shoulder()
 
-        def dist(q):
+        def dist(q: np.ndarray) -> float:
             pin.framesForwardKinematics(self.model, self.data, q)
             return float(np.linalg.norm(self.data.oMf[frame_id].translation - c))
 
@@ -227,7 +228,8 @@ class Kinematics:
         return (q0 + w * (q1 - q0), np.asarray(q_prev, dtype=float), q1, q0,
                 0.5 * (self.q_lower + self.q_upper))
 
-    def solve_ik_branch(self, T_world_camera: np.ndarray, seeds, *, limit_margin: float,
+    def solve_ik_branch(self, T_world_camera: np.ndarray, seeds: Iterable[np.ndarray], *,
+                        limit_margin: float,
                         smin_min: float) -> tuple[np.ndarray, float, str]:
         """IK from each seed in turn (:meth:`solve_ik`), keeping the first solution whose
         camera Jacobian's smallest singular value is at least ``smin_min`` (away from
@@ -310,11 +312,11 @@ class Kinematics:
         hi = self.q_upper - limit_margin
         x0 = np.clip(np.asarray(q_seed, dtype=float), lo, hi)
 
-        def residual(q):
+        def residual(q: np.ndarray) -> np.ndarray:
             pin.framesForwardKinematics(self.model, self.data, q)
             return pin.log6(target_inv * self.data.oMf[self.camera_frame_id]).vector
 
-        def jac(q):
+        def jac(q: np.ndarray) -> np.ndarray:
             pin.framesForwardKinematics(self.model, self.data, q)
             err = target_inv * self.data.oMf[self.camera_frame_id]
             J = pin.computeFrameJacobian(self.model, self.data, q, self.camera_frame_id,

@@ -7,7 +7,7 @@ stepped at its own rate (``model.opt.timestep``) between camera frames.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,13 +29,16 @@ from vs_mujoco.sim.model import (
 )
 from vs_mujoco.sim.robot import ARM_JOINTS
 
+if TYPE_CHECKING:
+    import mujoco
+
 __all__ = ["EXTERNAL_SLICES", "ExternalView", "Simulation"]
 
 #: sphere and capsule tessellation (slices; half as many stacks) of the external view
 EXTERNAL_SLICES = 32
 
 
-def _make_renderer(model, height: int, width: int):
+def _make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
     import mujoco
 
     try:
@@ -50,14 +53,14 @@ def _make_renderer(model, height: int, width: int):
             "mujoco is first imported (import vs_mujoco first, or export it).") from e
 
 
-def _camera_pose(data, camera_id: int) -> np.ndarray:
+def _camera_pose(data: mujoco.MjData, camera_id: int) -> np.ndarray:
     """T_world_camera (4, 4) of a MuJoCo camera in ``data``, OpenCV axes (x right, y down, z
     forward): the one place MuJoCo's camera axes (-z forward, y up) are converted."""
     R_world_mjcam = data.cam_xmat[camera_id].reshape(3, 3)
     return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, data.cam_xpos[camera_id])
 
 
-def _arm_qpos_adr(model) -> np.ndarray:
+def _arm_qpos_adr(model: mujoco.MjModel) -> np.ndarray:
     """(7,) indices in qpos of the arm joints of ``model``, in the order of ``ARM_JOINTS``."""
     return np.array([model.jnt_qposadr[model.joint(n).id] for n in ARM_JOINTS])
 
@@ -68,7 +71,7 @@ def _box_corners(aabb: np.ndarray) -> np.ndarray:
     return aabb[:, None, :3] + aabb[:, None, 3:] * signs[None]
 
 
-def _frustum_normals(intr, grow_px: float = 2.0) -> np.ndarray:
+def _frustum_normals(intr: Intrinsics, grow_px: float = 2.0) -> np.ndarray:
     """Inward normals (5, 3), OpenCV camera frame, of the planes through the camera centre
     bounding what the image can show (its edges grown by ``grow_px``), and of z = 0."""
     u0 = (-0.5 - grow_px - intr.cx) / intr.fx
@@ -328,5 +331,5 @@ class Simulation:
     def __enter__(self) -> Simulation:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
