@@ -184,3 +184,25 @@ def test_conversion_failure_falls_back_with_one_warning(quick_sim, tmp_path, mon
         assert not any((tmp_path / "cache").glob("*/manifest.json"))  # nothing half-written
     finally:
         meshes.visual_parts.cache_clear()
+
+
+def test_a_cache_of_another_format_falls_back_and_says_what_to_delete(tmp_path, monkeypatch):
+    """A manifest whose format is not this version's is refused (DependencyError, named in
+    the one-line warning) with the folder to delete."""
+    import json
+
+    monkeypatch.setenv("VS_MUJOCO_CACHE", str(tmp_path / "cache"))
+    folder = meshes.cache_folder()
+    folder.mkdir(parents=True)
+    (folder / "manifest.json").write_text(json.dumps({"format": meshes.FORMAT + 1,
+                                                      "parts": []}))
+    meshes.visual_parts.cache_clear()
+    try:
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            assert meshes.visual_parts() is None
+        msgs = [str(x.message) for x in w if "visual meshes" in str(x.message)]
+        assert len(msgs) == 1 and "\n" not in msgs[0]
+        assert "DependencyError" in msgs[0] and f"delete the folder {folder}" in msgs[0]
+    finally:
+        meshes.visual_parts.cache_clear()

@@ -33,12 +33,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from vs_mujoco.exceptions import DependencyError
 from vs_mujoco.sim.robot import urdf_text
 
 if TYPE_CHECKING:
     import trimesh
 
-__all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_root", "convert_visual_meshes",
+__all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_folder", "cache_root",
+           "convert_visual_meshes",
            "urdf_visuals", "visual_parts"]
 
 #: version of the cache's layout; bump when the conversion changes
@@ -97,7 +99,9 @@ def urdf_visuals() -> list[tuple[str, Path, np.ndarray]]:
     return out
 
 
-def _version_dir() -> Path:
+def cache_folder() -> Path:
+    """The folder of the converted meshes in :func:`cache_root`, named after the installed
+    example-robot-data version and :data:`FORMAT`."""
     erd = importlib.metadata.version("example-robot-data")
     return cache_root() / f"panda_visual-erd{erd}-f{FORMAT}"
 
@@ -107,7 +111,8 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
 
     Raises:
         ImportError: trimesh or pycollada is not installed.
-        OSError, ValueError: a mesh cannot be read or written.
+        DependencyError: a visual mesh file of example-robot-data holds no mesh.
+        OSError, ValueError: trimesh cannot read or write a mesh.
     """
     import trimesh
 
@@ -132,7 +137,10 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
             manifest.append({"link": link, "file": name, "rgba": rgba, "source": src.name})
             parts.append(VisualPart(link, dest / name, rgba))  # type: ignore[arg-type]
         if not by_colour:
-            raise ValueError(f"{src} holds no mesh")
+            raise DependencyError(
+                f"{src} (a visual mesh of link {link!r}) holds no mesh; the example-robot-data "
+                "installation is damaged: reinstall it with: pip install --force-reinstall "
+                "example-robot-data")
     (dest / _MANIFEST).write_text(json.dumps({"format": FORMAT, "parts": manifest}, indent=1))
     return parts
 
@@ -150,9 +158,18 @@ def _decimate(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 
 def _read_manifest(folder: Path) -> list[VisualPart]:
+    """The parts listed in a cache folder's manifest.
+
+    Raises:
+        DependencyError: the manifest's ``format`` is not :data:`FORMAT`.
+        OSError: a listed mesh file is missing.
+    """
     data = json.loads((folder / _MANIFEST).read_text())
     if data.get("format") != FORMAT:
-        raise ValueError(f"{folder / _MANIFEST}: format {data.get('format')} != {FORMAT}")
+        raise DependencyError(
+            f"{folder / _MANIFEST}: [format] is {data.get('format')!r}, this version of "
+            f"vs_mujoco reads {FORMAT}; delete the folder {folder} and the meshes are "
+            "converted again on the next run")
     parts = [VisualPart(p["link"], folder / p["file"], tuple(p["rgba"])) for p in data["parts"]]
     missing = [str(p.file) for p in parts if not p.file.is_file()]
     if missing:
@@ -166,7 +183,7 @@ def visual_parts() -> tuple[VisualPart, ...] | None:
     one-line warning if that is impossible here (the external view then draws the collision
     meshes)."""
     try:
-        folder = _version_dir()
+        folder = cache_folder()
         if (folder / _MANIFEST).is_file():
             return tuple(_read_manifest(folder))
         folder.parent.mkdir(parents=True, exist_ok=True)

@@ -92,6 +92,20 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
     import mujoco
 
     spec = mujoco.MjSpec.from_string(_base_xml())
+    _attach_arm(spec, arm_visual)
+    render_intr = render_intrinsics(scene.camera)  # wider than the image under distortion
+    _set_render_quality(spec, scene, render_intr)
+    _add_velocity_servos(spec)
+    _add_cameras(spec, scene, render_intr)
+    _add_targets(spec, scene)
+    return spec
+
+
+def _attach_arm(spec: mujoco.MjSpec, arm_visual: bool) -> None:
+    """The URDF arm, fingers welded, gravity-compensated, its geoms in :data:`ARM_GROUP`
+    (and its visual meshes with ``arm_visual``), attached to the world."""
+    import mujoco
+
     arm = _arm_spec()
     for j in list(arm.joints):
         if j.name in FINGER_JOINTS:
@@ -115,7 +129,10 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
     finally:
         mujoco.set_mju_user_warning(previous)
 
-    render_intr = render_intrinsics(scene.camera)  # wider than the image under distortion
+
+def _set_render_quality(spec: mujoco.MjSpec, scene: Scene, render_intr: Intrinsics) -> None:
+    """The offscreen buffer (room for the hand camera's render and the external view),
+    multisampling, and the sphere tessellation chosen for the task's largest sphere image."""
     ms = max(render_intr.width, EXTERNAL_RESOLUTION[0])
     spec.visual.global_.offwidth = max(ms, 800)
     spec.visual.global_.offheight = max(render_intr.height, EXTERNAL_RESOLUTION[1], 600)
@@ -124,6 +141,12 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
     ns, nst = (FALLBACK_TESSELLATION if r is None
                else sphere_tessellation(PATH_RADIUS_FACTOR * r))
     spec.visual.quality.numslices, spec.visual.quality.numstacks = ns, nst
+
+
+def _add_velocity_servos(spec: mujoco.MjSpec) -> None:
+    """A velocity servo per arm joint (gain :data:`SERVO_KV`), its control range the URDF's
+    velocity limit and its force range the URDF's effort."""
+    import mujoco
 
     limits = urdf_joint_limits()
     for i, name in enumerate(ARM_JOINTS):
@@ -137,14 +160,17 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
         act.forcelimited = 1
         act.forcerange = [-limits[name]["effort"], limits[name]["effort"]]
 
+
+def _add_cameras(spec: mujoco.MjSpec, scene: Scene, render_intr: Intrinsics) -> None:
+    """The hand camera (its pose and the pinhole render's intrinsics) and the fixed external
+    camera."""
     # The hand camera: OpenCV pose from the scene, converted to MuJoCo's axes here, once.
     T = scene.camera.T_hand_camera
-    intr = render_intr
     cam = spec.body(HAND_FRAME).add_camera()
     cam.name = CAMERA_NAME
     cam.pos = T[:3, 3]
     cam.quat = quat_wxyz_from_matrix(T[:3, :3] @ R_MJCAM_CVCAM)
-    _set_intrinsics(cam, intr)
+    _set_intrinsics(cam, render_intr)
 
     ext = spec.worldbody.add_camera()
     ext.name = EXTERNAL_CAMERA
@@ -153,6 +179,12 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
         [0.2, 0.0, 0.6])
     _look_at(ext, eye=centre + np.array([1.05, -1.25, 0.7]), target=centre)
     ext.fovy = 45.0
+
+
+def _add_targets(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """The targets (emissive spheres and flat rings, no collision) and the obstacles (dark
+    spheres, no collision)."""
+    import mujoco
 
     for i, t in enumerate(scene.targets):
         mat = spec.add_material()
@@ -186,7 +218,6 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
         g.pos = o.center
         g.rgba = [0.15, 0.15, 0.15, 1.0]
         g.contype = g.conaffinity = 0
-    return spec
 
 
 def annulus_mesh(r_out: float, r_in: float, half_thickness: float,
@@ -326,7 +357,7 @@ def principal_pixel_offset(intr: Intrinsics) -> tuple[float, float]:
     ``Renderer.render`` returns them) when the offset is *image centre minus principal point*,
     ``((W-1)/2 - cx, (H-1)/2 - cy)``, the opposite of the sign a first reading suggests, with the
     image centre at (W-1)/2 in OpenCV's pixel-centre convention. Checked to 0.1 px by
-    tests/test_simulation.py::test_rendered_markers_land_where_K_says.
+    tests/sim/test_simulation.py::test_rendered_markers_land_where_K_says.
     """
     W, H = intr.width, intr.height
     return ((W - 1) / 2.0 - intr.cx, (H - 1) / 2.0 - intr.cy)
