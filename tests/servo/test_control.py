@@ -181,7 +181,7 @@ def test_position_limits_are_never_crossed(spheres_scene):
 
 
 def test_non_finite_twist_is_refused_not_zeroed(spheres_scene):
-    """A NaN twist is a fault (issue 12, item 10): it raises, and the command history (what
+    """A NaN twist is a fault: it raises, and the command history (what
     the arm was last sent) is unchanged, so the loop can brake from it."""
     from vs_mujoco.exceptions import ControlError
 
@@ -395,9 +395,9 @@ def test_a_joint_at_its_limit_is_held_and_the_others_move_the_camera(spheres_sce
 
 
 def test_two_joints_at_their_limits_are_both_held(spheres_scene):
-    """Joints 5 and 7 at their margins and a twist that drives both further (as on
-    fov_spheres_08118, where holding one joint only froze the arm): both are held, neither
-    passes its margin, and the other five still move the camera along the twist."""
+    """Joints 5 and 7 at their margins and a twist that drives both further (as on large
+    rolls, where holding one joint only freezes the arm): both are held, neither passes its
+    margin, and the other five still move the camera along the twist."""
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     q = spheres_scene.initial_q.copy()
     cmd = _command(kin, null_gain=0.0)

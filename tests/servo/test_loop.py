@@ -52,7 +52,7 @@ def test_short_closed_loop_converges_on_rendered_images(quick):
     dt, dr = pose_error(r["T_world_camera"][-1], views.T_world_desired)
     assert dt < 5e-3 and np.rad2deg(dr) < 1.0, (dt, np.rad2deg(dr))
     assert r["segment"][-1] == ref.num_seg
-    # item 12: the record ends with the command that was sent last: zero
+    # the record ends with the command that was sent last: zero
     assert np.all(r["qdot_cmd"][-1] == 0) and r["braking"][-1]
     assert accel_ratio(r) <= 1.0 + 1e-9
 
@@ -92,8 +92,8 @@ def test_classical_ibvs_on_spheres_loses_a_target_and_stops_the_arm(spheres_sim)
     r = res.record
     assert np.any(r["target_status"][res.frame] == STATUSES.index("occluded"))
     assert np.all(r["qdot_cmd"][-1] == 0)
-    # item 11: the stop brakes within the acceleration limits (it used to jump to zero at
-    # 3.84x the limit), measured with the real frame spacing, on every frame
+    # the stop brakes within the acceleration limits (no jump to zero), measured with the
+    # real frame spacing, on every frame
     assert r["braking"][res.frame:].all() and not r["braking"][:res.frame].any()
     assert len(r["t"]) > res.frame + 1  # braking took frames
     assert accel_ratio(r) <= 1.0 + 1e-9
@@ -126,7 +126,7 @@ def test_time_limit_ends_the_run_with_timeout(spheres_sim):
     assert res.status == "timeout" and "time limit" in res.message
     assert res.record["t"][res.frame] < 0.3 + 1e-9
     assert np.all(np.isfinite(res.record["qdot_cmd"]))
-    # item 12: the last recorded command is what was sent: zero, after braking
+    # the last recorded command is what was sent: zero, after braking
     assert np.all(res.record["qdot_cmd"][-1] == 0)
     assert accel_ratio(res.record) <= 1.0 + 1e-9
 
@@ -159,8 +159,8 @@ def test_nan_in_the_interaction_matrix_ends_the_run_as_diverged(quick_sim, monke
 
 
 def test_non_finite_joint_command_ends_the_run_as_diverged(quick_sim, monkeypatch):
-    """Item 10: a non-finite command used to become zero silently and idle the arm until
-    the timeout; now the run ends at once as diverged."""
+    """A non-finite command is not zeroed (which would idle the arm until the timeout): the
+    run ends at once as diverged."""
     sim, scene = quick_sim
     # (the planner's execution check runs the same joint command: it would refuse the plan)
     scene = without_execution_check(scene)

@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM during `vs-mujoco run` (issue 12, items 4-5): status `interrupted`, the
+"""SIGINT and SIGTERM during `vs-mujoco run`: status `interrupted`, the
 record so far, a valid video so far, exit 130 / 143, and no temporary folder left."""
 
 import json

@@ -148,26 +148,39 @@ def test_actuator_limits_are_the_urdf_limits_pinocchio_loads(circles_sim):
     np.testing.assert_allclose(force[:, 1], kin.model.effortLimit)
 
 
-def _full_render(sim):
+@pytest.fixture(scope="module")
+def quick_renderer(quick_sim):
+    """An offscreen renderer of the quick scene's model at the hand camera's render size,
+    beside the simulation's own."""
+    import mujoco
+
+    sim, _ = quick_sim
+    intr = sim.sensor.render_intrinsics
+    r = mujoco.Renderer(sim.model, height=intr.height, width=intr.width)
+    yield r
+    r.close()
+
+
+def _full_render(sim, renderer):
     """The hand camera's image with every geom group drawn (no culling)."""
     import mujoco
 
-    sim._renderer.update_scene(sim.data, camera=sim.camera_id, scene_option=mujoco.MjvOption())
-    return sim._renderer.render()
+    renderer.update_scene(sim.data, camera=sim.camera_id, scene_option=mujoco.MjvOption())
+    return renderer.render()
 
 
-def _arm_less_render(sim):
+def _arm_less_render(sim, renderer):
     import mujoco
 
     from vs_mujoco.sim.model import ARM_GROUP
 
     opt = mujoco.MjvOption()
     opt.geomgroup[ARM_GROUP] = 0
-    sim._renderer.update_scene(sim.data, camera=sim.camera_id, scene_option=opt)
-    return sim._renderer.render()
+    renderer.update_scene(sim.data, camera=sim.camera_id, scene_option=opt)
+    return renderer.render()
 
 
-def test_culled_render_is_pixel_identical_along_a_run(quick_sim):
+def test_culled_render_is_pixel_identical_along_a_run(quick_sim, quick_renderer):
     """Every frame of a closed-loop run, re-rendered from its recorded joints: the hand
     camera's image (arm culled when out of view) equals the full render."""
     from vs_mujoco.pipeline.run import run_pipeline
@@ -179,12 +192,12 @@ def test_culled_render_is_pixel_identical_along_a_run(quick_sim):
     for q in res.record["q"]:
         sim.set_q(q)
         culled += not sim.arm_may_be_in_view()
-        np.testing.assert_array_equal(sim.render_camera(), _full_render(sim))
+        np.testing.assert_array_equal(sim.render_camera(), _full_render(sim, quick_renderer))
     assert culled == res.frames  # the arm is never in this scene's view: always culled
     sim.set_q(scene.initial_q)
 
 
-def test_a_link_in_view_is_rendered(quick_sim):
+def test_a_link_in_view_is_rendered(quick_sim, quick_renderer):
     """Joint configurations where some link shows in the hand camera's image (found by
     comparing renders with and without the arm's geoms): the cull keeps the arm there."""
     sim, scene = quick_sim
@@ -196,8 +209,8 @@ def test_a_link_in_view_is_rendered(quick_sim):
     for _ in range(300):
         q = rng.uniform(lo, hi)
         sim.set_q(q)
-        full = _full_render(sim)
-        if np.array_equal(full, _arm_less_render(sim)):
+        full = _full_render(sim, quick_renderer)
+        if np.array_equal(full, _arm_less_render(sim, quick_renderer)):
             continue  # no arm pixel in this view
         seen += 1
         assert sim.arm_may_be_in_view()

@@ -5,8 +5,9 @@ after ``update_scene``), so they are drawn by the same renderer, hidden where th
 target is in front of them, and never enter the hand camera's image (only
 :class:`vs_mujoco.sim.simulation.ExternalView` adds them). Points are world coordinates [m].
 
-Lines, not tubes: on llvmpipe each decoration geom costs about 30 us as a line and 150 us
-as a capsule, whatever its size; a path is therefore thinned to :data:`MAX_POINTS` points.
+Lines, not tubes: each decoration geom costs a fixed time to draw whatever its size, several
+times more as a capsule than as a line (on a software renderer); a path is therefore thinned
+to :data:`MAX_POINTS` points.
 """
 
 from __future__ import annotations

@@ -45,8 +45,8 @@ __all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_folder", "cache_root"
 
 #: version of the cache's layout; bump when the conversion changes
 FORMAT = 2
-#: the fraction of each part's faces kept: 137k faces in all become 36k, the external view
-#: renders in 11 ms instead of 31 ms (533 x 400, llvmpipe) and looks the same at that size
+#: the fraction of each part's faces kept: the external view then renders several times
+#: faster (on a software renderer) and looks the same at its size
 FACE_FRACTION = 0.25
 #: parts with fewer faces than this are not decimated
 MIN_DECIMATED_FACES = 200

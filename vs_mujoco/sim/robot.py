@@ -158,9 +158,9 @@ class Kinematics:
 
     def camera_reach_m(self) -> float:
         """The camera's largest distance [m] from :meth:`shoulder` over the joint ranges,
-        found numerically (:meth:`_reach`). With the default hand-eye pose it is 0.977 m,
-        against 1.101 m for the triangle inequality over the links. A numerical maximum, not
-        a bound: callers add a margin (:data:`REACH_SLACK_M`)."""
+        found numerically (:meth:`_reach`), well inside the triangle inequality over the
+        links. A numerical maximum, not a bound: callers add a margin
+        (:data:`REACH_SLACK_M`)."""
         return self._reach("camera", self.camera_frame_id)
 
     def wrist_in_camera(self) -> np.ndarray:
@@ -174,7 +174,7 @@ class Kinematics:
 
     def wrist_reach_m(self) -> float:
         """The wrist point's largest distance [m] from :meth:`shoulder` over the joint ranges
-        (:meth:`_reach`; 0.807 m): a camera pose whose wrist point (:meth:`wrist_in_camera`)
+        (:meth:`_reach`): a camera pose whose wrist point (:meth:`wrist_in_camera`)
         lies farther is out of reach whatever its joint 7 angle. A numerical maximum: callers
         add :data:`REACH_SLACK_M`."""
         return self._reach("wrist", self._wrist_frame())
@@ -218,11 +218,10 @@ class Kinematics:
                      q_desired: np.ndarray) -> tuple[np.ndarray, ...]:
         """IK seeds (7,) at path abscissa w, in order: the joint-space interpolation from the
         initial to the desired configuration at w (the arm took both views, so that homotopy
-        ends on a branch that reaches the path's end: a chain that only continued the
-        previous solution rode joint 7 into its limit on 150-degree rolls and then jumped to
-        another branch the arm cannot reach in its null space, fov_spheres_08118), the
-        previous solution, the desired configuration, the initial one, the middle of the
-        joint ranges."""
+        ends on a branch that reaches the path's end; a chain that only continues the
+        previous solution can ride a joint into its limit on large rolls and jump to another
+        branch the arm cannot reach in its null space), the previous solution, the desired
+        configuration, the initial one, the middle of the joint ranges."""
         q0 = np.asarray(q_initial, dtype=float)
         q1 = np.asarray(q_desired, dtype=float)
         return (q0 + w * (q1 - q0), np.asarray(q_prev, dtype=float), q1, q0,
