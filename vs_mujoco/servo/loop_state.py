@@ -29,7 +29,6 @@ Window = tuple[int, int, int, int]
 Capture = tuple[int, list[Detection], np.ndarray]
 
 
-
 @dataclass(frozen=True)
 class LoopContext:
     """What stays fixed over a run: the simulation, scene, kinematics and feature layout, the
