@@ -29,19 +29,24 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from vs_mujoco.exceptions import DependencyError
 from vs_mujoco.sim.robot import urdf_text
 
-__all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_root", "convert_visual_meshes",
+if TYPE_CHECKING:
+    import trimesh
+
+__all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_folder", "cache_root",
+           "convert_visual_meshes",
            "urdf_visuals", "visual_parts"]
 
 #: version of the cache's layout; bump when the conversion changes
 FORMAT = 2
-#: the fraction of each part's faces kept: 137k faces in all become 36k, the external view
-#: renders in 11 ms instead of 31 ms (533 x 400, llvmpipe) and looks the same at that size
+#: the fraction of each part's faces kept: the external view then renders several times
+#: faster (on a software renderer) and looks the same at its size
 FACE_FRACTION = 0.25
 #: parts with fewer faces than this are not decimated
 MIN_DECIMATED_FACES = 200
@@ -94,7 +99,9 @@ def urdf_visuals() -> list[tuple[str, Path, np.ndarray]]:
     return out
 
 
-def _version_dir() -> Path:
+def cache_folder() -> Path:
+    """The folder of the converted meshes in :func:`cache_root`, named after the installed
+    example-robot-data version and :data:`FORMAT`."""
     erd = importlib.metadata.version("example-robot-data")
     return cache_root() / f"panda_visual-erd{erd}-f{FORMAT}"
 
@@ -104,7 +111,8 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
 
     Raises:
         ImportError: trimesh or pycollada is not installed.
-        OSError, ValueError: a mesh cannot be read or written.
+        DependencyError: a visual mesh file of example-robot-data holds no mesh.
+        OSError, ValueError: trimesh cannot read or write a mesh.
     """
     import trimesh
 
@@ -129,12 +137,15 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
             manifest.append({"link": link, "file": name, "rgba": rgba, "source": src.name})
             parts.append(VisualPart(link, dest / name, rgba))  # type: ignore[arg-type]
         if not by_colour:
-            raise ValueError(f"{src} holds no mesh")
+            raise DependencyError(
+                f"{src} (a visual mesh of link {link!r}) holds no mesh; the example-robot-data "
+                "installation is damaged: reinstall it with: pip install --force-reinstall "
+                "example-robot-data")
     (dest / _MANIFEST).write_text(json.dumps({"format": FORMAT, "parts": manifest}, indent=1))
     return parts
 
 
-def _decimate(mesh):
+def _decimate(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """The mesh with :data:`FACE_FRACTION` of its faces (unchanged if small, or if
     fast-simplification is not installed)."""
     if len(mesh.faces) < MIN_DECIMATED_FACES:
@@ -147,9 +158,18 @@ def _decimate(mesh):
 
 
 def _read_manifest(folder: Path) -> list[VisualPart]:
+    """The parts listed in a cache folder's manifest.
+
+    Raises:
+        DependencyError: the manifest's ``format`` is not :data:`FORMAT`.
+        OSError: a listed mesh file is missing.
+    """
     data = json.loads((folder / _MANIFEST).read_text())
     if data.get("format") != FORMAT:
-        raise ValueError(f"{folder / _MANIFEST}: format {data.get('format')} != {FORMAT}")
+        raise DependencyError(
+            f"{folder / _MANIFEST}: [format] is {data.get('format')!r}, this version of "
+            f"vs_mujoco reads {FORMAT}; delete the folder {folder} and the meshes are "
+            "converted again on the next run")
     parts = [VisualPart(p["link"], folder / p["file"], tuple(p["rgba"])) for p in data["parts"]]
     missing = [str(p.file) for p in parts if not p.file.is_file()]
     if missing:
@@ -163,7 +183,7 @@ def visual_parts() -> tuple[VisualPart, ...] | None:
     one-line warning if that is impossible here (the external view then draws the collision
     meshes)."""
     try:
-        folder = _version_dir()
+        folder = cache_folder()
         if (folder / _MANIFEST).is_file():
             return tuple(_read_manifest(folder))
         folder.parent.mkdir(parents=True, exist_ok=True)

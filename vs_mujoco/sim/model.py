@@ -12,15 +12,20 @@ from __future__ import annotations
 import re
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from vs_mujoco.geometry.primitives import Circle
 from vs_mujoco.perception.sensor import render_intrinsics
 from vs_mujoco.scene.colours import material_rgba
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = ["ARM_GROUP", "VISUAL_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES",
            "PATH_RADIUS_FACTOR", "TESSELLATION_TOLERANCE_PX", "largest_sphere_radius_px",
@@ -68,7 +73,7 @@ def _base_xml() -> str:
     return path.read_text()
 
 
-def _arm_spec():
+def _arm_spec() -> mujoco.MjSpec:
     import mujoco
 
     text = re.sub(r"(<robot[^>]*>)", r"\1<mujoco><compiler strippath='false' "
@@ -77,7 +82,7 @@ def _arm_spec():
     return mujoco.MjSpec.from_string(text)
 
 
-def build_spec(scene: Scene, arm_visual: bool = False):
+def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
     """The scene as an ``mujoco.MjSpec`` (not compiled).
 
     With ``arm_visual``, the arm's visual meshes (:func:`vs_mujoco.sim.meshes.visual_parts`) are
@@ -87,6 +92,20 @@ def build_spec(scene: Scene, arm_visual: bool = False):
     import mujoco
 
     spec = mujoco.MjSpec.from_string(_base_xml())
+    _attach_arm(spec, arm_visual)
+    render_intr = render_intrinsics(scene.camera)  # wider than the image under distortion
+    _set_render_quality(spec, scene, render_intr)
+    _add_velocity_servos(spec)
+    _add_cameras(spec, scene, render_intr)
+    _add_targets(spec, scene)
+    return spec
+
+
+def _attach_arm(spec: mujoco.MjSpec, arm_visual: bool) -> None:
+    """The URDF arm, fingers welded, gravity-compensated, its geoms in :data:`ARM_GROUP`
+    (and its visual meshes with ``arm_visual``), attached to the world."""
+    import mujoco
+
     arm = _arm_spec()
     for j in list(arm.joints):
         if j.name in FINGER_JOINTS:
@@ -110,7 +129,10 @@ def build_spec(scene: Scene, arm_visual: bool = False):
     finally:
         mujoco.set_mju_user_warning(previous)
 
-    render_intr = render_intrinsics(scene.camera)  # wider than the image under distortion
+
+def _set_render_quality(spec: mujoco.MjSpec, scene: Scene, render_intr: Intrinsics) -> None:
+    """The offscreen buffer (room for the hand camera's render and the external view),
+    multisampling, and the sphere tessellation chosen for the task's largest sphere image."""
     ms = max(render_intr.width, EXTERNAL_RESOLUTION[0])
     spec.visual.global_.offwidth = max(ms, 800)
     spec.visual.global_.offheight = max(render_intr.height, EXTERNAL_RESOLUTION[1], 600)
@@ -119,6 +141,12 @@ def build_spec(scene: Scene, arm_visual: bool = False):
     ns, nst = (FALLBACK_TESSELLATION if r is None
                else sphere_tessellation(PATH_RADIUS_FACTOR * r))
     spec.visual.quality.numslices, spec.visual.quality.numstacks = ns, nst
+
+
+def _add_velocity_servos(spec: mujoco.MjSpec) -> None:
+    """A velocity servo per arm joint (gain :data:`SERVO_KV`), its control range the URDF's
+    velocity limit and its force range the URDF's effort."""
+    import mujoco
 
     limits = urdf_joint_limits()
     for i, name in enumerate(ARM_JOINTS):
@@ -132,14 +160,17 @@ def build_spec(scene: Scene, arm_visual: bool = False):
         act.forcelimited = 1
         act.forcerange = [-limits[name]["effort"], limits[name]["effort"]]
 
+
+def _add_cameras(spec: mujoco.MjSpec, scene: Scene, render_intr: Intrinsics) -> None:
+    """The hand camera (its pose and the pinhole render's intrinsics) and the fixed external
+    camera."""
     # The hand camera: OpenCV pose from the scene, converted to MuJoCo's axes here, once.
     T = scene.camera.T_hand_camera
-    intr = render_intr
     cam = spec.body(HAND_FRAME).add_camera()
     cam.name = CAMERA_NAME
     cam.pos = T[:3, 3]
     cam.quat = quat_wxyz_from_matrix(T[:3, :3] @ R_MJCAM_CVCAM)
-    _set_intrinsics(cam, intr)
+    _set_intrinsics(cam, render_intr)
 
     ext = spec.worldbody.add_camera()
     ext.name = EXTERNAL_CAMERA
@@ -148,6 +179,12 @@ def build_spec(scene: Scene, arm_visual: bool = False):
         [0.2, 0.0, 0.6])
     _look_at(ext, eye=centre + np.array([1.05, -1.25, 0.7]), target=centre)
     ext.fovy = 45.0
+
+
+def _add_targets(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """The targets (emissive spheres and flat rings, no collision) and the obstacles (dark
+    spheres, no collision)."""
+    import mujoco
 
     for i, t in enumerate(scene.targets):
         mat = spec.add_material()
@@ -181,7 +218,6 @@ def build_spec(scene: Scene, arm_visual: bool = False):
         g.pos = o.center
         g.rgba = [0.15, 0.15, 0.15, 1.0]
         g.contype = g.conaffinity = 0
-    return spec
 
 
 def annulus_mesh(r_out: float, r_in: float, half_thickness: float,
@@ -273,14 +309,14 @@ def largest_sphere_radius_px(scene: Scene) -> float | None:
     return out
 
 
-def build_model(scene: Scene, arm_visual: bool = False):
+def build_model(scene: Scene, arm_visual: bool = False) -> mujoco.MjModel:
     """Compile the scene to an ``mujoco.MjModel`` (``arm_visual``: see :func:`build_spec`)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return build_spec(scene, arm_visual).compile()
 
 
-def _add_visual_meshes(arm) -> None:
+def _add_visual_meshes(arm: mujoco.MjSpec) -> None:
     """Add the converted visual meshes to the arm's bodies; nothing where they are
     unavailable (:func:`vs_mujoco.sim.meshes.visual_parts` warned; the model then has no geom in
     :data:`VISUAL_GROUP`)."""
@@ -304,7 +340,7 @@ def _add_visual_meshes(arm) -> None:
         g.rgba = list(p.rgba)
 
 
-def _set_intrinsics(cam, intr) -> None:
+def _set_intrinsics(cam: mujoco.MjsCamera, intr: Intrinsics) -> None:
     """Pinhole intrinsics from pixel focal lengths and principal point (see
     :func:`principal_pixel_offset` for the principal point's sign)."""
     W, H = intr.width, intr.height
@@ -314,14 +350,14 @@ def _set_intrinsics(cam, intr) -> None:
     cam.principal_pixel = [*principal_pixel_offset(intr)]
 
 
-def principal_pixel_offset(intr) -> tuple[float, float]:
+def principal_pixel_offset(intr: Intrinsics) -> tuple[float, float]:
     """MuJoCo ``principalpixel`` for an OpenCV principal point (cx, cy), pixel-centre origin.
 
     Measured, not read: rendered markers land at ``u = fx X + cx`` (rows top-down as
     ``Renderer.render`` returns them) when the offset is *image centre minus principal point*,
     ``((W-1)/2 - cx, (H-1)/2 - cy)``, the opposite of the sign a first reading suggests, with the
     image centre at (W-1)/2 in OpenCV's pixel-centre convention. Checked to 0.1 px by
-    tests/test_simulation.py::test_rendered_markers_land_where_K_says.
+    tests/sim/test_simulation.py::test_rendered_markers_land_where_K_says.
     """
     W, H = intr.width, intr.height
     return ((W - 1) / 2.0 - intr.cx, (H - 1) / 2.0 - intr.cy)
@@ -341,7 +377,7 @@ def _quat_z_to(n: np.ndarray) -> np.ndarray:
     return np.array([w, x, y, zq])
 
 
-def _look_at(cam, eye: np.ndarray, target: np.ndarray) -> None:
+def _look_at(cam: mujoco.MjsCamera, eye: np.ndarray, target: np.ndarray) -> None:
     """Place a MuJoCo camera at ``eye`` looking at ``target`` with world z up in the image."""
     f = target - eye
     f /= np.linalg.norm(f)
