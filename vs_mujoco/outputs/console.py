@@ -4,10 +4,15 @@ beside it, from the typed records."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from vs_mujoco.servo.records import Margins, RunRecord
+
+if TYPE_CHECKING:
+    from vs_mujoco.planning.plan import Plan
 
 __all__ = ["print_estimate", "print_plan", "print_result"]
 
@@ -15,7 +20,7 @@ __all__ = ["print_estimate", "print_plan", "print_result"]
 def print_estimate(name: str, rec: dict) -> None:
     e, t, d = rec["estimated"], rec["true"], rec["difference"]
 
-    def vec(v, fmt="{:9.4f}"):
+    def vec(v: ArrayLike, fmt: str = "{:9.4f}") -> str:
         return "(" + ", ".join(fmt.format(x) for x in np.asarray(v)) + ")"
 
     print(f"{name}: VVS {rec['stop']} after {rec['iterations']} iterations, final residual "
@@ -37,8 +42,8 @@ def print_estimate(name: str, rec: dict) -> None:
         print(f"  estimate: {rec['choice']}")
 
 
-def print_plan(name, straight, plan) -> None:
-    def worst(p):
+def print_plan(name: str, straight: Plan, plan: Plan) -> None:
+    def worst(p: Plan) -> str:
         return ", ".join(f"{c.name} {c.margin_min:.3g} {c.unit} at w = {c.w_margin:.2f}"
                          for c in p.binding if c.poly_min is None)
 
@@ -78,7 +83,7 @@ def print_result(r: RunRecord, out: Path) -> None:
               + (f"; pose error {100 * pe.translation_m:.2f} cm ({pe.translation_m:.4f} m), "
                  f"{pe.rotation_deg:.2f} deg" if pe is not None else ""))
 
-        def f(v, fmt):
+        def f(v: float | None, fmt: str) -> str:
             return "n/a" if v is None else fmt.format(v)
 
         print(f"  min margins: FOV {f(m.fov_px, '{:.1f} px')}, occlusion gap "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from vs_mujoco.geometry.projection import Ellipse
@@ -15,8 +17,8 @@ def _pts(p: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(p) * (1 << _SHIFT)).astype(np.int32)
 
 
-def draw_ellipse(img: np.ndarray, e: Ellipse, color, thickness: int = 1,
-                 point_map=None) -> None:
+def draw_ellipse(img: np.ndarray, e: Ellipse, color: tuple[int, ...], thickness: int = 1,
+                 point_map: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
     """Draw an ellipse given in pixels onto an RGB image, in place; ``point_map`` maps its
     outline points (N, 2) into the image first (a lens distortion:
     :func:`vs_mujoco.perception.sensor.image_point_map`)."""
@@ -28,7 +30,8 @@ def draw_ellipse(img: np.ndarray, e: Ellipse, color, thickness: int = 1,
     cv2.polylines(img, [_pts(b)], True, color, thickness, cv2.LINE_AA, _SHIFT)
 
 
-def draw_extremes(img: np.ndarray, e: Ellipse, color, point_map=None) -> None:
+def draw_extremes(img: np.ndarray, e: Ellipse, color: tuple[int, ...],
+                  point_map: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
     """Mark the extreme points Xmax, Ymax, Xmin, Ymin of eq. (14) and the centre with small
     crosses (``point_map``: as :func:`draw_ellipse`)."""
     import cv2
@@ -42,7 +45,8 @@ def draw_extremes(img: np.ndarray, e: Ellipse, color, point_map=None) -> None:
                        cv2.LINE_AA)
 
 
-def put_text(img: np.ndarray, text: str, org: tuple[int, int], color=(255, 255, 255)) -> None:
+def put_text(img: np.ndarray, text: str, org: tuple[int, int],
+             color: tuple[int, ...] = (255, 255, 255)) -> None:
     """Write a line of text with a dark outline.
 
     The outline is the text itself drawn in black at the 8 one-pixel offsets: OpenCV's glyph

@@ -13,7 +13,9 @@ pixels of the given intrinsics (v down, so the v axis is inverted).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -23,8 +25,15 @@ import numpy as np  # noqa: E402
 
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import matrix_to_rotvec
-from vs_mujoco.geometry.primitives import Circle, Target
+from vs_mujoco.geometry.primitives import Circle, Obstacle, Target
 from vs_mujoco.geometry.projection import Ellipse
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
+
+    from vs_mujoco.pipeline.estimate import EstimateReport
+    from vs_mujoco.planning.plan import Plan
 
 __all__ = ["AXIS_COLOURS", "STRATEGY_LABELS", "estimate_figures", "image_tracks_figure",
            "path_3d_figure", "plan_figures", "pose_curves_figure", "success_figure"]
@@ -32,7 +41,7 @@ __all__ = ["AXIS_COLOURS", "STRATEGY_LABELS", "estimate_figures", "image_tracks_
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 
-def _save(fig, png: Path) -> Path:
+def _save(fig: Figure, png: Path) -> Path:
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=90, bbox_inches="tight")
@@ -68,7 +77,7 @@ def pose_curves_figure(x: np.ndarray, poses: np.ndarray, xlabel: str, title: str
     return _save(fig, png)
 
 
-def _draw_targets_3d(ax, targets: tuple[Target, ...] | list[Target]) -> None:
+def _draw_targets_3d(ax: Axes3D, targets: Sequence[Target]) -> None:
     for g in targets:
         if isinstance(g, Circle):
             n = g.normal
@@ -85,9 +94,10 @@ def _draw_targets_3d(ax, targets: tuple[Target, ...] | list[Target]) -> None:
                               g.center[2] + g.radius * np.cos(ph), color=g.color, lw=0.5)
 
 
-def path_3d_figure(poses: np.ndarray, targets, title: str, png: Path, frame_every: int = 0,
-                   label: str = "camera path", others: dict | None = None,
-                   obstacles=()) -> Path:
+def path_3d_figure(poses: np.ndarray, targets: Sequence[Target], title: str, png: Path,
+                   frame_every: int = 0, label: str = "camera path",
+                   others: dict[str, np.ndarray] | None = None,
+                   obstacles: Sequence[Obstacle] = ()) -> Path:
     """Camera path (N, 4, 4) in the reference frame [m], camera axes at both ends (and every
     ``frame_every`` poses), the targets; ``others`` maps labels to more (N, 4, 4) paths."""
     poses = np.asarray(poses)
@@ -124,8 +134,9 @@ def path_3d_figure(poses: np.ndarray, targets, title: str, png: Path, frame_ever
     return _save(fig, png)
 
 
-def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics, targets,
-                        title: str, png: Path, every: int | None = 10) -> Path:
+def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics,
+                        targets: Sequence[Target], title: str, png: Path,
+                        every: int | None = 10) -> Path:
     """Ellipse tracks in the image [px]: ``tracks`` maps a label (one panel each) to a list,
     per pose, of the targets' ellipses in pixels (``every=None``: a tenth of each panel's
     poses). Centroid tracks dotted, every ``every``-th
@@ -161,8 +172,9 @@ def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics
     return _save(fig, png)
 
 
-def plan_figures(name: str, model, obstacles, straight, plan, intr: Intrinsics,
-                 outdir: Path, n: int = 101) -> list[Path]:
+def plan_figures(name: str, model: tuple[Target, ...], obstacles: Sequence[Obstacle],
+                 straight: Plan, plan: Plan, intr: Intrinsics, outdir: Path,
+                 n: int = 101) -> list[Path]:
     """The paper's Figs. 5a-e / 8a-e for a plan: the planned path in 3-D (with the straight
     one), the image tracks for the straight and the planned path, the planned translation and
     rotation against w. Paths in the initial camera frame F0; images in px of ``intr``."""
@@ -194,7 +206,8 @@ def plan_figures(name: str, model, obstacles, straight, plan, intr: Intrinsics,
     return out
 
 
-def estimate_figures(name: str, rep, intr: Intrinsics, outdir: Path) -> list[Path]:
+def estimate_figures(name: str, rep: EstimateReport, intr: Intrinsics,
+                     outdir: Path) -> list[Path]:
     """The paper's Figs. 4/7 for a VVS estimate: virtual camera pose against iteration (with
     the truth dashed), the virtual camera path in 3-D, the elliptical tracks in the image."""
     from vs_mujoco.geometry.targets import project_targets

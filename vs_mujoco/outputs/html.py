@@ -100,7 +100,7 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return f"<table><tr>{h}</tr>{b}</table>"
 
 
-def _fmt(v, digits: int = 3) -> str:
+def _fmt(v: object, digits: int = 3) -> str:
     if v is None:
         return "-"
     if isinstance(v, float):
@@ -108,7 +108,7 @@ def _fmt(v, digits: int = 3) -> str:
     return escape(str(v))
 
 
-def _unit(v, unit: str) -> str:
+def _unit(v: object, unit: str) -> str:
     return "-" if v is None else f"{_fmt(v)} {escape(unit)}"
 
 
@@ -123,7 +123,7 @@ def _run_page(folder: Path, title: str | None = None) -> str:
     m = r.get("min_margins") or {}
     tr = r.get("tracking") or {}
 
-    def cm(x):
+    def cm(x: float | None) -> str:
         return "-" if x is None else f"{100 * x:.2f} cm ({x:.4f} m)"
 
     rows = [["status", _status(r.get("status"))],

@@ -10,7 +10,7 @@ import numpy as np
 __all__ = ["json_default", "write_json"]
 
 
-def json_default(o):
+def json_default(o: object) -> object:
     """``json.dumps`` hook: arrays to lists, numpy scalars to Python numbers."""
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -19,6 +19,6 @@ def json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def write_json(path: Path, obj) -> None:
+def write_json(path: Path, obj: object) -> None:
     """Write ``obj`` as indented JSON (numpy values allowed) with a final newline."""
     Path(path).write_text(json.dumps(obj, indent=2, default=json_default) + "\n")

@@ -24,6 +24,7 @@ from vs_mujoco.geometry.targets import ellipse_margin_px, ellipses_along
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.perception.extraction import STATUSES, Detection
 from vs_mujoco.perception.sensor import image_point_map
+from vs_mujoco.pipeline.estimate import EstimateReport
 from vs_mujoco.pipeline.run import RunResult, run_pipeline
 from vs_mujoco.pipeline.strategies import Strategy
 from vs_mujoco.planning.plan import Plan
@@ -108,7 +109,7 @@ def write_result(path: Path, record: dict) -> None:
     write_json(path, record)
 
 
-def write_estimate(path: Path, scene: Scene, rep) -> None:
+def write_estimate(path: Path, scene: Scene, rep: EstimateReport) -> None:
     """estimate.json: the VVS estimate against the truth, every start."""
     write_json(path, {"scene": scene.name, **rep.to_dict()})
 
@@ -141,14 +142,14 @@ def _figures(result: RunResult, scene: Scene, views: Views,
     from vs_mujoco.outputs.figures import estimate_figures, plan_figures
 
     intr_est = scene.camera.intrinsics_estimate
-    rep = result.estimate
+    rep, plan, straight = result.estimate, result.plan, result.straight
     out: list[tuple[str, Callable[[], object]]] = []
     if rep is not None:
         out.append(("estimate", lambda: estimate_figures(scene.name, rep, intr_est, fig)))
-    if rep is not None and result.plan is not None and result.straight is not None:
+    if rep is not None and plan is not None and straight is not None:
         obstacles = planning_problem(scene, rep.model, views).obstacles
         out.append(("plan", lambda: plan_figures(scene.name, rep.model, obstacles,
-                                                 result.straight, result.plan, intr_est, fig)))
+                                                 straight, plan, intr_est, fig)))
     if result.loop is not None and result.loop.frames:
         out.append(("servo", lambda: servo_figures(scene, result, fig)))
     return out

@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from vs_mujoco.exceptions import InvalidArgumentError
 from vs_mujoco.geometry.projection import Ellipse
 from vs_mujoco.outputs.drawing import draw_ellipse, put_text
 
@@ -91,7 +93,13 @@ class LiveStrip:
                     ticks)
         return img
 
-    def _panel(self, img, x0, w, t, y, yr, title, hlines, fmt, ticks) -> None:
+    def _panel(self, img: np.ndarray, x0: int, w: int, t: np.ndarray, y: np.ndarray,
+               yr: tuple[float, float], title: str,
+               hlines: list[tuple[float, tuple[int, int, int]]], fmt: Callable[[float], str],
+               ticks: list[float]) -> None:
+        """One plot of ``y`` (N,) against ``t`` (N,) [s] in the columns ``x0``..``x0 + w`` of
+        ``img``, its values clipped to ``yr``; ``hlines``: (level, RGB) horizontal lines,
+        ``ticks`` labelled with ``fmt``."""
         import cv2
 
         left, right, top, bottom = x0 + 46, x0 + w - 10, 20, self.height - 22
@@ -101,7 +109,7 @@ class LiveStrip:
         cv2.putText(img, "t [s]", (right - 30, self.height - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
                     (200, 200, 200), 1, cv2.LINE_AA)
 
-        def px(tt, yy):
+        def px(tt: ArrayLike, yy: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
             u = left + (right - left) * np.asarray(tt) / self.t_max
             v = bottom - (bottom - top) * (np.asarray(yy) - yr[0]) / (yr[1] - yr[0])
             return u, v
@@ -156,8 +164,8 @@ class RunVideo:
         self._w = iio2.get_writer(str(self.path), fps=fps, codec="libx264", quality=6,
                                   pixelformat="yuv420p", macro_block_size=8,
                                   ffmpeg_log_level="error",
-                                  # one encoder thread: the same file for 12 % less CPU
-                                  # (measured), and a core left to the render
+                                  # one encoder thread: the same file for less CPU, and
+                                  # a core left to the render
                                   output_params=["-preset", "veryfast", "-threads", "1"])
         self.frames = 0
         self._on_close = on_close  # run on the thread that composed the frames
@@ -177,7 +185,8 @@ class RunVideo:
 
     def add(self, camera: np.ndarray, external: np.ndarray | Callable[[], np.ndarray] | None,
             measured: list[Ellipse | None], desired: list[Ellipse], tracks: list[np.ndarray],
-            colors, text: str, point: tuple[float, float, float] | None = None) -> None:
+            colors: Sequence[Sequence[float]], text: str,
+            point: tuple[float, float, float] | None = None) -> None:
         """Compose and append one frame (all ellipses and tracks in camera pixels), now or on
         the encoder thread. ``external``: the external view, a function that renders it (on
         the encoder thread), or None to repeat the last one. ``point``: (t [s], largest
@@ -219,8 +228,10 @@ class RunVideo:
             e, self._error = self._error, None
             raise e
 
-    def _write(self, camera: np.ndarray, external, measured: list[Ellipse | None],
-               desired: list[Ellipse], tracks: list[np.ndarray], colors, text: str,
+    def _write(self, camera: np.ndarray,
+               external: np.ndarray | Callable[[], np.ndarray] | None,
+               measured: list[Ellipse | None], desired: list[Ellipse], tracks: list[np.ndarray],
+               colors: Sequence[Sequence[float]], text: str,
                point: tuple[float, float, float] | None = None) -> None:
         import cv2
 
@@ -229,7 +240,9 @@ class RunVideo:
         if external is None:
             external = self._last_external
         if external is None:
-            raise ValueError("the first video frame needs an external view")
+            raise InvalidArgumentError("RunVideo.add: external is None on the first frame; "
+                                       "pass the external view (an image or a function that "
+                                       "renders it) with the first frame")
         self._last_external = external
 
         h = self.height

@@ -138,7 +138,7 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
 
 def format_table(rows: list[dict]) -> str:
     """The comparison as a plain-text table."""
-    def f(v):
+    def f(v: object) -> str:
         if v is None:
             return "-"
         return f"{v:.3g}" if isinstance(v, float) else str(v)

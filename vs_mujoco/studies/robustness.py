@@ -267,7 +267,7 @@ def headline_markdown(summary: dict) -> str:
 
 def study_markdown(summary: dict, scenes: list[str]) -> str:
     """The aggregate as markdown: one table per imperfection."""
-    def f(v, fmt):
+    def f(v: float | None, fmt: str) -> str:
         return "-" if v is None else fmt.format(v)
 
     lines = [f"Scenes ({len(scenes)}): {', '.join(scenes)}", "",

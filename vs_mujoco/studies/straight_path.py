@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 
 from vs_mujoco.exceptions import ProjectionError
+from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.path import path_pose
-from vs_mujoco.geometry.projection import Projection, ellipse_gap_px
+from vs_mujoco.geometry.projection import Ellipse, Projection, ellipse_gap_px
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets
 from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import resolve_views
 
-# ellipse_gap_px is from projection (re-exported)
 __all__ = ["poses_between", "spheres_apart", "straight_path_report"]
 
 
@@ -45,7 +45,8 @@ def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int
     return rep
 
 
-def _plot(scene, ells, intr, png: Path, rep: dict) -> None:
+def _plot(scene: Scene, ells: list[list[Ellipse]], intr: Intrinsics, png: Path,
+          rep: dict) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

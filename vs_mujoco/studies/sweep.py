@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -35,9 +35,9 @@ from vs_mujoco.outputs.outdir import FolderLock, check_output_path, write_marker
 from vs_mujoco.servo.records import Margins, RunRecord
 from vs_mujoco.studies.compare import RUNS
 
-__all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Task", "map_tasks", "outcomes", "run_success",
-           "run_sweep", "run_task", "stop_if_interrupted", "summarise", "summary_markdown",
-           "wilson_interval"]
+__all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Median", "Task", "map_tasks", "outcomes",
+           "run_success", "run_sweep", "run_task", "stop_if_interrupted", "summarise",
+           "summary_markdown", "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
 SWEEP_ENTRIES = ("scenes", "runs", "sweep.csv", "summary.json", "summary.md", "success.png")
@@ -180,11 +180,13 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
                           progress, family, figures, runs)
 
 
-def _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address, progress,
-               family, figures, runs):
+def _run_sweep(kind: str, n: int, seed: int, out: Path, jobs: int, resolution: tuple[int, int],
+               time_limit: float, dask_address: str | None, progress: bool, family: str,
+               figures: bool, runs: tuple[tuple[str, str], ...]) -> dict:
     from vs_mujoco.studies.families import scene_name
 
-    tasks = [Task(kind, s, str(out), tuple(resolution), time_limit, family, figures, runs)
+    res = (resolution[0], resolution[1])
+    tasks = [Task(kind, s, str(out), res, time_limit, family, figures, runs)
              for s in range(seed, seed + n)]
     skipped = sum((out / "runs" / scene_name(family, kind, t.seed) / "row.json").is_file()
                   for t in tasks)
@@ -272,7 +274,14 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return lo, hi
 
 
-def outcomes(rs: list[dict]):
+class Median(Protocol):
+    """``med(key, sel)``: the median of the field ``key`` over the rows ``sel`` (by default
+    the successful ones), None where no row has it."""
+
+    def __call__(self, key: str, sel: list[dict] = ...) -> float | None: ...
+
+
+def outcomes(rs: list[dict]) -> tuple[list[dict], dict[str, int], Median]:
     """Of result rows (each with ``success`` and ``failure``): the successful ones, the
     failures by cause, and ``med(key, sel=successful)``, the median of a field over rows
     (None where no row has it)."""
@@ -322,7 +331,7 @@ def _long(r: dict) -> bool:
 
 def summary_markdown(s: dict) -> str:
     """The summary as a markdown table."""
-    def f(v, fmt="{:.3g}"):
+    def f(v: float | None, fmt: str = "{:.3g}") -> str:
         return "-" if v is None else fmt.format(v)
 
     lines = [f"{s.get('family', 'easy')} {s['kind']}: {s['n']} scenes (seeds {s['seed']}.."
