@@ -1,5 +1,5 @@
-"""Loop, planner and estimator cost on this machine (issue 8). Prints, and writes JSON and a
-markdown table. Benchmarks are scripts: no test asserts a time.
+"""Loop, planner and estimator cost on this machine. Prints, and writes JSON and a markdown
+table. Benchmarks are scripts: no test asserts a time.
 
 * Per camera frame, at 800 x 600 and 640 x 480 (the three-sphere scene, intrinsics scaled):
   render, feature extraction, control (features, interaction matrix, Jacobian, least squares),

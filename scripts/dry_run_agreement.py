@@ -2,15 +2,15 @@
 planned run with the check off (what the loop does with the first plan) and the dry run
 (:mod:`vs_mujoco.planning.execution_check`) of that plan, settled on the desired view (what the
 check does)
-and on the path's end (what it did before 90360ec; the other two conditions, near the path's
-end and no joint held when it ends, apply to both). Prints one row per scene and the table of
+and on the path's end (the check's earlier condition; the other two conditions, near the
+path's end and no joint held when it ends, apply to both). Prints one row per scene and the table of
 agreement; writes the scenes into a temporary folder that is removed afterwards.
 
     python scripts/dry_run_agreement.py fov:spheres:8742 easy:spheres:8715 ... [--jobs 2]
     python scripts/dry_run_agreement.py --tuning [--jobs 2]
 
-``--tuning`` takes the 20 scenes the dry run's conditions were tuned on (seeds 8200-8799,
-the module docstring of vs_mujoco/dry_run.py). Each scene is ``family:kind:seed``.
+``--tuning`` takes the 20 scenes the dry run's conditions were tuned on (:data:`TUNING`).
+Each scene is ``family:kind:seed``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from vs_mujoco.studies.sweep import map_tasks
 
-#: the tuning scenes (module docstring of vs_mujoco/dry_run.py)
+#: the scenes the dry run's conditions were tuned on
 TUNING = (
     "easy:spheres:8215", "easy:spheres:8715", "easy:spheres:8733", "easy:spheres:8744",
     "easy:spheres:8752", "fov:spheres:8218", "fov:spheres:8228", "fov:spheres:8509",

@@ -1,4 +1,4 @@
-"""VVS accuracy and convergence domain (issue 4). Prints numbers; writes nothing.
+"""VVS accuracy and convergence domain. Prints numbers; writes nothing.
 
 1. Noiseless rendered features, true K, both paper scenes: the error of the estimate.
 2. The paper's conditions (uniform +-1 px feature noise, the scene's estimated K): the error

@@ -3,10 +3,11 @@ projection through the true K, over random poses near each paper scene's path. P
 errors over the detections flagged ok, and the render and detect_targets times per frame
 (median, p90 and max, after one untimed warm-up frame).
 
-With sensor models (vs_mujoco/sensor.py) on the cameras: ``--blur PX``, ``--noise SIGMA``
-(grey levels), ``--k1 K1`` (barrel distortion, estimated exactly); ``--boxes-only`` extracts
-with the colour boxes alone (no blur-aware masks, no undistortion), to see what those do;
-``--true-k`` gives the pipeline the true intrinsics instead of the scene's estimate.
+With sensor models (:mod:`vs_mujoco.perception.sensor`) on the cameras: ``--blur PX``,
+``--noise SIGMA`` (grey levels), ``--k1 K1`` (barrel distortion, estimated exactly);
+``--boxes-only`` extracts with the colour boxes alone (no blur-aware masks, no undistortion),
+to see what those do; ``--true-k`` gives the pipeline the true intrinsics instead of the
+scene's estimate.
 
 Example:
     python scripts/extraction_accuracy.py --poses 50

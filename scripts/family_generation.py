@@ -1,4 +1,4 @@
-"""How long the scene families take to generate (issue 15: 100 scenes of a family in at most
+"""How long the scene families take to generate (the aim: 100 scenes of a family in at most
 2 minutes on two cores). Prints one line per family and kind; writes nothing but the scenes,
 into a temporary folder that is removed afterwards.
 
@@ -36,12 +36,12 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--families", default="fov,occlusion,rotation,easy")
     a = ap.parse_args()
-    from vs_mujoco.studies.families import _KINDS
+    from vs_mujoco.studies.families import KINDS
 
     with tempfile.TemporaryDirectory() as tmp, \
             ProcessPoolExecutor(a.jobs, mp_context=get_context("spawn")) as ex:
         for family in a.families.split(","):
-            for kind in _KINDS[family]:
+            for kind in KINDS[family]:
                 t0 = time.perf_counter()
                 times = list(ex.map(_one, [(family, kind, s, f"{tmp}/{family}_{kind}")
                                            for s in range(a.seed, a.seed + a.n)]))

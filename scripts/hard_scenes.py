@@ -1,4 +1,4 @@
-"""Every scene family, every strategy (issue 15): one sweep per family and kind, then one
+"""Every scene family, every strategy: one sweep per family and kind, then one
 figure of the success rates with their 95 % intervals and one markdown table.
 
     python scripts/hard_scenes.py [--n 30] [--seed 8000] [--jobs 2] [--out out/families]

@@ -1,4 +1,4 @@
-"""Planning time and results on both paper scenes (issue 5). Prints numbers; writes nothing.
+"""Planning time and results on both paper scenes. Prints numbers; writes nothing.
 
 Plans from the true displacement (the planner alone), N repeats each, wall time per plan on
 this machine, with the straight path's and the plan's g*, binding constraints and length.

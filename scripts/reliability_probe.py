@@ -1,4 +1,4 @@
-"""Issue 12's probe, as a user would run it: every hazard through the real CLI (subprocesses),
+"""A reliability probe, as a user would run it: every hazard through the real CLI (subprocesses),
 with what it did to the user's files, the exit status, the run's status and whether a
 traceback or a hidden temporary folder was left. Prints a markdown table.
 

@@ -7,7 +7,7 @@ numbers next to this project's.
 
 Writes ``OUT/<scene>/{planned,baseline,straight}/`` (result.json, trajectory.npz, plan.json,
 estimate.json, video.mp4, figures/) and ``OUT/<scene>/compare.{json,png}``, and prints the
-comparison. ``--docs`` also copies the README's images into ``docs/`` (a video frame and the
+comparison. ``--docs`` also copies the documentation's images into ``docs/`` (a video frame and the
 main figures, shrunk).
 """
 
@@ -50,7 +50,8 @@ def main() -> None:
     ap.add_argument("scene", choices=sorted(PAPER))
     ap.add_argument("--out", default="out/paper")
     ap.add_argument("--seed", type=int, default=None)
-    ap.add_argument("--docs", action="store_true", help="refresh the README images in docs/")
+    ap.add_argument("--docs", action="store_true",
+                    help="refresh the documentation's images in docs/")
     a = ap.parse_args()
     scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml")
     kin = Kinematics(scene.camera.T_hand_camera)
@@ -66,7 +67,7 @@ def main() -> None:
     plan = json.loads((out / "planned" / "plan.json").read_text())
     p = PAPER[a.scene]
     est = pl["estimate"]
-    print(f"\n{a.scene}: the paper vs this project (machine: see README)")
+    print(f"\n{a.scene}: the paper vs this project (machine: see the documentation)")
     e, t = est["estimated"], est["true"]
     print(f"  estimated r [rad]   paper {vec(p['r'])}   here {vec(e['rotation_vector'])}"
           f"   (true here {vec(t['rotation_vector'])})")

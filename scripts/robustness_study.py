@@ -1,4 +1,4 @@
-"""The robustness study (issue 18): each feature set (the paper's extremes / 1/m00, and Table
+"""The robustness study: each feature set (the paper's extremes / 1/m00, and Table
 1's moments) under each sensor imperfection at several levels, planned and classical IBVS,
 on the same scenes.
 

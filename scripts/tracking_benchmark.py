@@ -1,5 +1,5 @@
 """The paper's scenes, every strategy, several noise seeds: how the runs end and how the
-camera followed its path (issue 14's table). Prints markdown; writes out/tracking/*.json.
+camera followed its path. Prints markdown; writes out/tracking/*.json.
 
     python scripts/tracking_benchmark.py [--seeds 10] [--tracking trajectory|segments]
 """

@@ -14,14 +14,14 @@ from vs_mujoco.planning.execution_check import dry_run
 from vs_mujoco.planning.trajectory import time_law
 from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.sim.views import resolve_views
-from vs_mujoco.studies.families import (
+from vs_mujoco.studies.families import family_scene
+from vs_mujoco.studies.family_checks import (
     FOV_IN_PX,
     FOV_OUT_PX,
     MAX_SIGMA_T_M,
     OVERLAP_PX,
-    _check,
     arm_follows_straight_path,
-    family_scene,
+    family_check,
     scene_sigma_t,
     straight_path_margins,
 )
@@ -77,17 +77,18 @@ def test_closed_form_sphere_margin_matches_brute_force_silhouettes():
     3-D silhouette (tangent rays through the pinhole) to within the sampling's error, for
     random cameras and spheres; a sphere not wholly in front of the camera gives -1e3."""
     from vs_mujoco.geometry.frames import make_transform, rotvec_to_matrix
-    from vs_mujoco.studies.families import _intrinsics, _margin
+    from vs_mujoco.studies.families import sphere_fov_margin_px
+    from vs_mujoco.studies.random_scenes import generated_intrinsics
 
     rng = np.random.default_rng(3)
-    intr = _intrinsics((320, 240))
+    intr = generated_intrinsics((320, 240))
     checked = 0
     for _ in range(300):
         T = make_transform(rotvec_to_matrix(rng.normal(size=3)), 0.3 * rng.normal(size=3))
         o = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(0.1, 0.8)])
         r = rng.uniform(0.02, 0.04)
         P = T[:3, :3] @ o + T[:3, 3]
-        m = _margin(P, r, T, intr)
+        m = sphere_fov_margin_px(P, r, T, intr)
         if o[2] <= r + 1e-9:
             assert m == -1e3
             continue
@@ -97,7 +98,8 @@ def test_closed_form_sphere_margin_matches_brute_force_silhouettes():
         assert m == pytest.approx(_inside_px(px, intr), abs=0.02)
         checked += 1
     assert checked > 250
-    assert _margin(np.zeros(3), 0.03, np.eye(4), intr) == -1e3  # camera inside the sphere
+    camera_inside = sphere_fov_margin_px(np.zeros(3), 0.03, np.eye(4), intr)
+    assert camera_inside == -1e3
 
 
 def test_fov_scene_loses_a_target_on_the_straight_path_only(tmp_path):
@@ -160,11 +162,11 @@ def test_a_ring_half_hidden_at_an_end_is_refused(tmp_path):
 
     from vs_mujoco.perception.extraction import MAX_OCCLUDED_FRACTION, detect_targets
     from vs_mujoco.sim.simulation import Simulation
-    from vs_mujoco.studies.random_scenes import END_OCCLUDED_SHARE, _render_check
+    from vs_mujoco.studies.random_scenes import END_OCCLUDED_SHARE, extraction_failures
 
     scene = load_scene(Path(__file__).parents[1] / "data" / "overlapping_rings.toml")
     views = resolve_views(scene, default_kinematics())
-    bad = _render_check(scene, views)
+    bad = extraction_failures(scene, views)
     assert any(b.startswith("circle1") and "hidden by another target in the initial image" in b
                for b in bad), bad
     limit = END_OCCLUDED_SHARE * MAX_OCCLUDED_FRACTION["circle"]
@@ -255,7 +257,7 @@ def test_a_scene_whose_desired_view_does_not_fix_its_pose_is_refused():
     views = resolve_views(scene, default_kinematics())
     assert _vvs_spread_m(scene, views) > 3 * MAX_SIGMA_T_M
     assert scene_sigma_t(scene, views) > 3 * MAX_SIGMA_T_M
-    why = _check("fov")(scene, views)
+    why = family_check("fov")(scene, views)
     assert len(why) == 1 and "does not fix its pose" in why[0], why
     with Simulation(scene) as sim:
         rep = estimate_scene(scene, sim, views)

@@ -2,10 +2,10 @@
 
 :func:`run_scene` runs the pipeline with a video/progress observer and writes, into its output
 folder, ``result.json``, ``trajectory.npz``, ``plan.json`` (planned runs), ``estimate.json``,
-``video.mp4`` and ``figures/*.png`` (schemas in the README): one function per file. Whatever
-the run's end, the files of the stages it reached are written: the record first, the figures
-last (a figure that fails is listed in ``warnings``; a signal while they are drawn skips the
-rest).
+``video.mp4`` and ``figures/*.png`` (schemas in the documentation): one function per file.
+Whatever the run's end, the files of the stages it reached are written: the record first, the
+figures last (a figure that fails is listed in ``warnings``; a signal while they are drawn
+skips the rest).
 """
 
 from __future__ import annotations

@@ -246,8 +246,8 @@ class RunVideo:
         self._last_external = external
 
         h = self.height
-        # the camera image scaled to the video's height first (bilinear: a fifth of the cost
-        # of area averaging, the largest cost of a frame at 800 x 600), the overlays drawn
+        # the camera image scaled to the video's height first (bilinear: far cheaper than
+        # area averaging, the largest cost of a frame at 800 x 600), the overlays drawn
         # at that scale (pixel centres mapped: x' = (x + 0.5) s - 0.5)
         s = h / camera.shape[0]
         img = (camera.copy() if camera.shape[0] == h else

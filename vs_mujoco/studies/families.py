@@ -1,20 +1,17 @@
-"""Scene families for the sweep (issue 15): scenes built so that the plan has to matter.
+"""Scene families for the sweep: scenes built so that the plan has to matter.
 
 Every family draws an initial arm configuration near a paper scene's, builds the targets and
 the desired camera in the initial camera frame F0, and is then validated like the random
 scenes (:func:`vs_mujoco.studies.random_scenes.write_valid_scene`: the loader, reachability, the
-planner's margins at both ends with room to spare, both ends outside the singular region and,
-for the three hard families, outside the controller's avoidance region
-(:data:`vs_mujoco.servo.control.AVOID_REGION`, where its null space climbs the manipulability and
-the arm converges imprecisely: rotation_circles_08001 timed out there with 3 px left), every
-target cleanly extracted from the rendered images at both ends; for the three hard families,
-also an arm that can carry the camera along the straight path between the two views,
-:func:`arm_follows_straight_path`, and a desired view that fixes its own pose,
-:func:`scene_sigma_t` at most ``MAX_SIGMA_T_M``) and by the family's own property, computed on the
-unplanned straight path (b = d = 0) between the *true* ends with the analytic projection
-through the true K:
+planner's margins at both ends with room to spare, both ends outside the singular region,
+every target cleanly extracted from the rendered images at both ends) and, for the three
+hard families, by :func:`vs_mujoco.studies.family_checks.family_check`: both ends outside the
+controller's avoidance region, a desired view that fixes its own pose, an arm that can carry
+the camera along the straight path between the two views, and the family's own property,
+computed on the unplanned straight path (b = d = 0) between the *true* ends with the
+analytic projection through the true K:
 
-* ``easy``: :func:`vs_mujoco.studies.random_scenes.random_scene` (the sweep's scenes so far).
+* ``easy``: :func:`vs_mujoco.studies.random_scenes.random_scene`.
 * ``fov`` (spheres): the straight path takes a target at least ``FOV_OUT_PX`` out of the image
   while both end views keep every target at least ``FOV_IN_PX`` inside. The desired camera
   looks back at the targets rolled by 130-170 degrees, 25-40 cm away: the straight path's
@@ -35,79 +32,66 @@ through the true K:
 
 The spheres the fov and occlusion families do not place for their property (the fov family's
 two near the centroid, the occlusion family's third) are placed for the estimate: the
-best-posed of ``CONDITION_CANDIDATES`` draws (:func:`desired_sigma_t`, in view and apart at both
-ends). The rotation family's draws are as before, and the check refuses the ill-posed ones:
-placed for the estimate too, its spheres spread across the disc they are drawn in, and
-classical IBVS, which loses a target on about half of its compact clusters, succeeded on 92 of
-100 (seeds 9100-9199); the family is the compact case.
-
-Before, the desired image of 19 % of the fov scenes of seeds 8900-9099 left the VVS estimate
-more than 5 cm off (up to 89 cm), with residuals about the feature noise: a test of the
-estimation, not of the plan, which the execution check then refused (5 of the 7 fov refusals of
-8900-8999) or which converged in the image at the wrong pose. Of those 200 scenes, 67 had an
-uncertainty above 3 cm, and all but one of the 38 with an estimate more than 5 cm off were
-among them; of the 200 rotation scenes of 8900-8999, 26.
+best-posed of ``CONDITION_CANDIDATES`` draws
+(:func:`~vs_mujoco.studies.family_checks.desired_sigma_t`, in view and apart at both ends), so
+that a run tests the plan and not the estimate. The rotation family's are not (placed so, they
+would spread across the disc they are drawn in, and the family is the compact case): its
+check refuses the ill-posed draws.
 
 The same (family, kind, seed, resolution) always gives the same file.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.exceptions import EstimationError, InvalidArgumentError, ProjectionError, SceneError
+from vs_mujoco.exceptions import InvalidArgumentError, ProjectionError, SceneError
 from vs_mujoco.geometry.camera import Intrinsics
-from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.frames import make_transform
 from vs_mujoco.geometry.path import PolynomialPath
-from vs_mujoco.geometry.primitives import Sphere, Target
+from vs_mujoco.geometry.primitives import Sphere
 from vs_mujoco.geometry.projection import ellipse_gap_px
-from vs_mujoco.geometry.targets import fov_margin_px, project_targets, targets_in_frame
-from vs_mujoco.perception.estimation import pose_uncertainty
-from vs_mujoco.scene.settings import Scene, default_layout, layout_for
-from vs_mujoco.servo.control import AVOID_REGION, JointCommand
+from vs_mujoco.geometry.targets import project_targets
 from vs_mujoco.sim.robot import Kinematics
-from vs_mujoco.sim.views import Views
+from vs_mujoco.studies.family_checks import (
+    END_GAP_PX,
+    FOV_IN_PX,
+    FOV_OUT_PX,
+    OVERLAP_PX,
+    desired_sigma_t,
+    family_check,
+)
 from vs_mujoco.studies.random_scenes import (
-    FEATURE_NOISE_PX,
-    _look_at_rotation,
     default_kinematics,
+    generated_intrinsics,
     initial_configuration,
+    look_at_rotation,
     random_scene,
     scene_draw,
     write_valid_scene,
 )
 
-__all__ = ["ARM_SAMPLES", "FAMILIES", "FOV_IN_PX", "FOV_OUT_PX", "MAX_SIGMA_T_M", "OVERLAP_PX",
-           "arm_follows_straight_path", "check_family", "desired_sigma_t", "family_scene",
-           "scene_name", "scene_sigma_t", "straight_path_margins"]
+__all__ = ["FAMILIES", "KINDS", "check_family", "family_scene", "scene_name",
+           "sphere_fov_margin_px"]
 
 FAMILIES = ("easy", "fov", "occlusion", "rotation")
-FOV_OUT_PX = 30.0
-FOV_IN_PX = 20.0
-OVERLAP_PX = 20.0
-#: the smallest gap [px] between sphere images at both ends of an occlusion scene
-END_GAP_PX = 6.0
+#: family -> the kinds of scene it builds
+KINDS = {"easy": ("spheres", "circles"), "fov": ("spheres",), "occlusion": ("spheres",),
+         "rotation": ("spheres", "circles")}
 FOV_CANDIDATES = 400
 FOV_REFINE = 150
 #: the placed sphere clears the floor (z = 0) by at least this [m]
 FLOOR_CLEARANCE_M = 0.01
 OCCLUSION_CANDIDATES = 300
-#: the desired view must fix its own pose (:func:`desired_sigma_t`, the scenes' feature noise,
-#: the true targets and K): at most this [m] of 1-sigma uncertainty of the camera centre
-MAX_SIGMA_T_M = 0.03
 #: candidate placements of the targets that are free (all but the fov family's lost sphere and
-#: the occlusion family's pair) compared by that uncertainty
+#: the occlusion family's pair) compared by :func:`desired_sigma_t`
 CONDITION_CANDIDATES = 30
 #: half-extents [m] of the box about the targets' centroid they are placed in
 FOV_SPREAD_M = np.array([0.05, 0.04, 0.05])
 OCCLUSION_SPREAD_M = np.array([0.08, 0.06, 0.06])
-#: samples of the straight path for the family checks
-STRAIGHT_SAMPLES = 81
-_KINDS = {"easy": ("spheres", "circles"), "fov": ("spheres",), "occlusion": ("spheres",),
-          "rotation": ("spheres", "circles")}
 
 
 def scene_name(family: str, kind: str, seed: int) -> str:
@@ -116,24 +100,19 @@ def scene_name(family: str, kind: str, seed: int) -> str:
     return f"{kind}_{seed:05d}" if family == "easy" else f"{family}_{kind}_{seed:05d}"
 
 
-def _intrinsics(res: tuple[int, int]) -> Intrinsics:
-    """The true K the generated scenes are written with (random_scenes._toml)."""
-    W, H = res
-    f = 0.62 * W
-    return Intrinsics(f, f, (W - 1) / 2, (H - 1) / 2, W, H)
-
-
 def _sphere(rng: np.random.Generator, c: np.ndarray) -> dict:
+    """A sphere (dict) centred at ``c`` (3,) with a random radius of 2.5-3.5 cm."""
     return {"kind": "sphere", "center": np.asarray(c, float), "radius": rng.uniform(0.025, 0.035)}
 
 
-def _margin(P: np.ndarray, r: float, T: np.ndarray, intr: Intrinsics) -> float:
-    """FOV margin [px] of a sphere (centre P in the world, radius r) seen by the camera at T
-    (``targets.fov_margin_px`` of its projection, in closed form: the image's extreme x are
-    the tangent planes through the camera centre that contain the image's y direction, ``(ox
-    - x oz)^2 = r^2 (1 + x^2)``, and likewise in y); -1e3 where the sphere is not wholly in
-    front of the camera. About 10x faster than building the projection (the generators call
-    it tens of thousands of times per scene)."""
+def sphere_fov_margin_px(P: np.ndarray, r: float, T: np.ndarray, intr: Intrinsics) -> float:
+    """FOV margin [px] of a sphere (centre P (3,), radius r [m]) seen by the camera at T
+    (4, 4), both in one frame, through ``intr`` (``targets.fov_margin_px`` of its projection,
+    in closed form: the image's extreme x are the tangent planes through the camera centre
+    that contain the image's y direction, ``(ox - x oz)^2 = r^2 (1 + x^2)``, and likewise in
+    y); -1e3 where the sphere is not wholly in front of the camera. Much cheaper than
+    building the projection (the generators call it tens of thousands of times per
+    scene)."""
     R, t = T[:3, :3], T[:3, 3]
     o = R.T @ (np.asarray(P, dtype=float) - t)
     ox, oy, oz = float(o[0]), float(o[1]), float(o[2])
@@ -150,6 +129,8 @@ def _margin(P: np.ndarray, r: float, T: np.ndarray, intr: Intrinsics) -> float:
 
 
 def _gap(a: dict, b: dict, T: np.ndarray, intr: Intrinsics) -> float:
+    """:func:`~vs_mujoco.geometry.projection.ellipse_gap_px` of spheres ``a`` and ``b``
+    (dicts) seen from ``T`` (4, 4) through ``intr``; -1e3 where one has no image."""
     try:
         pa, pb = project_targets([Sphere("a", a["center"], a["radius"], (1, 0, 0)),
                                   Sphere("b", b["center"], b["radius"], (0, 1, 0))], T)
@@ -164,7 +145,7 @@ def _looking_back(rng: np.random.Generator, centroid: np.ndarray, dist: tuple[fl
     looking back at ``centroid``, rolled by ``roll`` [rad]."""
     d = rng.normal(size=3)
     d *= rng.uniform(*dist) / np.linalg.norm(d)
-    return make_transform(_look_at_rotation(centroid - d, roll), d)
+    return make_transform(look_at_rotation(centroid - d, roll), d)
 
 
 def _near_centre(rng: np.random.Generator, centroid: np.ndarray, avoid: list[dict],
@@ -176,38 +157,6 @@ def _near_centre(rng: np.random.Generator, centroid: np.ndarray, avoid: list[dic
                for a in avoid):
             return s
     raise SceneError("<family>", "targets", "no room for another sphere")
-
-
-def _sigma_t(model: tuple[Target, ...], T: np.ndarray, layout: FeatureLayout,
-             intr: Intrinsics, noise_px: float, frames: int = 1) -> float:
-    """:func:`vs_mujoco.perception.estimation.pose_uncertainty`'s ``sigma_t_m``; inf where the
-    features
-    do not fix the pose (or a target has no image)."""
-    try:
-        return pose_uncertainty(model, T, layout, intr, noise_px, frames).sigma_t_m
-    except (EstimationError, ProjectionError):
-        return np.inf
-
-
-def desired_sigma_t(spheres: list[dict], T_cd: np.ndarray, intr: Intrinsics,
-                    noise_px: float = FEATURE_NOISE_PX) -> float:
-    """How well the desired view fixes its pose: the linearised 1-sigma uncertainty [m] of the
-    camera centre along its worst direction
-    (:func:`vs_mujoco.perception.estimation.pose_uncertainty`),
-    the spheres (dicts, in F0) seen from ``T_cd`` (4, 4, in F0) through ``intr`` with the
-    paper's features and ``noise_px`` of feature noise; inf where they do not fix it."""
-    model = tuple(Sphere(f"s{i}", t["center"], t["radius"], (1, 0, 0))
-                  for i, t in enumerate(spheres))
-    return _sigma_t(model, T_cd, default_layout(model), intr, noise_px)
-
-
-def scene_sigma_t(scene: Scene, views: Views) -> float:
-    """:func:`desired_sigma_t` of a loaded scene: its true targets in the initial camera frame,
-    its features, true K, feature noise and desired frames, at the true desired view [m]."""
-    model = targets_in_frame(scene.targets, views.T_world_initial)
-    return _sigma_t(model, views.T_initial_desired, layout_for(model, scene.features),
-                    scene.camera.intrinsics, scene.camera.feature_noise_px,
-                    scene.camera.desired_frames)
 
 
 def _apart(spheres: list[dict], first_new: int, poses: tuple[np.ndarray, ...],
@@ -240,7 +189,7 @@ def _well_posed(spheres: list[dict], n: int, rng: np.random.Generator, centroid:
         except SceneError:
             continue
         best = best or cand
-        if any(_margin(t["center"], t["radius"], T, intr) < FOV_IN_PX + 5.0
+        if any(sphere_fov_margin_px(t["center"], t["radius"], T, intr) < FOV_IN_PX + 5.0
                for t in cand[len(spheres):] for T in (T0, T_cd)):
             continue
         sigma = desired_sigma_t(cand, T_cd, intr)
@@ -251,7 +200,55 @@ def _well_posed(spheres: list[dict], n: int, rng: np.random.Generator, centroid:
     return best
 
 
-def _draw_fov(rng, kin, intr) -> dict:
+def _lost_point(rng: np.random.Generator, r: float, poses: tuple[np.ndarray, ...],
+                intr: Intrinsics, above_floor: Callable[[np.ndarray], bool]
+                ) -> tuple[np.ndarray | None, float]:
+    """Of ``FOV_CANDIDATES`` centres (3,) in F0 of a sphere of radius ``r`` beyond a border of
+    the middle view (``poses``: the initial, middle and desired camera (4, 4) in F0), at
+    least ``FOV_OUT_PX`` out of it and ``above_floor``, the one with the largest smaller FOV
+    margin at both ends, and that margin [px] (None, -inf: none)."""
+    T0, Tm, T1 = poses
+    best, best_end = None, -np.inf
+    for _ in range(FOV_CANDIDATES):
+        # a point beyond a border of the middle view, at depth z in it
+        side, z = int(rng.integers(4)), rng.uniform(0.15, 0.6)
+        out = FOV_OUT_PX + 1.2 * intr.fx * r / z + 5.0
+        u, v = rng.uniform(0, intr.width), rng.uniform(0, intr.height)
+        u = {0: -0.5 - out, 1: intr.width - 0.5 + out}.get(side, u)
+        v = {2: -0.5 - out, 3: intr.height - 0.5 + out}.get(side, v)
+        P = Tm[:3, :3] @ np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z,
+                                   z]) + Tm[:3, 3]
+        if sphere_fov_margin_px(P, r, Tm, intr) > -FOV_OUT_PX or not above_floor(P):
+            continue
+        end = min(sphere_fov_margin_px(P, r, T0, intr), sphere_fov_margin_px(P, r, T1, intr))
+        if end > best_end:
+            best, best_end = P, end
+    return best, best_end
+
+
+def _refine_lost_point(rng: np.random.Generator, best: np.ndarray, best_end: float, r: float,
+                       poses: tuple[np.ndarray, ...], intr: Intrinsics,
+                       above_floor: Callable[[np.ndarray], bool]) -> tuple[np.ndarray, float]:
+    """:func:`_lost_point`'s ``best`` (with its end margin ``best_end`` [px]) refined by a
+    shrinking random search of ``FOV_REFINE`` steps; the middle view must still lose it."""
+    T0, Tm, T1 = poses
+    step = 0.03
+    for _ in range(FOV_REFINE):
+        P = best + rng.normal(size=3) * step
+        if sphere_fov_margin_px(P, r, Tm, intr) <= -FOV_OUT_PX - 5.0 and above_floor(P):
+            end = min(sphere_fov_margin_px(P, r, T0, intr), sphere_fov_margin_px(P, r, T1, intr))
+            if end > best_end:
+                best, best_end = P, end
+                continue
+        step *= 0.98
+    return best, best_end
+
+
+def _draw_fov(rng: np.random.Generator, kin: Kinematics, intr: Intrinsics) -> dict:
+    """A draw of the fov family (see the module docstring).
+
+    Raises:
+        SceneError: no point seen at both ends and lost mid-path, or no room for the others."""
     q0, T_wc = initial_configuration(rng, kin)
     centroid = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03),
                          rng.uniform(0.4, 0.55)])
@@ -264,31 +261,10 @@ def _draw_fov(rng, kin, intr) -> dict:
     def above_floor(P: np.ndarray) -> bool:  # P in the initial camera frame
         return float(T_wc[2, :3] @ P + T_wc[2, 3]) >= r + FLOOR_CLEARANCE_M
 
-    best, best_end = None, -np.inf
-    for _ in range(FOV_CANDIDATES):
-        # a point beyond a border of the middle view, at depth z in it
-        side, z = int(rng.integers(4)), rng.uniform(0.15, 0.6)
-        out = FOV_OUT_PX + 1.2 * intr.fx * r / z + 5.0
-        u, v = rng.uniform(0, intr.width), rng.uniform(0, intr.height)
-        u = {0: -0.5 - out, 1: intr.width - 0.5 + out}.get(side, u)
-        v = {2: -0.5 - out, 3: intr.height - 0.5 + out}.get(side, v)
-        P = Tm[:3, :3] @ np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z,
-                                   z]) + Tm[:3, 3]
-        if _margin(P, r, Tm, intr) > -FOV_OUT_PX or not above_floor(P):
-            continue
-        end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
-        if end > best_end:
-            best, best_end = P, end
-    # refine the best point by a shrinking random search (the mid view must still lose it)
-    step = 0.03
-    for _ in range(FOV_REFINE if best is not None else 0):
-        P = best + rng.normal(size=3) * step
-        if _margin(P, r, Tm, intr) <= -FOV_OUT_PX - 5.0 and above_floor(P):
-            end = min(_margin(P, r, T0, intr), _margin(P, r, T1, intr))
-            if end > best_end:
-                best, best_end = P, end
-                continue
-        step *= 0.98
+    poses = (T0, Tm, T1)
+    best, best_end = _lost_point(rng, r, poses, intr, above_floor)
+    if best is not None:
+        best, best_end = _refine_lost_point(rng, best, best_end, r, poses, intr, above_floor)
     if best is None or best_end < FOV_IN_PX + 5.0:
         raise SceneError("<fov>", "targets", "no point seen at both ends and not mid-path")
     lost = {"kind": "sphere", "center": best, "radius": r}
@@ -296,7 +272,12 @@ def _draw_fov(rng, kin, intr) -> dict:
                                             intr), T_cd)
 
 
-def _draw_occlusion(rng, kin, intr) -> dict:
+def _draw_occlusion(rng: np.random.Generator, kin: Kinematics, intr: Intrinsics) -> dict:
+    """A draw of the occlusion family (see the module docstring).
+
+    Raises:
+        SceneError: no pair apart at both ends and overlapping mid-path, or no room for the
+            third sphere."""
     q0, T_wc = initial_configuration(rng, kin)
     centroid = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03),
                          rng.uniform(0.4, 0.55)])
@@ -316,7 +297,7 @@ def _draw_occlusion(rng, kin, intr) -> dict:
         # end = min(both ends' gaps, the four FOV margins); the cheap terms first, and a
         # candidate is dropped as soon as one term shows it cannot beat the best (the same
         # choice as computing every term, at a fraction of the image gaps)
-        end = min(_margin(s["center"], s["radius"], T, intr) - FOV_IN_PX
+        end = min(sphere_fov_margin_px(s["center"], s["radius"], T, intr) - FOV_IN_PX
                   for s in (a, b) for T in (T0, T1))
         if end <= best_gap or _gap(a, b, Tm, intr) > -OVERLAP_PX:
             continue
@@ -333,7 +314,12 @@ def _draw_occlusion(rng, kin, intr) -> dict:
                                             T0, T_cd, intr), T_cd)
 
 
-def _draw_rotation(kind, rng, kin, intr) -> dict:
+def _draw_rotation(kind: str, rng: np.random.Generator, kin: Kinematics,
+                   intr: Intrinsics) -> dict:
+    """A draw of the rotation family of ``kind`` (see the module docstring).
+
+    Raises:
+        SceneError: no room for another sphere near the centroid."""
     from scipy.spatial.transform import Rotation
 
     q0, T_wc = initial_configuration(rng, kin)
@@ -359,98 +345,13 @@ def _draw_rotation(kind, rng, kin, intr) -> dict:
     return scene_draw(q0, T_wc, targets, make_transform(R, t))
 
 
-def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES) -> dict:
-    """On the straight path (b = d = 0) between the true ends, true targets and true K:
-    ``fov_px`` (n,), the smallest FOV margin per sample, and ``gap_px`` (n,), the smallest
-    gap between two sphere images (inf without two spheres)."""
-    intr = scene.camera.intrinsics
-    model = targets_in_frame(scene.targets, views.T_world_initial)
-    poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
-    spheres = [t for t in model if t.kind == "sphere"]
-    fov, gap = np.full(n, -1e3), np.full(n, np.inf)
-    for k, T in enumerate(poses):
-        try:
-            projs = project_targets(model, T)
-        except ProjectionError:
-            continue
-        fov[k] = min(fov_margin_px(p, intr) for p in projs)
-        ells = [p.ellipse.to_pixels(intr) for p, t in zip(projs, model, strict=True)
-                if t.kind == "sphere"]
-        for a in range(len(spheres)):
-            for b in range(a):
-                gap[k] = min(gap[k], ellipse_gap_px(ells[a], ells[b]))
-    return {"fov_px": fov, "gap_px": gap}
-
-
-#: camera poses of the straight path the arm must follow from its initial configuration
-ARM_SAMPLES = 2 * STRAIGHT_SAMPLES - 1
-
-
-def arm_follows_straight_path(kin: Kinematics, views: Views, n: int = ARM_SAMPLES) -> list[str]:
-    """Whether the arm can carry the camera along the straight path (b = d = 0) between the
-    true ends: IK by continuation from the initial configuration at ``n`` poses
-    (:meth:`Kinematics.follow_poses`), inside the controller's joint-limit margin
-    (:class:`vs_mujoco.servo.control.JointCommand`), no joint jumping to another branch. Empty if it
-    can, else why not.
-
-    Without it the ``fov`` family drew scenes no camera path of which the arm could execute:
-    on seeds 8800-8899, 6 of the 11 plans the execution check refused (fov_spheres_08810,
-    08811, 08816, 08831, 08880, 08896) were on scenes whose straight path the arm cannot
-    follow (a 150-177 degree turn of the camera takes joint 7 to its limit); on the two of
-    them where the chain followed backwards from the desired view reaches the initial camera
-    pose at all (08811, 08880), it does so 3.2-3.7 rad from the initial configuration, too
-    far for a self-motion. A family's promise is about the images (the straight path loses a
-    target, images overlap, IBVS retreats), so its poses must be ones the arm can move
-    between."""
-    poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
-    _, stop, why = kin.follow_poses(views.T_world_initial @ poses[1:], views.q_initial,
-                                    limit_margin=JointCommand.limit_margin)
-    return [] if stop is None else [
-        f"the arm cannot follow the straight camera path from its initial configuration: at "
-        f"w = {(stop + 1) / (n - 1):.3f}, {why}"]
-
-
-def _check(family: str):
-    """The family's property, on the validated scene: what fails (empty: holds)."""
-    kin = default_kinematics()  # once per scene, not per draw
-
-    def check(scene: Scene, views: Views) -> list[str]:
-        bad = [f"the {which} arm configuration is in the controller's avoidance region "
-               f"(smallest singular value of the camera Jacobian {s:.3f} < {AVOID_REGION})"
-               for which, q in (("initial", views.q_initial), ("desired", views.q_desired))
-               if (s := kin.jacobian_smin(q)) < AVOID_REGION]
-        if bad:
-            return bad
-        sigma = scene_sigma_t(scene, views)
-        if sigma > MAX_SIGMA_T_M:
-            return [f"the desired view does not fix its pose: under the scene's feature noise "
-                    f"the camera centre's 1-sigma uncertainty is {100 * sigma:.1f} cm "
-                    f"(> {100 * MAX_SIGMA_T_M:.0f} cm)"]
-        bad = arm_follows_straight_path(kin, views)
-        if bad or family == "rotation":
-            return bad
-        m = straight_path_margins(scene, views)
-        ends = [m["fov_px"][0], m["fov_px"][-1]]
-        if family == "fov":
-            bad = [] if np.min(m["fov_px"]) <= -FOV_OUT_PX else [
-                f"the straight path keeps every target within {-np.min(m['fov_px']):.1f} px "
-                "of the image"]
-            return bad + ([] if min(ends) >= FOV_IN_PX else ["a target near a border at an "
-                                                              "end"])
-        bad = [] if np.min(m["gap_px"]) <= -OVERLAP_PX else [
-            f"sphere images overlap by only {-np.min(m['gap_px']):.1f} px on the straight path"]
-        return bad + ([] if min(m["gap_px"][0], m["gap_px"][-1]) >= END_GAP_PX else [
-            "sphere images too close at an end"])
-    return check
-
-
 def check_family(family: str, kind: str) -> None:
     """Raises InvalidArgumentError unless ``family`` builds ``kind`` scenes."""
     if family not in FAMILIES:
         raise InvalidArgumentError(f"family must be one of {', '.join(FAMILIES)}, got "
                                    f"{family!r}")
-    if kind not in _KINDS[family]:
-        raise InvalidArgumentError(f"the {family} family builds {' or '.join(_KINDS[family])} "
+    if kind not in KINDS[family]:
+        raise InvalidArgumentError(f"the {family} family builds {' or '.join(KINDS[family])} "
                                    f"scenes, not {kind!r}")
 
 
@@ -470,13 +371,13 @@ def family_scene(family: str, kind: str, seed: int, out_dir: Path,
     if family == "easy":
         return random_scene(kind, seed, out_dir, resolution, time_limit=time_limit,
                             attempts=attempts, render_check=render_check)
-    rng = np.random.default_rng([seed, FAMILIES.index(family), _KINDS["easy"].index(kind)])
+    rng = np.random.default_rng([seed, FAMILIES.index(family), KINDS["easy"].index(kind)])
     kin = default_kinematics()
-    intr = _intrinsics(resolution)
+    intr = generated_intrinsics(resolution)
     draws = {"fov": lambda: _draw_fov(rng, kin, intr),
              "occlusion": lambda: _draw_occlusion(rng, kin, intr),
              "rotation": lambda: _draw_rotation(kind, rng, kin, intr)}
     return write_valid_scene(
         scene_name(family, kind, seed), kind, seed, out_dir, resolution, time_limit, attempts,
-        draws[family], render_check=render_check, check=_check(family),
+        draws[family], render_check=render_check, check=family_check(family),
         description=lambda d: f"{family} family, {kind}, seed {seed} (vs_mujoco.studies.families).")

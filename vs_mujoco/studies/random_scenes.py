@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vs_mujoco.exceptions import InvalidArgumentError, SceneError, VsMujocoError
+from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import make_transform, matrix_to_rotvec, transform_from_rotvec
 from vs_mujoco.planning.reach import Reach
 from vs_mujoco.scene.loader import load_scene
@@ -34,7 +35,8 @@ from vs_mujoco.sim.views import Views, resolve_views
 
 __all__ = ["BASE_Q", "COLORS", "END_OCCLUDED_SHARE", "END_SLACK", "FEATURE_NOISE_PX",
            "MIN_RING_ASPECT", "MIN_RING_SEMI_AXIS_PX", "default_kinematics",
-           "initial_configuration", "random_scene", "scene_draw", "write_valid_scene"]
+           "extraction_failures", "generated_intrinsics", "initial_configuration",
+           "look_at_rotation", "random_scene", "scene_draw", "write_valid_scene"]
 
 #: initial arm configurations the draws start from (the paper scenes').
 BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
@@ -44,19 +46,21 @@ COLORS = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
 #: the major one (an edge-on ring's band is too thin to extract).
 MIN_RING_SEMI_AXIS_PX = 8.0
 #: the planner's margins must hold at both ends by this much (per unit): the planner sees the
-#: ends through the noisy VVS estimate and target model, and an end that is feasible by a
-#: fraction of a pixel made 3 of 100 sphere plans infeasible (seeds 5000-5099)
+#: ends through the noisy VVS estimate and target model, so an end feasible by a fraction of
+#: a pixel can leave no feasible plan
 END_SLACK = {"px": 3.0, "m": 0.005}
 MIN_RING_ASPECT = 0.35
 #: a ring partly hidden by another at either end may have at most this share of the
-#: extraction's limit (:data:`vs_mujoco.perception.extraction.MAX_OCCLUDED_FRACTION`) of its outline
-#: hidden: the share moves by up to 0.2 between frames a few mm apart (0.45 -> 0.62 on
-#: rotation_circles_08229 at frame 1), and 7 ring scenes of seeds 7100-7199 and 8200-8249 that
-#: started at 0.31-0.57 lost a ring within 18 frames
+#: extraction's limit (:data:`vs_mujoco.perception.extraction.MAX_OCCLUDED_FRACTION`) of its
+#: outline hidden: the hidden share moves quickly between frames a few mm apart, and a ring
+#: that starts near the limit is soon lost
 END_OCCLUDED_SHARE = 0.5
 
 
-def _look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
+def look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
+    """The rotation (3, 3) of a camera whose optical axis (z) points along ``z_axis`` (3,),
+    its x axis orthogonal to the frame's y axis (the frame's x where ``z_axis`` is along y),
+    then rolled by ``roll`` [rad] about its optical axis."""
     z = z_axis / np.linalg.norm(z_axis)
     x = np.cross([0.0, 1.0, 0.0], z)
     if np.linalg.norm(x) < 1e-6:
@@ -77,9 +81,9 @@ def initial_configuration(rng: np.random.Generator, kin: Kinematics
 
 def scene_draw(q0: np.ndarray, T_wc: np.ndarray, targets: list[dict], T_cd: np.ndarray
                ) -> dict:
-    """A scene draw (the input of :func:`write_scene_toml`) from targets given in the initial
-    camera frame (dicts: kind, center, radius, and normal for circles) and the desired
-    camera in it, T_cd (4, 4)."""
+    """A scene draw (what :func:`write_valid_scene`'s ``draw`` returns) from targets given in
+    the initial camera frame (dicts: kind, center, radius, and normal for circles) and the
+    desired camera in it, T_cd (4, 4)."""
     world = []
     for t in targets:
         w = dict(t)
@@ -112,7 +116,7 @@ def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float
     for _ in range(50):
         d = rng.normal(size=3)
         d *= rng.uniform(0.3, 1.0) * max_t / np.linalg.norm(d)
-        R = _look_at_rotation(centroid - d, rng.uniform(-0.5, 0.5) * max_angle)
+        R = look_at_rotation(centroid - d, rng.uniform(-0.5, 0.5) * max_angle)
         if np.linalg.norm(matrix_to_rotvec(R)) <= max_angle:
             break
     else:
@@ -124,13 +128,20 @@ def _draw(kind: str, rng: np.random.Generator, kin: Kinematics, max_angle: float
 FEATURE_NOISE_PX = 0.5
 
 
+def generated_intrinsics(resolution: tuple[int, int]) -> Intrinsics:
+    """The true K the generated scenes of ``resolution`` (W, H) [px] are written with."""
+    W, H = resolution
+    f = 0.62 * W
+    return Intrinsics(f, f, (W - 1) / 2, (H - 1) / 2, W, H)
+
+
 def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
           time_limit: float, description: str | None = None) -> str:
     W, H = res
     f = 0.62 * W
     fmt = ", ".join
 
-    def v(a):
+    def v(a: np.ndarray) -> str:
         return "[" + fmt(f"{x:.6f}" for x in a) + "]"
 
     lines = [f'name = "{name}"',
@@ -158,7 +169,7 @@ def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
     return "\n".join(lines)
 
 
-def _end_margins(scene, views) -> list[str]:
+def _end_margins(scene: Scene, views: Views) -> list[str]:
     """The planner's constraints violated at either end of the task (no path can fix those)."""
     from vs_mujoco.geometry.path import PolynomialPath
     from vs_mujoco.geometry.targets import targets_in_frame
@@ -191,7 +202,7 @@ def _end_margins(scene, views) -> list[str]:
     return bad
 
 
-def _render_check(scene, views) -> list[str]:
+def extraction_failures(scene: Scene, views: Views) -> list[str]:
     """Targets not cleanly extracted from the rendered images at either end, or hidden by
     another beyond ``END_OCCLUDED_SHARE`` of the extraction's limit."""
     from vs_mujoco.perception.extraction import MAX_OCCLUDED_FRACTION, detect_targets
@@ -277,8 +288,8 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             last = (f"the desired camera is {far:.3f} m from the arm's shoulder, beyond its "
                     f"reach ({reach:.3f} m)")
             continue
-        # its wrist point likewise (whatever joint 7 does): 48 of the 76 IK failures and a
-        # third of the IK time of fov scenes 8200-8209 (tuning seeds)
+        # its wrist point likewise (whatever joint 7 does): most of the draws the IK would
+        # fail on, refused at a fraction of its cost
         far = wrist.distance(T_des)
         if far > wrist.radius:
             last = (f"the desired camera's wrist point is {far:.3f} m from the arm's "
@@ -293,7 +304,7 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             if not bad and check is not None:
                 bad = check(scene, views)
             if not bad and render_check:
-                bad = _render_check(scene, views)
+                bad = extraction_failures(scene, views)
             if not bad:
                 return path
             last = f"{bad}"

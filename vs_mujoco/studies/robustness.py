@@ -1,4 +1,4 @@
-"""The robustness study (issue 18): which elliptical features servo best under noise,
+"""The robustness study: which elliptical features servo best under noise,
 distortion, latency and miscalibration.
 
 A *condition* is one imperfection at one level (:data:`IMPERFECTIONS`), added to a scene as
@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from vs_mujoco.exceptions import InvalidArgumentError
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.scene.fields import toml_value
 
@@ -121,22 +122,33 @@ def conditions(quick: bool = False, only: list[str] | None = None) -> list[Condi
 
 def scene_variant(text: str, camera: dict, features: dict[str, str]) -> str:
     """A scene file's text with fields set in its [camera] table and a [features] table
-    added (none when ``features`` is empty; the base scenes have none of these fields)."""
+    added (none when ``features`` is empty; the base scenes have none of these fields).
+
+    Raises:
+        InvalidArgumentError: the text has no [camera] table, already sets one of the
+            ``camera`` fields (other than ``feature_noise_px``, which is replaced), or already
+            has a [features] table.
+    """
     lines = text.splitlines()
     try:
         i = next(k for k, ln in enumerate(lines) if ln.strip() == "[camera]")
     except StopIteration:
-        raise ValueError("the scene has no [camera] table") from None
+        raise InvalidArgumentError("scene_variant: the scene text has no [camera] table; add "
+                                   "one (the study sets its fields there)") from None
     keys = {ln.split("=")[0].strip() for ln in lines[i + 1:] if "=" in ln}
     if any(k in keys for k in camera if k != "feature_noise_px"):
-        raise ValueError(f"the scene already sets one of {sorted(camera)}")
+        raise InvalidArgumentError(f"scene_variant: the scene already sets one of "
+                                   f"{sorted(camera)}; remove it from the scene file (the "
+                                   "study sets it)")
     if camera.get("feature_noise_px") is not None:  # replace the scene's own
         lines = [ln for ln in lines if ln.split("=")[0].strip() != "feature_noise_px"]
         i = next(k for k, ln in enumerate(lines) if ln.strip() == "[camera]")
     new = [f"{k} = {toml_value(v)}" for k, v in camera.items()]
     lines = lines[:i + 1] + new + lines[i + 1:]
     if any(ln.strip() == "[features]" for ln in lines):
-        raise ValueError("the scene already has a [features] table")
+        raise InvalidArgumentError("scene_variant: the scene already has a [features] table; "
+                                   "remove it from the scene file (the study sets the "
+                                   "features)")
     if features:
         lines += ["", "[features]"] + [f"{k} = {toml_value(v)}" for k, v in features.items()]
     return "\n".join(lines) + "\n"
