@@ -82,12 +82,12 @@ def test_infeasible_scene_exits_1_with_a_report(tmp_path):
 
 def test_exception_in_a_stage_leaves_a_status_and_exit_1(tmp_path, monkeypatch):
     """Every exception inside a run ends in result.json with a status and a message."""
-    import vs_mujoco.pipeline.run as pipeline
+    import vs_mujoco.pipeline.strategies as strategies
 
     def broken(*a, **kw):
         raise ZeroDivisionError("injected in planning")
 
-    monkeypatch.setattr(pipeline, "plan_scene", broken)
+    monkeypatch.setattr(strategies, "plan_scene", broken)
     out = tmp_path / "o"
     assert main(["run", str(SCENES / "quick.toml"), "--out", str(out), "--quiet",
                  "--no-video"]) == 1
