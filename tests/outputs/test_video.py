@@ -123,3 +123,13 @@ def test_overlays_land_on_the_scaled_image(tmp_path):
     for k in (0.5, 1.5):
         p = c + k * (b - c)
         assert min(f[int(round(y)), int(round(x))].sum() for x, y in p) > 3 * 200
+
+
+def test_a_first_frame_without_an_external_view_is_refused(tmp_path):
+    """None repeats the last external view, so the first frame must bring one."""
+    from vs_mujoco.exceptions import InvalidArgumentError
+
+    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, background=False)
+    with pytest.raises(InvalidArgumentError, match="external is None on the first frame"):
+        v.add(_frame(0), None, [], [], [], [], "no external view")
+    v.close()

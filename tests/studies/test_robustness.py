@@ -113,3 +113,17 @@ def test_an_interrupted_run_leaves_no_row(tmp_path, monkeypatch):
     with pytest.raises(Interrupted):
         run_task(t)
     assert not (tmp_path / "runs").exists()  # rows live there; none was written
+
+
+def test_a_scene_that_already_sets_what_the_variant_sets_is_refused():
+    """The variant adds its fields; a scene that has them (or lacks a [camera] table) is bad
+    input, named with what to remove."""
+    from vs_mujoco.exceptions import InvalidArgumentError
+
+    with pytest.raises(InvalidArgumentError, match=r"no \[camera\] table"):
+        scene_variant('name = "x"\n', {"blur_px": 1.0}, {})
+    with pytest.raises(InvalidArgumentError, match="already sets one of"):
+        scene_variant(scene_variant(QUICK, {"blur_px": 1.0}, {}), {"blur_px": 2.0}, {})
+    with pytest.raises(InvalidArgumentError, match=r"already has a \[features\] table"):
+        scene_variant(scene_variant(QUICK, {}, FEATURE_CHOICES["moments"]), {},
+                      FEATURE_CHOICES["paper"])
