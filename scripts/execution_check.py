@@ -24,6 +24,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from vs_mujoco.servo.records import Tracking
 from vs_mujoco.studies.sweep import map_tasks
 
 
@@ -53,8 +54,8 @@ def check_scene(task: tuple[str, str, bool]) -> dict:
     ok, why = run_success(rec)
     return {**row, "rerun_success": ok, "rerun_failure": why, "rerun_status": str(rec.status),
             "rerun_message": rec.message,
-            "rerun_notes": list((rec.plan or {}).get("notes", [])),
-            "rerun_time_to_converge_s": (rec.tracking or {}).get("time_to_converge_s")
+            "rerun_notes": list(rec.plan.notes) if rec.plan else [],
+            "rerun_time_to_converge_s": (rec.tracking or Tracking()).time_to_converge_s
             if ok else None,
             # where the run ended (a run succeeds on its image: a nearly ambiguous one can
             # converge at another pose) and how far the VVS estimate was from the truth

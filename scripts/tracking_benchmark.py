@@ -15,6 +15,7 @@ import numpy as np
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.pipeline.run import run_pipeline
 from vs_mujoco.scene.loader import load_scene
+from vs_mujoco.servo.records import Tracking
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import resolve_views
@@ -23,16 +24,16 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def row(rec) -> dict:
-    tr = rec.tracking or {}
+    tr = rec.tracking or Tracking()
     m = rec.min_margins
     pe = rec.final_pose_error
     return {"status": str(rec.status), "message": rec.message,
-            "time_to_converge_s": tr.get("time_to_converge_s"),
-            "raw_m": tr.get("executed_path_length_m"),
-            "smoothed_m": tr.get("smoothed_path_length_m"),
-            "path_m": tr.get("path_length_m"),
-            "max_dev_m": tr.get("max_deviation_m"),
-            "end_error_m": tr.get("estimate_end_error_m"),
+            "time_to_converge_s": tr.time_to_converge_s,
+            "raw_m": tr.executed_path_length_m,
+            "smoothed_m": tr.smoothed_path_length_m,
+            "path_m": tr.path_length_m,
+            "max_dev_m": tr.max_deviation_m,
+            "end_error_m": tr.estimate_end_error_m,
             "final_px": rec.final_error_px,
             "pose_cm": 100 * pe.translation_m if pe else None,
             "pose_deg": pe.rotation_deg if pe else None,

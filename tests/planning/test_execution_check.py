@@ -55,7 +55,7 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
                                                                    check_execution=True))
     res = run_pipeline(scene, strategy="planned")
     assert res.status == Status.INFEASIBLE_PLAN
-    notes = " ".join(res.record.plan["notes"])
+    notes = " ".join(res.record.plan.notes)
     assert "joint(s) 7 held at the limit margin" in notes
     assert res.plan is not None and res.plan.g_star > 0  # the image constraints hold
     kin = Kinematics(scene.camera.T_hand_camera)
@@ -89,7 +89,7 @@ def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
     res = run_pipeline(scene, strategy="planned")
     assert res.status == Status.CONVERGED, res.record.message
     assert res.plan is not None and res.plan.arm_end is not None
-    notes = " ".join(res.record.plan["notes"])
+    notes = " ".join(res.record.plan.notes)
     assert "another configuration at the path's end" in notes and "joint(s) 7 held" in notes
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)

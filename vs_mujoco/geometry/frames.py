@@ -1,4 +1,4 @@
-"""Rigid-body helpers and the one place where camera-axis conventions are converted.
+"""Rigid-body transforms and the one place where camera-axis conventions are converted.
 
 Conventions (used everywhere in vs_mujoco):
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from vs_mujoco.servo.records import Margins, RunRecord
+from vs_mujoco.servo.records import Margins, RunRecord, Tracking
 
 if TYPE_CHECKING:
     from vs_mujoco.planning.plan import Plan
@@ -71,8 +71,8 @@ def print_result(r: RunRecord, out: Path) -> None:
               f"{e['rotation_error_deg']:.2f} deg")
     if r.plan:
         p = r.plan
-        print(f"  plan: g* = {p['g_star']:.4f}, length {100 * p['path_length_m']:.2f} cm, "
-              f"{p['num_seg']} segments, {p['planning_time_s']:.2f} s")
+        print(f"  plan: g* = {p.g_star:.4f}, length {100 * p.path_length_m:.2f} cm, "
+              f"{p.num_seg} segments, {p.planning_time_s:.2f} s")
     if r.frames:
         m, pe = r.min_margins or Margins(), r.final_pose_error
         print(f"  {r.frames} frames, {r.simulated_time_s:.2f} s simulated, "
@@ -92,14 +92,14 @@ def print_result(r: RunRecord, out: Path) -> None:
               f"{f(m.joint_limit_rad, '{:.3f} rad')}"
               + (f", obstacle {m.obstacle_distance_m:.3f} m"
                  if m.obstacle_distance_m is not None else ""))
-        tr = r.tracking or {}
-        if "executed_path_length_m" in tr:
-            conv = tr.get("time_to_converge_s")
-            print(f"  tracking: converged in {f(conv, '{:.2f} s')} simulated; path "
-                  f"{100 * tr['executed_path_length_m']:.1f} cm executed (raw), "
-                  f"{100 * tr['smoothed_path_length_m']:.1f} cm smoothed"
-                  + (f", {100 * tr['path_length_m']:.1f} cm tracked path; largest deviation "
-                     f"from it {100 * tr['max_deviation_m']:.2f} cm (its end, the estimate, "
-                     f"is {100 * tr['estimate_end_error_m']:.2f} cm off the true goal)"
-                     if "max_deviation_m" in tr else ""))
+        tr = r.tracking or Tracking()
+        if tr.executed_path_length_m is not None and tr.smoothed_path_length_m is not None:
+            print(f"  tracking: converged in {f(tr.time_to_converge_s, '{:.2f} s')} simulated; "
+                  f"path {100 * tr.executed_path_length_m:.1f} cm executed (raw), "
+                  f"{100 * tr.smoothed_path_length_m:.1f} cm smoothed"
+                  + (f", {100 * tr.path_length_m:.1f} cm tracked path; largest deviation "
+                     f"from it {100 * tr.max_deviation_m:.2f} cm (its end, the estimate, "
+                     f"is {100 * tr.estimate_end_error_m:.2f} cm off the true goal)"
+                     if tr.max_deviation_m is not None and tr.path_length_m is not None
+                     and tr.estimate_end_error_m is not None else ""))
     print(f"  wrote {out}/")

@@ -237,7 +237,9 @@ def success_figure(summaries: list[dict], png: Path) -> Path:
     intervals, from sweep summaries (:func:`vs_mujoco.studies.sweep.summarise`)."""
     fig, ax = plt.subplots(figsize=(max(5.0, 2.2 * len(summaries) + 1.5), 3.6))
     labels = list(STRATEGY_LABELS)
-    width = 0.8 / len(labels)
+    labels += [k for s in summaries for k in s["runs"] if k not in labels]
+    labels = [k for k in dict.fromkeys(labels) if any(k in s["runs"] for s in summaries)]
+    width = 0.8 / max(1, len(labels))
     for j, label in enumerate(labels):
         xs, ys, lo, hi = [], [], [], []
         for i, s in enumerate(summaries):
@@ -249,7 +251,7 @@ def success_figure(summaries: list[dict], png: Path) -> Path:
             ys.append(100 * r["success_rate"])
             lo.append(100 * (r["success_rate"] - a))
             hi.append(100 * (b - r["success_rate"]))
-        ax.bar(xs, ys, width, yerr=[lo, hi], capsize=3, label=STRATEGY_LABELS[label])
+        ax.bar(xs, ys, width, yerr=[lo, hi], capsize=3, label=STRATEGY_LABELS.get(label, label))
     ax.set_xticks(range(len(summaries)))
     ax.set_xticklabels([f"{s.get('family', 'easy')} {s['kind']}\n(n = {s['n']}, seeds "
                         f"{s['seed']}-{s['seed'] + s['n'] - 1})" for s in summaries], fontsize=8)

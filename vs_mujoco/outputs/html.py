@@ -157,7 +157,7 @@ def _run_page(folder: Path, title: str | None = None) -> str:
                          "scene.toml") if (folder / n).is_file()]
     body.append("<h2>Files</h2><ul>" + "".join(f"<li>{_link(n)}</li>" for n in files)
                 + "</ul><p>trajectory.npz: <code>numpy.load</code>; its fields are listed in "
-                "the README.</p>")
+                "the documentation (docs/guide/outputs.md).</p>")
     return _doc(title or f"{r.get('scene')}: {r.get('strategy')} run", body)
 
 

@@ -193,7 +193,7 @@ class RunVideo:
         error [px], smallest FOV margin [px]) added to the live strip, if there is one.
 
         Raises:
-            the encoder thread's exception, if an earlier frame failed there.
+            Exception: the encoder thread's exception, if an earlier frame failed there.
         """
         self._raise()
         args = (camera, external, list(measured), desired, tracks, colors, text, point)

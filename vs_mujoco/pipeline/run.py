@@ -8,7 +8,7 @@ The stages themselves live in :mod:`vs_mujoco.pipeline.estimate` (re-exported he
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -28,7 +28,7 @@ from vs_mujoco.planning.plan import Plan
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
 from vs_mujoco.servo.loop import LoopResult, servo_loop
-from vs_mujoco.servo.records import Margins, PoseError, RunRecord, Status
+from vs_mujoco.servo.records import Margins, PoseError, RunRecord, Status, Tracking
 from vs_mujoco.servo.reference import Reference
 from vs_mujoco.sim.model import TESSELLATION_TOLERANCE_PX
 from vs_mujoco.sim.robot import Kinematics
@@ -243,27 +243,25 @@ def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:
 
 
 def tracking_metrics(views: Views, res: LoopResult, path: PolynomialPath | None,
-                     n: int = 2001) -> dict:
+                     n: int = 2001) -> Tracking:
     """How the executed camera path (true poses) followed the tracked one: the distance of
     each frame's camera to the nearest of ``n`` samples of the path (placed from the true
     initial camera pose) and the rotation to that sample's; the raw executed length and its
     length after a ``SMOOTHING_FRAMES`` moving average; the time to converge."""
     r = res.record
     T = r["T_world_camera"]
-    out: dict = {"time_to_converge_s": float(r["t"][res.frame])
-                 if res.status == Status.CONVERGED else None}
+    conv = Tracking(float(r["t"][res.frame]) if res.status == Status.CONVERGED else None)
     if not len(T):
-        return out
+        return conv
     p = T[:, :3, 3]
-    out["executed_path_length_m"] = _polyline_length(p)
     k = min(SMOOTHING_FRAMES, len(p))
     # centred moving average, the ends padded with the first and last positions
     pp = np.pad(p, ((k // 2, k - 1 - k // 2), (0, 0)), mode="edge")
     ps = np.array([np.convolve(pp[:, j], np.ones(k) / k, mode="valid") for j in range(3)]).T
-    out["smoothed_path_length_m"] = _polyline_length(ps)
-    out["smoothing_frames"] = k
+    lengths = replace(conv, executed_path_length_m=_polyline_length(p),
+                      smoothed_path_length_m=_polyline_length(ps), smoothing_frames=k)
     if path is None:
-        return out
+        return lengths
     ws = np.linspace(0.0, 1.0, n)
     P = views.T_world_initial @ path.poses(ws)
     d = np.linalg.norm(p[:, None, :] - P[None, :, :3, 3], axis=-1)
@@ -274,10 +272,10 @@ def tracking_metrics(views: Views, res: LoopResult, path: PolynomialPath | None,
     # the path ends at the *estimated* desired pose: the last stretch, to the true one, is off
     # it by up to the estimate's error
     end_error = float(np.linalg.norm(views.T_world_desired[:3, 3] - P[-1][:3, 3]))
-    out.update(max_deviation_m=float(dev.max()), rms_deviation_m=float(np.sqrt(np.mean(dev**2))),
-               max_deviation_rad=float(np.max(rot)), estimate_end_error_m=end_error,
-               path_length_m=path.length())
-    return out
+    return replace(lengths, max_deviation_m=float(dev.max()),
+                   rms_deviation_m=float(np.sqrt(np.mean(dev**2))),
+                   max_deviation_rad=float(np.max(rot)), estimate_end_error_m=end_error,
+                   path_length_m=path.length())
 
 
 def _polyline_length(p: np.ndarray) -> float:

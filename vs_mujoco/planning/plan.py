@@ -18,6 +18,7 @@ from vs_mujoco.geometry.targets import project_targets, stacked_features
 from vs_mujoco.planning.constraint import unit_scale
 from vs_mujoco.planning.problem import Problem
 from vs_mujoco.scene.settings import MAX_SEGMENTS, layout_for
+from vs_mujoco.servo.records import PlanSummary
 
 __all__ = ["ConstraintResult", "Plan", "finish", "require_feasible"]
 
@@ -119,14 +120,14 @@ class Plan:
                     f"arm cannot follow it{notes}")
         return f"no feasible path (g* = {self.g_star:.3g}); binding: {worst}{notes}"
 
-    def summary(self) -> dict:
+    def summary(self) -> PlanSummary:
         """The plan's summary in result.json (``plan``)."""
-        return {"b": self.path.b, "d": self.path.d, "g_star": self.g_star,
-                "feasible": self.feasible, "path_length_m": self.length_m,
-                "num_seg": self.num_seg, "planning_time_s": self.planning_time_s,
-                "binding": [c.name for c in self.binding], "notes": list(self.notes),
-                "arm_end": None if self.arm_end is None else [float(v) for v in self.arm_end],
-                "arm_continuation": self.arm_continuation}
+        return PlanSummary(self.path.b, self.path.d, self.g_star, self.feasible, self.length_m,
+                           self.num_seg, self.planning_time_s,
+                           tuple(c.name for c in self.binding), tuple(self.notes),
+                           None if self.arm_end is None else tuple(float(v)
+                                                                   for v in self.arm_end),
+                           self.arm_continuation)
 
     def to_dict(self, intr: Intrinsics) -> dict:
         """The plan.json record (planned features in px of ``intr``)."""

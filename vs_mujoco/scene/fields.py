@@ -52,7 +52,7 @@ def _range_text(lo: float | None, hi: float | None, lo_open: bool, unit: str) ->
 
 
 # ----------------------------------------------------------------------------------------------
-# Parsing helpers: each raises SceneError with the file and the dotted field name.
+# Field parsers: each raises SceneError with the file and the dotted field name.
 
 
 class FieldReader:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOOP_FIELDS", "Margins", "PoseError", "RunRecord", "Status"]
+__all__ = ["LOOP_FIELDS", "Margins", "PlanSummary", "PoseError", "RunRecord", "Status", "Tracking"]
 
 
 class Status(StrEnum):
@@ -70,6 +70,98 @@ class PoseError:
         return float(np.rad2deg(self.rotation_rad))
 
 
+@dataclass(frozen=True)
+class Tracking:
+    """How the executed camera path (true poses) followed the tracked one (``tracking`` in
+    result.json; :func:`vs_mujoco.pipeline.run.tracking_metrics`). A field is None, and absent
+    from the JSON, where it does not apply (no frame ran; no tracked path).
+
+    Attributes:
+        time_to_converge_s: simulated time at the converged frame [s] (None unless converged;
+            always written).
+        executed_path_length_m: length of the executed camera path [m].
+        smoothed_path_length_m: its length after a ``smoothing_frames`` moving average [m].
+        smoothing_frames: the moving average's width [frames].
+        max_deviation_m, rms_deviation_m: largest and RMS distance of the camera to the
+            tracked path [m].
+        max_deviation_rad: largest rotation from the nearest path sample's [rad].
+        estimate_end_error_m: distance of the path's end (the estimate) to the true desired
+            camera position [m].
+        path_length_m: length of the tracked path [m].
+    """
+
+    time_to_converge_s: float | None = None
+    executed_path_length_m: float | None = None
+    smoothed_path_length_m: float | None = None
+    smoothing_frames: int | None = None
+    max_deviation_m: float | None = None
+    rms_deviation_m: float | None = None
+    max_deviation_rad: float | None = None
+    estimate_end_error_m: float | None = None
+    path_length_m: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON record: ``time_to_converge_s`` always, the other fields where they apply."""
+        d = dataclasses.asdict(self)
+        return {k: v for k, v in d.items() if v is not None or k == "time_to_converge_s"}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Tracking:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+@dataclass(frozen=True, eq=False)
+class PlanSummary:
+    """The plan's summary in result.json (``plan``; the whole plan is in plan.json).
+
+    Attributes:
+        b, d: the path's free coefficients (eq. 20): (sigma - 1, 4) quaternion and (tau - 1, 3)
+            translation coefficients.
+        g_star: the smallest normalised margin over constraints and w (> 0: every margin held).
+        feasible: whether the plan was certified feasible.
+        path_length_m: the planned camera path's length [m].
+        num_seg: the number of segments the path is tracked in.
+        planning_time_s: wall time of the planning [s].
+        binding: names of the constraints at the smallest margin.
+        notes: what the planner did beyond the optimisation (fallbacks, refusals).
+        arm_end: the other joint configuration (7,) [rad] the arm is led to at the path's end,
+            or None.
+        arm_continuation: whether the arm's joints follow the path by continuation.
+    """
+
+    b: np.ndarray
+    d: np.ndarray
+    g_star: float
+    feasible: bool
+    path_length_m: float
+    num_seg: int
+    planning_time_s: float
+    binding: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+    arm_end: tuple[float, ...] | None = None
+    arm_continuation: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON record (the keys of result.json's ``plan``)."""
+        return {"b": self.b, "d": self.d, "g_star": self.g_star,
+                "feasible": self.feasible, "path_length_m": self.path_length_m,
+                "num_seg": self.num_seg, "planning_time_s": self.planning_time_s,
+                "binding": list(self.binding), "notes": list(self.notes),
+                "arm_end": None if self.arm_end is None else list(self.arm_end),
+                "arm_continuation": self.arm_continuation}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PlanSummary:
+        arm_end = d.get("arm_end")
+        return cls(np.asarray(d["b"], dtype=float), np.asarray(d["d"], dtype=float),
+                   d["g_star"], d["feasible"],
+                   d["path_length_m"], d["num_seg"], d["planning_time_s"],
+                   tuple(d.get("binding") or ()), tuple(d.get("notes") or ()),
+                   None if arm_end is None else tuple(arm_end),
+                   bool(d.get("arm_continuation", False)))
+
+
 #: result.json keys that exist only once the servo loop ran (None before)
 LOOP_FIELDS = ("frames", "simulated_time_s", "loop_wall_time_s", "executed_path_length_m",
                "loop_rate_hz", "stage_ms_per_frame", "final_error_px", "final_error_frame",
@@ -106,7 +198,7 @@ class RunRecord:
     message: str = ""
     stage: str | None = None
     estimate: dict | None = None
-    plan: dict | None = None
+    plan: PlanSummary | None = None
     warnings: tuple[str, ...] = ()
     frames: int | None = None
     simulated_time_s: float | None = None
@@ -123,7 +215,7 @@ class RunRecord:
     braking_frames: int | None = None
     last_command_rad_s: tuple[float, ...] | None = None
     wall_time_s: float | None = None
-    tracking: dict[str, Any] | None = None
+    tracking: Tracking | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -135,7 +227,7 @@ class RunRecord:
         """Classical IBVS, no plan (the ``ibvs`` strategy)."""
         return self.strategy == "ibvs"
 
-    def replace(self, **changes) -> RunRecord:
+    def replace(self, **changes: Any) -> RunRecord:
         """A copy with some fields changed (the record is frozen)."""
         return dataclasses.replace(self, **changes)
 
@@ -149,6 +241,8 @@ class RunRecord:
                                  if self.final_pose_error is not None else None)
         d["min_margins"] = (dataclasses.asdict(self.min_margins)
                             if self.min_margins is not None else None)
+        d["plan"] = self.plan.to_dict() if self.plan is not None else None
+        d["tracking"] = self.tracking.to_dict() if self.tracking is not None else None
         if self.last_command_rad_s is not None:
             d["last_command_rad_s"] = [float(x) for x in self.last_command_rad_s]
         d.update(self.extra)
@@ -167,6 +261,10 @@ class RunRecord:
             kw["final_pose_error"] = PoseError(**d["final_pose_error"])
         if d.get("min_margins") is not None:
             kw["min_margins"] = Margins(**d["min_margins"])
+        if d.get("plan") is not None:
+            kw["plan"] = PlanSummary.from_dict(d["plan"])
+        if d.get("tracking") is not None:
+            kw["tracking"] = Tracking.from_dict(d["tracking"])
         if d.get("last_command_rad_s") is not None:
             kw["last_command_rad_s"] = tuple(d["last_command_rad_s"])
         return cls(**kw, extra={k: v for k, v in d.items()

@@ -23,8 +23,8 @@ if TYPE_CHECKING:
     import mujoco
 
 __all__ = ["EXECUTED_RGBA", "EXECUTED_WIDTH", "FRUSTUM_RGBA", "FRUSTUM_WIDTH", "MAX_POINTS",
-           "PLANNED_RGBA", "PLANNED_WIDTH", "STRATEGY_RGBA", "Polyline", "add_polylines",
-           "frustum_polylines", "thin"]
+           "OTHER_STRATEGY_RGBA", "PLANNED_RGBA", "PLANNED_WIDTH", "STRATEGY_RGBA", "Polyline",
+           "add_polylines", "frustum_polylines", "thin"]
 
 #: colours (r, g, b, a in [0, 1]) of the decorations in the video and the figures
 #: (lines are drawn unlit, in exactly these colours)
@@ -34,6 +34,9 @@ FRUSTUM_RGBA = (0.75, 0.75, 0.1, 1.0)  # yellow
 #: per strategy, its executed trace in ``compare``'s 3-D view
 STRATEGY_RGBA = {"planned": EXECUTED_RGBA, "ibvs": (0.75, 0.05, 0.05, 1.0),
                  "straight": (0.05, 0.55, 0.1, 1.0)}
+#: the traces of other strategies (a user's), in turn
+OTHER_STRATEGY_RGBA = ((0.55, 0.1, 0.7, 1.0), (0.0, 0.6, 0.65, 1.0), (0.5, 0.5, 0.5, 1.0),
+                       (0.9, 0.1, 0.55, 1.0))
 #: line widths [px]: the executed trace is drawn thicker than the path it follows, so the
 #: planned path shows ahead of the camera and wherever the two part
 PLANNED_WIDTH, EXECUTED_WIDTH, FRUSTUM_WIDTH = 2.0, 4.0, 1.5

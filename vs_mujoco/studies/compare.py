@@ -13,7 +13,7 @@ from vs_mujoco.outputs.run_folder import run_scene
 from vs_mujoco.pipeline.run import RunResult
 from vs_mujoco.pipeline.strategies import resolve_strategy
 from vs_mujoco.scene.settings import Scene
-from vs_mujoco.servo.records import Margins
+from vs_mujoco.servo.records import Margins, Tracking
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import Views
 
@@ -50,17 +50,22 @@ _NAMES = {"planned": "the planned path", "ibvs": "classical IBVS",
           "straight": "the straight camera path"}
 
 
+def strategy_name(strategy: str) -> str:
+    """How tables and legends name a strategy (a user's by its own name)."""
+    return _NAMES.get(strategy, strategy)
+
+
 def _row(label: str, result: RunResult) -> dict:
     r = result.record
     m = r.min_margins or Margins()
-    tr = r.tracking or {}
+    tr = r.tracking or Tracking()
     return {"run": label, "strategy": r.strategy, "status": str(r.status),
             "message": r.message, "final_error_px": r.final_error_px, "min_fov_px": m.fov_px,
             "min_occlusion_gap_px": m.occlusion_gap_px,
-            "time_to_converge_s": tr.get("time_to_converge_s"),
+            "time_to_converge_s": tr.time_to_converge_s,
             "path_length_m": r.executed_path_length_m,
-            "smoothed_path_length_m": tr.get("smoothed_path_length_m"),
-            "max_deviation_m": tr.get("max_deviation_m")}
+            "smoothed_path_length_m": tr.smoothed_path_length_m,
+            "max_deviation_m": tr.max_deviation_m}
 
 
 def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
@@ -97,6 +102,7 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
     from vs_mujoco.outputs.drawing import put_text
     from vs_mujoco.sim.decorations import (
         EXECUTED_WIDTH,
+        OTHER_STRATEGY_RGBA,
         PLANNED_RGBA,
         PLANNED_WIDTH,
         STRATEGY_RGBA,
@@ -112,13 +118,17 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
         deco.append(Polyline(planned.tracked_path.positions_in(views.T_world_initial),
                              PLANNED_RGBA, PLANNED_WIDTH))
         legend.append(("planned path", PLANNED_RGBA))
+    others = 0
     for label, res in outcomes.items():
         if res.loop is None or not res.loop.frames:
             continue
-        rgba = STRATEGY_RGBA[res.record.strategy]
+        rgba = STRATEGY_RGBA.get(res.record.strategy)
+        if rgba is None:
+            rgba = OTHER_STRATEGY_RGBA[others % len(OTHER_STRATEGY_RGBA)]
+            others += 1
         deco.append(Polyline(res.loop.record["T_world_camera"][:, :3, 3], rgba,
                              EXECUTED_WIDTH))
-        legend.append((f"{label} ({_NAMES[res.record.strategy]}): {res.status}", rgba))
+        legend.append((f"{label} ({strategy_name(res.record.strategy)}): {res.status}", rgba))
     view = ExternalView(scene, size)
     try:
         img = view.render_joints(views.q_initial, deco).copy()
@@ -159,7 +169,7 @@ def _figure(scene: Scene, outcomes: dict, png: Path) -> None:
     for label, res in outcomes.items():
         if res.loop is None or not res.loop.frames:
             continue
-        tracks[f"{label} ({_NAMES[res.record.strategy]}): {res.status}"] = [
+        tracks[f"{label} ({strategy_name(res.record.strategy)}): {res.status}"] = [
             e for e in ellipses_along(scene.targets, res.loop.record["T_world_camera"], intr)
             if e is not None]
     if tracks:

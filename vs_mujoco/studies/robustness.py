@@ -33,6 +33,7 @@ import numpy as np
 from vs_mujoco.exceptions import InvalidArgumentError
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.scene.fields import toml_value
+from vs_mujoco.servo.records import Tracking
 
 __all__ = ["FEATURE_CHOICES", "IMPERFECTIONS", "STRATEGIES", "Condition", "RunTask", "conditions",
            "headline_markdown", "run_task", "scene_variant", "summarise", "study_figure",
@@ -196,7 +197,7 @@ def run_task(t: RunTask) -> dict:
            "status": str(r.status), "success": ok, "failure": why,
            "pose_error_m": pe.translation_m if pe else None,
            "pose_error_deg": pe.rotation_deg if pe else None,
-           "time_to_converge_s": (r.tracking or {}).get("time_to_converge_s") if ok else None,
+           "time_to_converge_s": (r.tracking or Tracking()).time_to_converge_s if ok else None,
            "final_error_px": r.final_error_px, "frames": r.frames,
            "scene_file": str(path.relative_to(Path(t.out)))}
     done.parent.mkdir(parents=True, exist_ok=True)

@@ -32,7 +32,7 @@ import numpy as np
 from vs_mujoco.exceptions import DependencyError, SceneError
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.outputs.outdir import FolderLock, check_output_path, write_marker
-from vs_mujoco.servo.records import Margins, RunRecord
+from vs_mujoco.servo.records import Margins, RunRecord, Tracking
 from vs_mujoco.studies.compare import RUNS
 
 __all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Median", "Task", "map_tasks", "outcomes",
@@ -138,15 +138,15 @@ def run_task(task: Task) -> list[dict]:
             "final_error_px": r.final_error_px,
             "pose_error_m": pe.translation_m if pe else None,
             "pose_error_deg": pe.rotation_deg if pe else None,
-            "time_to_converge_s": (r.tracking or {}).get("time_to_converge_s") if ok else None,
+            "time_to_converge_s": (r.tracking or Tracking()).time_to_converge_s if ok else None,
             "path_length_m": length, "straight_length_m": chord,
             "path_ratio": length / chord if length and chord > 0 else None,
-            "planned_length_m": (r.plan or {}).get("path_length_m"),
-            "smoothed_path_length_m": (r.tracking or {}).get("smoothed_path_length_m"),
-            "max_deviation_m": (r.tracking or {}).get("max_deviation_m"),
+            "planned_length_m": (r.plan.path_length_m if r.plan else None),
+            "smoothed_path_length_m": (r.tracking or Tracking()).smoothed_path_length_m,
+            "max_deviation_m": (r.tracking or Tracking()).max_deviation_m,
             "min_fov_px": m.fov_px, "min_occlusion_gap_px": m.occlusion_gap_px,
             "min_joint_limit_rad": m.joint_limit_rad, "min_jacobian_smin": m.jacobian_smin,
-            "planning_time_s": (r.plan or {}).get("planning_time_s"),
+            "planning_time_s": (r.plan.planning_time_s if r.plan else None),
             "frames": r.frames, "loop_wall_s": r.loop_wall_time_s})
     write_json(done, rows)
     return json.loads(done.read_text())  # the same plain types as a resumed scene's
