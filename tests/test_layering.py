@@ -105,3 +105,30 @@ def test_the_checker_sees_an_upward_import(tmp_path: Path):
                  "    from vs_mujoco.cli import main\n")
     names = [n for _, n in _imports(p, "vs_mujoco.geometry.probe")]
     assert names == ["vs_mujoco.servo", "vs_mujoco.studies.sweep", "vs_mujoco.cli"]
+
+
+ROOT = PACKAGE.parent
+#: the longest module and function the package keeps [lines]
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 400, 80
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
+def test_modules_and_functions_stay_small(path: Path):
+    src = path.read_text()
+    assert len(src.splitlines()) <= MAX_MODULE_LINES, f"{path.name}: over {MAX_MODULE_LINES}"
+    long = [f"{n.name} ({n.end_lineno - n.lineno + 1} lines)"
+            for n in ast.walk(ast.parse(src))
+            if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)
+            and n.end_lineno is not None and n.end_lineno - n.lineno + 1 > MAX_FUNCTION_LINES]
+    assert not long, f"{_module_name(path)}: functions over {MAX_FUNCTION_LINES} lines: {long}"
+
+
+def test_no_private_name_is_imported_from_another_module():
+    """In the package, the scripts, the examples and the tests."""
+    files = [p for d in ("vs_mujoco", "scripts", "examples", "tests") for p in
+             (ROOT / d).rglob("*.py")]
+    found = [f"{p.relative_to(ROOT)}:{n.lineno}: {n.module}.{a.name}"
+             for p in files for n in ast.walk(ast.parse(p.read_text()))
+             if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("vs_mujoco")
+             for a in n.names if a.name.startswith("_") and not a.name.startswith("__")]
+    assert not found, found

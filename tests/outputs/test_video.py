@@ -106,9 +106,8 @@ def test_live_strip_under_the_video(tmp_path):
 def test_overlays_land_on_the_scaled_image(tmp_path):
     """A 320 x 240 camera image in a 120 px high video (scale 1/2): the measured ellipse's
     black outline lies where the ellipse's points map ((x + 0.5) s - 0.5), not elsewhere."""
-    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, background=False)
-    frames = []
-    v._w.append_data = frames.append  # the composed frame, before encoding
+    frames: list = []  # the composed frames, before encoding
+    v = RunVideo(tmp_path / "v.mp4", 30.0, height=120, background=False, sink=frames.append)
     cam = np.full((240, 320, 3), 255, np.uint8)
     e = Ellipse.from_axes(200.0, 170.0, 60.0, 30.0, 0.3)  # below the captions
     v.add(cam, np.full((120, 160, 3), 255, np.uint8), [e], [], [], [], "")

@@ -91,7 +91,7 @@ def test_a_signal_while_figures_are_drawn_skips_all_the_rest(tmp_path, quick_sim
         os.kill(os.getpid(), signal.SIGINT)  # noted: we are inside a deferred block
 
     groups = [("a", first), ("b", lambda: drawn.append("b")), ("c", lambda: drawn.append("c"))]
-    monkeypatch.setattr(run_mod, "_figures", lambda *a: groups)
+    monkeypatch.setattr(run_mod, "figure_groups", lambda *a: groups)
     with signals.handling_signals(), signals.deferred():
         res = run_mod.write_outputs(result, scene, resolve_views(scene), tmp_path)
     assert drawn == ["a"]

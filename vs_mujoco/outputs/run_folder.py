@@ -45,8 +45,8 @@ from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views
 
-__all__ = ["RunVideoObserver", "run_scene", "write_estimate", "write_plan", "write_result",
-           "write_trajectory"]
+__all__ = ["RunVideoObserver", "figure_groups", "run_scene", "write_estimate", "write_plan",
+           "write_result", "write_trajectory"]
 
 #: the external view in the video is re-rendered every this many camera frames (it costs as
 #: much as the camera image; the arm moves little in one frame).
@@ -88,7 +88,7 @@ def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path, *,
     record = result.record.replace(warnings=tuple(warnings))
     write_result(out / "result.json", record.to_dict())
     interrupted = False
-    for name, draw in (_figures(result, scene, views, out / "figures") if figures else ()):
+    for name, draw in (figure_groups(result, scene, views, out / "figures") if figures else ()):
         # a signal while the figures are drawn skips the rest of them (poll() forgets it)
         interrupted = interrupted or signals.poll() is not None
         if interrupted:
@@ -137,8 +137,10 @@ def write_trajectory(path: Path, result: RunResult) -> None:
     np.savez_compressed(path, **arrays)
 
 
-def _figures(result: RunResult, scene: Scene, views: Views,
-             fig: Path) -> list[tuple[str, Callable[[], object]]]:
+def figure_groups(result: RunResult, scene: Scene, views: Views,
+                  fig: Path) -> list[tuple[str, Callable[[], object]]]:
+    """The run's figures as (group name, draw) pairs, drawn in this order into ``fig``: the
+    estimate's, the plan's (planned runs) and the servoed image trajectories."""
     from vs_mujoco.outputs.figures import estimate_figures, plan_figures
 
     intr_est = scene.camera.intrinsics_estimate

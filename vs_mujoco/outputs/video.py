@@ -156,7 +156,8 @@ class RunVideo:
     def __init__(self, path: Path, fps: float, height: int = VIDEO_HEIGHT,
                  background: bool = True, on_close: Callable[[], None] | None = None,
                  strip: LiveStrip | None = None, external_caption: str = "",
-                 point_map: Callable[[np.ndarray], np.ndarray] | None = None):
+                 point_map: Callable[[np.ndarray], np.ndarray] | None = None,
+                 sink: Callable[[np.ndarray], None] | None = None):
         import imageio.v2 as iio2
 
         self.path = Path(path)
@@ -173,6 +174,8 @@ class RunVideo:
         self.external_caption = external_caption  # written on the external view
         #: maps the overlays' (undistorted) pixels into the camera image (lens distortion)
         self.point_map = point_map
+        #: also handed every composed frame (H, W, 3) uint8, before it is encoded
+        self.sink = sink
         self._last_external: np.ndarray | None = None
         self._error: BaseException | None = None
         self._queue: queue.Queue | None = None
@@ -284,6 +287,8 @@ class RunVideo:
         pad_h, pad_w = (-frame.shape[0]) % 8, (-frame.shape[1]) % 8
         if pad_h or pad_w:
             frame = np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)))
+        if self.sink is not None:
+            self.sink(frame)
         self._w.append_data(frame)
         self.frames += 1
 
