@@ -28,8 +28,12 @@ markdown_extensions:
       check_paths: true
 
 extra_javascript:
-  - javascripts/mathjax.js
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+  - javascripts/katex/katex.min.js
+  - javascripts/katex/auto-render.min.js
+  - javascripts/katex-init.js
+
+extra_css:
+  - javascripts/katex/katex.min.css
 
 plugins:
   - search
