@@ -42,6 +42,8 @@ plugins:
         python:
           paths: [.]
           options:
+            extensions:
+              - docs/griffe_roles.py:SphinxRoles
             docstring_style: google
             docstring_options:
               warn_unknown_params: false
