@@ -17,7 +17,7 @@ def test_a_desired_view_near_a_singularity_is_planned_infeasible():
     scene = load_scene(SCENES / "near_singular.toml")
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN
-    notes = " ".join(rec.plan["notes"])
+    notes = " ".join(rec.plan.notes)
     assert "singular configuration" in notes and "0.028" in notes
 
 
@@ -30,8 +30,8 @@ def test_a_plan_the_arm_cannot_follow_is_replanned(monkeypatch):
     scene = load_scene(DATA / "occlusion_spheres_08001.toml")  # as built then
     monkeypatch.setattr(scene_planner, "arm_reach", lambda *a: None)
     rec = run_pipeline(scene, strategy="planned").record
-    assert rec.plan["feasible"], rec.plan["notes"]
-    assert any("re-planned" in n and "could not follow" in n for n in rec.plan["notes"])
+    assert rec.plan.feasible, rec.plan.notes
+    assert any("re-planned" in n and "could not follow" in n for n in rec.plan.notes)
     assert rec.status == Status.CONVERGED
 
 
@@ -131,7 +131,7 @@ def test_the_planner_keeps_the_path_within_the_arms_reach(monkeypatch):
     monkeypatch.setattr(scene_planner, "arm_reach", lambda *a: None)
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN
-    assert "unreachable by the arm" in " ".join(rec.plan["notes"])
+    assert "unreachable by the arm" in " ".join(rec.plan.notes)
 
 
 def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monkeypatch):
@@ -144,9 +144,9 @@ def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monk
     scene = load_scene(DATA / "fov_spheres_08837.toml")
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.CONVERGED, rec.message
-    assert rec.plan["arm_continuation"] and rec.plan["arm_end"] is None
-    assert any("by continuation" in n and "joint(s) 7 held" in n for n in rec.plan["notes"])
+    assert rec.plan.arm_continuation and rec.plan.arm_end is None
+    assert any("by continuation" in n and "joint(s) 7 held" in n for n in rec.plan.notes)
     monkeypatch.setattr(Kinematics, "follow_poses",
                         lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
     rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan["arm_continuation"]
+    assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan.arm_continuation

@@ -101,7 +101,7 @@ def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
     monkeypatch.setattr(scene_planner, "arm_end_candidates", lambda *a, **k: [])
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN
-    assert "joint(s) 7 held" in " ".join(rec.plan["notes"])
+    assert "joint(s) 7 held" in " ".join(rec.plan.notes)
 
 
 def test_the_dry_run_settles_on_the_desired_view_beyond_the_paths_end(spheres_scene):

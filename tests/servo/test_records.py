@@ -2,7 +2,9 @@
 
 import json
 
-from vs_mujoco.servo.records import Margins, PoseError, RunRecord, Status
+import numpy as np
+
+from vs_mujoco.servo.records import Margins, PlanSummary, PoseError, RunRecord, Status, Tracking
 
 
 def _record(**kw):
@@ -12,7 +14,7 @@ def _record(**kw):
 
 
 def test_result_json_round_trip_keeps_every_field():
-    rec = _record(tracking={"time_to_converge_s": None})
+    rec = _record(tracking=Tracking(time_to_converge_s=None))
     d = json.loads(json.dumps(rec.to_dict()))
     assert d["no_plan"] is True and d["strategy"] == "ibvs" and d["status"] == "target_lost"
     back = RunRecord.from_dict(d)
@@ -26,3 +28,26 @@ def test_a_record_written_before_the_strategies_reads_as_its_strategy():
     assert RunRecord.from_dict(d).strategy == "ibvs"
     d["no_plan"] = False
     assert RunRecord.from_dict(d).strategy == "planned"
+
+
+def test_tracking_writes_only_the_fields_that_apply():
+    """The JSON keys as result.json has them: time_to_converge_s always, the rest where a
+    frame ran and a path was tracked."""
+    assert Tracking().to_dict() == {"time_to_converge_s": None}
+    t = Tracking(2.5, 0.30, 0.29, 15)
+    assert t.to_dict() == {"time_to_converge_s": 2.5, "executed_path_length_m": 0.30,
+                           "smoothed_path_length_m": 0.29, "smoothing_frames": 15}
+    assert Tracking.from_dict(t.to_dict()) == t
+    rec = _record(tracking=t)
+    assert RunRecord.from_dict(json.loads(json.dumps(rec.to_dict()))).tracking == t
+
+
+def test_the_plan_summary_keeps_the_result_json_keys():
+    p = PlanSummary(np.zeros((1, 4)), np.ones((2, 3)), 0.12, True, 0.35, 20, 1.5,
+                    ("a.fov",), ("note",), (0.1,) * 7, False)
+    d = json.loads(json.dumps(_record(plan=p).to_dict(), default=lambda a: a.tolist()))["plan"]
+    assert list(d) == ["b", "d", "g_star", "feasible", "path_length_m", "num_seg",
+                       "planning_time_s", "binding", "notes", "arm_end", "arm_continuation"]
+    assert d["d"] == [[1.0] * 3] * 2 and d["binding"] == ["a.fov"] and d["arm_end"] == [0.1] * 7
+    back = PlanSummary.from_dict(d)
+    assert back.b.shape == (1, 4) and back.arm_end == (0.1,) * 7 and back.notes == ("note",)
