@@ -61,8 +61,7 @@ def check_scene(task: tuple[str, str, bool]) -> dict:
             # converge at another pose) and how far the VVS estimate was from the truth
             "rerun_pose_error_m": pe.translation_m if (pe := rec.final_pose_error) else None,
             "rerun_pose_error_deg": pe.rotation_deg if pe else None,
-            "estimate_error_m": ((rec.estimate or {}).get("difference") or {})
-            .get("translation_error_m")}
+            "estimate_error_m": rec.estimate.error[0] if rec.estimate else None}
 
 
 def table(rows: list[dict], check: bool) -> str:

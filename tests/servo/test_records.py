@@ -4,7 +4,15 @@ import json
 
 import numpy as np
 
-from vs_mujoco.servo.records import Margins, PlanSummary, PoseError, RunRecord, Status, Tracking
+from vs_mujoco.servo.records import (
+    EstimateSummary,
+    Margins,
+    PlanSummary,
+    PoseError,
+    RunRecord,
+    Status,
+    Tracking,
+)
 
 
 def _record(**kw):
@@ -51,3 +59,23 @@ def test_the_plan_summary_keeps_the_result_json_keys():
     assert d["d"] == [[1.0] * 3] * 2 and d["binding"] == ["a.fov"] and d["arm_end"] == [0.1] * 7
     back = PlanSummary.from_dict(d)
     assert back.b.shape == (1, 4) and back.arm_end == (0.1,) * 7 and back.notes == ("note",)
+
+
+def test_the_estimate_summary_keeps_the_result_json_keys_and_reads_back():
+    from vs_mujoco.geometry.frames import transform_from_rotvec
+
+    T = transform_from_rotvec(np.array([0.1, -0.2, 0.3]), np.array([0.05, 0.0, -0.1]))
+    Tt = transform_from_rotvec(np.array([0.1, -0.2, 0.31]), np.array([0.05, 0.01, -0.1]))
+    e = EstimateSummary(T, Tt, 12, True, "threshold", 0.3, 0.5, 7, "estimate", True, "",
+                        0.01, 0.002, ((T, 0.3), (Tt, 0.4)))
+    d = json.loads(json.dumps(e.to_dict(), default=lambda a: a.tolist()))
+    assert list(d) == ["estimated", "true", "difference", "iterations", "converged", "stop",
+                       "final_residual_px", "noise_px", "seed", "intrinsics", "ambiguous",
+                       "choice", "uncertainty", "candidates"]
+    # the difference, by hand: 1 cm along y, 0.01 rad about the rotation vectors' difference
+    assert abs(d["difference"]["translation_error_m"] - 0.01) < 1e-12
+    assert d["uncertainty"]["sigma_t_cm"] == 1.0 and d["candidates"][1]["residual_px"] == 0.4
+    back = EstimateSummary.from_dict(d)
+    np.testing.assert_allclose(back.T_estimated, T, atol=1e-12)
+    np.testing.assert_allclose(back.candidates[1][0], Tt, atol=1e-12)
+    assert back.to_dict().keys() == e.to_dict().keys() and back.sigma_r_rad == 0.002

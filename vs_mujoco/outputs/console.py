@@ -66,9 +66,8 @@ def print_result(r: RunRecord, out: Path) -> None:
     for w in r.warnings:
         print(f"  warning: {w}")
     if r.estimate:
-        e = r.estimate["difference"]
-        print(f"  estimate error {100 * e['translation_error_m']:.2f} cm, "
-              f"{e['rotation_error_deg']:.2f} deg")
+        dt, dr = r.estimate.error
+        print(f"  estimate error {100 * dt:.2f} cm, {float(np.rad2deg(dr)):.2f} deg")
     if r.plan:
         p = r.plan
         print(f"  plan: g* = {p.g_star:.4f}, length {100 * p.path_length_m:.2f} cm, "

@@ -9,6 +9,7 @@ used only for reporting, never as input to the estimate, the plan or the control
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from vs_mujoco.exceptions import (
 )
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout, add_uniform_noise
-from vs_mujoco.geometry.frames import matrix_to_rotvec, pose_error
+from vs_mujoco.geometry.frames import pose_error
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.geometry.targets import perturb_model, targets_in_frame
 from vs_mujoco.perception.estimation import (
@@ -31,6 +32,7 @@ from vs_mujoco.perception.estimation import (
 )
 from vs_mujoco.perception.extraction import Detection, detect_targets, measured_features
 from vs_mujoco.scene.settings import Scene, layout_for
+from vs_mujoco.servo.records import EstimateSummary
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views
@@ -108,37 +110,23 @@ class EstimateReport:
         """(translation error [m], rotation error [rad]) of the estimate."""
         return pose_error(self.estimate.T, self.T_true)
 
-    def to_dict(self) -> dict:
-        """The estimate.json record."""
-        est, T, Tt = self.estimate, self.estimate.T, self.T_true
-        dt, dr = self.error
+    def summary(self) -> EstimateSummary:
+        """The record of result.json's ``estimate``."""
+        est, u = self.estimate, self.uncertainty
         b = est.best
-        return {
-            "estimated": {"rotation_vector": matrix_to_rotvec(T[:3, :3]),
-                          "translation_m": T[:3, 3], "translation_cm": 100 * T[:3, 3]},
-            "true": {"rotation_vector": matrix_to_rotvec(Tt[:3, :3]),
-                     "translation_m": Tt[:3, 3], "translation_cm": 100 * Tt[:3, 3]},
-            "difference": {
-                "rotation_vector": matrix_to_rotvec(T[:3, :3]) - matrix_to_rotvec(Tt[:3, :3]),
-                "translation_m": T[:3, 3] - Tt[:3, 3],
-                "translation_error_m": dt, "rotation_error_rad": dr,
-                "rotation_error_deg": float(np.rad2deg(dr))},
-            "iterations": b.iterations, "converged": b.converged, "stop": b.stop,
-            "final_residual_px": b.residual_px, "noise_px": self.noise_px, "seed": self.seed,
-            "intrinsics": self.intrinsics,
-            "ambiguous": est.ambiguous, "choice": self.choice,
-            "uncertainty": None if (u := self.uncertainty) is None else {
-                "sigma_t_m": u.sigma_t_m, "sigma_t_cm": 100 * u.sigma_t_m,
-                "sigma_r_rad": u.sigma_r_rad, "sigma_r_deg": float(np.rad2deg(u.sigma_r_rad))},
-            "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
-                            "translation_m": c[:3, 3], "residual_px": r,
-                            "error_to_true": dict(zip(("translation_m", "rotation_rad"),
-                                                      pose_error(c, Tt), strict=True))}
-                           for c, r in est.candidates],
-            "starts": [{"stop": r.stop, "iterations": r.iterations,
-                        "residual_px": r.residual_px, "converged": r.converged}
-                       for r in est.runs],
-        }
+        return EstimateSummary(est.T, self.T_true, b.iterations, b.converged, b.stop,
+                               b.residual_px, self.noise_px, self.seed, self.intrinsics,
+                               est.ambiguous, self.choice,
+                               None if u is None else u.sigma_t_m,
+                               None if u is None else u.sigma_r_rad,
+                               tuple((c, r) for c, r in est.candidates))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The estimate.json record: the summary and each VVS start."""
+        return {**self.summary().to_dict(),
+                "starts": [{"stop": r.stop, "iterations": r.iterations,
+                            "residual_px": r.residual_px, "converged": r.converged}
+                           for r in self.estimate.runs]}
 
 
 def estimate_scene(scene: Scene, sim: Simulation, views: Views, *, noise_px: float | None = None,

@@ -156,7 +156,7 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
     except (EstimationError, TargetNotVisibleError) as e:
         return update(status=Status.ESTIMATION_FAILED, message=str(e))
     parts["estimate"] = rep
-    update(estimate={k: v for k, v in rep.to_dict().items() if k != "starts"})
+    update(estimate=rep.summary())
     if strategy.stage:
         update(stage=strategy.stage)
     prep = strategy.prepare(StrategyTask(scene, kin, views_ctrl, views, rep))

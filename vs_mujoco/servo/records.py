@@ -15,7 +15,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOOP_FIELDS", "Margins", "PlanSummary", "PoseError", "RunRecord", "Status", "Tracking"]
+from vs_mujoco.geometry.frames import matrix_to_rotvec, pose_error, transform_from_rotvec
+
+__all__ = ["LOOP_FIELDS", "EstimateSummary", "Margins", "PlanSummary", "PoseError", "RunRecord",
+           "Status", "Tracking"]
 
 
 class Status(StrEnum):
@@ -162,6 +165,94 @@ class PlanSummary:
                    bool(d.get("arm_continuation", False)))
 
 
+def _pose_dict(T: np.ndarray) -> dict[str, Any]:
+    return {"rotation_vector": matrix_to_rotvec(T[:3, :3]), "translation_m": T[:3, 3],
+            "translation_cm": 100 * T[:3, 3]}
+
+
+def _pose_of(d: dict[str, Any]) -> np.ndarray:
+    return transform_from_rotvec(np.asarray(d["rotation_vector"], dtype=float),
+                                 np.asarray(d["translation_m"], dtype=float))
+
+
+@dataclass(frozen=True, eq=False)
+class EstimateSummary:
+    """The VVS estimate of a run (``estimate`` in result.json; estimate.json adds the
+    per-start list). Poses are (4, 4) transforms of the desired camera frame in the initial
+    one, F0 (OpenCV axes, m).
+
+    Attributes:
+        T_estimated: the estimated displacement.
+        T_true: the true displacement (from the simulation; for reporting only).
+        iterations, converged, stop: the best VVS run's iterations, whether it converged and
+            why it stopped.
+        final_residual_px: its final feature residual [px].
+        noise_px, seed: the feature noise half-width [px] and its seed.
+        intrinsics: which K normalised the features (``"estimate"`` or ``"true"``).
+        ambiguous: whether other poses explain the image within the VVS threshold.
+        choice: why the returned candidate is not the VVS's best one ("" when it is).
+        sigma_t_m, sigma_r_rad: the linearised 1-sigma uncertainty of the camera centre [m]
+            and rotation [rad] at the estimate (None where the features do not fix the pose).
+        candidates: (pose, residual [px]) of each candidate, the returned one first.
+    """
+
+    T_estimated: np.ndarray
+    T_true: np.ndarray
+    iterations: int
+    converged: bool
+    stop: str
+    final_residual_px: float
+    noise_px: float
+    seed: int
+    intrinsics: str = "estimate"
+    ambiguous: bool = False
+    choice: str = ""
+    sigma_t_m: float | None = None
+    sigma_r_rad: float | None = None
+    candidates: tuple[tuple[np.ndarray, float], ...] = ()
+
+    @property
+    def error(self) -> tuple[float, float]:
+        """(translation error [m], rotation error [rad]) of the estimate."""
+        return pose_error(self.T_estimated, self.T_true)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON record (the keys of result.json's ``estimate``)."""
+        T, Tt = self.T_estimated, self.T_true
+        dt, dr = self.error
+        return {
+            "estimated": _pose_dict(T), "true": _pose_dict(Tt),
+            "difference": {
+                "rotation_vector": matrix_to_rotvec(T[:3, :3]) - matrix_to_rotvec(Tt[:3, :3]),
+                "translation_m": T[:3, 3] - Tt[:3, 3],
+                "translation_error_m": dt, "rotation_error_rad": dr,
+                "rotation_error_deg": float(np.rad2deg(dr))},
+            "iterations": self.iterations, "converged": self.converged, "stop": self.stop,
+            "final_residual_px": self.final_residual_px, "noise_px": self.noise_px,
+            "seed": self.seed, "intrinsics": self.intrinsics, "ambiguous": self.ambiguous,
+            "choice": self.choice,
+            "uncertainty": None if self.sigma_t_m is None or self.sigma_r_rad is None else {
+                "sigma_t_m": self.sigma_t_m, "sigma_t_cm": 100 * self.sigma_t_m,
+                "sigma_r_rad": self.sigma_r_rad,
+                "sigma_r_deg": float(np.rad2deg(self.sigma_r_rad))},
+            "candidates": [{"rotation_vector": matrix_to_rotvec(c[:3, :3]),
+                            "translation_m": c[:3, 3], "residual_px": r,
+                            "error_to_true": dict(zip(("translation_m", "rotation_rad"),
+                                                      pose_error(c, Tt), strict=True))}
+                           for c, r in self.candidates]}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EstimateSummary:
+        """Read a record back (poses from their rotation vectors and translations)."""
+        u = d.get("uncertainty")
+        return cls(_pose_of(d["estimated"]), _pose_of(d["true"]), d["iterations"],
+                   d["converged"], d["stop"], d["final_residual_px"], d["noise_px"], d["seed"],
+                   d.get("intrinsics", "estimate"), d.get("ambiguous", False),
+                   d.get("choice", ""), None if u is None else u["sigma_t_m"],
+                   None if u is None else u["sigma_r_rad"],
+                   tuple((_pose_of(c), c["residual_px"]) for c in d.get("candidates", ())))
+
+
 #: result.json keys that exist only once the servo loop ran (None before)
 LOOP_FIELDS = ("frames", "simulated_time_s", "loop_wall_time_s", "executed_path_length_m",
                "loop_rate_hz", "stage_ms_per_frame", "final_error_px", "final_error_frame",
@@ -197,7 +288,7 @@ class RunRecord:
     status: Status
     message: str = ""
     stage: str | None = None
-    estimate: dict | None = None
+    estimate: EstimateSummary | None = None
     plan: PlanSummary | None = None
     warnings: tuple[str, ...] = ()
     frames: int | None = None
@@ -241,6 +332,7 @@ class RunRecord:
                                  if self.final_pose_error is not None else None)
         d["min_margins"] = (dataclasses.asdict(self.min_margins)
                             if self.min_margins is not None else None)
+        d["estimate"] = self.estimate.to_dict() if self.estimate is not None else None
         d["plan"] = self.plan.to_dict() if self.plan is not None else None
         d["tracking"] = self.tracking.to_dict() if self.tracking is not None else None
         if self.last_command_rad_s is not None:
@@ -261,6 +353,8 @@ class RunRecord:
             kw["final_pose_error"] = PoseError(**d["final_pose_error"])
         if d.get("min_margins") is not None:
             kw["min_margins"] = Margins(**d["min_margins"])
+        if d.get("estimate") is not None:
+            kw["estimate"] = EstimateSummary.from_dict(d["estimate"])
         if d.get("plan") is not None:
             kw["plan"] = PlanSummary.from_dict(d["plan"])
         if d.get("tracking") is not None:
