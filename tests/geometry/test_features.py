@@ -6,7 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from brute_force import numeric_interaction, random_circle, random_sphere
+from brute_force import (
+    numeric_interaction,
+    polygon_moments,
+    project,
+    random_circle,
+    random_sphere,
+    sphere_silhouette_rays,
+)
 from conftest import SCENES
 
 from vs_mujoco.exceptions import SceneError
@@ -126,19 +133,21 @@ def _quick(tmp_path: Path, extra: str) -> Path:
 
 
 def test_moment_features_run_end_to_end_on_the_quick_scene(tmp_path):
-    from vs_mujoco.geometry.features import feature_values, interaction_matrix
-
+    """Table 1's sphere moments servo the quick scene, and the reference starts at the moments
+    of the spheres' silhouettes seen from F0: centroid and (mu20 + mu02) / 2 by Green's theorem
+    on 4000 projected tangent rays (the inscribed polygon's moments are within 1e-6 relative)."""
     scene = load_scene(_quick(tmp_path, '\n[features]\nsphere = "moments"\n'))
     res = run_pipeline(scene, strategy="planned")
     assert res.record.status == "converged"
     lay = res.estimate.layout
     assert set(lay.kinds) == {"sphere_moments"}
     assert all(n.endswith(("Xbar", "Ybar", "mu_mean")) for n in lay.names)
-    # the plan's reference is in the same features (the tested Table 1 rows)
-    p = res.reference.projections[0][0]
-    np.testing.assert_array_equal(res.reference.features[0][:3],
-                                  feature_values(p, "sphere_moments"))
-    assert interaction_matrix(p, "sphere_moments").shape == (3, 6)
+    for i, g in enumerate(res.estimate.model):
+        _, cx, cy, m20, _, m02 = polygon_moments(project(sphere_silhouette_rays(g.center,
+                                                                                g.radius)))
+        got = res.reference.features[0][lay.target_index == i]
+        np.testing.assert_allclose(got[:2], [cx, cy], atol=1e-7)
+        assert got[2] == pytest.approx(0.5 * (m20 + m02), rel=1e-5)
 
 
 def test_circle_moments_run_end_to_end_on_a_circle_scene(tmp_path):

@@ -7,7 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from conftest import SCENES
 
@@ -171,17 +170,42 @@ def test_stale_temporary_folder_of_a_killed_run_is_removed(tmp_path):
     assert (mine / "x").read_text() == "user's"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_read_only_parent_is_refused_before_any_work(tmp_path, capsys):
+@pytest.fixture
+def read_only_folder(tmp_path):
+    """An empty folder this process cannot write into. Its mode 0500 stops a user; root writes
+    through modes, so as root the folder is made immutable (``chattr +i``: no write, not even
+    root's; needs CAP_LINUX_IMMUTABLE and a file system with the attribute) or, failing that, a
+    read-only tmpfs is mounted on it (needs CAP_SYS_ADMIN); skipped only where root has
+    neither."""
     ro = tmp_path / "ro"
     ro.mkdir()
-    ro.chmod(0o500)
-    try:
-        assert main(["model", str(SCENES / "quick.toml"), "--out", str(ro / "o")]) == 2
-        assert "cannot write" in capsys.readouterr().err
-    finally:
+    if os.geteuid() != 0:
+        ro.chmod(0o500)
+        yield ro
         ro.chmod(0o700)
-    assert list(ro.iterdir()) == []
+        return
+    ways = [(["chattr", "+i", str(ro)], ["chattr", "-i", str(ro)]),
+            (["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(ro)], ["umount", str(ro)])]
+    for on, off in ways:
+        if shutil.which(on[0]) and subprocess.run(on, capture_output=True).returncode == 0:
+            try:
+                (ro / "probe").mkdir()
+            except OSError:
+                yield ro
+                subprocess.run(off, check=True)
+                return
+            (ro / "probe").rmdir()
+            subprocess.run(off, check=True)
+    pytest.skip("root here can neither make a folder immutable nor mount a read-only tmpfs")
+
+
+def test_read_only_parent_is_refused_before_any_work(read_only_folder, capsys):
+    """A parent folder that refuses writes (EACCES, EPERM or EROFS): exit 2 with "cannot
+    write", and nothing is left in it."""
+    assert main(["model", str(SCENES / "quick.toml"), "--out",
+                 str(read_only_folder / "o")]) == 2
+    assert "cannot write" in capsys.readouterr().err
+    assert list(read_only_folder.iterdir()) == []
 
 
 def test_unwritable_parent_is_an_output_error(tmp_path, capsys):
@@ -199,7 +223,9 @@ def test_compare_subfolders_are_marked(tmp_path):
     can be written into again."""
     out = tmp_path / "c"
     assert main(["compare", str(SCENES / "infeasible.toml"), "--out", str(out), "--quiet",
-                 "--no-video"]) == 1
+                 "--no-video", "--seed", "3"]) == 1
     for sub in ("planned", "baseline"):
         assert read_marker(out / sub)["command"] == "run"
-    assert np.isfinite(json.loads((out / "compare.json").read_text())["seed"] or 0)
+        # the seed given reached every run (its estimate records the seed it drew with)
+        assert json.loads((out / sub / "estimate.json").read_text())["seed"] == 3
+    assert json.loads((out / "compare.json").read_text())["seed"] == 3

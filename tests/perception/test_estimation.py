@@ -4,6 +4,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.linalg
+import scipy.stats
 from brute_force import central_difference, fit_conic, project
 from scipy.spatial.transform import Rotation
 
@@ -304,34 +306,82 @@ def test_the_estimate_command_says_which_candidate_it_took(tmp_path, capsys):
     assert rec["choice"].startswith("candidate 1")
 
 
+MC_DRAWS = 2000
+
+
+def _se3_log(D):
+    """[v, omega] (6,) with ``D = se3_exp([v, omega])``: scipy's matrix logarithm (independent
+    of the package's exponential)."""
+    X = scipy.linalg.logm(D).real
+    return np.array([X[0, 3], X[1, 3], X[2, 3], X[2, 1], X[0, 2], X[1, 0]])
+
+
+def _wishart_eigenvalue_bounds(n, p=6, alpha=1e-3):
+    """The alpha quantile of the smallest and the 1 - alpha quantile of the largest eigenvalue
+    of a sample covariance of n Gaussian draws of identity covariance (Wishart(n - 1, I_p) /
+    (n - 1)), by 20000 simulated matrices."""
+    W = scipy.stats.wishart.rvs(n - 1, np.eye(p), size=20000,
+                                random_state=np.random.default_rng(0)) / (n - 1)
+    ev = np.linalg.eigvalsh(W)
+    return float(np.quantile(ev[:, 0], alpha)), float(np.quantile(ev[:, -1], 1 - alpha))
+
+
+def _outside(ev, lo, hi):
+    return ev[0] < lo or ev[-1] > hi
+
+
 @pytest.mark.parametrize("which", ["circles", "spheres"])
 def test_pose_uncertainty_matches_monte_carlo_vvs(which, circles_scene, spheres_scene):
-    """The linearised covariance against the spread of VVS estimates over 300 draws of the
-    uniform feature noise (each a least-squares fit from the true pose, as ``refine`` runs)."""
+    """The linearised covariance against the spread of 2000 VVS fits, each of the uniform
+    feature noise (+-0.5 px on every pixel length, averaged over 2 images) and run from the true
+    pose to the least-squares optimum (unit-gain Gauss-Newton to the stationary point, as
+    ``refine`` ends). The fits' twists are read in the covariance's own chart, the se(3)
+    logarithm of ``T^-1 T_hat`` (the camera-centre offset ``t = V(omega) v`` differs from v at
+    second order, which the thin directions of this covariance resolve).
+
+    Statistics: whitened by a correct covariance, the sample covariance of n draws is
+    Wishart(n - 1, I_6) / (n - 1) for Gaussian twists; its smallest and largest eigenvalues must
+    lie within that law's 0.1 % and 99.9 % quantiles (simulated; 0.852 and 1.168 for n = 2000),
+    a false alarm of at most 0.2 %. The twists are sums of 24 uniform variables, lighter-tailed
+    than Gaussian, so the sample covariance spreads less and the bounds are conservative. The
+    first-order model's neglected second-order terms, measured on the same draws by
+    ``scripts/pose_uncertainty_check.py``, add at most 1.5 % along the worst axis at this noise.
+    The reported sigmas are checked the same way along their directions (chi-square). Power:
+    the same draws must reject a covariance 1.3x too small or too large along any
+    whitened axis (for n = 2000 a 1.3x spike exceeds the upper bound with probability
+    0.9999)."""
     scene = circles_scene if which == "circles" else spheres_scene
     views = resolve_views(scene)
     model = targets_in_frame(scene.targets, views.T_world_initial)
     lay = default_layout(model)
     T = views.T_initial_desired
     s_true, _ = stacked_features(project_targets(model, T), lay)
-    a, frames = 2.0, 2
+    a, frames = 0.5, 2
     u = pose_uncertainty(model, T, lay, INTR, a, frames)
     rng = np.random.default_rng(5)
-    cfg = dataclasses.replace(scene.estimation, restarts=0, threshold_px=1e-9)
+    # within the threshold from the start: unit-gain Gauss-Newton steps to the stationary point
+    cfg = dataclasses.replace(scene.estimation, restarts=0, threshold_px=1e3)
     twists = []
-    for _ in range(300):
+    for _ in range(MC_DRAWS):
         s = np.mean([add_uniform_noise(s_true, lay, INTR, a, rng) for _ in range(frames)], axis=0)
         run = servo(model, s, lay, INTR, cfg, T)
-        D = invert_transform(T) @ run.T
-        twists.append(np.concatenate([D[:3, 3], Rotation.from_matrix(D[:3, :3]).as_rotvec()]))
+        assert run.stop == "stationary"
+        twists.append(_se3_log(invert_transform(T) @ run.T))
     C = np.cov(np.array(twists).T)
-    sig_t = np.sqrt(np.linalg.eigvalsh(C[:3, :3])[-1])
-    sig_r = np.sqrt(np.linalg.eigvalsh(C[3:, 3:])[-1])
-    assert u.sigma_t_m == pytest.approx(sig_t, rel=0.15), (u.sigma_t_m, sig_t)
-    assert u.sigma_r_rad == pytest.approx(sig_r, rel=0.15), (u.sigma_r_rad, sig_r)
-    # the whole covariance, not only its largest axes: a whitened spread near identity
+    lo, hi = _wishart_eigenvalue_bounds(MC_DRAWS)
     W = np.linalg.inv(np.linalg.cholesky(u.covariance))
-    assert np.allclose(W @ C @ W.T, np.eye(6), atol=0.3)
+    ev = np.linalg.eigvalsh(W @ C @ W.T)
+    assert not _outside(ev, lo, hi), (ev, lo, hi)
+    # the reported sigmas: the fits' variance along the model's worst translation (rotation)
+    # direction d is sigma^2 chi2(n - 1) / (n - 1); within its 0.1 % and 99.9 % quantiles
+    q = scipy.stats.chi2.ppf([1e-3, 1 - 1e-3], MC_DRAWS - 1) / (MC_DRAWS - 1)
+    for block, sigma in ((slice(0, 3), u.sigma_t_m), (slice(3, 6), u.sigma_r_rad)):
+        d = np.linalg.eigh(u.covariance[block, block])[1][:, -1]
+        assert q[0] < d @ C[block, block] @ d / sigma**2 < q[1], (block, sigma)
+    for k in range(6):
+        for f in (1.3, 1 / 1.3):
+            Wf = np.diag(np.where(np.arange(6) == k, np.sqrt(f), 1.0)) @ W
+            assert _outside(np.linalg.eigvalsh(Wf @ C @ Wf.T), lo, hi), (k, f)
 
 
 def test_pose_uncertainty_of_a_single_sphere_is_an_error(spheres_scene):

@@ -9,7 +9,9 @@ import pytest
 from conftest import SCENES, accel_ratio, without_execution_check
 
 from vs_mujoco.cli.main import main
+from vs_mujoco.exceptions import SceneError
 from vs_mujoco.geometry.path import PolynomialPath
+from vs_mujoco.outputs.jsonio import json_default
 from vs_mujoco.pipeline.run import SMOOTHING_FRAMES, run_pipeline
 from vs_mujoco.planning.trajectory import time_law
 from vs_mujoco.scene.loader import load_scene
@@ -188,6 +190,17 @@ def quick_trajectory_run(tmp_path_factory):
 
 def test_trajectory_mode_converges_with_metrics_consistent_with_the_record(
         quick_trajectory_run):
+    """result.json's tracking metrics against references computed another way from
+    trajectory.npz and plan.json: the smoothed length with scipy's uniform filter (15 frames,
+    ends held); the planned length as the integral of |dt/dw| by adaptive quadrature (the
+    record's 2001-point chord sum under-estimates it by O(1/2000^2) of the length); the
+    deviation as each frame's distance to the continuous path, minimised over w (the record's
+    nearest of 2001 samples lies between that distance d and sqrt(d^2 + (h/2)^2), h the
+    longest chord between samples, up to the minimiser's 10 nm)."""
+    from scipy.integrate import quad
+    from scipy.ndimage import uniform_filter1d
+    from scipy.optimize import minimize_scalar
+
     code, out = quick_trajectory_run
     assert code == 0
     r = json.loads((out / "result.json").read_text())
@@ -200,19 +213,35 @@ def test_trajectory_mode_converges_with_metrics_consistent_with_the_record(
     p = T[:, :3, 3]
     assert tr["executed_path_length_m"] == pytest.approx(
         np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
-    k = SMOOTHING_FRAMES
-    pp = np.pad(p, ((k // 2, k - 1 - k // 2), (0, 0)), mode="edge")
-    ps = np.stack([np.convolve(pp[:, j], np.ones(k) / k, "valid") for j in range(3)], 1)
+    ps = uniform_filter1d(p, SMOOTHING_FRAMES, axis=0, mode="nearest")
     assert tr["smoothed_path_length_m"] == pytest.approx(
-        np.sum(np.linalg.norm(np.diff(ps, axis=0), axis=1)))
+        np.sum(np.linalg.norm(np.diff(ps, axis=0), axis=1)), rel=1e-9)
     assert tr["time_to_converge_s"] == pytest.approx(t[r["end_frame"]])
-    # the deviation from the planned path, rebuilt from plan.json and the first true pose
     path = PolynomialPath(np.array(plan["segments"][-1]["T_initial_camera"]), plan["sigma"],
                           plan["tau"], np.array(plan["b"]), np.array(plan["d"]))
-    P = T[0] @ path.poses(np.linspace(0, 1, 2001))
-    dev = np.min(np.linalg.norm(p[:, None] - P[None, :, :3, 3], axis=-1), axis=1)
-    assert tr["max_deviation_m"] == pytest.approx(dev.max(), abs=1e-9)
-    assert tr["path_length_m"] == pytest.approx(plan["path_length_m"])
+
+    def at(w):  # the camera centre in the world at abscissa w
+        return (T[0] @ path.poses(np.array([w]))[0])[:3, 3]
+
+    def speed(w, h=1e-6):
+        return np.linalg.norm(at(min(w + h, 1.0)) - at(max(w - h, 0.0))) / (
+            min(w + h, 1.0) - max(w - h, 0.0))
+
+    length = quad(speed, 0.0, 1.0, limit=200, epsabs=1e-10)[0]
+    assert tr["path_length_m"] == pytest.approx(length, rel=1e-5)
+    assert plan["path_length_m"] == pytest.approx(length, rel=1e-5)
+    ws = np.linspace(0, 1, 2001)
+    P = (T[0] @ path.poses(ws))[:, :3, 3]
+    h = np.max(np.linalg.norm(np.diff(P, axis=0), axis=1))
+    dev = []
+    for x in p:
+        j = int(np.argmin(np.linalg.norm(P - x, axis=1)))
+        lo, hi = ws[max(j - 2, 0)], ws[min(j + 2, len(ws) - 1)]
+        dev.append(minimize_scalar(lambda w, x=x: np.linalg.norm(at(w) - x), bounds=(lo, hi),
+                                   method="bounded", options={"xatol": 1e-10}).fun)
+    d = max(dev)
+    # 10 nm: the bounded minimiser's precision
+    assert d - 1e-8 <= tr["max_deviation_m"] <= np.sqrt(d * d + h * h / 4) + 1e-8
     assert tr["max_deviation_m"] < 0.01
 
 
@@ -262,17 +291,22 @@ def test_tracking_choice_is_validated(tmp_path, capsys):
     p = tmp_path / "s.toml"
     p.write_text((SCENES / "quick.toml").read_text().replace(
         "gain = 3.0", 'gain = 3.0\ntracking = "smooth"'))
-    with pytest.raises(Exception, match="trajectory"):
+    with pytest.raises(SceneError, match='one of "trajectory", "segments"') as e:
         load_scene(p)
+    assert e.value.field == "controller.tracking" and e.value.path == str(p)
 
 
 def test_alpha_beta_filter_tracks_a_ramp_and_reduces_noise():
     """A constant-velocity signal is tracked with no steady-state lag; white noise on it is
-    reduced (the filter's variance reduction for alpha 0.5, beta 0.1 is about 2x)."""
+    reduced by the steady-state ratio of the alpha-beta filter (Kalata 1984): filtered /
+    measured variance = (2 alpha^2 + 2 beta - 3 alpha beta) / (alpha (4 - 2 alpha - beta)),
+    a standard-deviation ratio of 0.6159 for alpha 0.5, beta 0.1. Over 20000 samples the
+    measured ratio spreads by 0.0016 (10 seeds); the tolerance 0.01 is six of those, and a
+    filter of alpha 0.6 (ratio 0.68) or 0.4 (0.55) fails it."""
     from vs_mujoco.servo.reference import AlphaBetaFilter
 
     rng = np.random.default_rng(0)
-    dt, n = 1 / 30, 600
+    dt, n = 1 / 30, 20000
     t = np.arange(n) * dt
     truth = np.stack([0.1 * t, -0.05 * t + 0.2], 1)
     f = AlphaBetaFilter(0.5, 0.1)
@@ -283,7 +317,9 @@ def test_alpha_beta_filter_tracks_a_ramp_and_reduces_noise():
     out = np.array([f(s, dt) for s in noisy])
     raw_err = np.std(noisy[100:] - truth[100:])
     filt_err = np.std(out[100:] - truth[100:])
-    assert filt_err < 0.8 * raw_err, (filt_err, raw_err)
+    a, b = 0.5, 0.1
+    ratio = np.sqrt((2 * a * a + 2 * b - 3 * a * b) / (a * (4 - 2 * a - b)))
+    assert filt_err / raw_err == pytest.approx(ratio, abs=0.01), (filt_err, raw_err, ratio)
 
 
 def test_written_result_keeps_every_part_of_the_run(quick_sim, tmp_path):
@@ -298,10 +334,15 @@ def test_written_result_keeps_every_part_of_the_run(quick_sim, tmp_path):
     written = write_outputs(result, scene, views, tmp_path)
     assert written.tracked_path is result.tracked_path is not None
     assert written.loop is result.loop and written.plan is result.plan
-    assert written.record.status == result.record.status
-    from vs_mujoco.servo.records import LOOP_FIELDS
-
-    assert all(getattr(written.record, k) is not None for k in LOOP_FIELDS)
+    # the record unchanged but for the warnings, and what the loop measured
+    a, b = written.record.to_dict(), result.record.to_dict()
+    assert a.pop("warnings")[:len(b["warnings"])] == b.pop("warnings")
+    assert json.dumps(a, sort_keys=True, default=json_default) == json.dumps(
+        b, sort_keys=True, default=json_default)
+    T = result.loop.record["T_world_camera"]
+    assert written.record.frames == len(result.loop.record["t"]) == len(T)
+    assert written.record.executed_path_length_m == pytest.approx(
+        np.sum(np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)))
 
 
 def test_no_plan_contradicting_strategy_without_out_writes_nothing(tmp_path, monkeypatch,

@@ -164,8 +164,14 @@ def test_ibvs_step_decreases_the_error_exponentially(spheres_scene):
 
 
 def test_damping_grows_near_a_singularity(spheres_scene):
-    """At a singular configuration (found numerically) the DLS command stays bounded."""
+    """At a singular configuration (found numerically) the DLS command is the damped inverse of
+    the documented law, written through the SVD: ``V diag(sigma / (sigma^2 + lambda^2)) U^T``
+    with lambda^2 = damping^2 + (1 - (sigma_min / SINGULAR_REGION)^2) MAX_DAMPING^2. Its norm is
+    at most |twist| / (2 lambda) = 1.25 rad/s for a 0.1 rad/s twist, where the undamped inverse
+    gives more than 100."""
     from scipy.optimize import minimize
+
+    from vs_mujoco.servo.control import MAX_DAMPING, SINGULAR_REGION
 
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
 
@@ -180,8 +186,14 @@ def test_damping_grows_near_a_singularity(spheres_scene):
     assert np.linalg.svd(J, compute_uv=False)[-1] < 1e-3
     twist = np.zeros(6)
     twist[4] = 0.1
-    qd = _command(kin, null_gain=0.0).raw(J, twist, q)
-    assert np.linalg.norm(qd) < 10.0
+    cmd = _command(kin, null_gain=0.0)
+    task, _ = cmd.parts(J, twist, q)
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    lam2 = cmd.damping**2 + (1 - (sv[-1] / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
+    expected = Vt.T @ (sv / (sv**2 + lam2) * (U.T @ twist))
+    np.testing.assert_allclose(task, expected, rtol=1e-8, atol=1e-12)
+    assert np.linalg.norm(task) <= np.linalg.norm(twist) / (2 * np.sqrt(lam2)) * (1 + 1e-9)
+    assert np.linalg.norm(np.linalg.pinv(J) @ twist) > 100.0
 
 
 def test_null_space_climbs_away_from_a_singularity(spheres_scene):
@@ -283,7 +295,12 @@ def test_the_null_space_projector_is_exact_inside_the_damped_region(spheres_scen
     difference is real."""
     from scipy.linalg import null_space
 
-    from vs_mujoco.servo.control import SINGULAR_REGION, damped_pinv, null_projector
+    from vs_mujoco.servo.control import (
+        MAX_DAMPING,
+        SINGULAR_REGION,
+        damped_pinv,
+        null_projector,
+    )
 
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     q = _near_singular(kin, spheres_scene.initial_q, 0.5 * SINGULAR_REGION)
@@ -300,10 +317,16 @@ def test_the_null_space_projector_is_exact_inside_the_damped_region(spheres_scen
         assert np.linalg.norm(Jk @ P) < 1e-10
     np.testing.assert_allclose(null_projector(J * (np.arange(7) != 6)), np.diag([0.0] * 6 + [1.0]),
                                atol=1e-10)
-    Jp, _ = damped_pinv(J, 1e-3)
     U, s, Vt = np.linalg.svd(J)
+    # the damped inverse through the SVD, with the documented law's lambda^2
+    lam2 = 1e-6 + (1 - (s[-1] / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
+    Jp = Vt[:6].T @ np.diag(s / (s**2 + lam2)) @ U.T
+    np.testing.assert_allclose(damped_pinv(J, 1e-3)[0], Jp, rtol=1e-9, atol=1e-12)
     z = 0.3 * (Vt[5] + Vt[6])  # the weakest direction the camera can move, and self-motion
     leak = np.linalg.norm(J @ (np.eye(7) - Jp @ J) @ z)
+    # the leak in closed form: J (I - J^T (J J^T + l^2)^-1 J) z along J's weakest singular
+    # pair is sigma l^2 / (sigma^2 + l^2) times z's component 0.3
+    assert leak == pytest.approx(0.3 * s[-1] * lam2 / (s[-1] ** 2 + lam2), rel=1e-6)
     assert leak > 0.1 * s[-1]  # the damped projector moves the camera
     cmd = _command(kin, null_gain=0.0)
     cmd.posture_rate = z  # fed forward in the null space, as the posture's rate is

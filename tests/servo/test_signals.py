@@ -25,30 +25,56 @@ def _slow_scene(tmp_path: Path) -> Path:
     return p
 
 
-def _wait_for_loop(tmp_path: Path, out: Path, proc, timeout=120.0) -> None:
-    """Until the run's video has its first frames (the servo loop is running)."""
+#: `vs-mujoco ARGS...` with the video's frame callback held at frame 10 until a signal arrives
+#: (written to the file in argv[1] when frame 10 is in the video): the signal reaches the
+#: servo loop at the same frame however fast or slow the machine is.
+LAUNCHER = """
+import pathlib, sys, time
+from vs_mujoco.cli.main import main
+from vs_mujoco.outputs.run_folder import RunVideoObserver
+from vs_mujoco.servo import signals
+
+marker, frame = pathlib.Path(sys.argv[1]), RunVideoObserver.frame
+
+def held(self, k, *args):
+    frame(self, k, *args)
+    if k == 10:
+        marker.write_text("10")
+        t0 = time.monotonic()
+        while signals.received() is None and time.monotonic() - t0 < 120:
+            time.sleep(0.01)
+
+RunVideoObserver.frame = held
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _wait_for(marker: Path, proc, timeout=240.0) -> None:
+    """Until the launched run has written frame 10 (its loop is held there)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         assert proc.poll() is None, proc.communicate()
-        vids = list(tmp_path.glob(f".{out.name}.tmp-*/video.mp4"))
-        if vids and vids[0].stat().st_size > 0:
-            time.sleep(1.0)  # some frames into the loop
+        if marker.exists():
             return
-        time.sleep(0.1)
-    raise AssertionError("the loop did not start")
+        time.sleep(0.05)
+    raise AssertionError("the loop did not reach frame 10")
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_during_run_keeps_the_record(tmp_path, sig, code):
+    """A signal at frame 10 of the servo loop (the loop waits there for it)."""
     scene = _slow_scene(tmp_path)
     out = tmp_path / "run"
+    marker = tmp_path / "frame10"
+    launcher = tmp_path / "launch.py"
+    launcher.write_text(LAUNCHER)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    proc = subprocess.Popen([sys.executable, "-m", "vs_mujoco.cli", "run", str(scene),
+    proc = subprocess.Popen([sys.executable, str(launcher), str(marker), "run", str(scene),
                              "--no-plan", "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             cwd=tmp_path)
     try:
-        _wait_for_loop(tmp_path, out, proc)
+        _wait_for(marker, proc)
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -61,7 +87,7 @@ def test_signal_during_run_keeps_the_record(tmp_path, sig, code):
     assert signal.Signals(sig).name in r["message"]
     with np.load(out / "trajectory.npz") as z:
         n = len(z["t"])
-        assert n == r["frames"] > 5
+        assert n == r["frames"] and 11 <= n <= 13  # frame 10, then the frame that polls
         assert np.all(z["qdot_cmd"][-1] == 0)  # the arm was braked to rest
         assert z["braking"][-1] and not z["braking"][0]
     # the video is a complete file: ffmpeg reads every frame the loop wrote

@@ -1,5 +1,6 @@
 """Random scenes and the sweep: valid, deterministic, parallel, resumable."""
 
+import csv
 import json
 
 import numpy as np
@@ -37,12 +38,15 @@ def test_sweep_runs_in_parallel_and_resumes(tmp_path):
     assert s["skipped_finished"] == 0
     assert s["runs"]["planned"]["scenes"] == s["runs"]["baseline"]["scenes"] == 3
     assert s["runs"]["straight"]["scenes"] == 3
-    for r in s["runs"].values():
-        lo, hi = r["success_interval_95"]
-        assert lo <= r["success_rate"] <= hi
-    assert (out / "success.png").stat().st_size > 0
     rows = (out / "sweep.csv").read_text().splitlines()
     assert len(rows) == 1 + 9
+    # the summary's rates and intervals from the rows, with the Wilson interval written out
+    table = list(csv.DictReader(rows))
+    for label, r in s["runs"].items():
+        k = sum(row["success"] == "True" for row in table if row["run"] == label)
+        assert r["success"] == k and r["success_rate"] == k / 3
+        np.testing.assert_allclose(r["success_interval_95"], _wilson(k, 3), rtol=1e-6)
+    assert _png_size(out / "success.png")[0] > 0
     # without figures (the default): every run's records, no figures
     for run in out.glob("runs/*/*/"):
         assert (run / "result.json").is_file() and (run / "estimate.json").is_file()
@@ -67,17 +71,34 @@ def test_sweep_on_a_dask_cluster(tmp_path):
     assert (tmp_path / "d" / "runs" / "spheres_00000" / "row.json").is_file()
 
 
+def _wilson(k, n, z=1.959964):
+    """The Wilson score interval written out: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) /
+    (1 + z^2/n), p = k/n."""
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return c - h, c + h
+
+
+def _png_size(path):
+    """(width, height) from a PNG's IHDR chunk."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
 def test_wilson_interval_textbook_values():
     """Against published values (Newcombe 1998, Table I: 81/263 -> 0.2553-0.3662; and
-    8/10 -> 0.4902-0.9433), the edges, and no trials."""
+    8/10 -> 0.4902-0.9433), the edges in closed form (0 of n: hi = z^2 / (n + z^2); n of n:
+    lo = n / (n + z^2)), and no trials."""
     from vs_mujoco.studies.sweep import wilson_interval
 
+    z2 = 1.959964**2
     np.testing.assert_allclose(wilson_interval(81, 263), (0.2553, 0.3662), atol=1e-4)
     np.testing.assert_allclose(wilson_interval(8, 10), (0.4902, 0.9433), atol=1e-4)
-    lo, hi = wilson_interval(0, 10)
-    assert lo == 0.0 and 0.25 < hi < 0.35
-    lo, hi = wilson_interval(10, 10)
-    assert hi == 1.0 and 0.65 < lo < 0.75
+    np.testing.assert_allclose(wilson_interval(0, 10), (0.0, z2 / (10 + z2)), atol=1e-12)
+    np.testing.assert_allclose(wilson_interval(10, 10), (10 / (10 + z2), 1.0), atol=1e-12)
+    np.testing.assert_allclose(wilson_interval(0, 2), (0.0, z2 / (2 + z2)), atol=1e-12)
     assert wilson_interval(0, 0) == (0.0, 1.0)
 
 

@@ -325,7 +325,9 @@ class PoseUncertainty:
     Attributes:
         covariance: (6, 6) covariance of the twist [v (m), omega (rad)] that moves the camera
             from the true pose to the estimate, in the camera frame at the true pose (OpenCV
-            axes): the estimate is ``T exp(twist)``.
+            axes): the estimate is ``T exp(twist)``, the twist the se(3) logarithm of ``T^-1
+            T_hat`` (its v is not the camera-centre offset ``V(omega) v``; they differ at
+            second order).
         sigma_t_m: the standard deviation [m] of the camera centre along its worst direction
             (square root of the largest eigenvalue of the translation block).
         sigma_r_rad: the same for the rotation [rad].
@@ -343,6 +345,10 @@ def pose_uncertainty(model: tuple[Target, ...], T: np.ndarray, layout: FeatureLa
     feature's pixel length carries independent uniform noise of half-width ``noise_px``
     (variance ``noise_px^2 / 3``), averaged over ``frames`` images:
     ``cov = var (J^T J)^-1``, J (F, 6) the features' pixel-length Jacobian D L at ``T``.
+
+    First order: the fit's twist is ``(J^T J)^-1 J^T eps`` plus terms of second order in the
+    noise eps, which this neglects; their share grows with ``noise_px^2`` and depends on the
+    scene (``scripts/pose_uncertainty_check.py`` measures it; see the estimation page).
 
     Args:
         model: the targets in F0; T: (4, 4) the camera pose in F0 the image is taken from.
