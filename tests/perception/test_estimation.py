@@ -330,6 +330,7 @@ def _outside(ev, lo, hi):
     return ev[0] < lo or ev[-1] > hi
 
 
+@pytest.mark.timeout(900)  # 2000 fits: about 10 s on an idle core, minutes on a loaded one
 @pytest.mark.parametrize("which", ["circles", "spheres"])
 def test_pose_uncertainty_matches_monte_carlo_vvs(which, circles_scene, spheres_scene):
     """The linearised covariance against the spread of 2000 VVS fits, each of the uniform
@@ -345,7 +346,7 @@ def test_pose_uncertainty_matches_monte_carlo_vvs(which, circles_scene, spheres_
     a false alarm of at most 0.2 %. The twists are sums of 24 uniform variables, lighter-tailed
     than Gaussian, so the sample covariance spreads less and the bounds are conservative. The
     first-order model's neglected second-order terms, measured on the same draws by
-    ``scripts/pose_uncertainty_check.py``, add at most 1.5 % along the worst axis at this noise.
+    ``scripts/pose_uncertainty_check.py``, add 0.5 % along the worst axis at this noise.
     The reported sigmas are checked the same way along their directions (chi-square). Power:
     the same draws must reject a covariance 1.3x too small or too large along any
     whitened axis (for n = 2000 a 1.3x spike exceeds the upper bound with probability
