@@ -7,7 +7,7 @@ from __future__ import annotations
 
 __all__ = ["ControlError", "DependencyError", "EstimationError", "InvalidArgumentError",
            "OutputError", "PlanInfeasibleError", "ProjectionError", "SceneError",
-           "TargetNotVisibleError", "UnreachablePoseError", "VsMujocoError"]
+           "StorageError", "TargetNotVisibleError", "UnreachablePoseError", "VsMujocoError"]
 
 
 class VsMujocoError(Exception):
@@ -66,6 +66,23 @@ class PlanInfeasibleError(VsMujocoError):
 class OutputError(VsMujocoError):
     """An output folder may not be written (it holds files vs-mujoco did not write, it is the
     current folder, it is locked by another run, ...). The message says what to do."""
+
+
+class StorageError(VsMujocoError):
+    """A file could not be written because the machine's storage failed under it: the disk
+    or quota is full (``ENOSPC``, ``EDQUOT``) or the device reports an I/O error (``EIO``).
+    The message names the file and the free space left; the CLI exits 3.
+
+    Attributes:
+        path: the file that could not be written ("" if unknown).
+    """
+
+    def __init__(self, message: str, path: str = ""):
+        self.path = str(path)
+        super().__init__(message)
+
+    def __reduce__(self) -> tuple[type, tuple[object, ...]]:  # picklable (sweep workers)
+        return (type(self), (str(self), self.path))
 
 
 class ControlError(VsMujocoError):

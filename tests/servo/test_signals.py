@@ -30,7 +30,8 @@ def _wait_for_loop(tmp_path: Path, out: Path, proc, timeout=120.0) -> None:
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         assert proc.poll() is None, proc.communicate()
-        vids = list(tmp_path.glob(f".{out.name}.tmp-*/video.mp4"))
+        # the video is encoded into a temporary sibling, renamed to video.mp4 at its end
+        vids = list(tmp_path.glob(f".{out.name}.tmp-*/.video.mp4.*.tmp.mp4"))
         if vids and vids[0].stat().st_size > 0:
             time.sleep(1.0)  # some frames into the loop
             return

@@ -186,9 +186,9 @@ def test_conversion_failure_falls_back_with_one_warning(quick_sim, tmp_path, mon
         meshes.visual_parts.cache_clear()
 
 
-def test_a_cache_of_another_format_falls_back_and_says_what_to_delete(tmp_path, monkeypatch):
-    """A manifest whose format is not this version's is refused (DependencyError, named in
-    the one-line warning) with the folder to delete."""
+def test_a_cache_of_another_format_is_converted_again(tmp_path, monkeypatch):
+    """A manifest whose format is not this version's is a damaged cache: it is converted
+    again; where that cannot run, the one-line warning names the damage and the fallback."""
     import json
 
     monkeypatch.setenv("VS_MUJOCO_CACHE", str(tmp_path / "cache"))
@@ -196,6 +196,11 @@ def test_a_cache_of_another_format_falls_back_and_says_what_to_delete(tmp_path, 
     folder.mkdir(parents=True)
     (folder / "manifest.json").write_text(json.dumps({"format": meshes.FORMAT + 1,
                                                       "parts": []}))
+
+    def no_trimesh(dest):
+        raise ImportError("No module named 'trimesh'")
+
+    monkeypatch.setattr(meshes, "convert_visual_meshes", no_trimesh)
     meshes.visual_parts.cache_clear()
     try:
         with warnings.catch_warnings(record=True) as w:
@@ -203,6 +208,7 @@ def test_a_cache_of_another_format_falls_back_and_says_what_to_delete(tmp_path, 
             assert meshes.visual_parts() is None
         msgs = [str(x.message) for x in w if "visual meshes" in str(x.message)]
         assert len(msgs) == 1 and "\n" not in msgs[0]
-        assert "DependencyError" in msgs[0] and f"delete the folder {folder}" in msgs[0]
+        assert f"the cache {folder} is damaged" in msgs[0]
+        assert f"[format] is {meshes.FORMAT + 1}" in msgs[0] and "collision meshes" in msgs[0]
     finally:
         meshes.visual_parts.cache_clear()

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vs_mujoco.exceptions import StorageError
 from vs_mujoco.outputs.console import print_estimate, print_plan, print_result
 from vs_mujoco.outputs.jsonio import write_json
 
@@ -20,13 +21,18 @@ if TYPE_CHECKING:
     from vs_mujoco.geometry.projection import Ellipse, Projection
     from vs_mujoco.outputs.outdir import OutputFolder
     from vs_mujoco.pipeline.estimate import EstimateReport
+    from vs_mujoco.pipeline.run import RunResult
     from vs_mujoco.scene.settings import Scene
+    from vs_mujoco.servo.records import RunRecord
     from vs_mujoco.sim.robot import Kinematics
     from vs_mujoco.sim.simulation import Simulation
     from vs_mujoco.sim.views import Views
 
-__all__ = ["cmd_compare", "cmd_estimate", "cmd_features", "cmd_model", "cmd_plan", "cmd_render",
-           "cmd_report", "cmd_run", "cmd_sweep"]
+__all__ = ["EXIT_STORAGE", "cmd_compare", "cmd_estimate", "cmd_features", "cmd_model",
+           "cmd_plan", "cmd_render", "cmd_report", "cmd_run", "cmd_sweep"]
+
+#: the exit status of a command stopped by a storage fault (disk full, I/O error)
+EXIT_STORAGE = 3
 
 
 def _load(args: argparse.Namespace) -> Scene:
@@ -245,20 +251,49 @@ def cmd_run(args: argparse.Namespace) -> int:
         rerun_path = check_rerun_path(args.rerun)  # before the run, not after it
     # a run that fails part-way keeps what it wrote
     with _output(args, scene, keep_on_error=True) as out:
-        result = run_scene(scene, kin, views, out.tmp, strategy=args.strategy, seed=args.seed,
-                           video=not args.no_video, progress=_progress(args))
-        _report(out.tmp)
-    print_result(result.record, out.out)
-    if rerun_path is not None and result.loop is not None and result.loop.frames:
-        from vs_mujoco.outputs.rerun_recording import write_rerun
-
         try:
-            write_rerun(rerun_path, scene, views, result)
-            print(f"  wrote {rerun_path} (open it with: rerun {rerun_path})")
-        except Exception as e:  # the run and its files stand; say what is missing
-            print(f"vs-mujoco: warning: {rerun_path} not written: {type(e).__name__}: {e}",
-                  file=sys.stderr)
-    return _exit_code(result.record.success)
+            result = run_scene(scene, kin, views, out.tmp, strategy=args.strategy,
+                               seed=args.seed, video=not args.no_video,
+                               progress=_progress(args))
+        except StorageError as e:  # result.json itself could not be written
+            print(f"error: {out.out}: {e}", file=sys.stderr)
+            return EXIT_STORAGE
+        if rerun_path is not None and result.loop is not None and result.loop.frames:
+            result = _write_rerun(result, out.tmp, rerun_path, scene, views)
+        result = _report_run(result, out.tmp)
+    print_result(result.record, out.out)
+    return _run_exit_code(result.record, out.out)
+
+
+def _write_rerun(result: RunResult, folder: Path, rerun_path: Path, scene: Scene,
+                 views: Views) -> RunResult:
+    """The run's rerun recording; a failure is a warning of the run's record."""
+    from vs_mujoco.outputs.rerun_recording import write_rerun
+    from vs_mujoco.outputs.run_folder import write_extra
+
+    n = len(result.record.warnings)
+    result = write_extra(result, folder, str(rerun_path),
+                         lambda: write_rerun(rerun_path, scene, views, result))
+    if len(result.record.warnings) == n and rerun_path.is_file():
+        print(f"  wrote {rerun_path} (open it with: rerun {rerun_path})")
+    return result
+
+
+def _report_run(result: RunResult, folder: Path) -> RunResult:
+    """The run folder's index.html; a failure is a warning of the run's record."""
+    from vs_mujoco.outputs.html import write_report
+    from vs_mujoco.outputs.run_folder import write_extra
+
+    return write_extra(result, folder, "index.html", lambda: write_report(folder))
+
+
+def _run_exit_code(record: RunRecord, out: Path) -> int:
+    """:func:`_exit_code` of a run; :data:`EXIT_STORAGE` (and the one-line message) when its
+    outputs met a storage fault (status ``error``, stage ``output``)."""
+    if record.status == "error" and record.stage == "output":
+        print(f"error: {out}: {record.message}", file=sys.stderr)
+        return EXIT_STORAGE
+    return _exit_code(record.success)
 
 
 def _progress(args: argparse.Namespace) -> bool:

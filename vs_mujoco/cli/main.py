@@ -12,6 +12,7 @@ import numpy as np
 
 from vs_mujoco import __version__
 from vs_mujoco.cli.commands import (
+    EXIT_STORAGE,
     cmd_compare,
     cmd_estimate,
     cmd_features,
@@ -27,6 +28,7 @@ from vs_mujoco.exceptions import (
     InvalidArgumentError,
     OutputError,
     SceneError,
+    StorageError,
     VsMujocoError,
 )
 
@@ -187,6 +189,17 @@ def main(argv: list[str] | None = None) -> int:
         except (SceneError, DependencyError, OutputError, InvalidArgumentError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
+        except StorageError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return EXIT_STORAGE
+        except OSError as e:  # a write outside the writers: a storage fault in one line too
+            from vs_mujoco.outputs.atomic import is_storage_fault, storage_error
+
+            if not is_storage_fault(e):
+                raise
+            print(f"error: {storage_error(Path(e.filename or args.out or '.'), e)}",
+                  file=sys.stderr)
+            return EXIT_STORAGE
         except VsMujocoError as e:
             print(f"error: {e}", file=sys.stderr)
             return 1

@@ -27,6 +27,7 @@ from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import matrix_to_rotvec
 from vs_mujoco.geometry.primitives import Circle, Obstacle, Target
 from vs_mujoco.geometry.projection import Ellipse
+from vs_mujoco.outputs.atomic import atomic_file
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -36,16 +37,25 @@ if TYPE_CHECKING:
     from vs_mujoco.planning.plan import Plan
 
 __all__ = ["AXIS_COLOURS", "STRATEGY_LABELS", "estimate_figures", "image_tracks_figure",
-           "path_3d_figure", "plan_figures", "pose_curves_figure", "success_figure"]
+           "path_3d_figure", "plan_figures", "pose_curves_figure", "save_figure", "success_figure"]
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 
-def _save(fig: Figure, png: Path) -> Path:
+def save_figure(fig: Figure, png: Path, dpi: int = 90, tight: bool = True) -> Path:
+    """Write ``fig`` to ``png`` atomically (written aside, renamed into place: a PNG that
+    exists is complete) and close it, also on failure.
+
+    Raises:
+        StorageError: the disk is full or failing.
+    """
     png = Path(png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=90, bbox_inches="tight")
-    plt.close(fig)
+    try:
+        with atomic_file(png) as tmp:
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format="png")
+    finally:
+        plt.close(fig)
     return png
 
 
@@ -74,7 +84,7 @@ def pose_curves_figure(x: np.ndarray, poses: np.ndarray, xlabel: str, title: str
         a.legend(fontsize=8)
     extra = " (dashed: truth)" if truth is not None else ""
     fig.suptitle(title + extra, fontsize=10)
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def _draw_targets_3d(ax: Axes3D, targets: Sequence[Target]) -> None:
@@ -131,7 +141,7 @@ def path_3d_figure(poses: np.ndarray, targets: Sequence[Target], title: str, png
     ax.set_zlabel("z [m]")
     ax.set_title(title + "\n(camera axes: x red, y green, z = optical axis blue)", fontsize=9)
     ax.legend(fontsize=8, loc="upper left")
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics,
@@ -169,7 +179,7 @@ def image_tracks_figure(tracks: dict[str, list[list[Ellipse]]], intr: Intrinsics
         ax.legend(fontsize=8, loc="best")
     fig.suptitle(title + f"\n(black: {intr.width} x {intr.height} image border; dashed: "
                  "start, thick: end)", fontsize=10)
-    return _save(fig, png)
+    return save_figure(fig, png)
 
 
 def plan_figures(name: str, model: tuple[Target, ...], obstacles: Sequence[Obstacle],
@@ -260,4 +270,4 @@ def success_figure(summaries: list[dict], png: Path) -> Path:
     ax.set_title("success by scene family and strategy")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(axis="y", alpha=0.3)
-    return _save(fig, png)
+    return save_figure(fig, png)

@@ -21,7 +21,8 @@ from urllib.parse import quote
 
 from vs_mujoco import __version__
 from vs_mujoco.exceptions import OutputError
-from vs_mujoco.outputs.outdir import add_marker_entry, publish, temporary_sibling
+from vs_mujoco.outputs.atomic import write_text
+from vs_mujoco.outputs.outdir import add_marker_entry
 
 __all__ = ["GENERATOR", "folder_kind", "write_report"]
 
@@ -67,13 +68,7 @@ def _write(folder: Path, html: str) -> Path:
     if path.exists() and f'content="{GENERATOR}' not in path.read_text(errors="replace")[:2000]:
         raise OutputError(f"{path} exists and was not written by vs-mujoco: it is not "
                           "overwritten; move it away to get the report")
-    tmp = temporary_sibling(path)  # a name of our own: a user's file is never touched
-    try:
-        tmp.write_text(html)
-        publish(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text(path, html)  # aside, then renamed: a user's file is never touched
     add_marker_entry(folder, INDEX)  # a resumed sweep knows it as ours
     return path
 

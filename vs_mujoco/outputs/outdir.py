@@ -17,7 +17,14 @@ and the names of the entries that command wrote there. The policy (:class:`Outpu
   ``result.json``; other commands' marked subfolders there (``out/<scene>/render/``, ...) are
   kept.
 * **Locked.** A lock file ``.NAME.lock`` beside the folder (``flock``, released by the kernel
-  if the process dies) makes a second command writing to the same folder fail at once.
+  if the process dies) makes a second command writing to the same folder fail at once. A lock
+  whose writer (the pid in the file) is dead is stale: it is waited for while processes left
+  over from that writer still hold it (a killed sweep's workers end within seconds), then
+  taken.
+* **Files complete or absent.** Each file is written aside and renamed into place
+  (:mod:`vs_mujoco.outputs.atomic`); half files left by a killed command are removed by the
+  next command that writes the folder. The final marker is written into space reserved when
+  the temporary folder was made, so a full disk does not stop the outputs being moved in.
 """
 
 from __future__ import annotations
@@ -34,28 +41,21 @@ from types import TracebackType
 
 from vs_mujoco import __version__
 from vs_mujoco.exceptions import OutputError
+from vs_mujoco.outputs.atomic import (
+    is_storage_fault,
+    is_temporary_file,
+    publish,
+    remove_temporaries,
+    storage_error,
+    temporary_sibling,
+    write_text,
+)
 
 MARKER = ".vs-mujoco.json"
+#: where a commit moves the previous run's entries, inside the temporary folder
+_OLD = ".previous"
 __all__ = ["MARKER", "FolderLock", "OutputFolder", "check_output_path", "is_marked", "publish",
            "read_marker", "temporary_sibling", "write_marker"]
-
-
-def temporary_sibling(path: Path) -> Path:
-    """A new, empty file of a name of our own beside ``path`` (``.NAME.*.tmp``), to write
-    ``path``'s content into before :func:`publish` (no existing file is touched)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
-def publish(tmp: Path, path: Path) -> None:
-    """Give a :func:`temporary_sibling` the permissions of a newly created file (mkstemp made
-    it 0600) and rename it to ``path`` in one step."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    os.replace(tmp, path)
 
 
 def read_marker(folder: Path) -> dict | None:
@@ -71,17 +71,43 @@ def read_marker(folder: Path) -> dict | None:
     return m
 
 
-def write_marker(folder: Path, command: str, entries: list[str] | None = None,
-                 temporary: bool = False) -> None:
-    """Mark ``folder`` as written by vs-mujoco's ``command``; ``entries``: the names it wrote
-    there (default: everything in it now)."""
-    folder = Path(folder)
-    if entries is None:
-        entries = [p.name for p in folder.iterdir() if p.name != MARKER]
+#: bytes a temporary folder's marker is padded to when it is made: the final marker is
+#: written into that space at the end (:meth:`OutputFolder.commit`), so a full disk cannot
+#: stop the outputs being moved into place
+MARKER_RESERVE = 8192
+
+
+def _marker_text(command: str, entries: list[str], temporary: bool) -> str:
     m = {"written_by": "vs-mujoco", "version": __version__, "command": command,
          "entries": sorted(entries), "temporary": temporary,
          "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    (folder / MARKER).write_text(json.dumps(m, indent=2) + "\n")
+    return json.dumps(m, indent=2) + "\n"
+
+
+def write_marker(folder: Path, command: str, entries: list[str] | None = None,
+                 temporary: bool = False) -> None:
+    """Mark ``folder`` as written by vs-mujoco's ``command``; ``entries``: the names it wrote
+    there (default: everything in it now). Written aside and renamed into place."""
+    folder = Path(folder)
+    if entries is None:
+        entries = [p.name for p in folder.iterdir() if p.name != MARKER]
+    text = _marker_text(command, entries, temporary)
+    if temporary:  # space kept for the final marker (JSON allows the trailing blanks)
+        text += " " * max(0, MARKER_RESERVE - len(text) - 1) + "\n"
+    write_text(folder / MARKER, text)
+
+
+def _rewrite_marker(folder: Path, command: str, entries: list[str]) -> None:
+    """The final marker of a temporary folder, written over its reserved marker in place
+    (no new disk space is needed when it fits)."""
+    text = _marker_text(command, entries, False).encode()
+    path = Path(folder) / MARKER
+    if len(text) > path.stat().st_size:
+        write_text(path, text.decode())
+        return
+    with open(path, "r+b") as f:
+        f.write(text)
+        f.truncate()
 
 
 def add_marker_entry(folder: Path, name: str) -> None:
@@ -93,13 +119,7 @@ def add_marker_entry(folder: Path, name: str) -> None:
     if m is None or name in m["entries"]:
         return
     m["entries"] = sorted([*m["entries"], name])
-    tmp = temporary_sibling(Path(folder) / MARKER)
-    try:
-        tmp.write_text(json.dumps(m, indent=2) + "\n")
-        publish(tmp, Path(folder) / MARKER)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text(Path(folder) / MARKER, json.dumps(m, indent=2) + "\n")
 
 
 def is_marked(folder: Path) -> bool:
@@ -129,6 +149,8 @@ def foreign_entries(folder: Path, marker: dict | None) -> list[str]:
 def _is_our_scratch(p: Path) -> bool:
     """A temporary or lock entry of ours (``.NAME.tmp-*`` with a marker, ``.NAME.lock``)."""
     if p.name.startswith(".") and p.name.endswith(".lock") and p.is_file():
+        return True
+    if is_temporary_file(p):
         return True
     return ".tmp-" in p.name and p.name.startswith(".") and is_marked(p)
 
@@ -175,6 +197,46 @@ def check_output_path(out: str | Path, scene_file: Path | None = None) -> Path:
     return res
 
 
+#: how long [s] a lock whose writer (the pid in the file) is dead is waited for: the dead
+#: writer's workers still hold it until they notice (vs_mujoco.studies.sweep.map_tasks)
+STALE_LOCK_WAIT_S = 15.0
+
+
+def _alive(pid_text: str) -> bool:
+    """Whether the process of the pid written in a lock file runs (True if unreadable)."""
+    try:
+        pid = int(pid_text)
+        os.kill(pid, 0)
+    except ValueError:
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it runs, as another user
+        return True
+    return True
+
+
+def _lock_or_wait_for_stale(fd: int) -> None:
+    """``flock`` the lock file ``fd``; if another process holds it while the pid written in
+    it is dead (a dead sweep's workers), wait up to :data:`STALE_LOCK_WAIT_S` for it.
+
+    Raises:
+        BlockingIOError: the lock is held (by a live writer, or still after the wait).
+    """
+    deadline = None
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip()
+            now = time.monotonic()
+            deadline = deadline or now + STALE_LOCK_WAIT_S
+            if _alive(holder) or now > deadline:
+                raise
+            time.sleep(0.2)
+
+
 class FolderLock:
     """An exclusive lock on writing ``folder``: ``flock`` on ``.NAME.lock`` beside it (the
     kernel releases it if the process dies; the file is removed on release). Use as a context
@@ -193,12 +255,17 @@ class FolderLock:
         for _ in range(10):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                _lock_or_wait_for_stale(fd)
             except BlockingIOError:
                 try:
                     holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
                 finally:
                     os.close(fd)
+                if not _alive(holder):
+                    raise OutputError(
+                        f"{self.folder} is locked by processes left over from pid {holder}, "
+                        "which is no longer running (its workers exit within seconds of it); "
+                        "wait and try again") from None
                 raise OutputError(f"{self.folder} is being written by another vs-mujoco "
                                   f"(pid {holder}); wait for it to finish or choose another "
                                   "--out") from None
@@ -255,10 +322,14 @@ class OutputFolder:
             parent.mkdir(parents=True, exist_ok=True)
             self._lock.acquire()
             self._remove_stale_tmp()
+            if self.out.is_dir():
+                remove_temporaries(self.out)  # our half files of a killed command
             self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=parent))
             write_marker(self.tmp, command, [], temporary=True)
         except OSError as e:
             self._lock.release()
+            if is_storage_fault(e):
+                raise storage_error(parent, e) from None
             raise OutputError(f"cannot write into {parent}: {e.strerror or e}; choose another "
                               "--out") from None
 
@@ -286,9 +357,9 @@ class OutputFolder:
 
     def commit(self) -> None:
         """Move the new entries into ``out``, replacing the previous run's entries there."""
-        new = sorted(p.name for p in self.tmp.iterdir() if p.name != MARKER)
+        new = sorted(p.name for p in self.tmp.iterdir() if p.name not in (MARKER, _OLD))
+        _rewrite_marker(self.tmp, self.command, new)
         if not self.out.exists():
-            write_marker(self.tmp, self.command, new)
             self.tmp.rename(self.out)
             return
         # check again at the end: the folder may have changed while we worked
@@ -299,18 +370,16 @@ class OutputFolder:
             raise OutputError(f"{self.out} changed while vs-mujoco wrote it ({', '.join(clash)}"
                               " appeared there); the new outputs were not moved in")
         old = list(marker["entries"]) if marker else []
-        trash = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-old-", dir=self.out.parent))
-        write_marker(trash, self.command, [], temporary=True)
-        try:
-            for n in old:
-                p = self.out / n
-                if p.exists() or p.is_symlink():
-                    p.rename(trash / n)
-            for n in new:
-                (self.tmp / n).rename(self.out / n)
-            write_marker(self.out, self.command, new)
-        finally:
-            shutil.rmtree(trash, ignore_errors=True)
+        trash = self.tmp / _OLD  # inside the marked temporary folder: removed with it
+        trash.mkdir()
+        for n in old:
+            p = self.out / n
+            if p.exists() or p.is_symlink():
+                p.rename(trash / n)
+        for n in new:
+            (self.tmp / n).rename(self.out / n)
+        shutil.rmtree(trash, ignore_errors=True)
+        os.replace(self.tmp / MARKER, self.out / MARKER)
 
     def discard(self) -> None:
         """Remove the temporary folder (whatever is left in it)."""

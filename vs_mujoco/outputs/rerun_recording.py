@@ -35,7 +35,7 @@ import numpy as np
 from vs_mujoco.exceptions import DependencyError, InvalidArgumentError
 from vs_mujoco.geometry.primitives import Circle
 from vs_mujoco.geometry.projection import Ellipse
-from vs_mujoco.outputs.outdir import publish, temporary_sibling
+from vs_mujoco.outputs.atomic import atomic_file
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.robot import ARM_JOINTS
 from vs_mujoco.sim.views import Views
@@ -107,21 +107,18 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result: RunResult)
     res = result.loop
     if res is None or not res.frames:
         raise InvalidArgumentError("a rerun recording needs a run whose servo loop ran")
-    tmp = temporary_sibling(path)
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{scene.name}-{result.record.seed}")
-    try:
-        rec.save(str(tmp))
-        desired = _log_static(rr, rec, scene, views, result)
-        arm = _log_arm_meshes(rr, rec, scene)
-        _log_frames(rr, rec, scene, res.record, desired, arm)
-        _log_series(rr, rec, res.record)
-        rec.flush()
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.disconnect()
-    publish(tmp, path)
+    with atomic_file(path) as tmp:  # a recording that exists is complete
+        rec = rr.RecordingStream(APPLICATION_ID,
+                                 recording_id=f"{scene.name}-{result.record.seed}")
+        try:
+            rec.save(str(tmp))
+            desired = _log_static(rr, rec, scene, views, result)
+            arm = _log_arm_meshes(rr, rec, scene)
+            _log_frames(rr, rec, scene, res.record, desired, arm)
+            _log_series(rr, rec, res.record)
+            rec.flush()
+        finally:
+            rec.disconnect()
     return path
 
 

@@ -3,34 +3,45 @@
 :func:`run_scene` runs the pipeline with a video/progress observer and writes, into its output
 folder, ``result.json``, ``trajectory.npz``, ``plan.json`` (planned runs), ``estimate.json``,
 ``video.mp4`` and ``figures/*.png`` (schemas in the documentation): one function per file.
-Whatever the run's end, the files of the stages it reached are written: the record first, the
-figures last (a figure that fails is listed in ``warnings``; a signal while they are drawn
-skips the rest).
+
+Only the record is essential. ``result.json`` is written before the run starts (status
+``error``, stage ``output``: what a reader finds if the process dies or the disk fills before
+the end), again as soon as the run has ended, and last with the writers' warnings. Every other
+output is a by-product: a video, file or figure that fails is named in ``warnings`` and the
+run, and the other files, go on. Every file is written aside and renamed into place
+(:mod:`vs_mujoco.outputs.atomic`). A storage fault (disk full, I/O error) in any output ends
+the record as ``error`` with stage ``output`` and a message naming the file and the free
+space; the other outputs are still tried (each failure named). A signal while the figures are
+drawn skips the rest.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vs_mujoco.exceptions import InvalidArgumentError
+from vs_mujoco.exceptions import InvalidArgumentError, StorageError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import invert_transform
 from vs_mujoco.geometry.targets import ellipse_margin_px, ellipses_along
-from vs_mujoco.outputs.jsonio import write_json
+from vs_mujoco.outputs.atomic import atomic_file, is_storage_fault, storage_error
+from vs_mujoco.outputs.jsonio import json_default, write_json
 from vs_mujoco.perception.extraction import STATUSES, Detection
 from vs_mujoco.perception.sensor import image_point_map
 from vs_mujoco.pipeline.estimate import EstimateReport
-from vs_mujoco.pipeline.run import RunResult, run_pipeline
+from vs_mujoco.pipeline.run import RunResult, initial_record, run_pipeline
 from vs_mujoco.pipeline.strategies import Strategy
 from vs_mujoco.planning.plan import Plan
 from vs_mujoco.planning.scene_planner import planning_problem
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
+from vs_mujoco.servo.records import RunRecord, Status
 from vs_mujoco.servo.reference import Reference
 from vs_mujoco.sim.decorations import (
     EXECUTED_RGBA,
@@ -45,8 +56,8 @@ from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views
 
-__all__ = ["RunVideoObserver", "figure_groups", "run_scene", "write_estimate", "write_plan",
-           "write_result", "write_trajectory"]
+__all__ = ["PENDING_MESSAGE", "RunVideoObserver", "figure_groups", "run_scene", "write_estimate",
+           "write_extra", "write_outputs", "write_plan", "write_result", "write_trajectory"]
 
 #: the external view in the video is re-rendered every this many camera frames (it costs as
 #: much as the camera image; the arm moves little in one frame).
@@ -55,58 +66,154 @@ EXTERNAL_EVERY = 2
 EXTERNAL_CAPTION = "orange: planned path  blue: executed  yellow: camera view"
 
 
+#: the message of the record written before the run (what a reader finds if it never ended)
+PENDING_MESSAGE = ("the run's end was not recorded: the process stopped, or result.json could "
+                   "not be written again (disk full?), before the run ended")
+
+
 def run_scene(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
               strategy: str | Strategy = "planned", seed: int | None = None, video: bool = True,
               progress: bool = True, figures: bool = True) -> RunResult:
     """Run the scenario (:func:`~vs_mujoco.pipeline.run.run_pipeline`) and write its outputs into
-    ``out`` (an existing, empty folder); ``figures=False`` leaves out the figures/ folder."""
+    ``out`` (an existing, empty folder); ``figures=False`` leaves out the figures/ folder.
+
+    Raises:
+        StorageError: result.json could not be written (before the run: nothing ran; at its
+            end: the record written before it says ``error``, stage ``output``).
+    """
     out = Path(out)
+    pending = initial_record(scene, strategy, seed).replace(stage="output",
+                                                            message=PENDING_MESSAGE)
+    write_result(out / "result.json", pending.to_dict())  # the record first
     if figures:
         (out / "figures").mkdir(parents=True, exist_ok=True)
     observer = RunVideoObserver(scene, out / "video.mp4" if video else None, progress)
     result = run_pipeline(scene, strategy=strategy, seed=seed,
                           kin=kin, views=views, observer=observer)
     with signals.deferred():
-        return write_outputs(result, scene, views, out, figures=figures)
+        return write_outputs(result, scene, views, out, figures=figures,
+                             warnings=observer.warnings, fault=observer.fault)
+
+
+class _Writers:
+    """The optional outputs of :func:`write_outputs`: each written or named in ``warnings``
+    (``fault``: the first storage fault; the later outputs are still tried, the partial files
+    of the failed ones removed, so what space there is still holds what fits)."""
+
+    def __init__(self, out: Path, warnings: list[str], fault: StorageError | None):
+        self.out, self.warnings, self.fault = out, warnings, fault
+
+    def attempt(self, name: str, write: Callable[[], object]) -> None:
+        try:
+            write()
+        except Exception as e:  # an output is a by-product: say which and why, go on
+            if is_storage_fault(e):
+                fault = storage_error(self.out / name, e, self._name(e, name))
+                self.fault = self.fault or fault
+                self.warnings.append(str(fault))
+            else:
+                self.warnings.append(f"{name}: {type(e).__name__}: {_first_line(e)}")
+
+    def _name(self, e: BaseException, default: str) -> str:
+        """The failed file as the user will find it: relative to the run's folder."""
+        try:
+            return str(Path(getattr(e, "path", "") or "").relative_to(self.out))
+        except ValueError:
+            return default
+
+    def record(self, rec: RunRecord) -> RunRecord:
+        """``rec`` with the warnings, and after a storage fault: status ``error``, stage
+        ``output``, the fault's message (and how the run itself ended)."""
+        rec = rec.replace(warnings=tuple(self.warnings))
+        if self.fault is None:
+            return rec
+        ended = f"; the run itself ended {rec.status}" + (f" ({rec.message})" if rec.message
+                                                           else "")
+        return rec.replace(status=Status.ERROR, stage="output", message=f"{self.fault}{ended}")
+
+
+def _first_line(e: BaseException) -> str:
+    return (str(e).splitlines() or [""])[0]
 
 
 def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path, *,
-                  figures: bool = True) -> RunResult:
-    """Every file of a run into ``out`` (without the figures unless ``figures``); returns the
-    result with the writers' warnings."""
-    warnings = list(result.record.warnings)
-    intr_est = scene.camera.intrinsics_estimate
-    if result.estimate is not None:
-        write_estimate(out / "estimate.json", scene, result.estimate)
-    if result.plan is not None and result.straight is not None:
-        write_plan(out / "plan.json", scene, result.plan, result.straight, intr_est)
-    if result.loop is not None:
-        try:
-            write_trajectory(out / "trajectory.npz", result)
-        except Exception as e:
-            warnings.append(f"trajectory.npz: {type(e).__name__}: {e}")
-    record = result.record.replace(warnings=tuple(warnings))
+                  figures: bool = True, warnings: list[str] | tuple[str, ...] = (),
+                  fault: StorageError | None = None) -> RunResult:
+    """Every file of a run into ``out`` (without the figures unless ``figures``): result.json
+    first, then estimate.json, plan.json, trajectory.npz and the figures, then result.json
+    again if anything failed. ``warnings``, ``fault``: the video's (the observer's). Returns the
+    result with the writers' warnings (and a storage fault's status, see the module).
+
+    Raises:
+        StorageError: result.json could not be written.
+    """
+    w = _Writers(out, [*result.record.warnings, *warnings], fault)
+    record = w.record(result.record)
     write_result(out / "result.json", record.to_dict())
+    intr_est = scene.camera.intrinsics_estimate
+    rep, plan, straight = result.estimate, result.plan, result.straight
+    if rep is not None:
+        w.attempt("estimate.json", lambda: write_estimate(out / "estimate.json", scene, rep))
+    if plan is not None and straight is not None:
+        w.attempt("plan.json", lambda: write_plan(out / "plan.json", scene, plan, straight,
+                                                  intr_est))
+    if result.loop is not None:
+        w.attempt("trajectory.npz", lambda: write_trajectory(out / "trajectory.npz", result))
     interrupted = False
     for name, draw in (figure_groups(result, scene, views, out / "figures") if figures else ()):
         # a signal while the figures are drawn skips the rest of them (poll() forgets it)
         interrupted = interrupted or signals.poll() is not None
         if interrupted:
-            warnings.append(f"{name} figures skipped: interrupted")
+            w.warnings.append(f"{name} figures skipped: interrupted")
             continue
-        try:
-            draw()
-        except Exception as e:
-            warnings.append(f"{name} figures: {type(e).__name__}: {e}")
-    if len(warnings) != len(record.warnings):
-        record = record.replace(warnings=tuple(warnings))
-        write_result(out / "result.json", record.to_dict())
-    return dataclasses.replace(result, record=record)
+        w.attempt(f"{name} figures", draw)
+    final = w.record(result.record)
+    if (final.warnings, final.status) != (record.warnings, record.status):
+        write_result(out / "result.json", final.to_dict())
+    return dataclasses.replace(result, record=final)
+
+
+def write_extra(result: RunResult, out: Path, name: str,
+                write: Callable[[], object]) -> RunResult:
+    """One more output after :func:`write_outputs` (the rerun recording, index.html): written,
+    or named in the warnings of ``out/result.json`` (rewritten), a storage fault ending the
+    record as there; skipped after an earlier storage fault. Returns the result with it."""
+    rec = result.record
+    w = _Writers(out, list(rec.warnings), None)
+    if rec.status == Status.ERROR and rec.stage == "output":
+        return result  # the record stands as it is: the storage failed under it
+    w.attempt(name, write)
+    if len(w.warnings) == len(rec.warnings):
+        return result
+    final = w.record(rec)
+    write_result(out / "result.json", final.to_dict())
+    return dataclasses.replace(result, record=final)
 
 
 def write_result(path: Path, record: dict) -> None:
-    """result.json."""
-    write_json(path, record)
+    """result.json, atomically (:func:`~vs_mujoco.outputs.jsonio.write_json`). Where the disk
+    is too full for a second copy beside the first, the record is written over the previous
+    one in place (the one file ever written in place, and only then: how the run ended must
+    reach the disk).
+
+    Raises:
+        StorageError: not even that could be written (the previous result.json stands).
+    """
+    path = Path(path)
+    try:
+        write_json(path, record)
+    except StorageError as e:
+        if not path.is_file():
+            raise storage_error(path, e, path.name) from None
+        text = json.dumps(record, indent=2, default=json_default).encode() + b"\n"
+        try:
+            with open(path, "r+b") as f:  # over the old blocks first, then cut to length
+                f.write(text)
+                f.truncate()
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as e2:
+            raise storage_error(path, e2, path.name) from None
 
 
 def write_estimate(path: Path, scene: Scene, rep: EstimateReport) -> None:
@@ -134,7 +241,8 @@ def write_trajectory(path: Path, result: RunResult) -> None:
         **result.loop.record, "feature_names": np.array(result.estimate.layout.names),
         "target_names": np.array([t.name for t in result.estimate.model]),
         "status_codes": np.array(STATUSES)}
-    np.savez_compressed(path, **arrays)
+    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
 
 
 def figure_groups(result: RunResult, scene: Scene, views: Views,
@@ -180,15 +288,35 @@ def servo_figures(scene: Scene, result: RunResult, fig: Path) -> None:
 class RunVideoObserver:
     """The run's video (camera image with the measured and desired ellipses beside an
     external view) and its progress bar, fed by the servo loop (a
-    :class:`~vs_mujoco.pipeline.run.LoopObserver`). A failure here ends the run as ``error``."""
+    :class:`~vs_mujoco.pipeline.run.LoopObserver`).
+
+    Neither ever stops the run: a failure (the external view, the encoder, a full disk)
+    drops that output, removes its partial file, and is named in ``warnings``; a storage
+    fault is also kept in ``fault`` (:func:`write_outputs` ends the record with it).
+    """
 
     def __init__(self, scene: Scene, video: Path | None, progress: bool):
         self.scene = scene
         self.video_path = video
         self.show_progress = progress
+        self.warnings: list[str] = []
+        self.fault: StorageError | None = None
         self._writer: Any = None
         self._bar: Any = None
         self._started = False
+
+    def _drop(self, what: str, e: BaseException) -> None:
+        """Stop writing ``what`` ("video.mp4" or "progress") after ``e``, and say so."""
+        if what == "video.mp4" and self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.abort()
+        if what == "progress":
+            self._bar = None
+        if is_storage_fault(e) and self.fault is None:
+            self.fault = storage_error(self.video_path or Path(what), e, what)
+            self.warnings.append(str(self.fault))
+        else:
+            self.warnings.append(f"{what} not written: {type(e).__name__}: {_first_line(e)}")
 
     def start(self, sim: Simulation, ref: Reference,
               planned_path: np.ndarray | None = None) -> None:
@@ -200,24 +328,40 @@ class RunVideoObserver:
         self._desired = ref.ellipses_px(intr_est)
         self._tracks = ref.centroid_tracks_px(intr_est)
         if self.video_path is not None:
-            from vs_mujoco.outputs.video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
-
-            self._view = sim.external_view(external_size(VIDEO_HEIGHT))
-            duration = 1.25 * float(ref.t[-1]) if ref.t is not None else 10.0
-            strip = LiveStrip(duration=duration, threshold_px=self.scene.controller.threshold_px)
-            # the external view is rendered on the video's thread, from a copy of the joints
-            self._writer = RunVideo(self.video_path, self.scene.controller.camera_rate_hz,
-                                    on_close=self._view.close, strip=strip,
-                                    external_caption=EXTERNAL_CAPTION,
-                                    point_map=image_point_map(self.scene.camera))
+            try:
+                self._writer = self._open_video(sim, ref, self.video_path)
+            except Exception as e:
+                self._drop("video.mp4", e)
         if self.show_progress:
             from vs_mujoco.outputs.progress import progress_bar
 
-            self._bar = progress_bar(ref.num_seg, f"{self.scene.name} servo (reference)", "row")
+            try:
+                self._bar = progress_bar(ref.num_seg, f"{self.scene.name} servo (reference)",
+                                         "row")
+            except Exception as e:
+                self._drop("progress", e)
+
+    def _open_video(self, sim: Simulation, ref: Reference, path: Path) -> Any:
+        from vs_mujoco.outputs.video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
+
+        self._view = sim.external_view(external_size(VIDEO_HEIGHT))
+        duration = 1.25 * float(ref.t[-1]) if ref.t is not None else 10.0
+        strip = LiveStrip(duration=duration, threshold_px=self.scene.controller.threshold_px)
+        # the external view is rendered on the video's thread, from a copy of the joints
+        return RunVideo(path, self.scene.controller.camera_rate_hz, on_close=self._view.close,
+                        strip=strip, external_caption=EXTERNAL_CAPTION,
+                        point_map=image_point_map(self.scene.camera))
 
     def frame(self, k: int, image: np.ndarray, detections: list[Detection], row: dict) -> None:
         if self._writer is None:
             return
+        try:
+            self._add_frame(k, image, detections, row)
+        except Exception as e:
+            self._drop("video.mp4", e)
+
+    def _add_frame(self, k: int, image: np.ndarray, detections: list[Detection],
+                   row: dict) -> None:
         T = row["T_world_camera"]
         self._trace.append(T[:3, 3].copy())
         external = None
@@ -253,12 +397,22 @@ class RunVideoObserver:
 
     def progress(self, segment: int, num_seg: int) -> None:
         if self._bar is not None and segment != self._bar.n:
-            self._bar.update(segment - self._bar.n)
+            try:
+                self._bar.update(segment - self._bar.n)
+            except Exception as e:
+                self._drop("progress", e)
 
     def close(self) -> None:
+        """Finish the video (moved into place only if complete) and the progress bar."""
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            writer, self._writer = self._writer, None
+            try:
+                writer.close()  # removes its partial file on failure
+            except Exception as e:
+                self._drop("video.mp4", e)
         if self._bar is not None:
-            self._bar.close()
-            self._bar = None
+            bar, self._bar = self._bar, None
+            try:
+                bar.close()
+            except Exception as e:
+                self._drop("progress", e)

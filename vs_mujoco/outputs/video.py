@@ -10,10 +10,13 @@ colour, thin), and a text line with the frame, time, segment and largest feature
 Composing and encoding run on a background thread (OpenCV's drawing and the pipe to ffmpeg
 release the GIL), fed through a short queue, so that the servo loop only hands over its
 images; a failure there is raised by the next :meth:`RunVideo.add` or by :meth:`RunVideo.close`.
+The video is encoded into a temporary sibling and renamed to ``video.mp4`` only by a close
+that succeeds, so a ``video.mp4`` that exists is complete; :meth:`RunVideo.abort` drops it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 from collections.abc import Callable, Sequence
@@ -24,6 +27,13 @@ from numpy.typing import ArrayLike
 
 from vs_mujoco.exceptions import InvalidArgumentError
 from vs_mujoco.geometry.projection import Ellipse
+from vs_mujoco.outputs.atomic import (
+    is_storage_fault,
+    publish,
+    storage_error,
+    sync_file,
+    temporary_sibling,
+)
 from vs_mujoco.outputs.drawing import draw_ellipse, put_text
 
 __all__ = ["STRIP_HEIGHT", "VIDEO_HEIGHT", "LiveStrip", "RunVideo", "external_size"]
@@ -162,12 +172,18 @@ class RunVideo:
 
         self.path = Path(path)
         self.height = height
-        self._w = iio2.get_writer(str(self.path), fps=fps, codec="libx264", quality=6,
-                                  pixelformat="yuv420p", macro_block_size=8,
-                                  ffmpeg_log_level="error",
-                                  # one encoder thread: the same file for less CPU, and
-                                  # a core left to the render
-                                  output_params=["-preset", "veryfast", "-threads", "1"])
+        #: what ffmpeg writes into; renamed to ``path`` by a :meth:`close` that succeeds
+        self.tmp = temporary_sibling(self.path, keep_suffix=True)
+        try:
+            self._w = iio2.get_writer(str(self.tmp), fps=fps, codec="libx264", quality=6,
+                                      pixelformat="yuv420p", macro_block_size=8,
+                                      ffmpeg_log_level="error",
+                                      # one encoder thread: the same file for less CPU,
+                                      # and a core left to the render
+                                      output_params=["-preset", "veryfast", "-threads", "1"])
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
         self.frames = 0
         self._on_close = on_close  # run on the thread that composed the frames
         self.strip = strip  # fed and drawn on the composing thread
@@ -293,14 +309,43 @@ class RunVideo:
         self.frames += 1
 
     def close(self) -> None:
-        """Encode the frames still queued, close the file; raises an encoder failure."""
+        """Encode the frames still queued, close the file and move it to ``path`` (synced
+        first: a video that exists is complete); on any failure the partial file is removed
+        and the failure raised (a full disk as
+        :class:`~vs_mujoco.exceptions.StorageError`)."""
         try:
-            if self._thread is not None and self._queue is not None:
-                self._queue.put(None)
-                self._thread.join()
-                self._thread = None
-            else:
+            try:
+                if self._thread is not None and self._queue is not None:
+                    self._queue.put(None)
+                    self._thread.join()
+                    self._thread = None
+                else:
+                    self._close_hook()
+            finally:
+                self._w.close()
+            self._raise()
+            sync_file(self.tmp)
+            publish(self.tmp, self.path)
+        except Exception as e:
+            self.tmp.unlink(missing_ok=True)
+            if is_storage_fault(e):
+                raise storage_error(self.path, e, self.path.name) from e
+            raise
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
+
+    def abort(self) -> None:
+        """Stop after a failure: drop the frames still queued, close the encoder and remove
+        the partial file (nothing is raised; ``path`` is not written)."""
+        if self._thread is not None and self._queue is not None:
+            self._error = self._error or RuntimeError("aborted")  # the thread skips the rest
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+        else:
+            with contextlib.suppress(BaseException):
                 self._close_hook()
-        finally:
+        with contextlib.suppress(BaseException):
             self._w.close()
-        self._raise()
+        self.tmp.unlink(missing_ok=True)

@@ -35,7 +35,7 @@ from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views, resolve_views
 
-__all__ = ["LoopObserver", "RunResult", "loop_summary", "run_pipeline"]
+__all__ = ["LoopObserver", "RunResult", "initial_record", "loop_summary", "run_pipeline"]
 
 #: frames of the moving average behind ``tracking.smoothed_path_length_m`` (0.5 s at 30 Hz)
 SMOOTHING_FRAMES = 15
@@ -106,14 +106,11 @@ def run_pipeline(scene: Scene, *, strategy: str | Strategy = "planned", seed: in
         InvalidArgumentError: an unknown strategy or a negative seed (checked first).
     """
     strategy = get_strategy(strategy)
-    seed = scene.camera.seed if seed is None else seed
-    if not isinstance(seed, int | np.integer) or seed < 0:
-        raise InvalidArgumentError(f"seed must be an integer >= 0, got {seed!r}")
+    rec = initial_record(scene, strategy, seed)
+    seed = rec.seed
     t_wall = time.perf_counter()
     kin = kin or Kinematics(scene.camera.T_hand_camera)
     views = views or resolve_views(scene, kin)
-    rec = RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed),
-                    strategy.name, Status.ERROR)
     parts: dict = {"record": rec}  # filled in as the stages go, so a fault keeps what ran
     own_sim = sim is None
     try:
@@ -138,6 +135,22 @@ def run_pipeline(scene: Scene, *, strategy: str | Strategy = "planned", seed: in
                                                     parts.get("tracked_path")))
     rec = rec.replace(wall_time_s=time.perf_counter() - t_wall)
     return RunResult(rec, **parts)
+
+
+def initial_record(scene: Scene, strategy: str | Strategy = "planned",
+                   seed: int | None = None) -> RunRecord:
+    """The record a run of ``scene`` starts from: what runs (scene, version, seed: the
+    scene's by default, strategy), status ``error`` until the run ends.
+
+    Raises:
+        InvalidArgumentError: an unknown strategy or a negative seed.
+    """
+    strategy = get_strategy(strategy)
+    seed = scene.camera.seed if seed is None else seed
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidArgumentError(f"seed must be an integer >= 0, got {seed!r}")
+    return RunRecord(scene.name, str(scene.path), scene.sha256, __version__, int(seed),
+                     strategy.name, Status.ERROR)
 
 
 def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strategy: Strategy,
@@ -185,7 +198,8 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
         if observer is not None:
             observer.close()
     parts["loop"] = res
-    update(status=Status(res.status), message=res.message)
+    update(status=Status(res.status), message=res.message,
+           warnings=(*parts["record"].warnings, *res.warnings))
     if res.largest_sphere_px > sim.sphere_radius_limit_px:
         q = sim.model.vis.quality
         update(warnings=(*parts["record"].warnings,

@@ -33,7 +33,8 @@ occluded, too small); ``timeout`` (``controller.time_limit`` of simulated time);
 (the error grew past :data:`~vs_mujoco.servo.decision.DIVERGENCE_PX`, or the error, the
 interaction matrix, the Jacobian or the command was not finite: nothing non-finite is ever
 sent); ``interrupted`` (SIGINT or SIGTERM); ``error`` (an unexpected exception inside a frame;
-the message names it).
+the message names it). A callback that fails (the video, the progress display) never ends
+the run: it is dropped and named in the result's ``warnings``.
 
 Each frame runs in phases (:func:`_frame`), on the run's fixed
 :class:`~vs_mujoco.servo.loop_state.LoopContext`, the
@@ -111,6 +112,7 @@ class LoopResult:
             on_frame callback); and evaluation: the ground truth and measured margins
             computed after the loop (not in the loop's wall time).
         largest_sphere_px: the largest semi-axis [px] of a sphere's extracted ellipse.
+        warnings: the callbacks (on_frame, progress) that failed and were dropped, and why.
     """
 
     status: Status
@@ -120,6 +122,7 @@ class LoopResult:
     wall_time_s: float
     stage_time_s: dict[str, float] = field(default_factory=dict)
     largest_sphere_px: float = 0.0
+    warnings: tuple[str, ...] = ()
 
     @property
     def frames(self) -> int:
@@ -319,16 +322,23 @@ def _record(ctx: LoopContext, st: LoopState, fr: FrameState) -> tuple[dict, floa
 
 
 def _show(ctx: LoopContext, st: LoopState, fr: FrameState, row: dict) -> None:
-    """The callbacks (video, progress); a failure there ends the run safely."""
-    try:
-        if ctx.on_frame is not None:
-            ctx.on_frame(st.frame, fr.img, fr.dets, row)
-        if ctx.progress is not None:
-            ctx.progress(fr.row_k, st.tracker.ref.num_seg)
-    except Exception as e:  # the video or progress display failed: end the run safely
-        if st.status is None:
-            st.status, st.end_frame = Status.ERROR, st.frame
-            st.message = f"frame {st.frame}: output failed: {type(e).__name__}: {e}"
+    """The callbacks (video, progress). They are by-products: one that fails is named in the
+    result's warnings and not called again, and the run goes on."""
+    calls: list[tuple[str, Callable[..., None], tuple]] = []
+    if ctx.on_frame is not None:
+        calls.append(("on_frame", ctx.on_frame, (st.frame, fr.img, fr.dets, row)))
+    if ctx.progress is not None:
+        calls.append(("progress", ctx.progress, (fr.row_k, st.tracker.ref.num_seg)))
+    for name, fn, args in calls:
+        if name in st.failed_callbacks:
+            continue
+        try:
+            fn(*args)
+        except Exception as e:  # an output failed: drop it, never the run
+            st.failed_callbacks.add(name)
+            reason = (str(e).splitlines() or [""])[0]
+            st.warnings.append(f"{name} callback failed at frame {st.frame} and was "
+                               f"dropped: {type(e).__name__}: {reason}")
 
 
 def _step(ctx: LoopContext, st: LoopState, fr: FrameState, emax: float) -> bool:
@@ -368,4 +378,4 @@ def _finish(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:
         message += "; the arm was stopped with the last recorded command not yet zero"
     assert st.status is not None  # the loop only ends with a status
     return LoopResult(st.status, message, st.end_frame, record, t_eval - t_start, st.stage,
-                      largest_sphere)
+                      largest_sphere, tuple(st.warnings))

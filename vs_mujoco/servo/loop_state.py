@@ -82,6 +82,7 @@ class LoopState:
         held_twist: (6,) the twist held while no image arrives.
         rows: the record so far, per field of ``RECORD_FIELDS``.
         stage: the wall time [s] spent per stage.
+        failed_callbacks, warnings: the callbacks that failed (not called again) and why.
     """
 
     tracker: Tracker
@@ -98,6 +99,8 @@ class LoopState:
     prev_dets: list[Detection] | None = None
     search: list[Window] | None = None
     held_twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    failed_callbacks: set[str] = field(default_factory=set)
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass

@@ -10,20 +10,26 @@ trimesh; skipped if that package is missing), and caches them outside the reposi
 ``$VS_MUJOCO_CACHE`` or ``$XDG_CACHE_HOME/vs_mujoco`` (default ``~/.cache/vs_mujoco``), in a
 folder named after the installed example-robot-data version and :data:`FORMAT`. The cache is
 written to a temporary folder and renamed into place, so concurrent runs (a sweep's workers)
-never see half of it.
+never see half of it, and a kill during the conversion leaves no half cache.
 
-Where the conversion cannot run (trimesh or pycollada missing, an unreadable file, a cache
-that cannot be written) :func:`visual_parts` returns None with a one-line warning, and the
-external view draws the collision meshes.
+The cache verifies itself: its manifest holds each file's SHA-256, checked on the first use
+in a process (:func:`read_cache`); a file changed, missing or unreadable, or a garbled
+manifest, has the whole cache converted again with one warning. Where the conversion cannot
+run (trimesh or pycollada missing, an unreadable file, a cache that cannot be written)
+:func:`visual_parts` returns None with a one-line warning, and the external view draws the
+collision meshes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import importlib.metadata
 import json
 import os
 import shutil
 import tempfile
+import time
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -40,11 +46,12 @@ if TYPE_CHECKING:
     import trimesh
 
 __all__ = ["FACE_FRACTION", "FORMAT", "VisualPart", "cache_folder", "cache_root",
-           "convert_visual_meshes",
-           "urdf_visuals", "visual_parts"]
+           "convert_visual_meshes", "read_cache", "urdf_visuals", "visual_parts"]
 
-#: version of the cache's layout; bump when the conversion changes
-FORMAT = 2
+#: version of the cache's layout; bump when the conversion changes (3: each file's checksum)
+FORMAT = 3
+#: a temporary conversion folder older than this [s] is a killed conversion's
+STALE_TMP_S = 600.0
 #: the fraction of each part's faces kept: the external view then renders several times
 #: faster (on a software renderer) and looks the same at its size
 FACE_FRACTION = 0.25
@@ -134,7 +141,8 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
             mesh.export(str(dest / name), file_type="obj", include_color=False,
                         include_texture=False, include_normals=True)
             rgba = tuple(c / 255.0 for c in colour)
-            manifest.append({"link": link, "file": name, "rgba": rgba, "source": src.name})
+            manifest.append({"link": link, "file": name, "rgba": rgba, "source": src.name,
+                             "sha256": _sha256(dest / name)})
             parts.append(VisualPart(link, dest / name, rgba))  # type: ignore[arg-type]
         if not by_colour:
             raise DependencyError(
@@ -157,51 +165,99 @@ def _decimate(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     return mesh.simplify_quadric_decimation(face_count=int(len(mesh.faces) * FACE_FRACTION))
 
 
-def _read_manifest(folder: Path) -> list[VisualPart]:
-    """The parts listed in a cache folder's manifest.
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_cache(folder: Path) -> list[VisualPart]:
+    """The parts of a cache folder, each file checked against its manifest entry (its size
+    and SHA-256).
 
     Raises:
-        DependencyError: the manifest's ``format`` is not :data:`FORMAT`.
-        OSError: a listed mesh file is missing.
+        ValueError: the manifest is unreadable, of another :data:`FORMAT`, or a file's
+            checksum differs from it (the message says which).
+        OSError: the manifest or a listed mesh file is missing or unreadable.
     """
-    data = json.loads((folder / _MANIFEST).read_text())
+    try:
+        data = json.loads((folder / _MANIFEST).read_text())
+        if not isinstance(data, dict):
+            raise ValueError("not a JSON object")
+    except ValueError as e:
+        raise ValueError(f"{_MANIFEST} is unreadable ({e})") from None
     if data.get("format") != FORMAT:
-        raise DependencyError(
-            f"{folder / _MANIFEST}: [format] is {data.get('format')!r}, this version of "
-            f"vs_mujoco reads {FORMAT}; delete the folder {folder} and the meshes are "
-            "converted again on the next run")
-    parts = [VisualPart(p["link"], folder / p["file"], tuple(p["rgba"])) for p in data["parts"]]
-    missing = [str(p.file) for p in parts if not p.file.is_file()]
-    if missing:
-        raise OSError(f"converted meshes missing: {', '.join(missing[:3])}")
-    return parts
+        raise ValueError(f"{_MANIFEST}: [format] is {data.get('format')!r}, this version of "
+                         f"vs_mujoco writes {FORMAT}")
+    try:
+        parts = [(VisualPart(p["link"], folder / p["file"], tuple(p["rgba"])), p["sha256"])
+                 for p in data["parts"]]
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"{_MANIFEST} lacks a part's {e}") from None
+    for part, digest in parts:
+        if _sha256(part.file) != digest:
+            raise ValueError(f"{part.file.name} differs from its checksum")
+    return [part for part, _ in parts]
+
+
+def _install(folder: Path, replace: bool) -> tuple[VisualPart, ...]:
+    """Convert the meshes into a temporary sibling of ``folder`` and rename it into place
+    (``replace``: over a damaged ``folder``, moved aside and removed first). A kill during
+    the conversion leaves only the temporary folder (removed by a later conversion); a
+    concurrent process that installed first wins."""
+    parent = folder.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    for old in parent.glob(folder.name + ".tmp*"):  # a killed conversion's, not a live one's
+        if old.is_dir() and time.time() - old.stat().st_mtime > STALE_TMP_S:
+            shutil.rmtree(old, ignore_errors=True)
+    tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".tmp", dir=parent))
+    try:
+        convert_visual_meshes(tmp)
+        if replace:
+            trash = Path(tempfile.mkdtemp(prefix=folder.name + ".tmp-damaged", dir=parent))
+            with contextlib.suppress(FileNotFoundError):  # another process moved it first
+                os.rename(folder, trash / folder.name)
+            shutil.rmtree(trash, ignore_errors=True)
+        try:
+            os.rename(tmp, folder)  # atomic; fails if another process got there first
+        except OSError:
+            if not (folder / _MANIFEST).is_file():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return tuple(read_cache(folder))
+
+
+def _warn(message: str) -> None:
+    warnings.warn(f"vs_mujoco: {message}", RuntimeWarning, stacklevel=3)
 
 
 @lru_cache(maxsize=1)
 def visual_parts() -> tuple[VisualPart, ...] | None:
-    """The converted visual meshes (converted and cached on first use), or None with a
-    one-line warning if that is impossible here (the external view then draws the collision
-    meshes)."""
+    """The converted visual meshes (converted and cached on first use, checked against
+    their checksums on every first use in a process), or None with a one-line warning if
+    that is impossible here (the external view then draws the collision meshes). A damaged
+    cache (a file changed, missing or unreadable, a garbled manifest) is converted again,
+    with one warning."""
+    damaged, folder = None, None
     try:
         folder = cache_folder()
-        if (folder / _MANIFEST).is_file():
-            return tuple(_read_manifest(folder))
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".tmp", dir=folder.parent))
-        try:
-            convert_visual_meshes(tmp)
+        if folder.exists():
             try:
-                os.rename(tmp, folder)  # atomic; fails if another process got there first
-            except OSError:
-                if not (folder / _MANIFEST).is_file():
-                    raise
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
-        return tuple(_read_manifest(folder))
+                return tuple(read_cache(folder))
+            except (OSError, ValueError) as e:
+                damaged = _one_line(e)
+        parts = _install(folder, replace=damaged is not None)
     except Exception as e:  # any failure: fall back, say why in one line
-        reason = f"{type(e).__name__}: {e}".splitlines()[0]
-        warnings.warn(f"vs_mujoco: the Panda's visual meshes are unavailable ({reason}); the "
-                      "external view draws the collision meshes. Install them with: pip "
-                      "install trimesh pycollada", RuntimeWarning, stacklevel=2)
+        cache = f"the cache {folder} is damaged ({damaged}) and " if damaged else ""
+        _warn(f"the Panda's visual meshes are unavailable ({cache}{_one_line(e)}); the "
+              "external view draws the collision meshes. Install the converter with: pip "
+              "install trimesh pycollada")
         return None
+    if damaged:
+        _warn(f"the visual-mesh cache {folder} was damaged ({damaged}); its meshes were "
+              "converted again")
+    return parts
+
+
+def _one_line(e: BaseException) -> str:
+    return f"{type(e).__name__}: {e}".splitlines()[0]

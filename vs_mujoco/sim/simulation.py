@@ -7,6 +7,7 @@ stepped at its own rate (``model.opt.timestep``) between camera frames.
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -103,7 +104,7 @@ class ExternalView:
     def _build(self) -> None:
         import mujoco
 
-        self.model = build_model(self.scene, arm_visual=self.arm_visual)
+        self.model = self._compile()
         # the hand camera's sphere tessellation is chosen for 0.05 px outlines (up to 720
         # slices); the external view's spheres are a few tens of px across
         q = self.model.vis.quality
@@ -117,6 +118,20 @@ class ExternalView:
         self._camera_id = self.model.camera(EXTERNAL_CAMERA).id
         self._renderer = _make_renderer(self.model, self.size[1], self.size[0])
         self._data = mujoco.MjData(self.model)
+
+    def _compile(self) -> Any:
+        """The model, with the visual meshes if asked for; if MuJoCo cannot load them, the
+        collision meshes, with a one-line warning (the view is a by-product of the run)."""
+        if not self.arm_visual:
+            return build_model(self.scene)
+        try:
+            return build_model(self.scene, arm_visual=True)
+        except Exception as e:
+            reason = f"{type(e).__name__}: {e}".splitlines()[0]
+            warnings.warn(f"vs_mujoco: the external view cannot load the Panda's visual meshes "
+                          f"({reason}); it draws the collision meshes", RuntimeWarning,
+                          stacklevel=3)
+            return build_model(self.scene)
 
     def render(self, qpos: np.ndarray, decorations: list[Polyline] | tuple = ()) -> np.ndarray:
         """(h, w, 3) uint8 RGB of the scene with joint positions ``qpos`` (nq,) of the

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vs_mujoco.exceptions import InvalidArgumentError
+from vs_mujoco.exceptions import InvalidArgumentError, StorageError
 from vs_mujoco.geometry.targets import ellipses_along
+from vs_mujoco.outputs.atomic import atomic_file
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.outputs.outdir import write_marker
 from vs_mujoco.outputs.run_folder import run_scene
@@ -16,6 +17,7 @@ from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo.records import Margins, Tracking
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import Views
+from vs_mujoco.studies.tasks import stop_if_storage_failed
 
 __all__ = ["COLUMNS", "compare_runs", "format_table"]
 
@@ -82,13 +84,22 @@ def compare_runs(scene: Scene, kin: Kinematics, views: Views, out: Path, *,
         outcomes[label] = run_scene(scene, kin, views, out / label, strategy=strategy,
                                     seed=seed, video=video, progress=progress)
         write_marker(out / label, "run")
+        stop_if_storage_failed(outcomes[label].record)  # the next runs would meet it too
     rows = [_row(k, v) for k, v in outcomes.items()]
+    warnings = []
+    for name, draw in (("compare.png", lambda: _figure(scene, outcomes, out / "compare.png")),
+                       ("paths_3d.png", lambda: paths_3d(scene, views, outcomes,
+                                                         out / "paths_3d.png"))):
+        try:
+            draw()
+        except StorageError:
+            raise
+        except Exception as e:  # a figure is a by-product: the table is the result
+            warnings.append(f"{name}: {type(e).__name__}: {(str(e).splitlines() or [''])[0]}")
     write_json(out / "compare.json", {
-        "scene": scene.name, "seed": seed, "rows": rows,
+        "scene": scene.name, "seed": seed, "rows": rows, "warnings": warnings,
         "path_length": "executed camera path length (true poses), raw and smoothed",
         "max_deviation": "largest distance of the camera to the path it tracked"})
-    _figure(scene, outcomes, out / "compare.png")
-    paths_3d(scene, views, outcomes, out / "paths_3d.png")
     return rows
 
 
@@ -143,7 +154,8 @@ def paths_3d(scene: Scene, views: Views, outcomes: dict[str, RunResult], png: Pa
     for i, (text, rgba) in enumerate(legend):
         cv2.putText(img, text, (12, 52 + 22 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
                     tuple(int(255 * c) for c in rgba[:3]), 1, cv2.LINE_AA)
-    iio.imwrite(png, img)
+    with atomic_file(Path(png)) as tmp:
+        iio.imwrite(tmp, img, extension=".png")
 
 
 def format_table(rows: list[dict]) -> str:

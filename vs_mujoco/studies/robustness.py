@@ -8,8 +8,9 @@ it). Each (scene, condition, feature set, strategy) is one run of
 
 * ``scenes/<scene>/<condition>__<features>.toml``: the scene each run used (replay any run
   with ``vs-mujoco run`` on it; ``--no-plan`` for the classical one),
-* ``runs/<scene>/<condition>/<features>/<strategy>.json``: the run's row (written last: a
-  finished run is skipped when the study is run again, so it is resumable),
+* ``runs/<scene>/<condition>/<features>/<strategy>.json``: the run's row (written last and
+  atomically: a finished run is skipped when the study is run again, so it is resumable, and a
+  kill leaves a row complete or absent),
 * ``study.json`` (every row, and the aggregate per imperfection, level, feature set and
   strategy: successes with their 95 % Wilson interval, median final pose error, median time
   to converge), ``study.md`` and ``robustness.png`` (one panel per imperfection, one line per
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from vs_mujoco.exceptions import InvalidArgumentError
+from vs_mujoco.outputs.atomic import write_text
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.scene.fields import toml_value
 from vs_mujoco.servo.records import Tracking
@@ -177,15 +179,17 @@ def run_task(t: RunTask) -> dict:
     from vs_mujoco.pipeline.run import run_pipeline
     from vs_mujoco.scene.loader import load_scene
     from vs_mujoco.studies.sweep import run_success, stop_if_interrupted
+    from vs_mujoco.studies.tasks import read_row
 
     done = _row_path(t)
-    if done.is_file():
-        return json.loads(done.read_text())
+    finished = read_row(done, dict)
+    if finished is not None:
+        return finished
     sdir = Path(t.out) / "scenes" / t.scene
     sdir.mkdir(parents=True, exist_ok=True)
     path = sdir / f"{t.condition.name}__{t.features}.toml"
     if not path.is_file():
-        path.write_text(scene_variant(t.scene_text, t.condition.camera_fields(),
+        write_text(path, scene_variant(t.scene_text, t.condition.camera_fields(),
                                       FEATURE_CHOICES[t.features]))
     scene = load_scene(path)
     r = run_pipeline(scene, strategy=dict(STRATEGIES)[t.strategy]).record
@@ -209,7 +213,7 @@ def run_tasks(tasks: list[RunTask], jobs: int, on_done: Callable[[dict], None] |
               ) -> list[dict]:
     """Every task, in ``jobs`` spawned processes (:func:`vs_mujoco.studies.sweep.map_tasks`), with
     ``on_done`` called on each row as it comes."""
-    from vs_mujoco.studies.sweep import map_tasks
+    from vs_mujoco.studies.tasks import map_tasks
 
     rows: list[dict] = []
     for row in map_tasks(run_task, tasks, jobs):
@@ -364,7 +368,6 @@ def study_figure(summary: dict, png: Path, title: str) -> Path:
     axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    png = Path(png)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    return png
+    from vs_mujoco.outputs.figures import save_figure
+
+    return save_figure(fig, Path(png), dpi=110, tight=False)

@@ -75,9 +75,9 @@ def _plot(scene: Scene, ells: list[list[Ellipse]], intr: Intrinsics, png: Path,
         title += f", min sphere gap {rep['min_gap_px']:.0f} px"
     ax.set_title(title + "\n(dashed: initial, thick: desired, thin: every 0.1 in w)", fontsize=9)
     ax.legend(fontsize=8, loc="lower right")
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=90, bbox_inches="tight")
-    plt.close(fig)
+    from vs_mujoco.outputs.figures import save_figure
+
+    save_figure(fig, Path(png))
 
 
 def poses_between(scene: Scene, n: int, seed: int,

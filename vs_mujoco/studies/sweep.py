@@ -6,8 +6,11 @@ Each scene is a task: generate ``scenes/<name>.toml`` (a scene family of
 run the planned pipeline, the ``--no-plan`` baseline (classical IBVS) and the straight path
 into ``runs/<name>/{planned,baseline,straight}/`` (no video), and write
 ``runs/<name>/row.json`` last: a scene with that file is finished and skipped on a rerun
-(resumable). Any run can be replayed with ``vs-mujoco run scenes/<name>.toml``. Tasks run in
-a ``concurrent.futures.ProcessPoolExecutor`` (each worker process has its own renderer), or
+(resumable; written atomically, so a kill leaves it complete or absent, and a resume never
+reads a torn one). Any run can be replayed with ``vs-mujoco run scenes/<name>.toml``. A run
+whose outputs meet a full disk stops the sweep (no row: a rerun runs it again). Tasks run in
+a ``concurrent.futures.ProcessPoolExecutor`` (each worker process has its own renderer and
+ends with the sweep's process: :mod:`vs_mujoco.studies.tasks`), or
 on a Dask cluster with ``dask_address`` (``pip install -e .[cluster]``). The collected rows
 go to ``sweep.csv``, the aggregate to ``summary.json`` and ``summary.md`` (success rates with
 their 95 % Wilson intervals), the success rates to ``success.png``.
@@ -20,9 +23,8 @@ their limits.
 from __future__ import annotations
 
 import csv
+import io
 import json
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -30,13 +32,16 @@ from typing import Any, Protocol
 import numpy as np
 
 from vs_mujoco.exceptions import DependencyError, SceneError
+from vs_mujoco.outputs.atomic import remove_temporaries, write_text
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.outputs.outdir import FolderLock, check_output_path, write_marker
 from vs_mujoco.servo.records import Margins, RunRecord, Tracking
 from vs_mujoco.studies.compare import RUNS
+from vs_mujoco.studies.tasks import map_tasks, read_row, stop_if_storage_failed
 
 __all__ = ["CSV_FIELDS", "SWEEP_ENTRIES", "Median", "Task", "map_tasks", "outcomes",
-           "run_success", "run_sweep", "run_task", "stop_if_interrupted", "summarise",
+           "read_row", "run_success", "run_sweep", "run_task", "stop_if_interrupted",
+           "stop_if_storage_failed", "summarise",
            "summary_markdown", "wilson_interval"]
 
 #: what a sweep writes into its folder (its marker lists these)
@@ -105,8 +110,9 @@ def run_task(task: Task) -> list[dict]:
     out = Path(task.out)
     name = scene_name(task.family, task.kind, task.seed)
     done = out / "runs" / name / "row.json"
-    if done.is_file():
-        return json.loads(done.read_text())
+    finished = read_row(done, list)
+    if finished is not None:
+        return finished
     try:
         path = family_scene(task.family, task.kind, task.seed, out / "scenes", task.resolution,
                             time_limit=task.time_limit)
@@ -123,9 +129,11 @@ def run_task(task: Task) -> list[dict]:
     for label, strategy in task.runs:
         d = out / "runs" / name / label
         d.mkdir(parents=True, exist_ok=True)
+        remove_temporaries(d)  # a killed attempt's half files
         r = run_scene(scene, kin, views, d, strategy=strategy, video=False,
                       progress=False, figures=task.figures).record
         stop_if_interrupted(r)
+        stop_if_storage_failed(r)
         write_marker(d, "run")
         ok, why = run_success(r)
         length = r.executed_path_length_m
@@ -188,8 +196,8 @@ def _run_sweep(kind: str, n: int, seed: int, out: Path, jobs: int, resolution: t
     res = (resolution[0], resolution[1])
     tasks = [Task(kind, s, str(out), res, time_limit, family, figures, runs)
              for s in range(seed, seed + n)]
-    skipped = sum((out / "runs" / scene_name(family, kind, t.seed) / "row.json").is_file()
-                  for t in tasks)
+    skipped = sum(read_row(out / "runs" / scene_name(family, kind, t.seed) / "row.json",
+                           list) is not None for t in tasks)
     rows: list[dict] = []
     bar = None
     if progress:
@@ -218,16 +226,17 @@ def _run_sweep(kind: str, n: int, seed: int, out: Path, jobs: int, resolution: t
     order = [label for label, _ in runs]
     rows.sort(key=lambda r: (r["seed"], order.index(r["run"]) if r["run"] in order
                              else len(order)))
-    with open(out / "sweep.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
-        w.writeheader()
-        w.writerows(rows)
+    table = io.StringIO(newline="")
+    w = csv.DictWriter(table, fieldnames=CSV_FIELDS)
+    w.writeheader()
+    w.writerows(rows)
+    write_text(out / "sweep.csv", table.getvalue())
     summary = summarise(rows, kind, n, seed, family, runs)
     with_rows = {r["seed"] for r in rows}
     summary["generation_failed"] = [t.seed for t in tasks if t.seed not in with_rows]
     summary["skipped_finished"] = skipped
     write_json(out / "summary.json", summary)
-    (out / "summary.md").write_text(summary_markdown(summary) + "\n")
+    write_text(out / "summary.md", summary_markdown(summary) + "\n")
     try:
         from vs_mujoco.outputs.figures import success_figure
 
@@ -236,29 +245,6 @@ def _run_sweep(kind: str, n: int, seed: int, out: Path, jobs: int, resolution: t
         summary["warnings"] = [f"success.png: {type(e).__name__}: {e}"]
         write_json(out / "summary.json", summary)
     return summary
-
-
-def map_tasks(fn: Callable[[Any], Any], tasks: list, jobs: int) -> Iterator[Any]:
-    """``fn`` of every task, as each finishes: in this process when ``jobs`` <= 1, else in
-    ``jobs`` spawned worker processes (each with its own renderer and GL context).
-
-    When the caller stops early (Ctrl-C or SIGTERM raised in it, an exception, or it closes
-    the iterator), the tasks not yet started are cancelled and only those already running
-    are waited for (a pool's exit would otherwise run every queued task first)."""
-    if jobs <= 1:
-        for t in tasks:
-            yield fn(t)
-        return
-    import multiprocessing as mp
-
-    ex = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
-    try:
-        for fut in as_completed([ex.submit(fn, t) for t in tasks]):
-            yield fut.result()
-    except BaseException:
-        ex.shutdown(wait=True, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
