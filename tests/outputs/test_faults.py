@@ -202,3 +202,18 @@ def test_is_storage_fault_reads_errno_and_relayed_text():
     assert atomic.is_storage_fault(OSError("ffmpeg: No space left on device"))
     assert not atomic.is_storage_fault(PermissionError(errno.EACCES, "Permission denied"))
     assert not atomic.is_storage_fault(ValueError("at least 4 vertices required"))
+
+
+def test_a_broken_pipe_to_ffmpeg_on_a_nearly_full_disk_is_a_full_disk(tmp_path, monkeypatch):
+    """ffmpeg dies on a full disk and imageio only says "Broken pipe": a full disk when the
+    filesystem has less than LOW_SPACE_BYTES left, not otherwise."""
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    pipe = OSError("[Errno 32] Broken pipe\n\nFFMPEG COMMAND:\nffmpeg -y ...")
+    for free, full in ((0, True), (atomic.LOW_SPACE_BYTES - 1, True),
+                       (atomic.LOW_SPACE_BYTES, False), (10 ** 10, False)):
+        monkeypatch.setattr(shutil, "disk_usage", lambda p, f=free: usage(10 ** 11, 0, f))
+        assert atomic.disk_full(tmp_path / "video.mp4", pipe) is full, free
+        assert not atomic.disk_full(tmp_path / "video.mp4", ValueError("Broken pipe"))

@@ -27,8 +27,8 @@ from pathlib import Path
 
 from vs_mujoco.exceptions import StorageError
 
-__all__ = ["STORAGE_ERRNOS", "atomic_file", "free_space", "is_storage_fault",
-           "is_temporary_file", "publish",
+__all__ = ["LOW_SPACE_BYTES", "STORAGE_ERRNOS", "atomic_file", "disk_full", "first_line",
+           "free_space", "is_storage_fault", "is_temporary_file", "publish",
            "remove_temporaries", "storage_error", "sync_file", "temporary_sibling",
            "write_bytes", "write_text"]
 
@@ -125,6 +125,28 @@ def is_storage_fault(e: BaseException) -> bool:
     return False
 
 
+#: free space [bytes] under which a writer that died without saying why (ffmpeg's broken
+#: pipe) is taken to have met a full disk
+LOW_SPACE_BYTES = 1 << 20
+
+
+def disk_full(path: Path, e: BaseException) -> bool:
+    """Whether ``e``, raised while writing ``path``, is a storage fault: by its errno or text
+    (:func:`is_storage_fault`), or a broken pipe to a writer process (ffmpeg) while the
+    filesystem of ``path`` has less than :data:`LOW_SPACE_BYTES` left."""
+    if is_storage_fault(e):
+        return True
+    if not isinstance(e, OSError) or "Broken pipe" not in str(e):
+        return False
+    p = Path(path).absolute().parent
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free < LOW_SPACE_BYTES
+    except OSError:
+        return False
+
+
 def free_space(path: Path) -> str:
     """The space left on the filesystem of ``path`` (or of its nearest existing folder),
     e.g. ``"0 B free on /mnt/small"``; ``"free space unknown"`` if it cannot be read."""
@@ -160,6 +182,11 @@ def storage_error(path: Path, e: BaseException, name: str | None = None) -> Stor
         why = os.strerror(e.errno)
     return StorageError(f"{name or path} could not be written: {why or 'storage failed'} "
                         f"({free_space(Path(path).parent)})", str(path))
+
+
+def first_line(e: BaseException) -> str:
+    """The first line of an exception's message (imageio adds ffmpeg's command and log)."""
+    return (str(e).splitlines() or [""])[0]
 
 
 def is_temporary_file(p: Path) -> bool:

@@ -29,11 +29,11 @@ import numpy as np
 from vs_mujoco.exceptions import InvalidArgumentError, StorageError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import invert_transform
-from vs_mujoco.geometry.targets import ellipse_margin_px, ellipses_along
-from vs_mujoco.outputs.atomic import atomic_file, is_storage_fault, storage_error
+from vs_mujoco.geometry.targets import ellipses_along
+from vs_mujoco.outputs.atomic import atomic_file, first_line, is_storage_fault, storage_error
 from vs_mujoco.outputs.jsonio import json_default, write_json
-from vs_mujoco.perception.extraction import STATUSES, Detection
-from vs_mujoco.perception.sensor import image_point_map
+from vs_mujoco.outputs.run_video import RunVideoObserver
+from vs_mujoco.perception.extraction import STATUSES
 from vs_mujoco.pipeline.estimate import EstimateReport
 from vs_mujoco.pipeline.run import RunResult, initial_record, run_pipeline
 from vs_mujoco.pipeline.strategies import Strategy
@@ -42,28 +42,12 @@ from vs_mujoco.planning.scene_planner import planning_problem
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
 from vs_mujoco.servo.records import RunRecord, Status
-from vs_mujoco.servo.reference import Reference
-from vs_mujoco.sim.decorations import (
-    EXECUTED_RGBA,
-    EXECUTED_WIDTH,
-    PLANNED_RGBA,
-    PLANNED_WIDTH,
-    Polyline,
-    frustum_polylines,
-    thin,
-)
 from vs_mujoco.sim.robot import Kinematics
-from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views
 
 __all__ = ["PENDING_MESSAGE", "RunVideoObserver", "figure_groups", "run_scene", "write_estimate",
            "write_extra", "write_outputs", "write_plan", "write_result", "write_trajectory"]
 
-#: the external view in the video is re-rendered every this many camera frames (it costs as
-#: much as the camera image; the arm moves little in one frame).
-EXTERNAL_EVERY = 2
-#: the legend of the external view's decorations
-EXTERNAL_CAPTION = "orange: planned path  blue: executed  yellow: camera view"
 
 
 #: the message of the record written before the run (what a reader finds if it never ended)
@@ -112,7 +96,7 @@ class _Writers:
                 self.fault = self.fault or fault
                 self.warnings.append(str(fault))
             else:
-                self.warnings.append(f"{name}: {type(e).__name__}: {_first_line(e)}")
+                self.warnings.append(f"{name}: {type(e).__name__}: {first_line(e)}")
 
     def _name(self, e: BaseException, default: str) -> str:
         """The failed file as the user will find it: relative to the run's folder."""
@@ -130,10 +114,6 @@ class _Writers:
         ended = f"; the run itself ended {rec.status}" + (f" ({rec.message})" if rec.message
                                                            else "")
         return rec.replace(status=Status.ERROR, stage="output", message=f"{self.fault}{ended}")
-
-
-def _first_line(e: BaseException) -> str:
-    return (str(e).splitlines() or [""])[0]
 
 
 def write_outputs(result: RunResult, scene: Scene, views: Views, out: Path, *,
@@ -283,136 +263,3 @@ def servo_figures(scene: Scene, result: RunResult, fig: Path) -> None:
     image_tracks_figure({f"servoed ({res.status})": ells}, intr, scene.targets,
                         f"{scene.name}: image trajectories during servoing (true pose)",
                         fig / "servo_image.png", every=max(1, len(ells) // 10))
-
-
-class RunVideoObserver:
-    """The run's video (camera image with the measured and desired ellipses beside an
-    external view) and its progress bar, fed by the servo loop (a
-    :class:`~vs_mujoco.pipeline.run.LoopObserver`).
-
-    Neither ever stops the run: a failure (the external view, the encoder, a full disk)
-    drops that output, removes its partial file, and is named in ``warnings``; a storage
-    fault is also kept in ``fault`` (:func:`write_outputs` ends the record with it).
-    """
-
-    def __init__(self, scene: Scene, video: Path | None, progress: bool):
-        self.scene = scene
-        self.video_path = video
-        self.show_progress = progress
-        self.warnings: list[str] = []
-        self.fault: StorageError | None = None
-        self._writer: Any = None
-        self._bar: Any = None
-        self._started = False
-
-    def _drop(self, what: str, e: BaseException) -> None:
-        """Stop writing ``what`` ("video.mp4" or "progress") after ``e``, and say so."""
-        if what == "video.mp4" and self._writer is not None:
-            writer, self._writer = self._writer, None
-            writer.abort()
-        if what == "progress":
-            self._bar = None
-        if is_storage_fault(e) and self.fault is None:
-            self.fault = storage_error(self.video_path or Path(what), e, what)
-            self.warnings.append(str(self.fault))
-        else:
-            self.warnings.append(f"{what} not written: {type(e).__name__}: {_first_line(e)}")
-
-    def start(self, sim: Simulation, ref: Reference,
-              planned_path: np.ndarray | None = None) -> None:
-        self.sim, self.ref = sim, ref
-        self._planned = ([] if planned_path is None else
-                         [Polyline(thin(planned_path), PLANNED_RGBA, PLANNED_WIDTH)])
-        self._trace: list[np.ndarray] = []
-        intr_est = self.scene.camera.intrinsics_estimate
-        self._desired = ref.ellipses_px(intr_est)
-        self._tracks = ref.centroid_tracks_px(intr_est)
-        if self.video_path is not None:
-            try:
-                self._writer = self._open_video(sim, ref, self.video_path)
-            except Exception as e:
-                self._drop("video.mp4", e)
-        if self.show_progress:
-            from vs_mujoco.outputs.progress import progress_bar
-
-            try:
-                self._bar = progress_bar(ref.num_seg, f"{self.scene.name} servo (reference)",
-                                         "row")
-            except Exception as e:
-                self._drop("progress", e)
-
-    def _open_video(self, sim: Simulation, ref: Reference, path: Path) -> Any:
-        from vs_mujoco.outputs.video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
-
-        self._view = sim.external_view(external_size(VIDEO_HEIGHT))
-        duration = 1.25 * float(ref.t[-1]) if ref.t is not None else 10.0
-        strip = LiveStrip(duration=duration, threshold_px=self.scene.controller.threshold_px)
-        # the external view is rendered on the video's thread, from a copy of the joints
-        return RunVideo(path, self.scene.controller.camera_rate_hz, on_close=self._view.close,
-                        strip=strip, external_caption=EXTERNAL_CAPTION,
-                        point_map=image_point_map(self.scene.camera))
-
-    def frame(self, k: int, image: np.ndarray, detections: list[Detection], row: dict) -> None:
-        if self._writer is None:
-            return
-        try:
-            self._add_frame(k, image, detections, row)
-        except Exception as e:
-            self._drop("video.mp4", e)
-
-    def _add_frame(self, k: int, image: np.ndarray, detections: list[Detection],
-                   row: dict) -> None:
-        T = row["T_world_camera"]
-        self._trace.append(T[:3, 3].copy())
-        external = None
-        if k % EXTERNAL_EVERY == 0 or not self._started:
-            qpos = self.sim.data.qpos.copy()
-            deco = [*self._planned, *frustum_polylines(T, self.scene.camera.intrinsics)]
-            if len(self._trace) > 1:
-                deco.append(Polyline(thin(np.array(self._trace)), EXECUTED_RGBA,
-                                     EXECUTED_WIDTH))
-            external = lambda view=self._view, q=qpos, d=deco: view.render(q, d)  # noqa: E731
-            self._started = True
-        seg = row["segment"]
-        self._writer.add(image, external, [d.ellipse_px for d in detections],
-                         self._desired[seg], self._tracks,
-                         [t.color for t in self.scene.targets],
-                         f"frame {k}  t = {row['t']:.2f} s  {self._where(row)}  "
-                         f"max error {row['error_px']:.1f} px",
-                         point=(row["t"], row["error_px"], self._fov_margin(detections)))
-
-    def _fov_margin(self, detections: list[Detection]) -> float:
-        """The smallest measured FOV margin [px] of the frame's ellipses (NaN: one missed)."""
-        intr = self.scene.camera.intrinsics
-        m = [ellipse_margin_px(d.ellipse_px, intr) if d.ellipse_px is not None else np.nan
-             for d in detections]
-        return float(np.min(m)) if m else float("nan")
-
-    def _where(self, row: dict) -> str:
-        """Where on the reference the loop is: its time (trajectory) or segment."""
-        t = self.ref.t
-        if t is not None and self.scene.controller.tracking == "trajectory":
-            return f"reference {min(row['reference_time'], t[-1]):.2f}/{t[-1]:.2f} s"
-        return f"segment {row['segment']}/{self.ref.num_seg}"
-
-    def progress(self, segment: int, num_seg: int) -> None:
-        if self._bar is not None and segment != self._bar.n:
-            try:
-                self._bar.update(segment - self._bar.n)
-            except Exception as e:
-                self._drop("progress", e)
-
-    def close(self) -> None:
-        """Finish the video (moved into place only if complete) and the progress bar."""
-        if self._writer is not None:
-            writer, self._writer = self._writer, None
-            try:
-                writer.close()  # removes its partial file on failure
-            except Exception as e:
-                self._drop("video.mp4", e)
-        if self._bar is not None:
-            bar, self._bar = self._bar, None
-            try:
-                bar.close()
-            except Exception as e:
-                self._drop("progress", e)

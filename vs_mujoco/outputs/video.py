@@ -177,7 +177,7 @@ class RunVideo:
         try:
             self._w = iio2.get_writer(str(self.tmp), fps=fps, codec="libx264", quality=6,
                                       pixelformat="yuv420p", macro_block_size=8,
-                                      ffmpeg_log_level="error",
+                                      ffmpeg_log_level="fatal",
                                       # one encoder thread: the same file for less CPU,
                                       # and a core left to the render
                                       output_params=["-preset", "veryfast", "-threads", "1"])

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from vs_mujoco.exceptions import InvalidArgumentError
-from vs_mujoco.outputs.atomic import write_text
+from vs_mujoco.outputs.atomic import remove_temporaries, write_text
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.scene.fields import toml_value
 from vs_mujoco.servo.records import Tracking
@@ -185,6 +185,7 @@ def run_task(t: RunTask) -> dict:
     finished = read_row(done, dict)
     if finished is not None:
         return finished
+    remove_temporaries(done.parent)  # a killed attempt's half row
     sdir = Path(t.out) / "scenes" / t.scene
     sdir.mkdir(parents=True, exist_ok=True)
     path = sdir / f"{t.condition.name}__{t.features}.toml"

@@ -113,6 +113,7 @@ def run_task(task: Task) -> list[dict]:
     finished = read_row(done, list)
     if finished is not None:
         return finished
+    remove_temporaries(done.parent)  # a killed attempt's half row
     try:
         path = family_scene(task.family, task.kind, task.seed, out / "scenes", task.resolution,
                             time_limit=task.time_limit)
@@ -183,6 +184,7 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
     out = check_output_path(Path(out))
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out):
+        remove_temporaries(out)  # a killed sweep's half tables
         write_marker(out, "sweep", list(SWEEP_ENTRIES))
         return _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address,
                           progress, family, figures, runs)
