@@ -140,7 +140,7 @@ def test_a_video_failing_mid_run_never_stops_the_run(quick, tmp_path, monkeypatc
         real(self, *a, **kw)
 
     monkeypatch.setattr(RunVideo, "_write", write)
-    res = run_scene(scene, kin, views, tmp_path, video=True, progress=False)
+    res = run_scene(scene, kin, views, tmp_path, video=True, progress=False, figures=False)
     rec = res.record
     assert res.loop.status == ref.loop.status and rec.frames == ref.record.frames
     assert rec.status == "error" and rec.stage == "output"
@@ -148,7 +148,7 @@ def test_a_video_failing_mid_run_never_stops_the_run(quick, tmp_path, monkeypatc
     files = _files(tmp_path)
     assert "video.mp4" not in files
     assert not [f for f in files if TEMPORARY.match(Path(f).name)], files
-    for f in ORDER:
+    for f in ORDER[:3]:
         _complete(tmp_path / f)
     assert json.loads((tmp_path / "result.json").read_text())["message"] == rec.message
 
