@@ -68,6 +68,7 @@ def main() -> int:
 def _study(a, out: Path, t0: float) -> int:
     """Generate the scenes, run every cell (resuming), write the tables and the figure."""
     from vs_mujoco.exceptions import SceneError
+    from vs_mujoco.outputs.atomic import write_text
     from vs_mujoco.outputs.jsonio import write_json
     from vs_mujoco.outputs.outdir import FolderLock, write_marker
     from vs_mujoco.studies.families import family_scene
@@ -122,7 +123,7 @@ def _study(a, out: Path, t0: float) -> int:
                                         "wall_time_s": wall, "jobs": a.jobs,
                                         "summary": summary, "rows": rows})
         md = study_markdown(summary, list(scenes))
-        (out / "study.md").write_text(md + f"\nWall time {wall:.0f} s with {a.jobs} jobs.\n")
+        write_text(out / "study.md", md + f"\nWall time {wall:.0f} s with {a.jobs} jobs.\n")
         study_figure(summary, out / "robustness.png",
                      f"robustness: {len(scenes)} scenes, {len(rows)} runs"
                      f"{' (quick)' if a.quick else ''}")

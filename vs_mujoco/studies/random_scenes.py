@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from vs_mujoco.exceptions import InvalidArgumentError, SceneError, VsMujocoError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import make_transform, matrix_to_rotvec, transform_from_rotvec
+from vs_mujoco.outputs.atomic import write_text
 from vs_mujoco.planning.reach import Reach
 from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.scene.settings import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, Scene
@@ -295,8 +296,8 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             last = (f"the desired camera's wrist point is {far:.3f} m from the arm's "
                     f"shoulder, beyond its reach ({wrist.radius:.3f} m)")
             continue
-        path.write_text(_toml(name, kind, seed, d, resolution, time_limit,
-                              description(d) if description else None))
+        write_text(path, _toml(name, kind, seed, d, resolution, time_limit,
+                               description(d) if description else None))  # whole or absent
         try:
             scene = load_scene(path)
             views = resolve_views(scene, kin)

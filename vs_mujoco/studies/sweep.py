@@ -184,7 +184,8 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
     out = check_output_path(Path(out))
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out):
-        remove_temporaries(out)  # a killed sweep's half tables
+        for folder in (out, out / "scenes"):
+            remove_temporaries(folder)  # a killed sweep's half tables and scene files
         write_marker(out, "sweep", list(SWEEP_ENTRIES))
         return _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address,
                           progress, family, figures, runs)
