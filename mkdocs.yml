@@ -67,6 +67,7 @@ nav:
       - Scene format: guide/scene-format.md
       - Output files: guide/outputs.md
       - Watching a run: guide/watching-a-run.md
+      - Reliability: guide/reliability.md
   - Method:
       - Features and interaction matrices: method/features.md
       - Extraction from images: method/extraction.md
