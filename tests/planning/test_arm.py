@@ -82,18 +82,48 @@ def test_the_arm_converges_on_a_large_roll_drawn_to_its_planned_branch(tmp_path,
     assert with_posture < end_to_posture() - 0.2
 
 
-def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path):
+def _lag_to_planned_branch(res) -> float:
+    """The arm's largest distance [rad] over the run from its planned branch: the record's
+    joints q (N, 7) against the reference's postures linearly interpolated (np.interp, per
+    joint) at the record's reference time tau (N,), the Euclidean norm per frame."""
+    rec, ref = res.loop.record, res.reference
+    P = np.stack([np.interp(rec["reference_time"], ref.t, ref.postures[:, j])
+                  for j in range(7)], axis=1)
+    return float(np.max(np.linalg.norm(rec["q"] - P, axis=1)))
+
+
+def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path, monkeypatch):
     """fov family, spheres, seed 8340 (a timeout of the reported seeds 8300-8399, tuning data
-    since): the planned branch moves joint 1 by 3.7 rad in 6 s; with the posture's rate fed
-    forward in the null space the run converges. (Until 90360ec, with the damped null-space
-    projector, the arm pulled by the posture alone lagged, ended with joints 5 and 7 at their
-    margins and timed out; with the exact projector it converges without the rate too.)"""
+    since): the planned branch moves joint 1 by 2.1 rad and joint 7 by 2.7 rad in 5.9 s
+    (joint 1's peak rate 1.0 rad/s, checked here from the reference's postures).
+
+    The posture rate (Tracker.posture_rate, fed forward in JointCommand's null space, capped
+    at POSTURE_RATE_FRACTION of the joint speed limits) is what keeps the arm on that branch:
+    pulled by the posture alone (gain 3/s), a first-order lag of a posture moving at v rad/s
+    trails it by about v / 3 rad; fed forward, only the part above the cap lags. Both runs
+    converge (with the exact null-space projector the lagging arm still reaches the desired
+    view; the timeout of the damped projector's days is gone), so the ablation measures the
+    lag itself: the largest distance of the arm's joints from the planned branch at the
+    reference's time, 0.07 rad with the rate and 0.29 rad without it. The bound, a lag under
+    half of the ablated one, leaves room for 2x either way and fails when the rate does
+    nothing (ratio 1)."""
+    from vs_mujoco.servo.reference import Tracker
     from vs_mujoco.studies.families import family_scene
 
     scene = without_execution_check(
         load_scene(family_scene("fov", "spheres", 8340, tmp_path)))
-    rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status == Status.CONVERGED, rec.message
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.CONVERGED, res.record.message
+    ref = res.reference
+    assert ref is not None and ref.postures is not None and ref.t is not None
+    rates = np.abs(np.diff(ref.postures, axis=0) / np.diff(ref.t)[:, None]).max(axis=0)
+    assert np.ptp(ref.postures[:, 0]) > 2.0 and rates[0] > 0.9  # the branch moves fast
+    with_rate = _lag_to_planned_branch(res)
+    monkeypatch.setattr(Tracker, "posture_rate", lambda self: None)
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.CONVERGED, res.record.message
+    without_rate = _lag_to_planned_branch(res)
+    assert with_rate < 0.1 and with_rate < 0.5 * without_rate, (with_rate, without_rate)
 
 
 def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
@@ -101,9 +131,11 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     tuning data since): two rings, whose interaction matrix is ill-conditioned along the
     path. The planned camera twist fed forward converges; the twist solved from ds*/dt
     through the measured L^ (the paper's feed-forward) commanded six times the planned
-    speed, drove the arm into a singular configuration and timed out (since 90360ec's exact
-    null-space projector it ends with a ring cut by the image border instead, the arm as
-    near a singular configuration)."""
+    speed, drove the arm into a singular configuration and timed out. It still does: the
+    ablated run reaches the 30 s time limit with every target in view (smallest FOV margin
+    28 px) and the camera Jacobian's smallest singular value down to 0.0003 (below 0.02 from
+    2.8 s on). (For a while after 90360ec, with the exact null-space projector, the ablated
+    run ended with a ring cut by the image border instead; the test then accepted either.)"""
     from vs_mujoco.servo.reference import Tracker
 
     scene = load_scene(DATA / "rotation_circles_08328.toml")  # as built then
@@ -111,7 +143,7 @@ def test_the_feed_forward_is_the_planned_camera_motion(tmp_path, monkeypatch):
     assert rec.status == Status.CONVERGED, rec.message
     monkeypatch.setattr(Tracker, "planned_twist", lambda self: None)
     rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status in (Status.TIMEOUT, Status.TARGET_LOST)
+    assert rec.status == Status.TIMEOUT, rec.message
     assert rec.min_margins is not None and rec.min_margins.jacobian_smin < 0.02
 
 

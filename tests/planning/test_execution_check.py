@@ -45,7 +45,9 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
     165-degree roll, joint 7 reaches its margin, where the six joints left are near-singular
     (the kinematic arm, unlike the loop, then leaves it again to settle on the desired view).
     With ``planner.check_execution`` the plan and its four re-planned paths are refused, with
-    the reason; the dry run of the refused plan stops short of its end with joint 7 held.
+    the reason; the dry run of the refused plan stops short of its end with joint 7 held
+    (aimed at the path's end, its last camera pose is 1.7 cm from it by forward kinematics,
+    against END_TOL_M = 2 mm; the straight path's, 3 um).
     (The straight path to the *true* desired view is executed: the dry run does not refuse
     the task itself.)"""
     import dataclasses
@@ -69,6 +71,17 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
         assert run.reached == reached, run
         if not reached:  # joint 7 at its margin when the path ends
             assert 7 in run.held_at_path_end and "joint(s) 7 held" in run.reason()
+        # aimed at the path's end itself, the arm stops short of it where it stalls (forward
+        # kinematics of its last joints against the planned end: 1.7 cm on the refused plan,
+        # joint 7 within 0.03 rad of its upper limit) and reaches it on the straight path
+        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
+                      scene.controller)
+        E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_initial \
+            @ path.pose(1.0)
+        stopped = np.linalg.norm(E[:3, 3]) > END_TOL_M or \
+            np.linalg.norm(matrix_to_rotvec(E[:3, :3])) > END_TOL_RAD
+        assert stopped != reached, (E, run)
+        assert (kin.q_upper[6] - run.q_end[6] < 0.03) != reached
 
 
 def test_a_plan_the_arm_stalls_on_is_executed_towards_another_end_configuration(
