@@ -14,11 +14,43 @@ DATA = Path(__file__).parents[1] / "data"
 
 
 def test_a_desired_view_near_a_singularity_is_planned_infeasible():
+    """near_singular: the desired view's joints put the camera at the desired pose (forward
+    kinematics), where the camera Jacobian, by central differences of the camera pose in its
+    own frame (translation and rotation vector of T(q)^-1 T(q + h e_j), Richardson
+    extrapolated), has smallest singular value 0.028, below the controller's damped region
+    (SINGULAR_REGION = 0.04). The plan is refused with that reason, and the value it prints
+    is the finite-difference one to its three decimals."""
+    import re
+
+    from brute_force import central_difference
+
+    from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec
+    from vs_mujoco.servo.control import SINGULAR_REGION
+    from vs_mujoco.sim.robot import Kinematics
+    from vs_mujoco.sim.views import resolve_views
+
     scene = load_scene(SCENES / "near_singular.toml")
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    q = views.q_desired
+    T0 = kin.camera_pose(q)
+    D = invert_transform(T0) @ views.T_world_desired
+    assert np.linalg.norm(D[:3, 3]) < 1e-4 and np.linalg.norm(matrix_to_rotvec(D[:3, :3])) < 1e-4
+
+    def body_motion(qq):
+        E = invert_transform(T0) @ kin.camera_pose(qq)
+        return np.concatenate([E[:3, 3], matrix_to_rotvec(E[:3, :3])])
+
+    J = central_difference(body_motion, q, h=1e-4, richardson=True)
+    smin = np.linalg.svd(J, compute_uv=False)[-1]
+    assert 0.025 < smin < 0.031 and smin < SINGULAR_REGION
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN
     notes = " ".join(rec.plan.notes)
-    assert "singular configuration" in notes and "0.028" in notes
+    m = re.search(r"singular configuration \(smallest singular value of the camera Jacobian "
+                  r"([0-9.]+) <", notes)
+    assert m is not None, notes
+    assert abs(float(m.group(1)) - smin) <= 5e-4 + 1e-6, (m.group(1), smin)
 
 
 def test_a_plan_the_arm_cannot_follow_is_replanned(monkeypatch):
