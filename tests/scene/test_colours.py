@@ -102,18 +102,60 @@ def test_palette_rules():
 
 
 def test_twelve_default_colours_load(tmp_path):
-    """Twelve spheres without colours get twelve colours the extraction can separate."""
-    from vs_mujoco.scene.loader import load_scene
+    """Twelve spheres without colours, on a 4 x 3 grid 0.45 m in front of the quick scene's
+    initial camera (centres from its forward kinematics), get twelve different colours, and
+    the rendered image tells each apart: the pixels in each colour's box (cv2.inRange on the
+    clean render) all lie on its own sphere's analytic image (its outline grown by 1.5 px),
+    none on the floor, the arm or another sphere, and cover at least 60 % of that image; the
+    extraction finds each sphere with its centroid within 0.3 px of the analytic one."""
+    import cv2
 
+    from vs_mujoco.geometry.targets import project_targets
+    from vs_mujoco.perception.extraction import detect_targets
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.sim.robot import Kinematics
+    from vs_mujoco.sim.simulation import Simulation
+
+    quick = load_scene(SCENES / "quick.toml")
+    T_wc = Kinematics(quick.camera.T_hand_camera).camera_pose(np.array(quick.initial_q))
+    intr = quick.camera.intrinsics
+    depth, radius = 0.45, 0.02
+    centres = []
+    for v in (50.0, 120.0, 190.0):
+        for u in (45.0, 115.0, 205.0, 275.0):
+            p_cam = depth * np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+            centres.append(T_wc[:3, :3] @ p_cam + T_wc[:3, 3])
     head = QUICK.split("[[targets]]")[0]
     tail = QUICK.split("[robot]")[1]
-    ts = "".join(f'[[targets]]\nkind = "sphere"\nname = "s{i}"\ncenter = [0.5, {0.05 * i}, 0.3]'
-                 "\nradius = 0.01\n" for i in range(12))
+    ts = "".join(f'[[targets]]\nkind = "sphere"\nname = "s{i}"\n'
+                 f"center = [{c[0]:.6f}, {c[1]:.6f}, {c[2]:.6f}]\nradius = {radius}\n"
+                 for i, c in enumerate(centres))
     p = tmp_path / "twelve.toml"
     p.write_text(head + ts + "[robot]" + tail)
     scene = load_scene(p)
-    assert palette_conflict([t.color for t in scene.targets]) is None
     assert len({t.color for t in scene.targets}) == 12
+    sim = Simulation(scene)
+    try:
+        img = sim.render_camera()
+        T = sim.camera_pose()
+    finally:
+        sim.close()
+    np.testing.assert_allclose(T, T_wc, atol=1e-9)
+    dets = detect_targets(img, scene.targets)
+    for t, d in zip(scene.targets, dets, strict=True):
+        (proj,) = project_targets([t], T)
+        e = proj.ellipse.to_pixels(intr)
+        c = np.array([e.xc, e.yc])
+        a, b = e.semi_axes
+        poly = c + (e.boundary(200) - c) * (1.0 + 1.5 / min(a, b))
+        own = np.zeros(img.shape[:2], np.uint8)
+        cv2.fillPoly(own, [np.round(poly).astype(np.int32)], 1)
+        lo, hi = pixel_box(t.color)
+        in_box = cv2.inRange(img, lo, hi) > 0
+        assert np.all(own[in_box] == 1), (t.name, t.color, int(np.sum(in_box & (own == 0))))
+        assert in_box.sum() >= 0.6 * np.pi * a * b, (t.name, int(in_box.sum()), np.pi * a * b)
+        assert d.ok, (t.name, d)
+        assert np.hypot(d.ellipse_px.xc - e.xc, d.ellipse_px.yc - e.yc) < 0.3, t.name
 
 
 def test_close_colours_name_both(tmp_path, capsys):
