@@ -180,3 +180,12 @@ def cracks_by_full_scan(labels, i, origin, sides):
         dirs = [np.tile([sx, sy], (int(np.sum(o == v)), 1)) for _, _, sx, sy, o in groups]
         out[v] = (np.concatenate(pts), np.concatenate(dirs))
     return out
+
+
+def wilson_bounds(k, n, z=1.959963984540054):
+    """The 95 % Wilson score interval of k successes in n, written out: (p + z^2/2n -+
+    z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n), p = k/n."""
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return c - h, c + h

@@ -99,3 +99,20 @@ def accel_ratio(record) -> float:
     dt = np.diff(t)
     dt = np.concatenate([[dt[0]], dt]) if len(dt) else np.array([1.0 / 30])
     return float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS))
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """The matplotlib figures saved during a test, by file name (``{"success.png": fig}``),
+    kept open for their artists to be read back; each is saved as it would be."""
+    from matplotlib.figure import Figure
+
+    saved: dict = {}
+    save = Figure.savefig
+
+    def record(self, fname, *args, **kwargs):
+        saved[Path(fname).name] = self
+        return save(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return saved

@@ -1,10 +1,15 @@
 """The static HTML reports: every link and image points to a file that exists, and a foreign
 index.html is never overwritten."""
 
+import csv
+import json
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote
 
+import numpy as np
+import pytest
+from brute_force import wilson_bounds
 from conftest import SCENES
 
 from vs_mujoco.cli.main import main
@@ -58,16 +63,90 @@ def test_run_report(tmp_path):
     assert _check_all_links(index) >= len(figures) + 4
 
 
-def test_compare_and_sweep_reports(tmp_path):
+
+def _check_compare_figures(out: Path, fig) -> None:
+    """compare.png read back from its artists: one panel per run, titled with the status of
+    compare.json's row; each target's centroid track starts at its analytic image in the
+    initial view (true K) and ends at its image from the run's last recorded camera pose
+    (trajectory.npz). paths_3d.png's pixels: the planned path (orange) and the classical
+    IBVS and straight traces, in their unlit colours, beside the initial view's frustum."""
+    import imageio.v3 as iio
+
+    from vs_mujoco.geometry.targets import project_targets
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.sim.decorations import FRUSTUM_RGBA, PLANNED_RGBA, STRATEGY_RGBA
+
+    scene = load_scene(SCENES / "quick.toml")
+    rows = json.loads((out / "compare.json").read_text())["rows"]
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == len(rows) == 3
+    for ax, row in zip(fig.axes, rows, strict=True):
+        assert ax.get_title().startswith(row["run"] + " (") and \
+            ax.get_title().endswith(": " + row["status"])
+        T = np.load(out / row["run"] / "trajectory.npz")["T_world_camera"]
+        tracks = {ln.get_label(): np.column_stack(ln.get_data()) for ln in ax.get_lines()
+                  if ln.get_linestyle() == ":"}
+        assert set(tracks) == {t.name for t in scene.targets}
+        for pose, end in ((T[0], 0), (T[-1], -1)):
+            for t, p in zip(scene.targets, project_targets(scene.targets, pose), strict=True):
+                e = p.ellipse.to_pixels(scene.camera.intrinsics)
+                np.testing.assert_allclose(tracks[t.name][end], [e.xc, e.yc], atol=1e-6)
+    img = iio.imread(out / "paths_3d.png")[130:, :, :3].astype(int)  # below the legend
+
+    def where(rgba):
+        m = np.all(np.abs(img - np.round(255 * np.array(rgba[:3]))) <= 2, axis=-1)
+        return np.argwhere(m)
+
+    frustum = where(FRUSTUM_RGBA)
+    assert len(frustum) > 100
+    lo, hi = frustum.min(axis=0) - 20, frustum.max(axis=0) + 20
+    for rgba in (PLANNED_RGBA, STRATEGY_RGBA["ibvs"], STRATEGY_RGBA["straight"]):
+        px = where(rgba)
+        assert len(px) >= 5 and np.all((px >= lo) & (px <= hi)), (rgba, len(px))
+
+
+def _check_success_bars(sw: Path, fig) -> None:
+    """success.png read back from its artists: per strategy one bar, 100 x its share of
+    converged runs in sweep.csv, with the Wilson interval of that count as its error bar."""
+    with open(sw / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    (ax,) = fig.axes
+    names = {"planned": "planned", "classical IBVS": "baseline", "straight path": "straight"}
+    bars = {names[c.get_label()]: c for c in ax.containers if hasattr(c, "patches")}
+    assert set(bars) == {"planned", "baseline", "straight"}
+    for run, c in bars.items():
+        ok = [r["status"] == "converged" for r in rows if r["run"] == run]
+        (bar,) = c.patches
+        assert bar.get_height() == pytest.approx(100 * sum(ok) / len(ok))
+        ((seg,),) = (coll.get_segments() for coll in c.errorbar.lines[2])
+        np.testing.assert_allclose(np.sort(seg[:, 1]),
+                                   [100 * v for v in wilson_bounds(sum(ok), len(ok))],
+                                   atol=1e-9)
+
+
+def test_compare_and_sweep_reports(tmp_path, saved_figures):
+    """compare's pages, figures and exit code (0: the planned run converged; 1 on a scene
+    whose time limit, 0.3 s, ends it first: its plan is refused, the arm not settling in
+    time), and a one-scene sweep's, whose three runs of seed 3 converge: success.png's bars
+    are 100 % each, with the Wilson interval of 1 in 1 (20.65-100 %). (Bars of other
+    heights: tests/outputs/test_figures.py.)"""
     out = tmp_path / "cmp"
-    main(["compare", str(SCENES / "quick.toml"), "--out", str(out), "--quiet", "--no-video"])
-    assert (out / "paths_3d.png").stat().st_size > 0
+    assert main(["compare", str(SCENES / "quick.toml"), "--out", str(out), "--quiet",
+                 "--no-video"]) == 0
+    assert json.loads((out / "compare.json").read_text())["rows"][0]["status"] == "converged"
+    _check_compare_figures(out, saved_figures["compare.png"])
     refs = _refs(out / "index.html")
     assert {"planned/index.html", "baseline/index.html", "straight/index.html"} <= set(refs)
     assert _check_all_links(out / "index.html") > 10
+    short = tmp_path / "short.toml"
+    short.write_text((SCENES / "quick.toml").read_text().replace("time_limit = 20.0",
+                                                                 "time_limit = 0.3"))
+    assert main(["compare", str(short), "--out", str(tmp_path / "cmp_short"), "--quiet",
+                 "--no-video", "--strategy", "planned"]) == 1
     sw = tmp_path / "sw"
     assert main(["sweep", "--n", "1", "--seed", "3", "--resolution", "160x120", "--quiet",
                  "--time-limit", "8", "--out", str(sw), "--figures"]) == 0
+    _check_success_bars(sw, saved_figures["success.png"])
     refs = _refs(sw / "index.html")
     assert "success.png" in refs and "sweep.csv" in refs
     assert any(r.startswith("runs/") and r.endswith("/planned/index.html") for r in refs)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from brute_force import wilson_bounds
 
 from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.studies.robustness import (
@@ -74,7 +75,12 @@ def test_a_run_is_written_once_and_resumed(tmp_path):
     assert run_task(t) == row and f.stat().st_mtime_ns == stamp
 
 
-def test_summary_counts_and_the_figure(tmp_path):
+
+def test_summary_counts_and_the_figure(tmp_path, saved_figures):
+    """The summary's counts from five rows, and the figure read back from its artists: in
+    the latency column, paper/planned's points at levels 0 and 4 are 50 % and 0 % with their
+    Wilson bars (9.45-90.55 %, 0-65.76 %), moments/planned's at 4 is 100 % (20.65-100 %); the
+    pose errors below are 1 mm where a run succeeded and missing (NaN) where none did."""
     def row(im, lv, ok, fs="paper", st="planned"):
         return {"imperfection": im, "level": lv, "features": fs, "strategy": st,
                 "success": ok, "failure": "" if ok else "timeout", "pose_error_m": 0.001,
@@ -91,7 +97,26 @@ def test_summary_counts_and_the_figure(tmp_path):
     assert lo == 0.0 and 0.6 < hi < 0.7  # Wilson, 0 of 2
     assert s["latency"]["series"]["moments/planned"][0]["level"] == 4.0
     png = study_figure(s, tmp_path / "r.png", "test")
-    assert png.stat().st_size > 10_000
+    assert png.is_file()
+    fig = saved_figures["r.png"]
+    top = [ax for ax in fig.axes if ax.get_title() == "latency"]
+    assert len(top) == 1
+    bars = {c.get_label(): c for c in top[0].containers}
+    assert set(bars) == {"paper/planned", "moments/planned"}
+    expected = {"paper/planned": [(0.0, 1, 2), (4.0, 0, 2)], "moments/planned": [(4.0, 1, 1)]}
+    for key, pts in expected.items():
+        line, _, (segs,) = bars[key].lines
+        x, y = line.get_data()
+        np.testing.assert_allclose(np.round(x), [p[0] for p in pts])  # set apart by < 0.5
+        np.testing.assert_allclose(y, [100 * k / n for _, k, n in pts])
+        ends = np.array([[seg[0, 1], seg[1, 1]] for seg in segs.get_segments()])
+        np.testing.assert_allclose(np.sort(ends, axis=1),
+                                   [[100 * v for v in wilson_bounds(k, n)] for _, k, n in pts],
+                                   atol=1e-9)
+    bottom = fig.axes[len(fig.axes) // 2 + fig.axes.index(top[0])]
+    errors = {ln.get_label(): ln.get_ydata() for ln in bottom.get_lines()}
+    np.testing.assert_allclose(errors["paper/planned"], [1.0, np.nan])
+    np.testing.assert_allclose(errors["moments/planned"], [1.0])
 
 
 def test_an_interrupted_run_leaves_no_row(tmp_path, monkeypatch):

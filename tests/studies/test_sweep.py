@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from brute_force import wilson_bounds
 
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets
 from vs_mujoco.scene.loader import load_scene
@@ -45,7 +46,7 @@ def test_sweep_runs_in_parallel_and_resumes(tmp_path):
     for label, r in s["runs"].items():
         k = sum(row["success"] == "True" for row in table if row["run"] == label)
         assert r["success"] == k and r["success_rate"] == k / 3
-        np.testing.assert_allclose(r["success_interval_95"], _wilson(k, 3), rtol=1e-6)
+        np.testing.assert_allclose(r["success_interval_95"], wilson_bounds(k, 3), rtol=1e-6)
     assert _png_size(out / "success.png")[0] > 0
     # without figures (the default): every run's records, no figures
     for run in out.glob("runs/*/*/"):
@@ -70,14 +71,6 @@ def test_sweep_on_a_dask_cluster(tmp_path):
     assert s["runs"]["planned"]["scenes"] == 1
     assert (tmp_path / "d" / "runs" / "spheres_00000" / "row.json").is_file()
 
-
-def _wilson(k, n, z=1.959964):
-    """The Wilson score interval written out: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) /
-    (1 + z^2/n), p = k/n."""
-    p = k / n
-    c = (p + z * z / (2 * n)) / (1 + z * z / n)
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return c - h, c + h
 
 
 def _png_size(path):
