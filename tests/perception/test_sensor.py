@@ -360,18 +360,39 @@ def test_hand_eye_error_is_what_the_controller_believes(tmp_path):
 
 # ---------------------------------------------------------------------- desired averaging
 def test_desired_frames_average_the_desired_view(tmp_path):
+    """The desired features are the mean of ``camera.desired_frames`` measurements, each with
+    its own uniform noise on [-1, 1] px (std 1/sqrt(3) = 0.577 px) on every feature's pixel
+    length, so their error falls as 1/sqrt(frames): an RMS error of 0.577 px from one frame
+    and a ratio of 1/4 for 16 frames against one (5 frames: 0.447).
+
+    Measured on the quick scene's 9 features in pixel lengths (the noise's own units) against
+    the noiseless measurement, over 24 seeds: M = 216 draws per count. The RMS of M draws has
+    a relative standard deviation of sqrt(var(d^2) / E[d^2]^2 / M) / 2: 0.030 for one frame
+    (a uniform d: var(d^2) / E[d^2]^2 = 4/5), 0.047 for 16 (nearly Gaussian: 2 - 0.075), so
+    the ratio's is 0.056. The bounds are 4 of those: one frame's RMS 0.577 (1 +- 0.12), the
+    ratio 0.25 (1 +- 0.22), i.e. 0.195-0.305, which 5 frames' 0.447 fails. (Measured:
+    0.592 px and 0.243.)"""
     from vs_mujoco.pipeline.estimate import estimate_scene
 
-    errs = {}
+    seeds = 24
+    errs, draws = {}, {}
     for n in (1, 16):
         scene = load_scene(_quick(tmp_path, f"desired_frames = {n}\n", name=f"d{n}"))
         views = resolve_views(scene)
+        intr = scene.camera.intrinsics_estimate
         with Simulation(scene) as sim:
-            dev = []
-            for seed in range(3):
-                a = estimate_scene(scene, sim, views, noise_px=1.0, seed=seed).s_desired
-                b = estimate_scene(scene, sim, views, noise_px=0.0, seed=seed).s_desired
-                dev.append(a - b)
-        errs[n] = np.sqrt(np.mean(np.square(dev)))
-    # uniform noise on [-1, 1] px has std 0.58 px: 16 frames divide it by 4
-    assert errs[16] < 0.45 * errs[1]
+            clean = estimate_scene(scene, sim, views, noise_px=0.0, seed=0)
+            layout = clean.layout
+
+            def lengths(s, layout=layout, intr=intr):
+                return layout.pixel_lengths(layout.to_pixels(s, intr))
+
+            dev = np.array([lengths(estimate_scene(scene, sim, views, noise_px=1.0,
+                                                   seed=seed).s_desired)
+                            - lengths(clean.s_desired) for seed in range(seeds)])
+        errs[n], draws[n] = np.sqrt(np.mean(np.square(dev))), dev.size
+    assert draws[1] == draws[16] == 216
+    rel = {1: np.sqrt(0.8 / 216) / 2, 16: np.sqrt((2 - 0.075) / 216) / 2}
+    assert abs(errs[1] / np.sqrt(1 / 3) - 1) < 4 * rel[1], errs[1]
+    sigma = np.hypot(rel[1], rel[16])
+    assert abs(errs[16] / errs[1] / 0.25 - 1) < 4 * sigma, errs[16] / errs[1]
