@@ -17,7 +17,8 @@ Usage (from the repository root, ``pip install -e ".[dev,mutation]"``)::
     python scripts/mutation_score.py projection --mutmut results   # any mutmut command
 
 Results are cached in ``mutants/<module>/``: a second run retests only the mutants of
-functions whose code or tests changed; delete the folder for a fresh run. ``--jobs`` is the
+functions whose code or tests changed, and those not yet tested (``--minutes`` interrupts a
+long run, keeping what it found); ``--fresh`` discards them. ``--jobs`` is the
 number of mutants tested at once (default 1).
 """
 
@@ -27,6 +28,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -51,7 +53,10 @@ _CONSTRAINT_TESTS = ("tests/planning/test_constraints.py",
 MODULES: dict[str, Module] = {
     "projection": Module("vs_mujoco/geometry/projection.py",
                          ("tests/geometry/test_projection.py",)),
-    "features": Module("vs_mujoco/geometry/features.py", ("tests/geometry/test_features.py",)),
+    # without the two end-to-end runs of the pipeline: they render in forked workers, where
+    # EGL hangs (every mutant they cover timed out)
+    "features": Module("vs_mujoco/geometry/features.py", (
+        "tests/geometry/test_features.py", "-k", "not run_end_to_end")),
     "frames": Module("vs_mujoco/geometry/frames.py", (
         "tests/geometry/test_frames.py", "tests/geometry/test_frames_small_angles.py")),
     "control": Module("vs_mujoco/servo/control.py", (
@@ -65,8 +70,9 @@ MODULES: dict[str, Module] = {
     "occlusion": Module("vs_mujoco/planning/occlusion.py", _CONSTRAINT_TESTS),
     "reach": Module("vs_mujoco/planning/reach.py", _CONSTRAINT_TESTS),
     "separation": Module("vs_mujoco/planning/separation.py", _CONSTRAINT_TESTS),
-    "trajectory": Module("vs_mujoco/planning/trajectory.py",
-                         ("tests/planning/test_trajectory.py",)),
+    # the time law and the reference without the simulated runs (EGL in forked workers)
+    "trajectory": Module("vs_mujoco/planning/trajectory.py", (
+        "tests/planning/test_trajectory.py", "-k", "time_law or tracker or reference_twists")),
 }
 
 COUNTED = ("killed", "survived", "timeout", "no_tests", "suspicious")
@@ -80,7 +86,8 @@ def _run_mutmut_in_process(name: str, args: list[str], jobs: int) -> None:
     cfg = configuration.config()
     module = MODULES[name]
     cfg.only_mutate = [module.path]
-    cfg.pytest_add_cli_args_test_selection = [t for t in module.tests if (ROOT / t).exists()]
+    cfg.pytest_add_cli_args_test_selection = [t for t in module.tests
+                                              if not t.startswith("tests/") or (ROOT / t).exists()]
     cfg.mutants_dir = MUTANTS / name
     cfg.resolved_mutated_source_paths = [(ROOT / cfg.mutants_dir / p).resolve()
                                          for p in cfg.source_paths]
@@ -92,15 +99,27 @@ def _run_mutmut_in_process(name: str, args: list[str], jobs: int) -> None:
     cli.main(args, prog_name="mutmut", standalone_mode=True)
 
 
-def mutmut(name: str, args: list[str], jobs: int = 1, quiet: bool = False) -> int:
+def mutmut(name: str, args: list[str], jobs: int = 1, quiet: bool = False,
+           minutes: float | None = None) -> int:
     """Run mutmut command ``args`` for module ``name`` in a child process (mutmut forks and
-    exits); returns its exit status."""
+    exits); returns its exit status. After ``minutes``, the run is interrupted (as Ctrl-C:
+    mutmut keeps the results so far; run again to go on)."""
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL") or "egl",
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     cmd = [sys.executable, str(Path(__file__).resolve()), "--in-process", name,
            "--jobs", str(jobs), "--mutmut", *args]
     out = subprocess.DEVNULL if quiet else None
-    return subprocess.run(cmd, cwd=ROOT, env=env, stdout=out, check=False).returncode
+    with subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out) as p:
+        try:
+            return p.wait(timeout=None if minutes is None else 60.0 * minutes)
+        except subprocess.TimeoutExpired:
+            print(f"\n{name}: interrupted after {minutes} min", file=sys.stderr)
+            p.send_signal(signal.SIGINT)
+            try:
+                return p.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                return p.wait()
 
 
 def counts(name: str) -> dict[str, int]:
@@ -135,11 +154,11 @@ def row(name: str, c: dict[str, int]) -> str:
     return "| " + " | ".join(str(x) for x in cells) + " |"
 
 
-def run_module(name: str, jobs: int, fresh: bool) -> dict[str, int]:
-    """Run mutmut on module ``name``, print and return its counts."""
+def run_module(name: str, jobs: int, fresh: bool, minutes: float | None) -> dict[str, int]:
+    """Run mutmut on module ``name`` (for at most ``minutes``), print and return its counts."""
     if fresh:
         shutil.rmtree(ROOT / MUTANTS / name, ignore_errors=True)
-    status = mutmut(name, ["run"], jobs=jobs)
+    status = mutmut(name, ["run"], jobs=jobs, minutes=minutes)
     if status != 0:
         print(f"mutmut run of {name} ended with status {status}", file=sys.stderr)
     c = counts(name)
@@ -156,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--all", action="store_true", help="every core module in turn, then a table")
     p.add_argument("--jobs", type=int, default=1, help="mutants tested at once (default 1)")
     p.add_argument("--fresh", action="store_true", help="discard the module's cached results")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="interrupt a module's run after this long (its results so far are "
+                        "kept: run again to go on)")
     p.add_argument("--survivors", action="store_true", help="print the surviving mutants' diffs")
     p.add_argument("--table", action="store_true",
                    help="print the table of the cached results without running")
@@ -172,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         return mutmut(names[0], a.mutmut, jobs=a.jobs)
     if a.survivors:
         return survivors(names[0])
-    results = {n: (counts(n) if a.table else run_module(n, a.jobs, a.fresh)) for n in names}
+    results = {n: counts(n) if a.table else run_module(n, a.jobs, a.fresh, a.minutes)
+               for n in names}
     print("\n" + "| " + " | ".join(HEADER) + " |")
     print("|" + "---|" * len(HEADER))
     for n, c in results.items():

@@ -280,3 +280,22 @@ def test_margins_warn_about_nothing_where_an_image_is_not_an_ellipse(scene, cfg)
         warnings.simplefilter("error")
         margins = [Constraint.margin(c, terms) for c in prob.constraints]
     assert any(np.any(mi == INVALID_PX) for mi in margins)
+
+
+def test_eq47_margin_is_invalid_where_either_sphere_is_cut_by_the_camera_plane():
+    """Eq. (47) needs both images: a pair with one sphere cut by the plane z = 0 (no
+    elliptical image) gets INVALID_PX (less the margin, as every eq. 47 value), whatever
+    the other's image."""
+    prob, T_end = _problem("three_spheres", occlusion="paper", occlusion_margin_px=2.0)
+    path = _wild_path(T_end)
+    w = np.linspace(0, 1, 101)
+    terms = path_terms(path, prob.model, w)
+    n_one = 0
+    for c in prob.constraints:
+        if type(c) is Eq47Separation:
+            z = [np.array([_in_camera(T, g.center)[2] for T in path.poses(w)]) for g in (c.a, c.b)]
+            cut = [np.abs(zi) < g.radius for zi, g in zip(z, (c.a, c.b), strict=True)]
+            m = c.margin(terms)
+            np.testing.assert_array_equal(m[cut[0] | cut[1]], INVALID_PX - 2.0)
+            n_one += int(np.sum(cut[0] ^ cut[1]))
+    assert n_one > 5, n_one
