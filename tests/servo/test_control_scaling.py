@@ -74,15 +74,16 @@ def _command(rng, regime):
 
 
 def _expected(cmd, lim, qt, qn):
-    """The command the documented rule gives, and which branch gave it."""
+    """The command the documented rule gives, which branch gave it, and its factor (the
+    camera's part's alpha; the whole command's; alpha_h beta for a step)."""
     alpha = _extreme(lambda f: lim.ok(f * qt))
     if alpha is not None:
         beta = _extreme(lambda f: lim.ok(alpha * qt + f * qn))
-        return alpha * qt + (beta or 0.0) * qn, "task first"
+        return alpha * qt + (beta or 0.0) * qn, "task first", alpha
     qd = qt + qn
     whole = _extreme(lambda f: lim.ok(f * qd))
     if whole is not None:
-        return whole * qd, "whole"
+        return whole * qd, "whole", whole
     alpha_h = _extreme(lambda f: lim.ok(f * qd, ("v", "p")))
     delta = alpha_h * qd - lim.prev_v
     for which in (("a", "j", "v", "p"), ("a", "v", "p"), ("a",)):
@@ -90,7 +91,7 @@ def _expected(cmd, lim, qt, qn):
         if beta is not None:
             break
     out = np.clip(lim.prev_v + (beta or 0.0) * delta, lim.lo_p, lim.hi_p)
-    return np.clip(out, -cmd.v_max, cmd.v_max), "step"
+    return np.clip(out, -cmd.v_max, cmd.v_max), "step", alpha_h * (beta or 0.0)
 
 
 @pytest.mark.parametrize("regime", ["free", "tight"])
@@ -111,10 +112,12 @@ def test_each_command_is_the_documented_scaling_of_its_parts(regime):
         lim = Limits(cmd, q, out1, prev_a, dp)
         if np.any(qt + qn < lim.lo_p) or np.any(qt + qn > lim.hi_p):
             continue  # joints would be clamped: other parts
-        expected, branch = _expected(cmd, lim, qt, qn)
+        expected, branch, scale = _expected(cmd, lim, qt, qn)
         out = cmd(J, twist, q, DT, dt_prev=dp)
         np.testing.assert_allclose(out, expected, atol=1e-7, err_msg=branch)
+        np.testing.assert_allclose(cmd.last_scale, scale, atol=1e-7, err_msg=branch)
         np.testing.assert_allclose(cmd.last_command, out, atol=0)
+        assert cmd.last_locked == -1
         branches[branch] += 1
     if regime == "free":
         assert branches["task first"] > 30, branches
@@ -122,28 +125,40 @@ def test_each_command_is_the_documented_scaling_of_its_parts(regime):
         assert branches["step"] > 30, branches
 
 
-def test_a_command_the_arm_already_follows_is_scaled_whole():
-    """The arm moving at the whole command (the previous command, acceleration zero after
-    :meth:`JointCommand.reset`) under tight acceleration limits: the camera's part alone is
-    out of reach, the whole command is not."""
-    rng = np.random.default_rng(3)
+@pytest.mark.parametrize("self_motion", [True, False])
+def test_a_command_near_the_one_the_arm_follows(self_motion):
+    """The arm moving at f times the whole command (the previous command, acceleration zero
+    after :meth:`JointCommand.reset`), f in [0.5, 1.5], under tight acceleration limits.
+    With self-motion, the camera's part alone is out of reach and the whole command is
+    scaled; without (posture at q, no rate: qn = 0), f < 1 is the camera's part scaled and
+    f > 1 needs a factor above 1, which no branch but the step may take."""
+    rng = np.random.default_rng(3 if self_motion else 4)
     branches = {"task first": 0, "whole": 0, "step": 0}
-    for _ in range(30):
+    for _ in range(60):
         cmd = _command(rng, "tight")
         q, J, twist = rng.uniform(-0.5, 0.5, 7), rng.normal(0, 0.3, (6, 7)), rng.normal(0, 0.3, 6)
+        if not self_motion:
+            cmd.posture, cmd.posture_rate = q.copy(), None
         qt, qn = cmd.parts(J, twist, q)
-        # within the velocity limits; the whole command's factor is then this one's
-        v0 = (qt + qn) * rng.uniform(0.5, 1.0) * min(1.0, np.min(cmd.v_max / np.abs(qt + qn)))
+        qd = qt + qn
+        # within the velocity limits
+        f = rng.uniform(0.5, 0.8) if rng.uniform() < 0.5 else rng.uniform(1.2, 1.5)
+        v0 = qd * f * min(1.0, 0.6 * np.min(cmd.v_max / np.abs(qd)))
         cmd.reset(v0)
         dp = rng.choice([0.02, 0.03])
         lim = Limits(cmd, q, v0, np.zeros(7), dp)
-        if np.any(qt + qn < lim.lo_p) or np.any(qt + qn > lim.hi_p):
+        if np.any(qd < lim.lo_p) or np.any(qd > lim.hi_p):
             continue
-        expected, branch = _expected(cmd, lim, qt, qn)
+        expected, branch, scale = _expected(cmd, lim, qt, qn)
         np.testing.assert_allclose(cmd(J, twist, q, DT, dt_prev=dp), expected, atol=1e-7,
                                    err_msg=branch)
+        np.testing.assert_allclose(cmd.last_scale, scale, atol=1e-7, err_msg=branch)
         branches[branch] += 1
-    assert branches["whole"] > 10, branches
+    if self_motion:
+        assert branches["whole"] > 10, branches
+    else:
+        assert branches["task first"] > 5 and branches["step"] > 2, branches
+        assert branches["whole"] == 0, branches  # the whole command is the camera's part
 
 
 def test_a_brake_scales_the_previous_command_by_the_smallest_allowed_factor():
@@ -179,3 +194,65 @@ def test_a_brake_at_rest_stays_at_rest():
     np.testing.assert_array_equal(cmd.last_command, np.zeros(7))
     np.testing.assert_array_equal(cmd.brake(DT), np.zeros(7))
     assert cmd.last_scale == 0.0
+
+
+def _clamping_case(seed, n_over):
+    """A command (posture at q: no self-motion), J, twist and q where the raw command of the
+    ``n_over`` joints of largest raw speed passes its position bound, the first the most;
+    and those joints."""
+    rng = np.random.default_rng(seed)
+    cmd = JointCommand(q_lower=np.full(7, -2.5), q_upper=np.full(7, 2.5), v_max=np.full(7, 3.0),
+                       a_max=np.full(7, 1e3), j_max=np.full(7, 1e6))
+    J, twist = rng.normal(0, 0.3, (6, 7)), rng.normal(0, 0.1, 6)
+    q = rng.uniform(-0.3, 0.3, 7)
+    cmd.posture = q
+    raw, _ = cmd.parts(J, twist, q)
+    joints = [int(k) for k in np.argsort(-np.abs(raw))[:n_over]]
+    for k, room in zip(joints, (0.4, 0.9), strict=False):
+        gap = room * abs(raw[k]) * DT  # the bound: this fraction of the raw speed
+        q[k] = (2.5 - cmd.limit_margin - gap) if raw[k] > 0 else (-2.5 + cmd.limit_margin + gap)
+    return cmd, J, twist, q, joints
+
+
+@pytest.mark.parametrize("seed,n_over", [(0, 1), (1, 1), (2, 2), (3, 2)])
+def test_joints_past_their_position_bounds_are_held(seed, n_over):
+    """The joint whose raw command passes its position bound most is held (its velocity
+    zero), ``last_locked`` names it, and the command keeps every position bound."""
+    cmd, J, twist, q, joints = _clamping_case(seed, n_over)
+    raw_t, raw_n = cmd.parts(J, twist, q)
+    lo_p = np.minimum((-2.5 + cmd.limit_margin - q) / DT, 0.0)
+    hi_p = np.maximum((2.5 - cmd.limit_margin - q) / DT, 0.0)
+    over = np.maximum(lo_p - (raw_t + raw_n), raw_t + raw_n - hi_p)
+    assert np.sum(over > 0) == n_over and int(np.argmax(over)) == joints[0]
+    out = cmd(J, twist, q, DT)
+    assert cmd.last_locked == joints[0]
+    assert abs(out[joints[0]]) < 1e-12
+    assert np.all(out >= lo_p - 1e-12) and np.all(out <= hi_p + 1e-12)
+
+
+def test_the_position_bounds_hold_where_the_arm_cannot_brake_in_time():
+    """A joint moving fast towards its upper margin, with an acceleration limit too low to
+    stop it before: the command is still within the position bound (the step towards the
+    scaled command clipped to it)."""
+    cmd = JointCommand(q_lower=np.full(7, -2.5), q_upper=np.full(7, 2.5), v_max=np.full(7, 2.0),
+                       a_max=np.full(7, 0.5), j_max=np.full(7, 1e3), posture=np.zeros(7))
+    rng = np.random.default_rng(9)
+    J, q = rng.normal(0, 0.3, (6, 7)), rng.uniform(-0.3, 0.3, 7)
+    q[3] = 2.5 - cmd.limit_margin - 0.004  # 0.2 rad/s of room over DT
+    v0 = np.zeros(7)
+    v0[3] = 1.5
+    cmd.reset(v0)
+    out = cmd(J, np.zeros(6), q, DT)
+    hi = (2.5 - cmd.limit_margin - q[3]) / DT
+    assert out[3] <= hi + 1e-12
+    assert abs(out[3] - v0[3]) > cmd.a_max[3] * DT  # the acceleration bound gave way
+
+
+def test_a_command_that_overflows_is_refused():
+    from vs_mujoco.exceptions import ControlError
+
+    cmd = _command(np.random.default_rng(10), "free")
+    J = np.random.default_rng(11).normal(size=(6, 7)) * 1e200
+    with np.errstate(over="ignore", invalid="ignore"), \
+            pytest.raises(ControlError, match="came out non-finite"):
+        cmd(J, np.ones(6), np.zeros(7), DT)
