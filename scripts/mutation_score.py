@@ -56,7 +56,8 @@ MODULES: dict[str, Module] = {
     # without the two end-to-end runs of the pipeline: they render in forked workers, where
     # EGL hangs (every mutant they cover timed out)
     "features": Module("vs_mujoco/geometry/features.py", (
-        "tests/geometry/test_features.py", "-k", "not run_end_to_end")),
+        "tests/geometry/test_features.py", "tests/geometry/test_feature_layout.py",
+        "-k", "not run_end_to_end")),
     "frames": Module("vs_mujoco/geometry/frames.py", (
         "tests/geometry/test_frames.py", "tests/geometry/test_frames_small_angles.py")),
     "control": Module("vs_mujoco/servo/control.py", (
