@@ -20,6 +20,7 @@ from vs_mujoco.geometry.features import (
     add_uniform_noise,
     feature_kind,
     feature_values,
+    interaction_matrix,
 )
 from vs_mujoco.geometry.projection import project_circle, project_sphere
 
@@ -116,6 +117,9 @@ def test_uniform_noise_moves_each_pixel_length_by_at_most_a():
                                                   INTR)) - ell0 for _ in range(400)])
     assert np.all(np.abs(d) <= 0.7 + 1e-9)
     assert np.all(np.max(d, axis=0) > 0.65) and np.all(np.min(d, axis=0) < -0.65)
+    # independent per feature: over 400 draws a correlation's standard deviation is 0.05
+    r = np.corrcoef(d.T)
+    assert np.max(np.abs(r - np.eye(len(s)))) < 0.25
     same = add_uniform_noise(s, lay, INTR, 0.0, rng)
     np.testing.assert_array_equal(same, s)
     assert same is not s
@@ -132,3 +136,11 @@ def test_feature_kind_maps_each_choice_and_names_the_known_ones():
         feature_kind("circle", "corners")
     with pytest.raises(InvalidArgumentError, match=r"for a cone; known: none \(target kinds"):
         feature_kind("cone", "moments")
+
+
+@pytest.mark.parametrize("f", [feature_values, interaction_matrix])
+def test_an_unknown_feature_kind_names_the_known_ones(f):
+    circle, _ = _projections()
+    with pytest.raises(InvalidArgumentError, match="unknown feature kind 'corners'; known: "
+                                                   "circle, sphere, moments, sphere_moments"):
+        f(circle, "corners")
