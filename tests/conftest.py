@@ -2,6 +2,7 @@
 creating GL contexts is the slow part)."""
 
 import os
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -111,7 +112,10 @@ def saved_figures(monkeypatch):
     save = Figure.savefig
 
     def record(self, fname, *args, **kwargs):
-        saved[Path(fname).name] = self
+        # a figure is saved to a temporary sibling (.NAME.XXXXXXXX.tmp) and renamed to NAME
+        name = Path(fname).name
+        m = re.fullmatch(r"\.(.+)\.[a-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?", name)
+        saved[m.group(1) if m else name] = self
         return save(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", record)
