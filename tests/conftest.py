@@ -120,3 +120,18 @@ def saved_figures(monkeypatch):
 
     monkeypatch.setattr(Figure, "savefig", record)
     return saved
+
+
+def render_external_view(scene, qpos, size=(160, 120)):
+    """One frame of a fresh external view of ``scene`` at ``qpos``: (the closed view, the
+    image, the messages of every warning raised while it was made and drawn)."""
+    import warnings
+
+    from vs_mujoco.sim.simulation import ExternalView
+
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        view = ExternalView(scene, size)
+        img = view.render(qpos)
+        view.close()
+    return view, img, [str(x.message) for x in w]

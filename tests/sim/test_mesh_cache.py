@@ -12,10 +12,9 @@ import warnings
 from pathlib import Path
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, render_external_view
 
 from vs_mujoco.sim import meshes
-from vs_mujoco.sim.simulation import ExternalView
 
 
 @pytest.fixture(scope="module")
@@ -98,12 +97,8 @@ def test_a_damaged_cache_without_a_converter_falls_back_to_the_collision_meshes(
         raise ImportError("No module named 'trimesh'")
 
     monkeypatch.setattr(meshes, "convert_visual_meshes", no_trimesh)
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
-        view = ExternalView(scene, (160, 120))
-        img = view.render(sim.data.qpos)
-        view.close()
-    msgs = [str(x.message) for x in w if "visual meshes" in str(x.message)]
+    view, img, warned = render_external_view(scene, sim.data.qpos)
+    msgs = [m for m in warned if "visual meshes" in m]
     assert len(msgs) == 1 and "damaged" in msgs[0] and "pip install trimesh" in msgs[0], msgs
     assert not view.visual and img.shape == (120, 160, 3)
 
@@ -119,13 +114,9 @@ def test_meshes_mujoco_cannot_load_fall_back_to_the_collision_meshes(cache, quic
     bad.write_text("v 0 0 0\nv 1 0 0\nf 1 2 1\n")
     manifest["parts"][0]["sha256"] = hashlib.sha256(bad.read_bytes()).hexdigest()
     (folder / "manifest.json").write_text(json.dumps(manifest))
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
-        view = ExternalView(scene, (160, 120))
-        img = view.render(sim.data.qpos)
-        view.close()
-    msgs = [str(x.message) for x in w if "cannot load" in str(x.message)]
-    assert len(msgs) == 1 and "collision meshes" in msgs[0], [str(x.message) for x in w]
+    view, img, warned = render_external_view(scene, sim.data.qpos)
+    msgs = [m for m in warned if "cannot load" in m]
+    assert len(msgs) == 1 and "collision meshes" in msgs[0], warned
     assert not view.visual and img.shape == (120, 160, 3)
 
 

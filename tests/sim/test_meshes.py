@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import render_external_view
 
 from vs_mujoco.sim import meshes
 from vs_mujoco.sim.model import ARM_GROUP, CAMERA_NAME, VISUAL_GROUP, build_model
@@ -162,7 +163,6 @@ def test_cache_is_reused_not_converted_again(parts, monkeypatch):
 def test_conversion_failure_falls_back_with_one_warning(quick_sim, tmp_path, monkeypatch):
     """Without the converter, the external view draws the collision meshes and says so
     in one line."""
-    from vs_mujoco.sim.simulation import ExternalView
 
     sim, scene = quick_sim
 
@@ -173,12 +173,8 @@ def test_conversion_failure_falls_back_with_one_warning(quick_sim, tmp_path, mon
     monkeypatch.setattr(meshes, "convert_visual_meshes", no_trimesh)
     meshes.visual_parts.cache_clear()
     try:
-        with warnings.catch_warnings(record=True) as w:
-            warnings.simplefilter("always")
-            view = ExternalView(scene, (160, 120))
-            img = view.render(sim.data.qpos)
-            view.close()
-        msgs = [str(x.message) for x in w if "visual meshes" in str(x.message)]
+        view, img, warned = render_external_view(scene, sim.data.qpos)
+        msgs = [m for m in warned if "visual meshes" in m]
         assert len(msgs) == 1 and "\n" not in msgs[0] and "trimesh" in msgs[0]
         assert not view.visual and img.shape == (120, 160, 3)
         assert not any((tmp_path / "cache").glob("*/manifest.json"))  # nothing half-written
