@@ -19,6 +19,7 @@ the command's own history.
 
 import numpy as np
 import pytest
+from scipy.linalg import null_space
 
 from vs_mujoco.servo.control import JointCommand
 
@@ -196,30 +197,37 @@ def test_a_brake_at_rest_stays_at_rest():
     assert cmd.last_scale == 0.0
 
 
-def _clamping_case(seed, n_over):
-    """A command (posture at q: no self-motion), J, twist and q where the raw command of the
-    ``n_over`` joints of largest raw speed passes its position bound, the first the most;
-    and those joints."""
+def _clamping_case(seed, n_over, first=None):
+    """A command, J, twist and q where the raw command (the camera's part and a self-motion
+    towards a posture offset from q) of the ``n_over`` joints of largest raw speed passes its
+    position bound, the first the most (``first``: that joint); and those joints."""
     rng = np.random.default_rng(seed)
     cmd = JointCommand(q_lower=np.full(7, -2.5), q_upper=np.full(7, 2.5), v_max=np.full(7, 3.0),
                        a_max=np.full(7, 1e3), j_max=np.full(7, 1e6))
-    J, twist = rng.normal(0, 0.3, (6, 7)), rng.normal(0, 0.1, 6)
-    q = rng.uniform(-0.3, 0.3, 7)
-    cmd.posture = q
-    raw, _ = cmd.parts(J, twist, q)
-    joints = [int(k) for k in np.argsort(-np.abs(raw))[:n_over]]
-    for k, room in zip(joints, (0.4, 0.9), strict=False):
+    J, twist = rng.normal(0, 0.3, (6, 7)), rng.normal(0, 0.03, 6)
+    # a posture offset along J's null direction: a self-motion as large as the camera's part
+    q, offset = rng.uniform(-0.3, 0.3, 7), 0.1 * null_space(J)[:, 0] * rng.choice([-1, 1])
+    cmd.posture = q + offset  # the pull depends on the offset only (J does not on q)
+    raw = np.sum(cmd.parts(J, twist, q), axis=0)
+    order = [int(k) for k in np.argsort(-np.abs(raw)) if k != first]
+    joints = ([] if first is None else [first]) + order
+    joints = joints[:n_over]
+    for k, room in zip(joints, (0.1, 0.9), strict=False):
         gap = room * abs(raw[k]) * DT  # the bound: this fraction of the raw speed
         q[k] = (2.5 - cmd.limit_margin - gap) if raw[k] > 0 else (-2.5 + cmd.limit_margin + gap)
+    cmd.posture = q + offset
     return cmd, J, twist, q, joints
 
 
-@pytest.mark.parametrize("seed,n_over", [(0, 1), (1, 1), (2, 2), (3, 2)])
-def test_joints_past_their_position_bounds_are_held(seed, n_over):
+@pytest.mark.parametrize("seed,n_over,first", [(0, 1, None), (1, 1, None), (2, 2, None),
+                                               (3, 2, None), (4, 2, 0), (5, 2, 0)])
+def test_joints_past_their_position_bounds_are_held(seed, n_over, first):
     """The joint whose raw command passes its position bound most is held (its velocity
-    zero), ``last_locked`` names it, and the command keeps every position bound."""
-    cmd, J, twist, q, joints = _clamping_case(seed, n_over)
+    zero) and ``last_locked`` names it, also where another is held after it; the command
+    keeps every position bound."""
+    cmd, J, twist, q, joints = _clamping_case(seed, n_over, first)
     raw_t, raw_n = cmd.parts(J, twist, q)
+    assert np.linalg.norm(raw_n) > 0.3 * np.linalg.norm(raw_t)  # the self-motion counts
     lo_p = np.minimum((-2.5 + cmd.limit_margin - q) / DT, 0.0)
     hi_p = np.maximum((2.5 - cmd.limit_margin - q) / DT, 0.0)
     over = np.maximum(lo_p - (raw_t + raw_n), raw_t + raw_n - hi_p)
