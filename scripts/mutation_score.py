@@ -52,7 +52,8 @@ _CONSTRAINT_TESTS = ("tests/planning/test_constraints.py",
 
 MODULES: dict[str, Module] = {
     "projection": Module("vs_mujoco/geometry/projection.py", (
-        "tests/geometry/test_projection.py", "tests/geometry/test_ellipse_outline.py")),
+        "tests/geometry/test_projection.py", "tests/geometry/test_ellipse_outline.py",
+        "tests/geometry/test_circle_depths.py")),
     # without the two end-to-end runs of the pipeline: they render in forked workers, where
     # EGL hangs (every mutant they cover timed out)
     "features": Module("vs_mujoco/geometry/features.py", (

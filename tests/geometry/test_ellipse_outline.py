@@ -74,3 +74,19 @@ def test_the_cone_gap_of_overlapping_or_nested_images_is_negative():
     # the camera inside a sphere: its half-angle is a right angle
     gap = sphere_cone_gap(np.array([0.0, 0.0, 0.03]), 0.05, o, 0.05)
     assert gap <= -np.pi / 2 + 1e-12
+
+
+def test_the_cone_gap_stays_finite_where_rounding_leaves_the_valid_ranges():
+    """Two centres on one ray (whose cosine may round above 1) and a camera inside either
+    sphere (r / |o| > 1) give finite gaps, the latter at most -pi/2."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        o = rng.normal(size=3) + [0.0, 0.0, 3.0]
+        k = rng.uniform(1.1, 3.0)
+        gap = sphere_cone_gap(o, 0.01, k * o, 0.01)
+        np.testing.assert_allclose(gap, -np.arcsin(0.01 / np.linalg.norm(o))
+                                   - np.arcsin(0.01 / (k * np.linalg.norm(o))), atol=1e-7)
+    inside = np.array([0.0, 0.0, 0.03])
+    far = np.array([0.02, -0.01, 0.8])
+    assert sphere_cone_gap(inside, 0.05, far, 0.05) <= -np.pi / 2 + 1e-12
+    assert sphere_cone_gap(far, 0.05, inside, 0.05) <= -np.pi / 2 + 1e-12
