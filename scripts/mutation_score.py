@@ -126,13 +126,15 @@ def mutmut(name: str, args: list[str], jobs: int = 1, quiet: bool = False,
 
 def counts(name: str) -> dict[str, int]:
     """Mutants of module ``name`` by result, from mutmut's export-cicd-stats."""
-    mutmut(name, ["export-cicd-stats"], quiet=True)
     path = ROOT / MUTANTS / name / "mutmut-cicd-stats.json"
+    path.unlink(missing_ok=True)  # never a stale count: mutmut writes it afresh or not at all
+    mutmut(name, ["export-cicd-stats"], quiet=True)
     meta = ROOT / MUTANTS / name / (MODULES[name].path + ".meta")
     if not path.exists() and meta.exists() and not json.loads(meta.read_text())["exit_code_by_key"]:
         return dict.fromkeys((*COUNTED, "mutants", "not_checked"), 0)  # nothing to mutate
     if not path.exists():
-        raise SystemExit(f"{path} missing: the mutmut run of {name} did not finish")
+        raise SystemExit(f"{path} missing: the mutmut run of {name} did not finish or its "
+                         f"results are unreadable; run it again with --fresh")
     stats = json.loads(path.read_text())
     c = {k: int(stats.get(k, 0)) for k in COUNTED}
     c["mutants"] = int(stats["total"]) - int(stats.get("skipped", 0))

@@ -262,5 +262,21 @@ def test_a_command_that_overflows_is_refused():
     cmd = _command(np.random.default_rng(10), "free")
     J = np.random.default_rng(11).normal(size=(6, 7)) * 1e200
     with np.errstate(over="ignore", invalid="ignore"), \
-            pytest.raises(ControlError, match="came out non-finite"):
+            pytest.raises(ControlError, match=r"^the joint command came out non-finite \(singular "
+                                              r"damped least squares\); nothing was commanded$"):
         cmd(J, np.ones(6), np.zeros(7), DT)
+
+
+def test_a_joint_past_its_margin_may_stand_still():
+    """A joint already past its position margin (the bound is "no further out", not "back
+    inside now"): with nothing commanded the arm stays at rest."""
+    cmd = JointCommand(q_lower=np.full(7, -2.5), q_upper=np.full(7, 2.5), v_max=np.full(7, 2.0),
+                       a_max=np.full(7, 10.0), j_max=np.full(7, 1e3))
+    q = np.zeros(7)
+    q[1] = -2.5 + 0.5 * cmd.limit_margin  # inside the limit, past the margin
+    q[4] = 2.5 - 0.2 * cmd.limit_margin
+    cmd.posture = q  # no self-motion
+    J = np.random.default_rng(12).normal(0, 0.3, (6, 7))
+    out = cmd(J, np.zeros(6), q, DT)
+    np.testing.assert_allclose(out, 0.0, atol=1e-12)
+    assert cmd.last_locked == -1
