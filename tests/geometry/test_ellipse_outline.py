@@ -1,4 +1,4 @@
-"""An ellipse's outline and JSON form, and the angular gap of two spheres' images, against
+"""An ellipse's outline, units and JSON form, and the angular gap of two spheres' images, against
 independent values: the outline's points on the conic, its orientation by the shoelace
 formula, the JSON form against the axes it was built from, and the cone gap against the
 smallest angle between the spheres' sampled silhouette rays (``tests/brute_force.py``).
@@ -36,6 +36,29 @@ def test_to_dict_gives_back_the_axes_and_the_moments():
     np.testing.assert_allclose(d["semi_axes"], [40.0, 25.0], rtol=1e-12)
     np.testing.assert_allclose(d["angle_rad"], 0.3, rtol=1e-12)
     np.testing.assert_allclose([d["mu20"], d["mu11"], d["mu02"]], [e.mu20, e.mu11, e.mu02])
+
+
+def test_units_change_only_through_k_and_only_once():
+    """px -> normalised -> px by hand (u = fx X + cx, moments times fx^2, fx fy, fy^2); each
+    conversion refuses an ellipse already in its target units, naming them."""
+    from vs_mujoco.exceptions import InvalidArgumentError
+    from vs_mujoco.geometry.camera import Intrinsics
+
+    intr = Intrinsics(fx=610.0, fy=540.0, cx=331.0, cy=228.0, width=640, height=480)
+    e = Ellipse.from_axes(100.0, 50.0, 40.0, 25.0, 0.3)
+    n = e.to_normalised(intr)
+    assert n.units == "normalised"
+    np.testing.assert_allclose([n.xc, n.yc, n.mu20, n.mu11, n.mu02],
+                               [(100 - 331) / 610, (50 - 228) / 540, e.mu20 / 610**2,
+                                e.mu11 / (610 * 540), e.mu02 / 540**2], rtol=1e-12)
+    back = n.to_pixels(intr)
+    assert back.units == "px"
+    np.testing.assert_allclose([back.xc, back.yc, back.mu20, back.mu11, back.mu02],
+                               [e.xc, e.yc, e.mu20, e.mu11, e.mu02], rtol=1e-12)
+    with pytest.raises(InvalidArgumentError, match="^ellipse is already in px$"):
+        e.to_pixels(intr)
+    with pytest.raises(InvalidArgumentError, match="^ellipse is already in normalised$"):
+        n.to_normalised(intr)
 
 
 def _brute_gap(oa, ra, ob, rb):
