@@ -51,18 +51,19 @@ def test_skew_is_the_cross_product():
         np.testing.assert_array_equal(skew(a), -skew(a).T)
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-10, 1e-6, 0.3, 1.0, 2.5, np.pi - 1e-6, 4.0,
-                                   7.0])
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-10, 1.01e-9, 1e-8, 1e-6, 1e-4, 0.999e-2, 1.001e-2,
+                                   0.3, 1.0, 2.5, np.pi - 1e-6, 4.0, 7.0])
 def test_se3_exp_matches_the_matrix_exponential(angle):
-    """Closed form vs expm of the twist matrix, over rotation angles from 0 (the small-angle
-    branch) through pi and beyond, translations up to 1 m."""
+    """Closed form vs expm of the twist matrix to 1e-12 absolute (no relative slack), over
+    rotation angles from 0 through the small angles where 1 - cos and t - sin t cancel, both
+    sides of the series threshold, pi and beyond, translations up to 1 m."""
     rng = np.random.default_rng(int(angle * 1000) % 2**31)
     for _ in range(10):
         w = rng.normal(size=3)
         w *= angle / np.linalg.norm(w)
         xi = np.r_[rng.uniform(-1, 1, 3), w]
         T = se3_exp(xi)
-        np.testing.assert_allclose(T, expm(_twist_matrix(xi)), atol=1e-12)
+        np.testing.assert_allclose(T, expm(_twist_matrix(xi)), rtol=0, atol=1e-12)
         np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
 
 
@@ -87,7 +88,7 @@ def test_rotvec_matrix_round_trip():
             r = rng.normal(size=3)
             r *= angle / max(np.linalg.norm(r), 1e-300)
             R = rotvec_to_matrix(r)
-            np.testing.assert_allclose(R, expm(_hat(r)), atol=1e-12)
+            np.testing.assert_allclose(R, expm(_hat(r)), rtol=0, atol=1e-12)
             back = matrix_to_rotvec(expm(_hat(r)))
             assert np.linalg.norm(back) <= np.pi + 1e-12
             expect = r if angle < np.pi else r * (1 - 2 * np.pi / angle)

@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["R_MJCAM_CVCAM", "invert_transform", "make_transform", "matrix_to_rotvec",
-           "pose_error", "quat_wxyz_from_matrix", "rotvec_to_matrix", "se3_exp", "skew",
-           "transform_from_rotvec"]
+__all__ = ["R_MJCAM_CVCAM", "SERIES_ANGLE", "invert_transform", "make_transform",
+           "matrix_to_rotvec", "pose_error", "quat_wxyz_from_matrix", "rotvec_to_matrix", "se3_exp",
+           "skew", "transform_from_rotvec"]
 
 #: Rotation from MuJoCo camera axes (x right, y up, -z forward) to OpenCV axes (x right,
 #: y down, z forward) at the same pose: ``R_mjcam_cvcam`` (its own inverse).
@@ -62,6 +62,10 @@ def transform_from_rotvec(rotvec: np.ndarray, translation: np.ndarray) -> np.nda
     return make_transform(rotvec_to_matrix(rotvec), np.asarray(translation, dtype=float))
 
 
+#: Below this rotation angle (rad), se3_exp evaluates (t - sin t)/t^3 by its Taylor series
+SERIES_ANGLE = 1e-2
+
+
 def se3_exp(twist: np.ndarray) -> np.ndarray:
     """Exponential map of a twist ``[v, omega]`` (6,) to a 4x4 transform (exact, closed form).
 
@@ -69,17 +73,20 @@ def se3_exp(twist: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(twist[:3], dtype=float)
     w = np.asarray(twist[3:], dtype=float)
-    theta = np.linalg.norm(w)
+    theta = float(np.linalg.norm(w))
     W = skew(w)
-    if theta < 1e-9:
-        R = np.eye(3) + W
-        V = np.eye(3) + 0.5 * W
+    # a = sin(t)/t, b = (1 - cos t)/t^2 in the cancellation-free form 2 sin^2(t/2)/t^2, and
+    # c = (t - sin t)/t^3 by its Taylor series below SERIES_ANGLE (truncation < 1e-24)
+    t2 = theta * theta
+    a = np.sinc(theta / np.pi)
+    b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2
+    if theta < SERIES_ANGLE:
+        c = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0 - t2 * t2 * t2 / 362880.0
     else:
-        a = np.sin(theta) / theta
-        b = (1.0 - np.cos(theta)) / theta**2
         c = (theta - np.sin(theta)) / theta**3
-        R = np.eye(3) + a * W + b * (W @ W)
-        V = np.eye(3) + b * W + c * (W @ W)
+    WW = W @ W
+    R = np.eye(3) + a * W + b * WW
+    V = np.eye(3) + b * W + c * WW
     return make_transform(R, V @ v)
 
 
