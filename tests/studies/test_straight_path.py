@@ -79,8 +79,8 @@ def test_the_report_against_sampled_outlines(name, tmp_path, saved_figures):
 
 def test_sampled_poses_keep_their_promises(spheres_scene, sphere_poses):
     """poses_between: the fixture's 50 configurations (seed 1) begin with the 10 drawn
-    again with that seed; from every fifth, every sphere's sampled silhouette is at least 3 px inside the image
-    and no two images overlap."""
+    again with that seed; from every fifth, every sphere's sampled silhouette is at least
+    3 px inside the image and no two images overlap."""
     again = poses_between(spheres_scene, 10, 1)
     np.testing.assert_array_equal(np.array(again), np.array(sphere_poses[:10]))
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
