@@ -1,7 +1,7 @@
 """The ``vs-mujoco`` command's behaviours the README and the CLI guide promise, through
 :func:`vs_mujoco.cli.main.main`: ``--version``, the default output folders, ``plan
 --true-displacement``, ``estimate --true-intrinsics`` and its ``uncertainty`` block, ``run
---strategy ibvs`` and ``sweep --family/--kind/--jobs``."""
+--strategy ibvs``, ``sweep --family/--kind/--jobs`` and ``sweep --dask``."""
 
 import csv
 import json
@@ -148,3 +148,26 @@ def test_sweep_of_a_family_in_two_processes(tmp_path, monkeypatch):
         rv = np.array(d["rotation_vector"])
         assert np.allclose(rv[:2], 0) and 90 <= np.degrees(abs(rv[2])) <= 170
         assert np.linalg.norm(d["translation"]) <= 0.08
+
+
+def test_sweep_on_a_local_dask_cluster(tmp_path):
+    """``sweep --dask ADDRESS`` on a local cluster (one worker process): the same row as
+    the same scene swept in this process (every column but the two wall-clock times), and the scene's
+    run folder written by the worker."""
+    distributed = pytest.importorskip("dask.distributed")
+    args = ["sweep", "--n", "1", "--seed", "2", "--resolution", "160x120", "--time-limit", "8",
+            "--strategy", "ibvs", "--quiet"]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as c:
+        assert main([*args, "--dask", c.scheduler_address, "--out", str(tmp_path / "d")]) == 0
+    assert main([*args, "--out", str(tmp_path / "l")]) == 0
+
+    def rows(folder):
+        with open(folder / "sweep.csv") as f:
+            return [{k: v for k, v in r.items() if k not in ("loop_wall_s", "planning_time_s")}
+                    for r in csv.DictReader(f)]
+
+    got, ref = rows(tmp_path / "d"), rows(tmp_path / "l")
+    assert len(got) == 1 and got == ref, (got, ref)
+    assert got[0]["seed"] == "2" and got[0]["run"] == "baseline"
+    assert (tmp_path / "d" / "runs" / "spheres_00002" / "row.json").is_file()
