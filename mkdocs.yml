@@ -83,6 +83,7 @@ nav:
       - Performance: results/performance.md
   - Known limitations: limitations.md
   - Architecture and contributing: architecture.md
+  - Contributing: contributing.md
   - API reference:
       - geometry: api/geometry.md
       - scene: api/scene.md
