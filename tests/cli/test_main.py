@@ -151,15 +151,19 @@ def test_sweep_of_a_family_in_two_processes(tmp_path, monkeypatch):
 
 
 def test_sweep_on_a_local_dask_cluster(tmp_path):
-    """``sweep --dask ADDRESS`` on a local cluster (one worker process): the same row as
-    the same scene swept in this process (every column but the two wall-clock times), and the scene's
-    run folder written by the worker."""
+    """``sweep --dask ADDRESS`` on a local cluster (one worker process): its scheduler ran
+    the scene's task, the sweep has the same row as the same scene swept in this process
+    (every column but the two wall-clock times), and the worker wrote the scene's run
+    folder."""
     distributed = pytest.importorskip("dask.distributed")
     args = ["sweep", "--n", "1", "--seed", "2", "--resolution", "160x120", "--time-limit", "8",
             "--strategy", "ibvs", "--quiet"]
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as c:
         assert main([*args, "--dask", c.scheduler_address, "--out", str(tmp_path / "d")]) == 0
+        # the scheduler computed the scene's task (one task of run_task)
+        prefix = c.scheduler.task_prefixes.get("run_task")
+        assert prefix is not None and prefix.state_counts["memory"] == 1
     assert main([*args, "--out", str(tmp_path / "l")]) == 0
 
     def rows(folder):
