@@ -198,6 +198,11 @@ def main(argv: list[str] | None = None) -> int:
         return mutmut(names[0], a.mutmut, jobs=a.jobs)
     if a.survivors:
         return survivors(names[0])
+    if a.table and not a.module:  # the modules measured so far
+        for n in [n for n in names if not (ROOT / MUTANTS / n).is_dir()]:
+            print(f"{n}: not measured yet (python scripts/mutation_score.py {n})",
+                  file=sys.stderr)
+            names.remove(n)
     results = {n: counts(n) if a.table else run_module(n, a.jobs, a.fresh, a.minutes)
                for n in names}
     print("\n" + "| " + " | ".join(HEADER) + " |")

@@ -111,3 +111,26 @@ def test_same_selection():
     assert same_selection(a, a.copy())
     assert not same_selection(a, ~a) and not same_selection(a, None)
     assert not same_selection(None, None)
+
+
+def test_a_thin_rings_inner_edge_is_never_its_outline():
+    """A ring 1.5 px wide (radii 20 and 18.5) around a target in its hole (label 2) and
+    inside another target (label 3): with a 2 px tolerance the inner edge's cracks lie
+    within it of the outline too, but they step inwards and are never taken for it; the
+    cracks towards the outer target step outwards and are."""
+    y, x = np.mgrid[:72, :84]
+    r = np.hypot(x - C[0], y - C[1])
+    lab = np.full(r.shape, 3, np.int16)
+    lab[r <= R_OUT] = 1
+    lab[r <= R_OUT - 1.5] = 2
+    tab = CrackTable(lab, (0, 0))
+    cand = CrackCandidates(tab.of(1, [0])[0])
+    for j in (2, 3):
+        cand.add_pair(j, *tab.of(1, [j])[j])
+    cand.freeze()
+    outer = Ellipse(C[0], C[1], R_OUT**2, 0.0, R_OUT**2, "px")
+    inner_cracks, outer_cracks = (slice(*cand.segments[j]) for j in (2, 3))
+    d_in = np.abs(np.hypot(cand.x - C[0], cand.y - C[1]) - R_OUT)[inner_cracks]
+    assert np.all(d_in < 2.0)  # all within the tolerance of the outline
+    on, _ = cand.classify(outer, None, tol=2.0)
+    assert not on[inner_cracks].any() and on[outer_cracks].all()
