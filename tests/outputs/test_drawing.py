@@ -10,7 +10,7 @@ from vs_mujoco.outputs.drawing import draw_ellipse, draw_extremes, put_text
 E = Ellipse.from_axes(80.3, 60.7, 40.0, 22.0, np.radians(30.0), units="px")
 
 
-def _distance_to_outline(xs, ys, e, n=20000):
+def _distance_to_outline(xs, ys, e, n=5000):
     """Each pixel's distance [px] to a dense sampling of the ellipse's outline (brute force,
     from the parametric form written out: centre + R(angle) diag(a, b) (cos t, sin t))."""
     a, b = e.semi_axes
