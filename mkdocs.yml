@@ -82,7 +82,7 @@ nav:
       - Sensors and feature sets: results/sensor-study.md
       - Performance: results/performance.md
   - Known limitations: limitations.md
-  - Architecture and contributing: architecture.md
+  - Architecture: architecture.md
   - Contributing: contributing.md
   - API reference:
       - geometry: api/geometry.md
