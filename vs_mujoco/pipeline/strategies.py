@@ -5,8 +5,9 @@ pipeline estimates the displacement, hands the strategy a :class:`StrategyTask` 
 controller's kinematics and views, the estimate) and servos the arm along the
 :class:`~vs_mujoco.servo.reference.Reference` of the :class:`Prepared` it returns. Three are
 registered: ``planned`` (the paper's planned path), ``ibvs`` (classical IBVS straight to the
-desired features) and ``straight`` (the unplanned straight camera path, b = d = 0, tracked like
-the planned one).
+desired features), ``straight`` (the unplanned straight camera path, b = d = 0, tracked like
+the planned one) and ``pbvs`` (position-based visual servoing to the VVS estimate's pose,
+:mod:`vs_mujoco.servo.pbvs`).
 
 A user's own strategy is chosen by its import path, ``package.module:Name`` (on the command
 line: ``vs-mujoco run SCENE --strategy package.module:Name``; ``compare`` and ``sweep`` take the
@@ -28,6 +29,7 @@ from vs_mujoco.planning.plan import Plan
 from vs_mujoco.planning.scene_planner import plan_scene
 from vs_mujoco.planning.trajectory import time_law, timed_reference
 from vs_mujoco.scene.settings import Scene
+from vs_mujoco.servo.pbvs import pbvs_reference
 from vs_mujoco.servo.records import Status
 from vs_mujoco.servo.reference import Reference
 from vs_mujoco.sim.robot import Kinematics
@@ -156,11 +158,36 @@ class Planned:
         return Prepared(ref, tracked.path, plan, straight)
 
 
+@dataclass(frozen=True)
+class Pbvs:
+    """Position-based visual servoing: the camera driven to the VVS estimate's pose by the
+    classical PBVS law (translation and theta u, :func:`~vs_mujoco.servo.pbvs.pbvs_twist`, at
+    ``controller.gain`` within ``controller.max_camera_speed`` and
+    ``max_camera_rotation_speed``), with no image-space constraint: the loop tracks the
+    features of that motion with its twist fed forward, then converges to the measured
+    desired features. A motion that takes a target behind the camera ends the run with
+    ``target_lost`` before the loop."""
+
+    name: str = "pbvs"
+    stage: str = ""
+
+    def prepare(self, task: StrategyTask) -> Prepared:
+        rep, cfg = task.estimate, task.scene.controller
+        try:
+            ref = pbvs_reference(rep.estimate.T, rep.model, rep.layout, rep.s_desired, cfg.gain,
+                                 cfg.max_camera_speed, cfg.max_camera_rotation_speed)
+        except ProjectionError as e:
+            return Prepared(None, status=Status.TARGET_LOST,
+                            message=f"the PBVS motion takes a target out of view: {e}")
+        return Prepared(ref)
+
+
 #: the strategies every run can name
 BUILTIN: dict[str, Strategy] = {
     "planned": Planned(),
     "ibvs": Ibvs(),
     "straight": Planned(name="straight", tracked="straight"),
+    "pbvs": Pbvs(),
 }
 _REGISTRY: dict[str, Strategy] = dict(BUILTIN)
 
