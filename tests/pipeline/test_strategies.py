@@ -32,12 +32,13 @@ def examples_on_path(monkeypatch):
     monkeypatch.syspath_prepend(str(EXAMPLES))
 
 
-def test_the_builtin_names_resolve_to_the_three_strategies():
-    assert registered()[:3] == ("planned", "ibvs", "straight")
-    for name in ("planned", "ibvs", "straight"):
+def test_the_builtin_names_resolve_to_the_four_strategies():
+    assert registered()[:4] == ("planned", "ibvs", "straight", "pbvs")
+    for name in ("planned", "ibvs", "straight", "pbvs"):
         assert resolve_strategy(name).name == name
     assert resolve_strategy("straight").stage == "planning"
     assert resolve_strategy("ibvs").stage == ""
+    assert resolve_strategy("pbvs").stage == ""
 
 
 @pytest.mark.parametrize("spec, words", [
@@ -84,6 +85,30 @@ def test_a_strategy_object_runs_as_its_builtin_twin():
     assert a.record.frames == b.record.frames
     for key in ("q", "t", "features_measured_px"):
         np.testing.assert_array_equal(a.loop.record[key], b.loop.record[key])
+
+
+def test_pbvs_tracks_the_law_to_the_estimated_pose():
+    """The pbvs strategy's reference is the PBVS motion to the VVS estimate's pose (its rows
+    at the closed-form poses, projected), and the run converges on the quick scene; the
+    camera's executed path stays near the straight line the law moves it on."""
+    from vs_mujoco.geometry.targets import project_targets, stacked_features
+    from vs_mujoco.servo.pbvs import pbvs_poses
+
+    scene = load_scene(SCENES / "quick.toml")
+    r = run_pipeline(scene, strategy="pbvs")
+    assert r.record.strategy == "pbvs" and r.status == Status.CONVERGED, r.record.message
+    ref, rep, cfg = r.reference, r.estimate, scene.controller
+    poses = pbvs_poses(rep.estimate.T, ref.t, cfg.gain, cfg.max_camera_speed,
+                       cfg.max_camera_rotation_speed)
+    k = len(ref.t) // 2
+    np.testing.assert_allclose(
+        ref.features[k], stacked_features(project_targets(rep.model, poses[k]), rep.layout)[0],
+        atol=1e-12)
+    # the executed camera positions (world) lie near the segment between the two ends
+    p = r.loop.record["T_world_camera"][:, :3, 3]
+    d = p[-1] - p[0]
+    off = np.linalg.norm(np.cross(p - p[0], d / np.linalg.norm(d)), axis=1)
+    assert np.max(off) < 0.1 * np.linalg.norm(d)
 
 
 def test_the_worked_example_feature_line(examples_on_path):

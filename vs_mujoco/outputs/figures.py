@@ -239,7 +239,8 @@ def estimate_figures(name: str, rep: EstimateReport, intr: Intrinsics,
 
 
 #: the sweep's strategies as the figures name them
-STRATEGY_LABELS = {"planned": "planned", "baseline": "classical IBVS", "straight": "straight path"}
+STRATEGY_LABELS = {"planned": "planned", "baseline": "classical IBVS", "straight": "straight path",
+                   "pbvs": "PBVS"}
 
 
 def success_figure(summaries: list[dict], png: Path) -> Path:

@@ -75,6 +75,8 @@ def pbvs_decay(t: np.ndarray, gain: float, cap: float) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     s1 = min(1.0, cap / gain)  # below s1 the limits no longer bind
     t1 = (1.0 - s1) / cap if s1 < 1.0 else 0.0
+    if t1 == 0.0:
+        return s1 * np.exp(-gain * t)
     return np.where(t < t1, 1.0 - cap * t, s1 * np.exp(-gain * (t - t1)))
 
 

@@ -49,7 +49,7 @@ def runs_for(strategies: list[str] | tuple[str, ...] | None) -> tuple[tuple[str,
             raise InvalidArgumentError(f"strategy name {label!r} cannot name a folder")
     return runs
 _NAMES = {"planned": "the planned path", "ibvs": "classical IBVS",
-          "straight": "the straight camera path"}
+          "straight": "the straight camera path", "pbvs": "PBVS"}
 
 
 def strategy_name(strategy: str) -> str:
