@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "vs_mujoco"
 
 #: bottom to top; a module of layer k may import from layers 0..k
 LAYERS = ("exceptions", "geometry", "scene", "perception", "sim", "servo", "planning",
-          "pipeline", "outputs", "studies", "cli")
+          "pipeline", "outputs", "studies", "envs", "cli")
 
 
 def _layer(module: str) -> str:

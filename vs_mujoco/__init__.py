@@ -13,6 +13,7 @@ One sub-package per layer; a package imports only from the packages before it in
     pipeline     the stages chained into a run, the strategies
     outputs      the files of a run: JSON, figures, video, recording, reports
     studies      compare, random scenes, families, sweeps, robustness
+    envs         the Gymnasium environment (the ``envs`` extra)
     cli          the ``vs-mujoco`` command
 
 The data flow of a run::

@@ -74,8 +74,8 @@ from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker
 from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from vs_mujoco.sim.simulation import Simulation
 
-__all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "next_windows",
-           "servo_loop"]
+__all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "close_frame",
+           "finish_loop", "next_windows", "open_frame", "servo_loop", "start_loop"]
 
 #: The search window of the next frame's extraction: the ellipses' boxes grown by this many px
 #: plus WINDOW_MOTION_FACTOR times their largest motion over the last frame. A window too small
@@ -151,13 +151,21 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         progress: called with (segment, num_seg) each frame.
     """
     with signals.deferred():
-        return _servo_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
+        ctx, st = start_loop(sim, scene, kin, ref, layout, rng, noise_px, on_frame, progress)
+        t_start = time.perf_counter()
+        while _frame(ctx, st):
+            pass
+        return finish_loop(ctx, st, t_start)
 
 
-def _servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
-                layout: FeatureLayout, rng: np.random.Generator, noise_px: float | None,
-                on_frame: Callable[[int, np.ndarray, list[Detection], dict], None] | None,
-                progress: Callable[[int, int], None] | None) -> LoopResult:
+def start_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
+               layout: FeatureLayout, rng: np.random.Generator, noise_px: float | None = None,
+               on_frame: Callable[[int, np.ndarray, list[Detection], dict], None] | None = None,
+               progress: Callable[[int, int], None] | None = None
+               ) -> tuple[LoopContext, LoopState]:
+    """The run's fixed context and its state before frame 0 (:func:`servo_loop`'s arguments);
+    each frame is then :func:`open_frame` and :func:`close_frame`, and :func:`finish_loop`
+    the result (:class:`vs_mujoco.servo.stepper.ServoStepper` runs them one at a time)."""
     cfg = scene.controller
     period = 1.0 / cfg.camera_rate_hz
     tracker = Tracker(ref, cfg)
@@ -186,15 +194,19 @@ def _servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         rows={k: [] for k in RECORD_FIELDS},
         stage=dict.fromkeys(("render", "extract", "control", "physics", "record", "video"),
                             0.0))
-    t_start = time.perf_counter()
-    while _frame(ctx, st):
-        pass
-    return _finish(ctx, st, t_start)
+    return ctx, st
 
 
 def _frame(ctx: LoopContext, st: LoopState) -> bool:
     """One frame: render, extract, decide the command, record, show, then step the physics
     (or brake); False once the loop ends."""
+    return close_frame(ctx, st, open_frame(ctx, st))
+
+
+def open_frame(ctx: LoopContext, st: LoopState) -> FrameState:
+    """A frame's first part: render, extract and decide the command (the frame's state:
+    its image, detections, features, twist and joint command; ``st.status`` set when the
+    run ends here)."""
     t0 = time.perf_counter()
     q = ctx.sim.q
     img = ctx.sim.render_camera()
@@ -206,13 +218,19 @@ def _frame(ctx: LoopContext, st: LoopState) -> bool:
     t2 = time.perf_counter()
     fr = _new_frame(ctx, st, q, img, dets)
     _decide(ctx, st, fr)
+    st.stage["render"] += t1 - t0
+    st.stage["extract"] += t2 - t1
+    st.stage["control"] += time.perf_counter() - t2
+    return fr
+
+
+def close_frame(ctx: LoopContext, st: LoopState, fr: FrameState) -> bool:
+    """A frame's second part, after :func:`open_frame`: record it, show it, then step the
+    physics under its command (or brake); False once the loop ends."""
     t3 = time.perf_counter()
     row, emax = _record(ctx, st, fr)
     t4 = time.perf_counter()
     _show(ctx, st, fr, row)
-    st.stage["render"] += t1 - t0
-    st.stage["extract"] += t2 - t1
-    st.stage["control"] += t3 - t2
     st.stage["record"] += t4 - t3
     st.stage["video"] += time.perf_counter() - t4
     return _step(ctx, st, fr, emax)
@@ -364,8 +382,9 @@ def _step(ctx: LoopContext, st: LoopState, fr: FrameState, emax: float) -> bool:
     return True
 
 
-def _finish(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:
-    """Stop the arm, and the result: the record's arrays with the evaluation fields."""
+def finish_loop(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:
+    """Stop the arm, and the result: the record's arrays with the evaluation fields
+    (``t_start``: the loop's start, :func:`time.perf_counter`)."""
     ctx.sim.stop()
     t_eval = time.perf_counter()
     record = record_arrays(st.rows, ctx.scene, ctx.layout, ctx.kin)
