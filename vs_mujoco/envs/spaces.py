@@ -2,11 +2,14 @@
 (:class:`vs_mujoco.envs.visual_servo.VisualServoEnv`).
 
 Observation (a ``Dict``; pixel coordinates of the *estimated* intrinsics, the pixels the
-controller aims at):
+controller aims at). Its arrays have room for ``slots`` targets of ``per_target`` features
+each (a family's scenes have 2 or 3 rings: 3 slots); the slots past the scene's targets are 0
+and ``present`` says which hold one:
 
 - ``image``: the camera image (H, W, 3) uint8 (left out with ``image=False``);
 - ``features_px``: (F,) the measured features the controller has at this frame (after the
   sensor's latency), 0 where none (NaN-free);
+- ``present``: (T,) 1 for each slot that holds a target;
 - ``measured``: (T,) 1 for each target whose features are in ``features_px``;
 - ``desired_px``: (F,) the desired features (the measured desired view);
 - ``target_status``: (T,) each target's extraction status this frame, an index into
@@ -31,11 +34,13 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.frames import pose_error
 from vs_mujoco.perception.extraction import STATUSES
 from vs_mujoco.servo.stepper import ServoStepper
 
-__all__ = ["RewardWeights", "observation", "observation_space", "reward", "step_info"]
+__all__ = ["RewardWeights", "feature_error_px", "observation", "observation_space",
+           "per_target_features", "reward", "step_info"]
 
 
 @dataclass(frozen=True)
@@ -52,12 +57,14 @@ def _box(n: int) -> gym.spaces.Box:
     return gym.spaces.Box(-np.inf, np.inf, (n,), np.float64)
 
 
-def observation_space(height: int, width: int, n_features: int, n_targets: int, *,
+def observation_space(height: int, width: int, per_target: int, n_targets: int, *,
                       image: bool, reference: bool) -> gym.spaces.Dict:
-    """The observation space for an image of ``height`` x ``width`` px, ``n_features``
-    features of ``n_targets`` targets."""
+    """The observation space for an image of ``height`` x ``width`` px and ``n_targets``
+    target slots of ``per_target`` features."""
+    n_features = per_target * n_targets
     parts: dict[str, gym.spaces.Space] = {
         "features_px": _box(n_features), "measured": gym.spaces.MultiBinary(n_targets),
+        "present": gym.spaces.MultiBinary(n_targets),
         "desired_px": _box(n_features),
         "target_status": gym.spaces.MultiDiscrete([len(STATUSES)] * n_targets),
         "q": _box(7), "qdot": _box(7)}
@@ -68,26 +75,47 @@ def observation_space(height: int, width: int, n_features: int, n_targets: int, 
     return gym.spaces.Dict(parts)
 
 
-def observation(stepper: ServoStepper, qdot: np.ndarray, *, image: bool,
-                reference: bool) -> dict[str, np.ndarray]:
+def per_target_features(layout: FeatureLayout) -> int:
+    """The most features one target of ``layout`` has."""
+    return int(np.max(np.bincount(layout.target_index))) if layout.size else 0
+
+
+def _slotted(values: np.ndarray, layout: FeatureLayout, per_target: int,
+             n_targets: int) -> np.ndarray:
+    """(n_targets * per_target,) ``values`` (F,) per target in its slot, 0 elsewhere."""
+    out = np.zeros(n_targets * per_target)
+    for i in range(int(np.max(layout.target_index)) + 1 if layout.size else 0):
+        v = values[layout.target_index == i]
+        out[i * per_target:i * per_target + len(v)] = v
+    return out
+
+
+def observation(stepper: ServoStepper, qdot: np.ndarray, *, per_target: int, n_targets: int,
+                image: bool, reference: bool) -> dict[str, np.ndarray]:
     """The observation of the stepper's current frame (``qdot`` (7,): the joint velocities
-    then)."""
+    then) in ``n_targets`` slots of ``per_target`` features."""
     ctx, fr = stepper.ctx, stepper.frame
     layout, intr = ctx.layout, ctx.intr_est
+
+    def slots(v: np.ndarray) -> np.ndarray:
+        return _slotted(v, layout, per_target, n_targets)
+
+    def per_slot(v: list[int]) -> np.ndarray:
+        return np.array(v + [0] * (n_targets - len(v)), dtype=np.int64)
+
     s_px = layout.to_pixels(fr.s, intr)
     finite = np.isfinite(s_px)
-    measured = np.array([bool(np.all(finite[layout.target_index == i]))
-                         for i in range(len(fr.dets))], dtype=np.int8)
-    obs = {"features_px": np.where(finite, s_px, 0.0),
-           "measured": measured,
-           "desired_px": layout.to_pixels(stepper.state.tracker.ref.features[-1], intr),
-           "target_status": np.array([STATUSES.index(d.status) for d in fr.dets],
-                                     dtype=np.int64),
+    obs = {"features_px": slots(np.where(finite, s_px, 0.0)),
+           "measured": per_slot([int(np.all(finite[layout.target_index == i]))
+                                 for i in range(len(fr.dets))]).astype(np.int8),
+           "present": per_slot([1] * len(fr.dets)).astype(np.int8),
+           "desired_px": slots(layout.to_pixels(stepper.state.tracker.ref.features[-1], intr)),
+           "target_status": per_slot([STATUSES.index(d.status) for d in fr.dets]),
            "q": np.array(fr.q, dtype=np.float64), "qdot": np.array(qdot, dtype=np.float64)}
     if image:
         obs["image"] = np.ascontiguousarray(fr.img, dtype=np.uint8)
     if reference:
-        obs["reference_px"] = layout.to_pixels(fr.s_star, intr)
+        obs["reference_px"] = slots(layout.to_pixels(fr.s_star, intr))
     return obs
 
 

@@ -30,6 +30,7 @@ from vs_mujoco.envs.spaces import (
     RewardWeights,
     observation,
     observation_space,
+    per_target_features,
     reward,
     step_info,
 )
@@ -46,10 +47,12 @@ from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views, resolve_views
 
-__all__ = ["ACTIONS", "VisualServoEnv"]
+__all__ = ["ACTIONS", "MAX_TARGETS", "VisualServoEnv"]
 
 #: the action kinds: a camera twist (6,) or joint velocities (7,)
 ACTIONS = ("twist", "joint_velocities")
+#: the target slots of a family's observation: its scenes have at most 3 targets
+MAX_TARGETS = 3
 
 
 class VisualServoEnv(gym.Env):
@@ -115,9 +118,10 @@ class VisualServoEnv(gym.Env):
 
     def _set_spaces(self, scene: Scene) -> None:
         intr, cfg = scene.camera.intrinsics, scene.controller
-        self._layout_size = layout_for(scene.targets, scene.features).size
+        self._per_target = per_target_features(layout_for(scene.targets, scene.features))
+        self._slots = len(scene.targets) if self.family is None else MAX_TARGETS
         self.observation_space = observation_space(
-            intr.height, intr.width, self._layout_size, len(scene.targets),
+            intr.height, intr.width, self._per_target, self._slots,
             image=self.with_image, reference=self.with_reference)
         if self.action_kind == "twist":
             hi = np.array([cfg.max_camera_speed] * 3 + [cfg.max_camera_rotation_speed] * 3)
@@ -138,10 +142,11 @@ class VisualServoEnv(gym.Env):
             noise_seed = self.scene.camera.seed
         else:
             noise_seed = self.scene.camera.seed if seed is None else int(seed)
-        if layout_for(self.scene.targets, self.scene.features).size != self._layout_size:
+        if len(self.scene.targets) > self._slots or per_target_features(
+                layout_for(self.scene.targets, self.scene.features)) > self._per_target:
             raise InvalidArgumentError(
-                f"scene {self.scene.path} has {len(self.scene.targets)} targets of another "
-                "feature layout than the environment's spaces: make one environment per layout")
+                f"scene {self.scene.path} has more targets or features per target than the "
+                "environment's spaces: make one environment per kind of scene")
         self._start(noise_seed)
         return self._observe(), self._info()
 
@@ -198,6 +203,7 @@ class VisualServoEnv(gym.Env):
     def _observe(self) -> dict[str, np.ndarray]:
         if self.stepper is not None:
             return observation(self.stepper, self._sim.qdot if self._sim else np.zeros(7),
+                               per_target=self._per_target, n_targets=self._slots,
                                image=self.with_image, reference=self.with_reference)
         space = self.observation_space
         assert isinstance(space, gym.spaces.Dict)

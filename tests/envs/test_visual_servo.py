@@ -1,0 +1,174 @@
+"""The Gymnasium environment: the checker, the built-in laws as policies against the command
+line's runs, seeding, replaced commands and bad arguments."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import SCENES
+from gymnasium.utils.env_checker import check_env
+
+import vs_mujoco.envs  # noqa: F401 -- registers the environment
+from vs_mujoco.cli.main import main
+from vs_mujoco.envs import ENV_ID, VisualServoEnv
+from vs_mujoco.exceptions import InvalidArgumentError
+from vs_mujoco.perception.extraction import STATUSES
+from vs_mujoco.pipeline.run import run_pipeline
+from vs_mujoco.scene.loader import load_scene
+
+QUICK = SCENES / "quick.toml"
+
+
+def _episode(env, policy, seed=None, max_steps=2000):
+    """Run one episode; (observations, rewards, last info, terminated, truncated)."""
+    obs, info = env.reset(seed=seed)
+    seen, rewards = [obs], []
+    for _ in range(max_steps):
+        obs, r, term, trunc, info = env.step(policy(obs, info))
+        seen.append(obs)
+        rewards.append(r)
+        if term or trunc:
+            return seen, rewards, info, term, trunc
+    raise AssertionError("the episode did not end")
+
+
+def law(obs, info):
+    """The loop's own law as the policy: the twist it would send now."""
+    return info["law_twist"]
+
+
+def test_check_env_passes():
+    env = VisualServoEnv(QUICK)
+    check_env(env, skip_render_check=False)
+    env.close()
+
+
+def test_ibvs_policy_gives_the_command_lines_run(tmp_path):
+    """Classical IBVS as the policy: the same status, frames, per-frame joints and features
+    and final error as ``vs-mujoco run --strategy ibvs`` on the same scene and seed."""
+    assert main(["run", str(QUICK), "--strategy", "ibvs", "--out", str(tmp_path / "cli"),
+                 "--quiet"]) == 0
+    cli = json.loads((tmp_path / "cli" / "result.json").read_text())
+    traj = np.load(tmp_path / "cli" / "trajectory.npz")
+    env = gym.make(ENV_ID, scene=str(QUICK), strategy="ibvs")
+    seen, rewards, info, term, trunc = _episode(env, law)
+    res = env.unwrapped.stepper.result
+    assert term and not trunc and info["status"] == cli["status"] == "converged"
+    assert info["result"]["frames"] == cli["frames"] == len(traj["t"])
+    assert info["result"]["final_error_px"] == cli["final_error_px"]
+    for key in ("q", "qdot_cmd", "features_measured_px", "twist", "T_world_camera"):
+        np.testing.assert_array_equal(res.record[key], traj[key], err_msg=key)
+    # each step's observation is the frame the command line's run recorded there
+    n = len(seen) - 1
+    np.testing.assert_array_equal(np.array([o["q"] for o in seen[:n]]), traj["q"][:n])
+    assert rewards[-1] > 0  # the convergence bonus
+    env.close()
+
+
+def test_planned_reference_as_policy_gives_the_planned_run():
+    """The planned strategy's law as the policy (the reference exposed in the observation):
+    the same run as the pipeline's planned one, frame for frame."""
+    scene = load_scene(QUICK)
+    ref_run = run_pipeline(scene, strategy="planned")
+    env = VisualServoEnv(QUICK, strategy="planned", reference=True, image=False)
+    seen, _, info, term, _ = _episode(env, law)
+    res = env.unwrapped.stepper.result
+    assert info["status"] == ref_run.status == "converged" and term
+    assert res.frames == ref_run.loop.frames
+    np.testing.assert_array_equal(res.record["q"], ref_run.loop.record["q"])
+    np.testing.assert_array_equal(res.record["features_desired_px"][:len(seen) - 1],
+                                  np.array([o["reference_px"] for o in seen[:-1]]))
+    assert info["result"]["final_error_px"] == ref_run.record.final_error_px
+    env.close()
+
+
+def test_reset_with_a_seed_is_reproducible_bit_for_bit():
+    env = VisualServoEnv(QUICK)
+    rng_actions = np.random.default_rng(3).uniform(-0.05, 0.05, (6, 6))
+
+    def run(seed):
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for a in rng_actions:
+            out.append(env.step(a)[0])
+        return out
+
+    a, b, c = run(11), run(11), run(12)
+    for oa, ob in zip(a, b, strict=True):
+        for k in oa:
+            np.testing.assert_array_equal(oa[k], ob[k], err_msg=k)
+    # another noise seed: other measured features
+    assert not np.array_equal(a[2]["features_px"], c[2]["features_px"])
+    env.close()
+
+
+def test_the_action_replaces_the_law():
+    """A zero twist keeps the camera where it is (the error stays; the joints' null-space
+    motion goes on), and the record's twist is the action sent; joint velocities are clipped
+    to the limits."""
+    env = VisualServoEnv(QUICK, image=False)
+    obs, info = env.reset()
+    e0 = info["final_error_px"]
+    assert np.linalg.norm(info["law_twist"]) > 0
+    for _ in range(10):
+        obs, _, term, trunc, info = env.step(np.zeros(6))
+    assert not (term or trunc) and abs(info["final_error_px"] - e0) < 3.0
+    rec = env.unwrapped.stepper.state.rows
+    assert all(not np.any(t) for t in rec["twist"][:10])
+    p = np.array([T[:3, 3] for T in rec["T_world_camera"]])
+    assert np.max(np.linalg.norm(p - p[0], axis=1)) < 2e-3
+    assert np.max(np.abs(obs["qdot"])) > 1e-3  # the self-motion
+    env.close()
+    env = VisualServoEnv(QUICK, image=False, action="joint_velocities")
+    env.reset()
+    big = np.full(7, 100.0)
+    env.step(big)
+    sent = env.unwrapped.stepper.state.rows["qdot_cmd"][0]
+    v_max = env.unwrapped.stepper.ctx.kin.v_max
+    assert np.all(np.abs(sent) <= v_max + 1e-12) and np.any(np.isclose(np.abs(sent), v_max))
+    env.close()
+
+
+def test_observation_is_nan_free_with_a_mask():
+    env = VisualServoEnv(QUICK)
+    obs, _ = env.reset()
+    assert obs["image"].dtype == np.uint8 and obs["image"].shape == (240, 320, 3)
+    # frame 0: the measurement arrives at once (no latency), every target ok
+    assert np.all(obs["measured"] == 1) and np.all(obs["target_status"] == STATUSES.index("ok"))
+    assert np.all(np.isfinite(obs["features_px"])) and env.observation_space.contains(obs)
+    frame = env.render()
+    assert frame is None  # no render mode
+    env.close()
+    env = VisualServoEnv(QUICK, render_mode="rgb_array")
+    obs, _ = env.reset()
+    frame = env.render()
+    assert frame.shape == obs["image"].shape and not np.array_equal(frame, obs["image"])
+    env.close()
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({}, "a scene or a family"),
+    ({"scene": QUICK, "family": "fov"}, "a scene or a family"),
+    ({"scene": QUICK, "action": "torque"}, "action must be one of"),
+    ({"scene": QUICK, "render_mode": "human"}, "render_mode"),
+    ({"family": "nope"}, "family must be one of"),
+    ({"scene": QUICK, "strategy": "nope"}, "unknown strategy"),
+])
+def test_bad_arguments_are_refused(kwargs, words):
+    with pytest.raises(InvalidArgumentError, match=words):
+        VisualServoEnv(**kwargs)
+
+
+def test_a_family_env_makes_one_scene_per_seed(tmp_path):
+    env = VisualServoEnv(family="rotation", kind="circles", seed=9400, image=False,
+                         scene_dir=tmp_path)
+    assert env.scene.name == "rotation_circles_09400"
+    env.reset()
+    assert env.scene.name == "rotation_circles_09400"
+    env.reset()
+    assert env.scene.name == "rotation_circles_09401"
+    env.reset(seed=9400)
+    assert env.scene.name == "rotation_circles_09400"
+    env.step(env.action_space.sample())
+    env.close()
