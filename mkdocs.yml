@@ -68,6 +68,7 @@ nav:
       - Output files: guide/outputs.md
       - Watching a run: guide/watching-a-run.md
       - Reliability: guide/reliability.md
+      - The Gymnasium environment: guide/environment.md
   - Method:
       - Features and interaction matrices: method/features.md
       - Extraction from images: method/extraction.md
@@ -93,5 +94,6 @@ nav:
       - pipeline: api/pipeline.md
       - outputs: api/outputs.md
       - studies: api/studies.md
+      - envs: api/envs.md
       - cli and exceptions: api/cli.md
   - Changelog: changelog.md
