@@ -172,3 +172,21 @@ def test_a_family_env_makes_one_scene_per_seed(tmp_path):
     assert env.scene.name == "rotation_circles_09400"
     env.step(env.action_space.sample())
     env.close()
+
+
+def test_a_non_finite_action_ends_the_episode_as_diverged_and_sends_nothing_non_finite():
+    env = VisualServoEnv(QUICK, image=False)
+    env.reset()
+    env.step(env.unwrapped.stepper.law_twist)
+    _, _, term, trunc, info = env.step(np.array([0.01, np.nan, 0, 0, 0, 0]))
+    assert term and not trunc and info["status"] == "diverged"
+    assert "non-finite camera twist" in info["message"]
+    rec = env.unwrapped.stepper.result.record
+    assert np.all(np.isfinite(rec["qdot_cmd"])) and not np.any(rec["qdot_cmd"][-1])
+    assert rec["braking"][1] and info["result"]["end_frame"] == 1
+    with pytest.raises(InvalidArgumentError, match="call reset"):
+        env.step(np.zeros(6))
+    with pytest.raises(InvalidArgumentError, match="shape"):
+        env.reset()
+        env.step(np.zeros(5))
+    env.close()
