@@ -111,6 +111,15 @@ def test_pbvs_tracks_the_law_to_the_estimated_pose():
     assert np.max(off) < 0.1 * np.linalg.norm(d)
 
 
+def test_compare_and_sweep_name_pbvs_as_a_run_of_its_own():
+    from vs_mujoco.outputs.figures import STRATEGY_LABELS
+    from vs_mujoco.studies.compare import RUNS, runs_for, strategy_name
+
+    assert runs_for(["pbvs", "ibvs"]) == (("pbvs", "pbvs"), ("baseline", "ibvs"))
+    assert runs_for(None) == RUNS and "pbvs" not in dict(RUNS).values()  # the default: three
+    assert strategy_name("pbvs") == "PBVS" and STRATEGY_LABELS["pbvs"] == "PBVS"
+
+
 def test_the_worked_example_feature_line(examples_on_path):
     """The example's reference is the straight line between the end features (checked
     against its own arithmetic, row by row), and the run converges."""
