@@ -2,6 +2,7 @@
 line's runs, seeding, replaced commands and bad arguments."""
 
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -39,8 +40,17 @@ def law(obs, info):
 
 
 def test_check_env_passes():
-    env = VisualServoEnv(QUICK)
+    """Gymnasium's checker, its render check included (the environment made through
+    ``gymnasium.make``, so that it has a spec to make the other render modes from)."""
+    env = gym.make(ENV_ID, scene=str(QUICK), render_mode="rgb_array").unwrapped
     check_env(env, skip_render_check=False)
+    env.close()
+
+
+def test_make_imports_the_package_by_its_module_form():
+    env = gym.make(f"vs_mujoco.envs:{ENV_ID}", scene=str(QUICK), image=False)
+    assert isinstance(env.unwrapped, VisualServoEnv)
+    assert env.observation_space["features_px"].shape == (9,)  # 3 spheres, 3 features each
     env.close()
 
 
@@ -137,14 +147,29 @@ def test_observation_is_nan_free_with_a_mask():
     # frame 0: the measurement arrives at once (no latency), every target ok
     assert np.all(obs["measured"] == 1) and np.all(obs["target_status"] == STATUSES.index("ok"))
     assert np.all(np.isfinite(obs["features_px"])) and env.observation_space.contains(obs)
-    frame = env.render()
-    assert frame is None  # no render mode
+    assert env.render() is None  # no render mode
     env.close()
+
+
+def test_render_gives_the_videos_composed_frame_and_leaves_no_file():
+    """The video's frame: the camera panel scaled to the video's height (its width in
+    proportion) beside the external view, the live strip below; the writer's file is removed
+    when the episode ends."""
+    from vs_mujoco.outputs.video import VIDEO_HEIGHT, external_size
+
     env = VisualServoEnv(QUICK, render_mode="rgb_array")
-    obs, _ = env.reset()
+    _, info = env.reset()
+    env.step(info["law_twist"])
     frame = env.render()
-    assert frame.shape == obs["image"].shape and not np.array_equal(frame, obs["image"])
+    cam_w = round(320 * VIDEO_HEIGHT / 240)
+    assert frame.dtype == np.uint8 and frame.shape[0] > VIDEO_HEIGHT
+    assert frame.shape[1] - cam_w - external_size(VIDEO_HEIGHT)[0] in range(8)  # padding
+    folder = env.unwrapped._tmp.name
+    assert len(list(Path(folder).iterdir())) == 1
+    env.reset()
+    assert not list(Path(folder).iterdir())
     env.close()
+    assert not Path(folder).exists()
 
 
 @pytest.mark.parametrize("kwargs, words", [

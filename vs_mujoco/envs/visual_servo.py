@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from vs_mujoco.envs.rendering import FrameComposer
 from vs_mujoco.envs.spaces import (
     RewardWeights,
     observation,
@@ -35,7 +36,6 @@ from vs_mujoco.envs.spaces import (
     step_info,
 )
 from vs_mujoco.exceptions import EstimationError, InvalidArgumentError, TargetNotVisibleError
-from vs_mujoco.outputs.drawing import draw_ellipse, put_text
 from vs_mujoco.pipeline.estimate import estimate_scene
 from vs_mujoco.pipeline.run import believed_kinematics, loop_summary
 from vs_mujoco.pipeline.strategies import Strategy, StrategyTask, get_strategy
@@ -106,6 +106,7 @@ class VisualServoEnv(gym.Env):
         self.scene = scene if isinstance(scene, Scene) else (
             load_scene(scene) if scene is not None else self._family_scene(seed))
         self._sim: Simulation | None = None
+        self._composer: FrameComposer | None = None
         self._sim_scene: Scene | None = None
         self.stepper: ServoStepper | None = None
         self._set_spaces(self.scene)
@@ -161,6 +162,7 @@ class VisualServoEnv(gym.Env):
     def _start(self, seed: int) -> None:
         """The run's stages before the loop (:func:`~vs_mujoco.pipeline.run.run_pipeline`'s),
         then the loop's frame 0; a stage that ends the run leaves no stepper and the status."""
+        self._close_composer()
         scene, sim = self.scene, self._simulation()
         kin_true = Kinematics(scene.camera.T_hand_camera)
         self.views: Views = resolve_views(scene, kin_true)
@@ -226,23 +228,23 @@ class VisualServoEnv(gym.Env):
         return info
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: the current camera image as the run's video draws it (the
-        measured ellipses black, the reference's white, the frame's caption); None
-        otherwise."""
+        """``rgb_array``: the run video's composed frame of the current camera frame
+        (:mod:`vs_mujoco.envs.rendering`); None otherwise or before the loop."""
         if self.render_mode != "rgb_array" or self.stepper is None:
             return None
-        fr, st = self.stepper.frame, self.stepper.state
-        img = np.array(fr.img, copy=True)
-        ref = st.tracker.ref
-        for e in ref.ellipses_px(self.stepper.ctx.intr_est)[fr.row_k]:
-            draw_ellipse(img, e, (255, 255, 255), 1)
-        for d in fr.dets:
-            if d.ellipse_px is not None:
-                draw_ellipse(img, d.ellipse_px, (0, 0, 0), 2)
-        put_text(img, f"frame {st.frame}  t = {fr.now:.2f} s", (8, 18))
-        return img
+        if self._composer is None:
+            if self._tmp is None:
+                self._tmp = tempfile.TemporaryDirectory(prefix="vs_mujoco_env_")
+            self._composer = FrameComposer(self.stepper, Path(self._tmp.name))
+        return self._composer.compose(self.stepper)
+
+    def _close_composer(self) -> None:
+        if self._composer is not None:
+            self._composer.close()
+            self._composer = None
 
     def close(self) -> None:
+        self._close_composer()
         if self._sim is not None:
             self._sim.close()
             self._sim = None
