@@ -21,13 +21,17 @@ from vs_mujoco.scene.loader import load_scene
 QUICK = SCENES / "quick.toml"
 
 
-def _episode(env, policy, seed=None, max_steps=2000):
-    """Run one episode; (observations, rewards, last info, terminated, truncated)."""
+def _episode(env, policy, seed=None, max_steps=2000, infos=None):
+    """Run one episode; (observations, rewards, last info, terminated, truncated); each
+    step's info appended to ``infos`` if given."""
     obs, info = env.reset(seed=seed)
     seen, rewards = [obs], []
+    infos = [] if infos is None else infos
+    infos.append(info)
     for _ in range(max_steps):
         obs, r, term, trunc, info = env.step(policy(obs, info))
         seen.append(obs)
+        infos.append(info)
         rewards.append(r)
         if term or trunc:
             return seen, rewards, info, term, trunc
@@ -62,7 +66,8 @@ def test_ibvs_policy_gives_the_command_lines_run(tmp_path):
     cli = json.loads((tmp_path / "cli" / "result.json").read_text())
     traj = np.load(tmp_path / "cli" / "trajectory.npz")
     env = gym.make(ENV_ID, scene=str(QUICK), strategy="ibvs")
-    seen, rewards, info, term, trunc = _episode(env, law)
+    infos = []
+    seen, rewards, info, term, trunc = _episode(env, law, infos=infos)
     res = env.unwrapped.stepper.result
     assert term and not trunc and info["status"] == cli["status"] == "converged"
     assert info["result"]["frames"] == cli["frames"] == len(traj["t"])
@@ -73,6 +78,9 @@ def test_ibvs_policy_gives_the_command_lines_run(tmp_path):
     n = len(seen) - 1
     np.testing.assert_array_equal(np.array([o["q"] for o in seen[:n]]), traj["q"][:n])
     assert rewards[-1] > 0  # the convergence bonus
+    # each step's FOV margin is the record's evaluation of that frame (evaluation.py)
+    np.testing.assert_allclose([i["fov_margin_px"] for i in infos[:n]],
+                               traj["fov_margin_px"][:n], rtol=0, atol=1e-9)
     env.close()
 
 
@@ -142,11 +150,12 @@ def test_the_action_replaces_the_law():
 
 def test_observation_is_nan_free_with_a_mask():
     env = VisualServoEnv(QUICK)
-    obs, _ = env.reset()
+    obs, info = env.reset()
     assert obs["image"].dtype == np.uint8 and obs["image"].shape == (240, 320, 3)
     # frame 0: the measurement arrives at once (no latency), every target ok
     assert np.all(obs["measured"] == 1) and np.all(obs["target_status"] == STATUSES.index("ok"))
     assert np.all(np.isfinite(obs["features_px"])) and env.observation_space.contains(obs)
+    assert info["fov_margin_px"] > 0
     assert env.render() is None  # no render mode
     env.close()
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vs_mujoco.geometry.targets import ellipse_margin_px
+from vs_mujoco.envs.spaces import fov_margin_px
 from vs_mujoco.outputs.run_video import EXTERNAL_CAPTION
 from vs_mujoco.outputs.video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
 from vs_mujoco.perception.sensor import image_point_map
@@ -52,14 +52,12 @@ class FrameComposer:
         T = ctx.sim.camera_pose()
         external = self._view.render(ctx.sim.data.qpos.copy(),
                                      frustum_polylines(T, scene.camera.intrinsics))
-        margins = [ellipse_margin_px(d.ellipse_px, scene.camera.intrinsics)
-                   if d.ellipse_px is not None else np.nan for d in fr.dets]
         err = float(np.max(np.abs(st.err))) if np.all(np.isfinite(st.err)) else float("nan")
         self._video.add(fr.img, external, [d.ellipse_px for d in fr.dets],
                         self._desired[fr.row_k], self._tracks,
                         [t.color for t in scene.targets],
                         f"frame {st.frame}  t = {fr.now:.2f} s  max error {err:.1f} px",
-                        point=(fr.now, err, float(np.min(margins)) if margins else np.nan))
+                        point=(fr.now, err, fov_margin_px(stepper)))
         return self._frames.pop()
 
     def close(self) -> None:

@@ -36,10 +36,11 @@ import numpy as np
 
 from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.frames import pose_error
+from vs_mujoco.geometry.targets import ellipse_margin_px
 from vs_mujoco.perception.extraction import STATUSES
 from vs_mujoco.servo.stepper import ServoStepper
 
-__all__ = ["RewardWeights", "feature_error_px", "observation", "observation_space",
+__all__ = ["RewardWeights", "feature_error_px", "fov_margin_px", "observation", "observation_space",
            "per_target_features", "reward", "step_info"]
 
 
@@ -141,13 +142,22 @@ def reward(stepper: ServoStepper, weights: RewardWeights, converged: bool) -> fl
                  + (weights.converged if converged else 0.0))
 
 
+def fov_margin_px(stepper: ServoStepper) -> float:
+    """The smallest margin [px] of the current frame's measured ellipses to the image border
+    (< 0: cut; NaN: a target without an ellipse), as the video's strip shows it."""
+    intr = stepper.ctx.scene.camera.intrinsics
+    m = [ellipse_margin_px(d.ellipse_px, intr) if d.ellipse_px is not None else np.nan
+         for d in stepper.frame.dets]
+    return float(np.min(m)) if m else float("nan")
+
+
 def step_info(stepper: ServoStepper, T_world_desired: np.ndarray) -> dict:
     """The step's info (result.json's names): ``status`` (None while the run goes on) and
     ``message``, ``frame``, ``t`` [s], ``error_px`` (the largest error to the tracked
-    features, NaN: none), ``final_error_px`` (to the desired ones), ``joint_limit_margin``
-    [rad], ``pose_error`` (the true camera pose to the true desired one: ``translation_m``,
-    ``rotation_rad``; evaluation only, never in the observation) and ``law_twist`` (6,): the
-    loop's own law's command at this frame."""
+    features, NaN: none), ``final_error_px`` (to the desired ones), ``fov_margin_px``
+    (:func:`fov_margin_px`), ``joint_limit_margin`` [rad], ``pose_error`` (the true camera
+    pose to the true desired one: ``translation_m``, ``rotation_rad``; evaluation only, never
+    in the observation) and ``law_twist`` (6,): the loop's own law's command at this frame."""
     ctx, st, fr = stepper.ctx, stepper.state, stepper.frame
     dt, dr = pose_error(ctx.sim.camera_pose(), T_world_desired)
     err = st.err
@@ -155,6 +165,7 @@ def step_info(stepper: ServoStepper, T_world_desired: np.ndarray) -> dict:
             "frame": st.frame, "t": fr.now,
             "error_px": float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else float("nan"),
             "final_error_px": feature_error_px(stepper),
+            "fov_margin_px": fov_margin_px(stepper),
             "joint_limit_margin": float(ctx.kin.limit_margin(fr.q)),
             "pose_error": {"translation_m": dt, "rotation_rad": dr},
             "law_twist": stepper.law_twist}
