@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                             help="planned (default): the planned path; ibvs: classical IBVS "
                             "straight to the desired features; straight: the unplanned "
                             "straight camera path (b = d = 0), tracked like the planned one; "
+                            "pbvs: classical position-based servoing to the VVS estimate's pose; "
                             "or your own as package.module:Name")
             sp.add_argument("--no-plan", action="store_true", help="the same as --strategy ibvs")
         if name == "compare":
@@ -165,8 +166,8 @@ def _default_out(args: argparse.Namespace) -> str:
 
 
 #: the help of compare's and sweep's --strategy
-STRATEGIES_HELP = ("a strategy to run (repeat it for several): planned, ibvs, straight, or your "
-                   "own as package.module:Name; default: planned, ibvs and straight")
+STRATEGIES_HELP = ("a strategy to run (repeat it for several): planned, ibvs, straight, pbvs, or "
+                   "your own as package.module:Name; default: planned, ibvs and straight")
 
 
 def main(argv: list[str] | None = None) -> int:
