@@ -179,7 +179,8 @@ def search_window(detections: list[Detection], shape: tuple[int, ...], margin_px
 
 def detect_targets(image: np.ndarray, targets: Sequence[Target], *, refine_iterations: int = 6,
                    window: Box | None = None, windows: Sequence[Box] | None = None,
-                   options: ExtractionOptions | None = None) -> list[Detection]:
+                   options: ExtractionOptions | None = None,
+                   full_image: Callable[[], np.ndarray] | None = None) -> list[Detection]:
     """Find every target of the scene in an RGB image (H, W, 3) uint8 and fit its ellipse.
 
     ``window`` (x0, y0, x1, y1; image px, half-open; e.g. from :func:`search_window`) limits
@@ -200,9 +201,13 @@ def detect_targets(image: np.ndarray, targets: Sequence[Target], *, refine_itera
 
     ``options`` (:class:`ExtractionOptions`): the colour boxes' widening for image noise, and
     the undistortion of every crack point before the fits (lens distortion).
+
+    ``full_image``: for an ``image`` whose pixels are only valid inside the windows (a
+    windowed render), the function that gives the whole image for the second, whole-image
+    search; without it ``image`` is searched again.
     """
     opts = options or ExtractionOptions()
-    crop = _label_targets(image, targets, window, windows, opts)
+    crop = _label_targets(image, targets, window, windows, opts, full_image)
     fits: list[OutlineFit | None] = [None] * len(targets)
     if crop.labels is not None:
         mark_enclosed_background(crop.labels)
@@ -213,10 +218,12 @@ def detect_targets(image: np.ndarray, targets: Sequence[Target], *, refine_itera
 
 
 def _label_targets(image: np.ndarray, targets: Sequence[Target], window: Box | None,
-                   windows: Sequence[Box] | None, opts: ExtractionOptions) -> LabelCrop:
+                   windows: Sequence[Box] | None, opts: ExtractionOptions,
+                   full_image: Callable[[], np.ndarray] | None = None) -> LabelCrop:
     """The label crop of the targets searched in their windows (``windows``, one per target,
     or ``window`` for all; the whole image by default), or in the whole image when a target
-    is not found in its window or reaches one of its edges."""
+    is not found in its window or reaches one of its edges (``full_image()`` then, if
+    given)."""
     H, W = image.shape[:2]
     n = len(targets)
     full = (0, 0, W, H)
@@ -226,7 +233,8 @@ def _label_targets(image: np.ndarray, targets: Sequence[Target], window: Box | N
     colors = [t.color for t in targets]
     crop = label_crop(image, colors, wins, opts.box_margin, opts.blur_px)
     if any(w != full for w in wins) and (crop.reaches_edge or any(b is None for b in crop.boxes)):
-        crop = label_crop(image, colors, [full], opts.box_margin, opts.blur_px)
+        whole = image if full_image is None else full_image()
+        crop = label_crop(whole, colors, [full], opts.box_margin, opts.blur_px)
     return crop
 
 

@@ -40,6 +40,10 @@ RECORD_FIELDS = {
     "braking": "(N,) True once the run has ended and the arm brakes to rest",
     "capture_frame": "(N,) the frame whose image the command used (camera.latency_frames "
                      "before; -1: no image had arrived, the previous twist was held)",
+    "render_kind": "(N,) what was rendered for the frame's image, index into "
+                   "sim.windowed.RENDER_KINDS (0 full frame, 1 the search windows alone, 2 "
+                   "the windows, then the full frame for a whole-image search)",
+    "rendered_px": "(N,) pixels rendered and read back for the frame's image",
 }
 
 

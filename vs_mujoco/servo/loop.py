@@ -73,6 +73,7 @@ from vs_mujoco.servo.records import Status
 from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker
 from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from vs_mujoco.sim.simulation import Simulation
+from vs_mujoco.sim.windowed import RENDER_KINDS, CameraFrame
 
 __all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "next_windows",
            "servo_loop"]
@@ -197,17 +198,18 @@ def _frame(ctx: LoopContext, st: LoopState) -> bool:
     (or brake); False once the loop ends."""
     t0 = time.perf_counter()
     q = ctx.sim.q
-    img = ctx.sim.render_camera()
+    shot = ctx.sim.capture(st.search)  # the windows the extraction reads, or the full frame
     t1 = time.perf_counter()
-    dets = detect_targets(img, ctx.scene.targets, windows=st.search,
-                          options=ctx.sim.extraction_options)
-    st.search = next_windows(st.prev_dets, dets, img.shape, ctx.colors)
+    dets = detect_targets(shot.image, ctx.scene.targets, windows=st.search,
+                          options=ctx.sim.extraction_options, full_image=shot.full)
+    st.search = next_windows(st.prev_dets, dets, shot.image.shape, ctx.colors)
     st.prev_dets = dets
     t2 = time.perf_counter()
-    fr = _new_frame(ctx, st, q, img, dets)
+    fr = _new_frame(ctx, st, q, shot.image, dets)
     _decide(ctx, st, fr)
     t3 = time.perf_counter()
     row, emax = _record(ctx, st, fr)
+    _record_render(st, row, shot)
     t4 = time.perf_counter()
     _show(ctx, st, fr, row)
     st.stage["render"] += t1 - t0
@@ -216,6 +218,15 @@ def _frame(ctx: LoopContext, st: LoopState) -> bool:
     st.stage["record"] += t4 - t3
     st.stage["video"] += time.perf_counter() - t4
     return _step(ctx, st, fr, emax)
+
+
+def _record_render(st: LoopState, row: dict, shot: CameraFrame) -> None:
+    """What the frame's render was (:data:`~vs_mujoco.sim.windowed.RENDER_KINDS`), into its
+    row of the record."""
+    row["render_kind"] = RENDER_KINDS.index(shot.kind)
+    row["rendered_px"] = shot.rendered_px
+    for k in ("render_kind", "rendered_px"):
+        st.rows[k].append(row[k])
 
 
 def _new_frame(ctx: LoopContext, st: LoopState, q: np.ndarray, img: np.ndarray,

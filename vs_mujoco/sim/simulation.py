@@ -8,6 +8,7 @@ stepped at its own rate (``model.opt.timestep``) between camera frames.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -16,6 +17,7 @@ from vs_mujoco.exceptions import ControlError, DependencyError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import R_MJCAM_CVCAM, make_transform
 from vs_mujoco.perception.sensor import Sensor, extraction_options
+from vs_mujoco.perception.windows import Box
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.decorations import Polyline, add_polylines
 from vs_mujoco.sim.model import (
@@ -29,6 +31,12 @@ from vs_mujoco.sim.model import (
     outline_deviation_px,
 )
 from vs_mujoco.sim.robot import ARM_JOINTS
+from vs_mujoco.sim.windowed import (
+    CameraFrame,
+    WindowRenderer,
+    choose_boxes,
+    renderer_strings,
+)
 
 if TYPE_CHECKING:
     import mujoco
@@ -207,6 +215,9 @@ class Simulation:
         self.extraction_options = extraction_options(scene.camera)
         intr = self.sensor.render_intrinsics  # the pinhole render's (wider under distortion)
         self._renderer = _make_renderer(self.model, intr.height, intr.width)
+        g = self.model.vis.global_
+        self._windowed = WindowRenderer(self._renderer, (int(g.offwidth), int(g.offheight)))
+        self._gl_strings: dict[str, str] | None = None
         self._camera_option = mujoco.MjvOption()
         self._arm_geoms = np.flatnonzero(self.model.geom_group == ARM_GROUP)
         self._arm_boxes = _box_corners(self.model.geom_aabb[self._arm_geoms])
@@ -299,10 +310,47 @@ class Simulation:
         corner of each geom's bounding box beyond one of the view's side planes, or behind
         the camera): the image is the same, pixel for pixel, at a lower cost."""
         r = self._renderer
+        self._windowed.restore()
         self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view()
         r.update_scene(self.data, camera=self.camera_id, scene_option=self._camera_option)
         img = r.render()
         return self.sensor.capture(img) if self.sensor.active else img
+
+    def capture(self, windows: Sequence[Box] | None = None) -> CameraFrame:
+        """The hand camera's frame for an extraction that reads only ``windows`` (image px,
+        half-open, e.g. the loop's search windows; None: the whole image): the boxes
+        :func:`~vs_mujoco.sim.windowed.choose_boxes` picks, rendered alone
+        (:class:`~vs_mujoco.sim.windowed.WindowRenderer`: each pixel equal to the full
+        frame's), or the full frame (:meth:`render_camera`) when there are no windows, when
+        a sensor model is on (lens distortion, blur and pixel noise need the whole pinhole
+        render) or when the full frame costs no more. ``CameraFrame.full`` renders the full
+        frame on demand (the extraction's whole-image search)."""
+        intr = self.sensor.render_intrinsics
+        H, W = intr.height, intr.width
+        boxes = (None if windows is None or self.sensor.active
+                 else choose_boxes(windows, (H, W)))
+        if boxes is None:
+            return CameraFrame(self.render_camera(), "full", H * W)
+        img, n = self.render_boxes(boxes)
+        return CameraFrame(img, "windows", n, tuple(boxes), self.render_camera)
+
+    def render_boxes(self, boxes: Sequence[Box]) -> tuple[np.ndarray, int]:
+        """The pinhole render's pixels inside ``boxes`` (image px, half-open, within the
+        image), one render call each, in an (H, W, 3) uint8 image that is zero elsewhere,
+        and the number of pixels read back. No sensor model is applied."""
+        intr = self.sensor.render_intrinsics
+        self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view()
+        self._renderer.update_scene(self.data, camera=self.camera_id,
+                                    scene_option=self._camera_option)
+        img = np.zeros((intr.height, intr.width, 3), np.uint8)
+        return img, self._windowed.render(boxes, img)
+
+    def renderer_strings(self) -> dict[str, str]:
+        """The hand camera's OpenGL vendor, renderer and version strings
+        (:func:`~vs_mujoco.sim.windowed.renderer_strings`), read once."""
+        if self._gl_strings is None:
+            self._gl_strings = renderer_strings(self._renderer)
+        return dict(self._gl_strings)
 
     def arm_may_be_in_view(self) -> bool:
         """Whether some geom of the arm may show in the hand camera's image (conservative:

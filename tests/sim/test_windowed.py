@@ -1,0 +1,217 @@
+"""Windowed renders of the hand camera: pixel for pixel the full frame's crop, the cost
+model's choice, the full frame where the extraction needs it."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vs_mujoco.perception.extraction import detect_targets
+from vs_mujoco.servo.loop import next_windows
+from vs_mujoco.sim.windowed import (
+    RENDER_KINDS,
+    anchored_area_px,
+    choose_boxes,
+    framebuffer_size,
+    is_software_renderer,
+    render_cost_px,
+)
+
+SHAPE = (600, 800, 3)
+
+
+# -- the cost model's arithmetic ----------------------------------------------------------
+def test_framebuffer_is_anchored_at_the_bottom_left_and_rounded_to_tiles():
+    # x1 = 100 -> 128; H - y0 = 600 - 500 = 100 -> 128
+    assert framebuffer_size((20, 500, 100, 560), SHAPE) == (128, 128)
+    # a box at the top right needs the whole image: x1 = 800, H - y0 = 600 (capped, not 832)
+    assert framebuffer_size((700, 0, 800, 40), SHAPE) == (800, 600)
+    assert framebuffer_size((0, 536, 64, 600), SHAPE) == (64, 64)
+    assert anchored_area_px((0, 536, 64, 600), SHAPE) == 64 * 64
+
+
+def test_render_cost_is_calls_times_overhead_plus_anchored_areas():
+    boxes = [(0, 536, 64, 600), (0, 0, 64, 64)]  # 64 x 64 and 64 x 600
+    assert render_cost_px(boxes, SHAPE, 1000) == 2 * 1000 + 4096 + 38400
+
+
+def test_far_apart_windows_are_rendered_each():
+    """Top left and bottom right: the union is the whole image (80000 + 480000, no cheaper
+    than the full frame), each alone 2 * 80000 + 64 * 600 + 800 * 64 = 249600."""
+    a, b = (0, 0, 64, 64), (736, 536, 800, 600)
+    assert choose_boxes([a, b], SHAPE, 80_000) == [a, b]
+    # call overhead 300000: each alone 689600 < the union's 780000
+    assert choose_boxes([a, b], SHAPE, 300_000) == [a, b]
+    # call overhead 500000: each alone 1089600 > the union's 980000, which is the full
+    # frame's cost: the full frame is chosen on a tie
+    assert choose_boxes([a, b], SHAPE, 500_000) is None
+
+
+def test_near_windows_share_their_union():
+    """Two windows in one tile row: the union (0, 536, 200, 600) costs 80000 + 256 * 64, each
+    alone 160000 + 64 * 64 + 256 * 64."""
+    a, b = (0, 536, 60, 600), (140, 540, 200, 600)
+    assert choose_boxes([a, b], SHAPE, 80_000) == [(0, 536, 200, 600)]
+    # without a call overhead: each alone 4096 + 16384 > the union's 16384
+    assert choose_boxes([a, b], SHAPE, 0) == [(0, 536, 200, 600)]
+
+
+def test_each_alone_wins_without_overhead_where_the_union_is_larger():
+    """(0, 536, 64, 600) and (700, 536, 800, 600): union 800 x 64 = 51200, each alone
+    4096 + 51200: the union; (0, 0, 64, 64) and (736, 536, 800, 600): each alone 38400 + 51200
+    < 480000 with no overhead."""
+    assert choose_boxes([(0, 536, 64, 600), (700, 536, 800, 600)], SHAPE, 0) == [
+        (0, 536, 800, 600)]
+    assert choose_boxes([(0, 0, 64, 64), (736, 536, 800, 600)], SHAPE, 0) == [
+        (0, 0, 64, 64), (736, 536, 800, 600)]
+
+
+def test_shared_windows_count_once_and_large_windows_give_the_full_frame():
+    w = (0, 536, 64, 600)
+    assert choose_boxes([w, w, w], SHAPE, 80_000) == [w]
+    assert choose_boxes([(10, 10, 790, 590)], SHAPE, 80_000) is None
+    assert choose_boxes([], SHAPE) is None
+
+
+def test_software_renderers_are_named():
+    assert is_software_renderer({"renderer": "llvmpipe (LLVM 15.0.6, 256 bits)"})
+    assert not is_software_renderer({"renderer": "NVIDIA H100 80GB HBM3/PCIe/SSE2"})
+    assert not is_software_renderer({})
+
+
+# -- the pixels ---------------------------------------------------------------------------
+def _assert_boxes_equal_full(sim, boxes):
+    full = sim.render_camera()
+    img, n = sim.render_boxes(boxes)
+    assert n == sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in boxes)
+    for x0, y0, x1, y1 in boxes:
+        np.testing.assert_array_equal(img[y0:y1, x0:x1], full[y0:y1, x0:x1])
+    return full
+
+
+def _run_frames(sim, scene, poses):
+    """(q, the loop's search windows for it) along ``poses``, as the loop predicts them from
+    the previous frame's detections."""
+    colors = [t.color for t in scene.targets]
+    out, prev, win = [], None, None
+    for q in poses:
+        sim.set_q(q)
+        img = sim.render_camera()
+        dets = detect_targets(img, scene.targets, windows=win)
+        out.append((q, win))
+        win = next_windows(prev, dets, img.shape, colors)
+        prev = dets
+    return out
+
+
+@pytest.mark.parametrize("which", ["circles", "spheres"])
+def test_windowed_frames_equal_the_full_frame_along_the_paper_scenes(which, circles_sim,
+                                                                      spheres_sim,
+                                                                      circle_poses,
+                                                                      sphere_poses):
+    """The poses between the views of each paper scene, with the windows the loop
+    predicts from the previous pose: each rendered box equals the full frame's crop, bit for
+    bit, and the detections in it are the full frame's."""
+    sim, scene = circles_sim if which == "circles" else spheres_sim
+    poses = circle_poses if which == "circles" else sphere_poses
+    kinds = []
+    for q, win in _run_frames(sim, scene, poses):
+        sim.set_q(q)
+        shot = sim.capture(win)
+        full = sim.render_camera()
+        for x0, y0, x1, y1 in shot.boxes:
+            np.testing.assert_array_equal(shot.image[y0:y1, x0:x1], full[y0:y1, x0:x1])
+        got = detect_targets(shot.image, scene.targets, windows=win, full_image=shot.full)
+        assert got == detect_targets(full, scene.targets)
+        kinds.append(shot.kind)
+    print(which, {k: kinds.count(k) for k in RENDER_KINDS})
+    assert kinds.count("windows") >= 20  # the windows were used, not the full frame
+    sim.set_q(scene.initial_q)
+
+
+def test_boxes_at_the_image_border_and_across_it(spheres_sim, sphere_poses):
+    sim, scene = spheres_sim
+    sim.set_q(sphere_poses[10])
+    _assert_boxes_equal_full(sim, [(0, 0, 97, 61), (700, 530, 800, 600), (0, 300, 800, 600),
+                                   (383, 0, 800, 1), (0, 599, 5, 600)])
+    sim.set_q(scene.initial_q)
+
+
+def test_boxes_with_an_arm_link_in_view(quick_sim):
+    """Random joints where a link of the arm shows (its box test keeps it in the render):
+    boxes over the whole image, in tiles, equal the full frame."""
+    sim, scene = quick_sim
+    from vs_mujoco.sim.robot import ARM_JOINTS
+
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    rng = np.random.default_rng(3)
+    H, W = sim.sensor.render_intrinsics.height, sim.sensor.render_intrinsics.width
+    tiles = [(x, y, min(x + 70, W), min(y + 50, H)) for x in range(0, W, 70)
+             for y in range(0, H, 50)]
+    seen = 0
+    for _ in range(300):
+        sim.set_q(rng.uniform(lo, hi))
+        if not sim.arm_may_be_in_view():
+            continue
+        full = _assert_boxes_equal_full(sim, tiles)
+        seen += bool(np.any(full != full[0, 0]))
+        if seen == 3:
+            break
+    assert seen == 3
+    sim.set_q(scene.initial_q)
+
+
+def test_multisampled_windows_equal_the_full_frame(spheres_scene, sphere_poses):
+    from vs_mujoco.sim.simulation import Simulation
+
+    sc = dataclasses.replace(spheres_scene, camera=dataclasses.replace(
+        spheres_scene.camera, multisample=True))
+    with Simulation(sc) as sim:
+        sim.set_q(sphere_poses[20])
+        _assert_boxes_equal_full(sim, [(120, 80, 420, 330), (500, 10, 790, 200)])
+
+
+@pytest.mark.parametrize("camera", [{"blur_px": 1.0}, {"image_noise_sigma": 2.0},
+                                    {"distortion": (-0.1, 0.0, 0.0, 0.0, 0.0)}])
+def test_sensor_models_take_the_full_frame(spheres_scene, sphere_poses, camera):
+    """Blur, pixel noise and lens distortion need the whole pinhole render: the frame is the
+    full one, the same image as render_camera's (noise: same generator state)."""
+    from vs_mujoco.sim.simulation import Simulation
+
+    sc = dataclasses.replace(spheres_scene, camera=dataclasses.replace(spheres_scene.camera,
+                                                                       **camera))
+    with Simulation(sc) as a, Simulation(sc) as b:
+        a.set_q(sphere_poses[5])
+        b.set_q(sphere_poses[5])
+        shot = a.capture([(100, 100, 300, 300)] * 3)
+        assert shot.kind == "full" and not shot.boxes
+        np.testing.assert_array_equal(shot.image, b.render_camera())
+
+
+def test_a_target_out_of_its_window_is_found_by_the_full_frame(spheres_sim, sphere_poses):
+    """Windows predicted at one pose, the image taken 20 poses later (the targets far from
+    them): the whole-image search renders the full frame and gives the full frame's
+    detections."""
+    sim, scene = spheres_sim
+    colors = [t.color for t in scene.targets]
+    sim.set_q(sphere_poses[0])
+    dets = detect_targets(sim.render_camera(), scene.targets)
+    win = next_windows(None, dets, SHAPE, colors)
+    assert win is not None
+    sim.set_q(sphere_poses[25])
+    shot = sim.capture(win)
+    assert shot.kind == "windows"
+    got = detect_targets(shot.image, scene.targets, windows=win, full_image=shot.full)
+    assert shot.kind == "windows_then_full"
+    assert RENDER_KINDS.index(shot.kind) == 2
+    full = sim.render_camera()
+    np.testing.assert_array_equal(shot.image, full)
+    assert got == detect_targets(full, scene.targets)
+    assert all(d.ok for d in got)
+    sim.set_q(scene.initial_q)
+
+
+def test_gl_strings_are_read(spheres_sim):
+    s = spheres_sim[0].renderer_strings()
+    assert set(s) == {"vendor", "renderer", "version"}
+    assert all(isinstance(v, str) and v for v in s.values())
