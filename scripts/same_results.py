@@ -22,7 +22,8 @@ import numpy as np
 
 #: keys that measure the machine, not the run
 TIMING_KEYS = {"wall_time_s", "loop_wall_time_s", "loop_rate_hz", "stage_ms_per_frame",
-               "planning_time_s", "loop_wall_s", "version", "scene_file", "generation_time_s"}
+               "planning_time_s", "loop_wall_s", "version", "scene_file", "generation_time_s",
+               "renderer"}
 
 
 def _same(a: object, b: object, atol: float, where: str, out: list[str]) -> None:

@@ -358,3 +358,32 @@ def test_fast_outline_is_the_ellipse_boundary():
         e = Ellipse.from_axes(*rng.uniform(0, 300, 2), *sorted(rng.uniform(1, 80, 2))[::-1],
                               rng.uniform(-np.pi, np.pi))
         np.testing.assert_allclose(outline_points(e, 256), e.boundary(256), rtol=0, atol=1e-9)
+
+
+def test_an_image_valid_only_in_its_windows_asks_for_the_whole_one_on_a_miss(spheres_sim):
+    """An image that holds the scene only inside the windows (zero elsewhere, as a windowed
+    render): found there, the whole image is never asked for and the result is the whole
+    image's; a target outside its window: ``full_image`` is called once and its result is
+    the whole image's."""
+    import cv2
+
+    sim, scene = spheres_sim
+    img = np.full((600, 800, 3), 100, np.uint8)
+    colors = [tuple(int(255 * c) for c in t.color) for t in scene.targets]
+    for c, (x, y) in zip(colors, [(100, 300), (400, 300), (600, 200)], strict=True):
+        cv2.circle(img, (x, y), 30, c, -1)
+    full = detect_targets(img, scene.targets)
+    calls = []
+
+    def whole():
+        calls.append(1)
+        return img
+
+    for wins, asked in [([(50, 250, 150, 350), (350, 250, 450, 350), (550, 150, 650, 250)], 0),
+                        ([(50, 250, 150, 350), (350, 250, 450, 350), (100, 450, 300, 590)], 1)]:
+        part = np.zeros_like(img)
+        for x0, y0, x1, y1 in wins:
+            part[y0:y1, x0:x1] = img[y0:y1, x0:x1]
+        calls.clear()
+        _same(detect_targets(part, scene.targets, windows=wins, full_image=whole), full)
+        assert len(calls) == asked

@@ -215,3 +215,19 @@ def test_gl_strings_are_read(spheres_sim):
     s = spheres_sim[0].renderer_strings()
     assert set(s) == {"vendor", "renderer", "version"}
     assert all(isinstance(v, str) and v for v in s.values())
+
+
+def test_the_video_camera_view_renders_the_simulation_frame(spheres_sim, sphere_poses):
+    """The hand camera rendered from a copy of qpos by its own model (the video's full frames
+    while the loop renders windows) equals the simulation's frame."""
+    from vs_mujoco.sim.camera_view import CameraView
+
+    sim, scene = spheres_sim
+    view = CameraView(scene)
+    try:
+        for q in sphere_poses[::16]:
+            sim.set_q(q)
+            np.testing.assert_array_equal(view.render(sim.data.qpos.copy()), sim.render_camera())
+    finally:
+        view.close()
+    sim.set_q(scene.initial_q)

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from vs_mujoco.servo.records import Margins, RunRecord, Tracking
+from vs_mujoco.sim.windowed import is_software_renderer
 
 if TYPE_CHECKING:
     from vs_mujoco.planning.plan import Plan
@@ -74,8 +75,11 @@ def print_result(r: RunRecord, out: Path) -> None:
               f"{p.num_seg} segments, {p.planning_time_s:.2f} s")
     if r.frames:
         m, pe = r.min_margins or Margins(), r.final_pose_error
+        gl = r.renderer or {}
         print(f"  {r.frames} frames, {r.simulated_time_s:.2f} s simulated, "
-              f"{r.loop_wall_time_s:.1f} s wall ({r.loop_rate_hz:.1f} Hz)")
+              f"{r.loop_wall_time_s:.1f} s wall ({r.loop_rate_hz:.1f} Hz)"
+              + (f"; rendered on the CPU ({gl['renderer']})" if is_software_renderer(gl)
+                 else ""))
         fe = r.final_error_px
         print("  final error " + (f"{fe:.2f} px at frame {r.final_error_frame}"
                                   if fe is not None else "n/a")

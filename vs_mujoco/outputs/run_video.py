@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from vs_mujoco.perception.extraction import Detection
 from vs_mujoco.perception.sensor import image_point_map
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo.reference import Reference
+from vs_mujoco.sim.camera_view import CameraView
 from vs_mujoco.sim.decorations import (
     EXECUTED_RGBA,
     EXECUTED_WIDTH,
@@ -31,6 +33,7 @@ from vs_mujoco.sim.decorations import (
     thin,
 )
 from vs_mujoco.sim.simulation import Simulation
+from vs_mujoco.sim.windowed import RENDER_KINDS
 
 __all__ = ["EXTERNAL_CAPTION", "EXTERNAL_EVERY", "RunVideoObserver"]
 
@@ -107,10 +110,17 @@ class RunVideoObserver:
         from vs_mujoco.outputs.video import VIDEO_HEIGHT, LiveStrip, RunVideo, external_size
 
         self._view = sim.external_view(external_size(VIDEO_HEIGHT))
+        self._camera = CameraView(self.scene)
         duration = 1.25 * float(ref.t[-1]) if ref.t is not None else 10.0
         strip = LiveStrip(duration=duration, threshold_px=self.scene.controller.threshold_px)
-        # the external view is rendered on the video's thread, from a copy of the joints
-        return RunVideo(path, self.scene.controller.camera_rate_hz, on_close=self._view.close,
+
+        def close_views() -> None:
+            self._view.close()
+            self._camera.close()
+
+        # the external view, and the hand camera's full frame where the loop rendered its
+        # search windows only, are rendered on the video's thread from a copy of the joints
+        return RunVideo(path, self.scene.controller.camera_rate_hz, on_close=close_views,
                         strip=strip, external_caption=EXTERNAL_CAPTION,
                         point_map=image_point_map(self.scene.camera))
 
@@ -136,7 +146,11 @@ class RunVideoObserver:
             external = lambda view=self._view, q=qpos, d=deco: view.render(q, d)  # noqa: E731
             self._started = True
         seg = row["segment"]
-        self._writer.add(image, external, [d.ellipse_px for d in detections],
+        camera: np.ndarray | Callable[[], np.ndarray] = image
+        if row.get("render_kind") == RENDER_KINDS.index("windows"):  # not the full frame
+            qpos_now = self.sim.data.qpos.copy()
+            camera = lambda view=self._camera, q=qpos_now: view.render(q)  # noqa: E731
+        self._writer.add(camera, external, [d.ellipse_px for d in detections],
                          self._desired[seg], self._tracks,
                          [t.color for t in self.scene.targets],
                          f"frame {k}  t = {row['t']:.2f} s  {self._where(row)}  "

@@ -202,12 +202,14 @@ class RunVideo:
                                             daemon=True)
             self._thread.start()
 
-    def add(self, camera: np.ndarray, external: np.ndarray | Callable[[], np.ndarray] | None,
+    def add(self, camera: np.ndarray | Callable[[], np.ndarray],
+            external: np.ndarray | Callable[[], np.ndarray] | None,
             measured: list[Ellipse | None], desired: list[Ellipse], tracks: list[np.ndarray],
             colors: Sequence[Sequence[float]], text: str,
             point: tuple[float, float, float] | None = None) -> None:
         """Compose and append one frame (all ellipses and tracks in camera pixels), now or on
-        the encoder thread. ``external``: the external view, a function that renders it (on
+        the encoder thread. ``camera``: the camera image, or a function that renders it (on
+        the encoder thread). ``external``: the external view, a function that renders it (on
         the encoder thread), or None to repeat the last one. ``point``: (t [s], largest
         error [px], smallest FOV margin [px]) added to the live strip, if there is one.
 
@@ -247,13 +249,15 @@ class RunVideo:
             e, self._error = self._error, None
             raise e
 
-    def _write(self, camera: np.ndarray,
+    def _write(self, camera: np.ndarray | Callable[[], np.ndarray],
                external: np.ndarray | Callable[[], np.ndarray] | None,
                measured: list[Ellipse | None], desired: list[Ellipse], tracks: list[np.ndarray],
                colors: Sequence[Sequence[float]], text: str,
                point: tuple[float, float, float] | None = None) -> None:
         import cv2
 
+        if callable(camera):
+            camera = camera()
         if callable(external):
             external = external()
         if external is None:

@@ -253,6 +253,7 @@ def loop_summary(scene: Scene, views: Views, res: LoopResult) -> dict:
         "converged": res.status == Status.CONVERGED, "end_frame": res.frame,
         "braking_frames": int(np.sum(r["braking"])) if n else 0,
         "last_command_rad_s": tuple(float(x) for x in r["qdot_cmd"][-1]) if n else None,
+        "renderer": dict(res.renderer) or None,
     }
 
 

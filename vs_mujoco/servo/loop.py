@@ -114,6 +114,8 @@ class LoopResult:
             computed after the loop (not in the loop's wall time).
         largest_sphere_px: the largest semi-axis [px] of a sphere's extracted ellipse.
         warnings: the callbacks (on_frame, progress) that failed and were dropped, and why.
+        renderer: the hand camera's OpenGL vendor, renderer and version strings
+            (:meth:`~vs_mujoco.sim.simulation.Simulation.renderer_strings`).
     """
 
     status: Status
@@ -124,6 +126,7 @@ class LoopResult:
     stage_time_s: dict[str, float] = field(default_factory=dict)
     largest_sphere_px: float = 0.0
     warnings: tuple[str, ...] = ()
+    renderer: dict[str, str] = field(default_factory=dict)
 
     @property
     def frames(self) -> int:
@@ -389,4 +392,4 @@ def _finish(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:
         message += "; the arm was stopped with the last recorded command not yet zero"
     assert st.status is not None  # the loop only ends with a status
     return LoopResult(st.status, message, st.end_frame, record, t_eval - t_start, st.stage,
-                      largest_sphere, tuple(st.warnings))
+                      largest_sphere, tuple(st.warnings), ctx.sim.renderer_strings())

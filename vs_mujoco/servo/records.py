@@ -257,7 +257,7 @@ class EstimateSummary:
 LOOP_FIELDS = ("frames", "simulated_time_s", "loop_wall_time_s", "executed_path_length_m",
                "loop_rate_hz", "stage_ms_per_frame", "final_error_px", "final_error_frame",
                "final_pose_error", "min_margins", "converged", "end_frame", "braking_frames",
-               "last_command_rad_s")
+               "last_command_rad_s", "renderer")
 
 
 @dataclass(frozen=True)
@@ -277,6 +277,8 @@ class RunRecord:
         wall_time_s: the whole run's wall time [s].
         tracking: how the executed path followed the tracked one
             (:func:`vs_mujoco.pipeline.run.tracking_metrics`; None if the loop did not run).
+        renderer: the hand camera's OpenGL ``vendor``, ``renderer`` and ``version`` strings
+            (None if the loop did not run).
     """
 
     scene: str
@@ -307,6 +309,7 @@ class RunRecord:
     last_command_rad_s: tuple[float, ...] | None = None
     wall_time_s: float | None = None
     tracking: Tracking | None = None
+    renderer: dict[str, str] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -337,6 +340,8 @@ class RunRecord:
         d["tracking"] = self.tracking.to_dict() if self.tracking is not None else None
         if self.last_command_rad_s is not None:
             d["last_command_rad_s"] = [float(x) for x in self.last_command_rad_s]
+        if self.renderer is not None:
+            d["renderer"] = dict(self.renderer)
         d.update(self.extra)
         return d
 
