@@ -1,14 +1,16 @@
 """Loop, planner and estimator cost on this machine. Prints, and writes JSON and a markdown
 table. Benchmarks are scripts: no test asserts a time.
 
-* Per camera frame, at 800 x 600 and 640 x 480 (the three-sphere scene, intrinsics scaled):
-  render, feature extraction, control (features, interaction matrix, Jacobian, least squares),
-  physics between frames, the run record; the whole loop in frames per second; the loop's time
-  over the render's alone (measured in the same run: the render is the floor here). Measured
-  on a real closed-loop run (planned, no video) of ``--frames`` frames.
-* The floor: the render alone and the extraction alone on the loop's images (what the loop
-  cannot go below here), and the render split (nothing drawn, the floor alone, the targets
-  alone) at 800 x 600.
+* Per camera frame, for the three-sphere and the two-circle scenes at 800 x 600 and
+  640 x 480 (intrinsics scaled): render, feature extraction, control (features, interaction
+  matrix, Jacobian, least squares), physics between frames, the run record; the whole loop
+  in frames per second; the loop's time over the full-frame render's alone (measured in the
+  same run: the machine-independent figure). Measured on a real closed-loop run (planned, no
+  video) of ``--frames`` frames, and what the loop rendered (full frames, windows).
+* The floor: the full-frame render alone, the windowed render alone (the loop's
+  ``Simulation.capture`` on its own windows) and the extraction alone on the loop's images,
+  and the render split (nothing drawn, the floor alone, the targets alone) at 800 x 600.
+* The windowed render's cost model: one call's time against its framebuffer's pixels.
 * Render with 4x multisampling: its cost and what it buys in feature accuracy (largest
   centroid error against the analytic projection over the run's poses).
 * Planning time for both paper scenes (``--repeats`` runs) and for random scenes.
@@ -16,12 +18,15 @@ table. Benchmarks are scripts: no test asserts a time.
 * The closed loop with the run's video written (``run`` without ``--no-video``), at 800 x 600.
 * ``vs-mujoco sweep`` throughput: scenes per minute at 320 x 240 with ``--jobs 2``
   (``--sweep`` sphere scenes, seeds 900..).
+* The GL vendor and renderer strings (``renderer``) and the load average at the start.
+
+``--loop-only``: the loop, floor, cost-model, video and sweep sections only.
 
 The stage times include ``evaluation``: ground truth and margins computed after the loop
 (not part of the loop's frames per second).
 
     python scripts/benchmark.py [--frames 150] [--repeats 5] [--random 10] [--sweep 12]
-                                [--out out/bench]
+                                [--loop-only] [--out out/bench]
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import resolve_views
+from vs_mujoco.sim.windowed import CALL_COST_PX, RENDER_KINDS
 from vs_mujoco.studies.random_scenes import random_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,7 +78,7 @@ def loop_cost(scene, frames: int) -> dict:
         res = result.loop
         if res is None:
             raise SystemExit(f"{scene.name}: the loop did not run: {result.record.message}")
-        # the render alone, same poses, same renderer
+        # the full render alone and the windowed render alone, same poses, same renderer
         qs = res.record["q"]
         images, render_only = [], 0.0
         for q in qs:
@@ -82,14 +88,68 @@ def loop_cost(scene, frames: int) -> dict:
             render_only += time.perf_counter() - t0
             images.append(img.copy())
         render_only /= len(qs)
+        windowed = windowed_alone(scene, sim, qs, images)
     extraction_only = extraction_alone(scene, images)
     n = res.frames
     ms = {k: 1000 * v / n for k, v in res.stage_time_s.items()}
     loop = res.wall_time_s / n
+    kinds = np.bincount(res.record["render_kind"], minlength=len(RENDER_KINDS))
     return {"frames": n, "stage_ms": ms, "loop_ms": 1000 * loop, "loop_fps": 1 / loop,
             "render_only_ms": 1000 * render_only, "loop_over_render": loop / render_only,
+            "windowed_render_only_ms": 1000 * windowed["seconds"],
+            "windowed_share_of_pixels": windowed["pixels"],
+            "loop_render_kinds": dict(zip(RENDER_KINDS, kinds.tolist(), strict=True)),
             "extraction_only_ms": 1000 * extraction_only,
             "floor_fps": 1 / (render_only + extraction_only)}
+
+
+def windowed_alone(scene, sim, qs, images) -> dict:
+    """Seconds per frame of the loop's render (``Simulation.capture``: the search windows
+    predicted from the previous frame, or the full frame) alone on a run's poses, and the
+    share of the image's pixels it read back."""
+    from vs_mujoco.servo.loop import next_windows
+
+    colors = [t.color for t in scene.targets]
+    win, prev, t, px = None, None, 0.0, 0
+    for q, img in zip(qs, images, strict=True):
+        sim.set_q(q)
+        t0 = time.perf_counter()
+        shot = sim.capture(win)
+        t += time.perf_counter() - t0
+        px += shot.rendered_px
+        dets = detect_targets(img, scene.targets, windows=win)
+        win = next_windows(prev, dets, img.shape, colors)
+        prev = dets
+    return {"seconds": t / len(qs), "pixels": px / (len(qs) * images[0].shape[0]
+                                                     * images[0].shape[1])}
+
+
+def render_cost_fit(scene, repeats: int = 15) -> dict:
+    """The windowed render's cost model measured: the median time [ms] of one render call
+    of boxes anchored at the image's bottom-left corner, from one tile to the whole image,
+    and the straight line through them (fixed part [ms], per pixel [ns]; their ratio is the
+    call overhead in pixels, ``CALL_COST_PX`` of vs_mujoco.sim.windowed)."""
+    kin = Kinematics(scene.camera.T_hand_camera)
+    views = resolve_views(scene, kin)
+    intr = scene.camera.intrinsics
+    H, W = intr.height, intr.width
+    sizes = [(64, 64), (128, 128), (256, 192), (384, 320), (512, 448), (W, H)]
+    area, ms = [], []
+    with Simulation(scene) as sim:
+        sim.set_q(0.5 * (views.q_initial + views.q_desired))
+        for w, h in sizes:
+            box = (0, H - h, w, H)
+            ts = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                sim.render_boxes([box])
+                ts.append(time.perf_counter() - t0)
+            area.append(w * h)
+            ms.append(1000 * float(np.median(ts)))
+    slope, fixed = np.polyfit(area, ms, 1)
+    return {"box_px": area, "ms": ms, "fixed_ms": float(fixed), "ns_per_px": 1e6 * slope,
+            "call_cost_px": float(fixed / slope) if slope > 0 else float("inf"),
+            "call_cost_px_used": CALL_COST_PX}
 
 
 def extraction_alone(scene, images) -> float:
@@ -268,22 +328,39 @@ def main() -> None:
     ap.add_argument("--random", type=int, default=10)
     ap.add_argument("--sweep", type=int, default=12, help="sphere scenes of the sweep timing "
                     "(0: skip)")
+    ap.add_argument("--loop-only", action="store_true", help="skip multisampling, planning "
+                    "and VVS")
     ap.add_argument("--out", default="out/bench")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = {"machine": f"{platform.machine()}, {platform.processor() or '?'}, "
-                      f"{__import__('os').cpu_count()} CPUs, Mesa llvmpipe EGL (CPU rendering)"}
     base = load_scene(ROOT / "scenes" / "three_spheres.toml")
+    with Simulation(base) as sim:
+        gl = sim.renderer_strings()
+    res = {"machine": f"{platform.machine()}, {platform.processor() or '?'}, "
+                      f"{__import__('os').cpu_count()} CPUs, {gl['vendor']} {gl['renderer']}",
+           "renderer": gl, "load_average_at_start": list(__import__("os").getloadavg())}
+    print(f"machine: {res['machine']}; load average {res['load_average_at_start']}")
     res["loop"] = {}
-    for w, h in ((800, 600), (640, 480)):
-        r = loop_cost(scaled(base, w, h), a.frames)
-        res["loop"][f"{w}x{h}"] = r
-        print(f"loop {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), render alone "
-              f"{r['render_only_ms']:.1f} ms, loop/render {r['loop_over_render']:.2f}; per stage "
-              + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms; "
-              f"extraction alone {r['extraction_only_ms']:.2f} ms, render + extraction alone: "
-              f"{r['floor_fps']:.0f} frames/s")
+    for name in ("three_spheres", "two_circles"):
+        sc = base if name == "three_spheres" else load_scene(ROOT / "scenes" / f"{name}.toml")
+        for w, h in ((800, 600), (640, 480)):
+            r = loop_cost(scaled(sc, w, h), a.frames)
+            key = f"{w}x{h}" if name == "three_spheres" else f"{name} {w}x{h}"
+            res["loop"][key] = r
+            print(f"loop {name} {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), "
+                  f"full render alone {r['render_only_ms']:.1f} ms, windowed render alone "
+                  f"{r['windowed_render_only_ms']:.1f} ms "
+                  f"({100 * r['windowed_share_of_pixels']:.0f} % of the pixels), "
+                  f"loop/full render {r['loop_over_render']:.2f}; per stage "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms; "
+                  f"extraction alone {r['extraction_only_ms']:.2f} ms; the loop's renders "
+                  f"{r['loop_render_kinds']}")
+    res["render_cost"] = render_cost_fit(scaled(base, 800, 600))
+    rc = res["render_cost"]
+    print(f"windowed render cost, 800x600: {rc['fixed_ms']:.2f} ms + {rc['ns_per_px']:.1f} ns "
+          f"per framebuffer px: a call costs {rc['call_cost_px']:.0f} px (the model uses "
+          f"{rc['call_cost_px_used']})")
     res["floor"] = render_floor(scaled(base, 800, 600))
     f = res["floor"]
     print(f"render 800x600, 60 poses between the views: as in the loop "
@@ -303,6 +380,10 @@ def main() -> None:
         print(f"sweep: {sw['scenes_per_minute']:.1f} scenes per minute, "
               f"{sw['runs_per_minute']:.1f} runs per minute ({a.sweep} sphere scenes, "
               f"{sw['runs']} runs, 320 x 240, 2 jobs, {sw['wall_s']:.0f} s)")
+    if a.loop_only:
+        (out / "benchmark.json").write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {out}/benchmark.json")
+        return
     res["multisample"] = multisample_gain(base)
     for k, v in res["multisample"].items():
         print(f"render {k}: {v['render_ms']:.1f} ms, centroid error median "
