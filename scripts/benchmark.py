@@ -6,7 +6,8 @@ table. Benchmarks are scripts: no test asserts a time.
   matrix, Jacobian, least squares), physics between frames, the run record; the whole loop
   in frames per second; the loop's time over the full-frame render's alone (measured in the
   same run: the machine-independent figure). Measured on a real closed-loop run (planned, no
-  video) of ``--frames`` frames, and what the loop rendered (full frames, windows).
+  video) of ``--frames`` frames (two_circles: to its end), and what the loop rendered (full
+  frames, windows).
 * The floor: the full-frame render alone, the windowed render alone (the loop's
   ``Simulation.capture`` on its own windows) and the extraction alone on the loop's images,
   and the render split (nothing drawn, the floor alone, the targets alone) at 800 x 600.
@@ -69,10 +70,13 @@ def scaled(scene, w, h, **camera):
 
 
 def loop_cost(scene, frames: int) -> dict:
+    """The loop's cost per frame on a planned run of ``scene`` (``frames`` > 0: its time
+    limit cut to that many frames; 0: the scene's own, the run to its end)."""
     kin = Kinematics(scene.camera.T_hand_camera)
     views = resolve_views(scene, kin)
-    scene = dataclasses.replace(scene, controller=dataclasses.replace(
-        scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
+    if frames > 0:
+        scene = dataclasses.replace(scene, controller=dataclasses.replace(
+            scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
     with Simulation(scene) as sim:
         result = run_pipeline(scene, kin=kin, views=views, sim=sim)
         res = result.loop
@@ -345,7 +349,8 @@ def main() -> None:
     for name in ("three_spheres", "two_circles"):
         sc = base if name == "three_spheres" else load_scene(ROOT / "scenes" / f"{name}.toml")
         for w, h in ((800, 600), (640, 480)):
-            r = loop_cost(scaled(sc, w, h), a.frames)
+            # two_circles to its end (its plan's execution check needs the scene's time limit)
+            r = loop_cost(scaled(sc, w, h), a.frames if name == "three_spheres" else 0)
             key = f"{w}x{h}" if name == "three_spheres" else f"{name} {w}x{h}"
             res["loop"][key] = r
             print(f"loop {name} {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), "
