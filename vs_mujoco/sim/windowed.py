@@ -29,12 +29,15 @@ import numpy as np
 
 from vs_mujoco.perception.windows import Box, union_box
 
-__all__ = ["CALL_COST_PX", "RENDER_KINDS", "SOFTWARE_RENDERERS", "TILE_PX", "CameraFrame",
-           "WindowRenderer", "anchored_area_px", "choose_boxes", "framebuffer_size",
-           "is_software_renderer", "render_cost_px", "renderer_strings"]
+__all__ = ["CALL_COST_PX", "KEEP_AREA_FACTOR", "RENDER_KINDS", "SOFTWARE_RENDERERS",
+           "TILE_PX", "CameraFrame", "WindowRenderer", "anchored_area_px", "choose_boxes",
+           "framebuffer_size", "is_software_renderer", "render_cost_px", "renderer_strings"]
 
 #: llvmpipe's tile [px]: framebuffer sizes are rounded up to it
 TILE_PX = 64
+#: a framebuffer is kept for a smaller box while its area is at most this many times the
+#: box's framebuffer (:func:`framebuffer_size`)
+KEEP_AREA_FACTOR = 1.5
 #: the fixed cost of one render call (scene upload, state set-up, vertex work of every drawn
 #: geom), in the cost of framebuffer pixels: about 1.2 ms against about 14 ns per pixel
 #: (800 x 600, Mesa llvmpipe, 2 cores)
@@ -114,7 +117,7 @@ class WindowRenderer:
         full = mujoco.MjrRect(0, 0, W, H)
         read = 0
         for x0, y0, x1, y1 in boxes:
-            self._resize(framebuffer_size((x0, y0, x1, y1), (H, W)))
+            self._fit(framebuffer_size((x0, y0, x1, y1), (H, W)))
             mujoco.mjr_render(full, r.scene, ctx)
             w, h = x1 - x0, y1 - y0
             buf = np.empty((h, w, 3), np.uint8)
@@ -130,6 +133,15 @@ class WindowRenderer:
                 self.renderer._gl_context.make_current()
             self._resize(self.full_size)
             self._size = None
+
+    def _fit(self, need: tuple[int, int]) -> None:
+        """A framebuffer holding ``need`` (width, height): the current one if it does and is
+        at most :data:`KEEP_AREA_FACTOR` times as large (a reallocation costs more than the
+        extra pixels), else one of ``need``'s size."""
+        have = self._size or self.full_size
+        if not (have[0] >= need[0] and have[1] >= need[1]
+                and have[0] * have[1] <= KEEP_AREA_FACTOR * need[0] * need[1]):
+            self._resize(need)
 
     def _resize(self, size: tuple[int, int]) -> None:
         import mujoco
