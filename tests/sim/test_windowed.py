@@ -231,3 +231,39 @@ def test_the_video_camera_view_renders_the_simulation_frame(spheres_sim, sphere_
     finally:
         view.close()
     sim.set_q(scene.initial_q)
+
+
+def test_the_arm_is_left_out_of_boxes_it_cannot_reach(quick_sim):
+    """Joints where a link may be in view: a box whose frustum holds none of the arm's
+    bounding boxes renders without the arm, and every box still equals the full frame's
+    crop (the tiles of test_boxes_with_an_arm_link_in_view); the frustum of the whole image
+    is the box (0, 0, W, H)'s."""
+    from vs_mujoco.sim.windowed import frustum_normals
+
+    sim, scene = quick_sim
+    intr = sim.sensor.render_intrinsics
+    np.testing.assert_array_equal(frustum_normals(intr),
+                                  frustum_normals(intr, box=(0, 0, intr.width, intr.height)))
+    from vs_mujoco.sim.robot import ARM_JOINTS
+
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    rng = np.random.default_rng(5)
+    H, W = intr.height, intr.width
+    tiles = [(x, y, min(x + 40, W), min(y + 40, H)) for x in range(0, W, 40)
+             for y in range(0, H, 40)]
+    culled = 0
+    for _ in range(300):
+        sim.set_q(rng.uniform(lo, hi))
+        if not sim.arm_may_be_in_view():
+            continue
+        left_out = [b for b in tiles if not sim.arm_may_be_in_view(b)]
+        if left_out:
+            full = sim.render_camera()
+            for x0, y0, x1, y1 in left_out:  # one box a call: the arm is left out of each
+                img, _ = sim.render_boxes([(x0, y0, x1, y1)])
+                np.testing.assert_array_equal(img[y0:y1, x0:x1], full[y0:y1, x0:x1])
+            culled += 1
+        if culled == 3:
+            break
+    assert culled == 3
+    sim.set_q(scene.initial_q)

@@ -17,7 +17,7 @@ from vs_mujoco.exceptions import ControlError, DependencyError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import R_MJCAM_CVCAM, make_transform
 from vs_mujoco.perception.sensor import Sensor, extraction_options
-from vs_mujoco.perception.windows import Box
+from vs_mujoco.perception.windows import Box, union_box
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.decorations import Polyline, add_polylines
 from vs_mujoco.sim.model import (
@@ -35,6 +35,7 @@ from vs_mujoco.sim.windowed import (
     CameraFrame,
     WindowRenderer,
     choose_boxes,
+    frustum_normals,
     renderer_strings,
 )
 
@@ -78,17 +79,6 @@ def _box_corners(aabb: np.ndarray) -> np.ndarray:
     """The 8 corners (G, 8, 3), geom frame, of MuJoCo's geom_aabb rows (centre, half sizes)."""
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
     return aabb[:, None, :3] + aabb[:, None, 3:] * signs[None]
-
-
-def _frustum_normals(intr: Intrinsics, grow_px: float = 2.0) -> np.ndarray:
-    """Inward normals (5, 3), OpenCV camera frame, of the planes through the camera centre
-    bounding what the image can show (its edges grown by ``grow_px``), and of z = 0."""
-    u0 = (-0.5 - grow_px - intr.cx) / intr.fx
-    u1 = (intr.width - 0.5 + grow_px - intr.cx) / intr.fx
-    v0 = (-0.5 - grow_px - intr.cy) / intr.fy
-    v1 = (intr.height - 0.5 + grow_px - intr.cy) / intr.fy
-    return np.array([[1.0, 0.0, -u0], [-1.0, 0.0, u1], [0.0, 1.0, -v0], [0.0, -1.0, v1],
-                     [0.0, 0.0, 1.0]])
 
 
 class ExternalView:
@@ -221,7 +211,7 @@ class Simulation:
         self._camera_option = mujoco.MjvOption()
         self._arm_geoms = np.flatnonzero(self.model.geom_group == ARM_GROUP)
         self._arm_boxes = _box_corners(self.model.geom_aabb[self._arm_geoms])
-        self._frustum = _frustum_normals(intr)  # of the pinhole render
+        self._frustum = frustum_normals(intr)  # of the pinhole render
         q = self.model.vis.quality
         #: the largest sphere outline radius [px] the tessellation keeps within tolerance
         self.sphere_radius_limit_px = TESSELLATION_TOLERANCE_PX / (
@@ -339,7 +329,7 @@ class Simulation:
         image), one render call each, in an (H, W, 3) uint8 image that is zero elsewhere,
         and the number of pixels read back. No sensor model is applied."""
         intr = self.sensor.render_intrinsics
-        self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view()
+        self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view(union_box(boxes))
         self._renderer.update_scene(self.data, camera=self.camera_id,
                                     scene_option=self._camera_option)
         img = np.zeros((intr.height, intr.width, 3), np.uint8)
@@ -352,9 +342,10 @@ class Simulation:
             self._gl_strings = renderer_strings(self._renderer)
         return dict(self._gl_strings)
 
-    def arm_may_be_in_view(self) -> bool:
-        """Whether some geom of the arm may show in the hand camera's image (conservative:
-        its bounding box is not wholly outside the view's frustum, grown by 2 px)."""
+    def arm_may_be_in_view(self, box: Box | None = None) -> bool:
+        """Whether some geom of the arm may show in the hand camera's image, or in its ``box``
+        (image px, half-open) (conservative: its bounding box is not wholly outside the
+        frustum, grown by 2 px)."""
         ids = self._arm_geoms
         if not len(ids):
             return False
@@ -363,7 +354,9 @@ class Simulation:
                                                                   self._arm_boxes)
         T = self.camera_pose()
         cam = (world - T[:3, 3]) @ T[:3, :3]  # (G, 8, 3) OpenCV camera frame
-        outside = np.any(np.all(cam @ self._frustum.T < 0.0, axis=1), axis=1)  # (G,)
+        planes = self._frustum if box is None else frustum_normals(
+            self.sensor.render_intrinsics, box=box)
+        outside = np.any(np.all(cam @ planes.T < 0.0, axis=1), axis=1)  # (G,)
         return not bool(np.all(outside))
 
     def render_external(self, size: tuple[int, int] = EXTERNAL_RESOLUTION,

@@ -27,11 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.perception.windows import Box, union_box
 
 __all__ = ["CALL_COST_PX", "KEEP_AREA_FACTOR", "RENDER_KINDS", "SOFTWARE_RENDERERS",
            "TILE_PX", "CameraFrame", "WindowRenderer", "anchored_area_px", "choose_boxes",
-           "framebuffer_size", "is_software_renderer", "render_cost_px", "renderer_strings"]
+           "framebuffer_size", "frustum_normals", "is_software_renderer", "render_cost_px",
+           "renderer_strings"]
 
 #: llvmpipe's tile [px]: framebuffer sizes are rounded up to it
 TILE_PX = 64
@@ -42,6 +44,20 @@ KEEP_AREA_FACTOR = 1.5
 #: geom), in the cost of framebuffer pixels: about 1.2 ms against about 14 ns per pixel
 #: (800 x 600, Mesa llvmpipe, 2 cores)
 CALL_COST_PX = 80_000
+
+
+def frustum_normals(intr: Intrinsics, grow_px: float = 2.0, box: Box | None = None
+                    ) -> np.ndarray:
+    """Inward normals (5, 3), OpenCV camera frame, of the planes through the camera centre
+    bounding what the image of ``intr`` (or its ``box``: image px, half-open) can show, its
+    edges grown by ``grow_px``, and of z = 0. Pixel x covers [x - 0.5, x + 0.5]."""
+    x0, y0, x1, y1 = (0, 0, intr.width, intr.height) if box is None else box
+    u0 = (x0 - 0.5 - grow_px - intr.cx) / intr.fx
+    u1 = (x1 - 0.5 + grow_px - intr.cx) / intr.fx
+    v0 = (y0 - 0.5 - grow_px - intr.cy) / intr.fy
+    v1 = (y1 - 0.5 + grow_px - intr.cy) / intr.fy
+    return np.array([[1.0, 0.0, -u0], [-1.0, 0.0, u1], [0.0, 1.0, -v0], [0.0, -1.0, v1],
+                     [0.0, 0.0, 1.0]])
 
 
 def framebuffer_size(box: Box, shape: tuple[int, ...]) -> tuple[int, int]:
