@@ -137,22 +137,28 @@ def test_boxes_at_the_image_border_and_across_it(spheres_sim, sphere_poses):
     sim.set_q(scene.initial_q)
 
 
+def _poses_with_the_arm_near_view(sim, seed, tries=300):
+    """Random joint positions (set in ``sim``) where some link of the arm may be in view."""
+    from vs_mujoco.sim.robot import ARM_JOINTS
+
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    rng = np.random.default_rng(seed)
+    for _ in range(tries):
+        q = rng.uniform(lo, hi)
+        sim.set_q(q)
+        if sim.arm_may_be_in_view():
+            yield q
+
+
 def test_boxes_with_an_arm_link_in_view(quick_sim):
     """Random joints where a link of the arm shows (its box test keeps it in the render):
     boxes over the whole image, in tiles, equal the full frame."""
     sim, scene = quick_sim
-    from vs_mujoco.sim.robot import ARM_JOINTS
-
-    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
-    rng = np.random.default_rng(3)
     H, W = sim.sensor.render_intrinsics.height, sim.sensor.render_intrinsics.width
     tiles = [(x, y, min(x + 70, W), min(y + 50, H)) for x in range(0, W, 70)
              for y in range(0, H, 50)]
     seen = 0
-    for _ in range(300):
-        sim.set_q(rng.uniform(lo, hi))
-        if not sim.arm_may_be_in_view():
-            continue
+    for _ in _poses_with_the_arm_near_view(sim, 3):
         full = _assert_boxes_equal_full(sim, tiles)
         seen += bool(np.any(full != full[0, 0]))
         if seen == 3:
@@ -244,18 +250,11 @@ def test_the_arm_is_left_out_of_boxes_it_cannot_reach(quick_sim):
     intr = sim.sensor.render_intrinsics
     np.testing.assert_array_equal(frustum_normals(intr),
                                   frustum_normals(intr, box=(0, 0, intr.width, intr.height)))
-    from vs_mujoco.sim.robot import ARM_JOINTS
-
-    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
-    rng = np.random.default_rng(5)
     H, W = intr.height, intr.width
     tiles = [(x, y, min(x + 40, W), min(y + 40, H)) for x in range(0, W, 40)
              for y in range(0, H, 40)]
     culled = 0
-    for _ in range(300):
-        sim.set_q(rng.uniform(lo, hi))
-        if not sim.arm_may_be_in_view():
-            continue
+    for _ in _poses_with_the_arm_near_view(sim, 5):
         left_out = [b for b in tiles if not sim.arm_may_be_in_view(b)]
         if left_out:
             full = sim.render_camera()
