@@ -73,6 +73,7 @@ from vs_mujoco.servo.records import Status
 from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker
 from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from vs_mujoco.sim.simulation import Simulation
+from vs_mujoco.sim.windowed import RENDER_KINDS, CameraFrame
 
 __all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "close_frame",
            "finish_loop", "next_windows", "open_frame", "servo_loop", "start_loop"]
@@ -113,6 +114,8 @@ class LoopResult:
             computed after the loop (not in the loop's wall time).
         largest_sphere_px: the largest semi-axis [px] of a sphere's extracted ellipse.
         warnings: the callbacks (on_frame, progress) that failed and were dropped, and why.
+        renderer: the hand camera's OpenGL vendor, renderer and version strings
+            (:meth:`~vs_mujoco.sim.simulation.Simulation.renderer_strings`).
     """
 
     status: Status
@@ -123,6 +126,7 @@ class LoopResult:
     stage_time_s: dict[str, float] = field(default_factory=dict)
     largest_sphere_px: float = 0.0
     warnings: tuple[str, ...] = ()
+    renderer: dict[str, str] = field(default_factory=dict)
 
     @property
     def frames(self) -> int:
@@ -209,14 +213,14 @@ def open_frame(ctx: LoopContext, st: LoopState) -> FrameState:
     run ends here)."""
     t0 = time.perf_counter()
     q = ctx.sim.q
-    img = ctx.sim.render_camera()
+    shot = ctx.sim.capture(st.search)  # the windows the extraction reads, or the full frame
     t1 = time.perf_counter()
-    dets = detect_targets(img, ctx.scene.targets, windows=st.search,
-                          options=ctx.sim.extraction_options)
-    st.search = next_windows(st.prev_dets, dets, img.shape, ctx.colors)
+    dets = detect_targets(shot.image, ctx.scene.targets, windows=st.search,
+                          options=ctx.sim.extraction_options, full_image=shot.full)
+    st.search = next_windows(st.prev_dets, dets, shot.image.shape, ctx.colors)
     st.prev_dets = dets
     t2 = time.perf_counter()
-    fr = _new_frame(ctx, st, q, img, dets)
+    fr = _new_frame(ctx, st, q, shot.image, dets)
     _decide(ctx, st, fr)
     st.stage["render"] += t1 - t0
     st.stage["extract"] += t2 - t1
@@ -229,11 +233,21 @@ def close_frame(ctx: LoopContext, st: LoopState, fr: FrameState) -> bool:
     physics under its command (or brake); False once the loop ends."""
     t3 = time.perf_counter()
     row, emax = _record(ctx, st, fr)
+    _record_render(st, row, shot)
     t4 = time.perf_counter()
     _show(ctx, st, fr, row)
     st.stage["record"] += t4 - t3
     st.stage["video"] += time.perf_counter() - t4
     return _step(ctx, st, fr, emax)
+
+
+def _record_render(st: LoopState, row: dict, shot: CameraFrame) -> None:
+    """What the frame's render was (:data:`~vs_mujoco.sim.windowed.RENDER_KINDS`), into its
+    row of the record."""
+    row["render_kind"] = RENDER_KINDS.index(shot.kind)
+    row["rendered_px"] = shot.rendered_px
+    for k in ("render_kind", "rendered_px"):
+        st.rows[k].append(row[k])
 
 
 def _new_frame(ctx: LoopContext, st: LoopState, q: np.ndarray, img: np.ndarray,
@@ -397,4 +411,4 @@ def finish_loop(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:
         message += "; the arm was stopped with the last recorded command not yet zero"
     assert st.status is not None  # the loop only ends with a status
     return LoopResult(st.status, message, st.end_frame, record, t_eval - t_start, st.stage,
-                      largest_sphere, tuple(st.warnings))
+                      largest_sphere, tuple(st.warnings), ctx.sim.renderer_strings())
