@@ -235,20 +235,20 @@ def test_the_exact_null_space_projector_is_used_in_trajectory_tracking_only(
     the run comes from a joint command built so (a spy on its construction)."""
     import dataclasses
 
-    from vs_mujoco.servo import loop
+    from vs_mujoco.servo import loop_state
 
     sim, scene = quick_sim
     scene = without_execution_check(dataclasses.replace(scene, controller=dataclasses.replace(
         scene.controller, tracking=tracking, time_limit=0.5)))  # no time to settle: no check
     built = []
-    original = loop.JointCommand
+    original = loop_state.JointCommand
 
     def spy(*a, **k):
         cmd = original(*a, **k)
         built.append(cmd.exact_null_space)
         return cmd
 
-    monkeypatch.setattr(loop, "JointCommand", spy)
+    monkeypatch.setattr(loop_state, "JointCommand", spy)
     res = run_pipeline(scene, strategy=strategy, sim=sim)
     assert res.loop is not None, res.record.message
     assert built == [exact]

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import signal
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -64,16 +63,22 @@ from vs_mujoco.perception.extraction import (
 )
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
-from vs_mujoco.servo.control import JointCommand
 from vs_mujoco.servo.decision import Command, control_frame, hold_frame
 from vs_mujoco.servo.evaluation import ellipse_rows, largest_semi_axis_px
-from vs_mujoco.servo.frame_record import RECORD_FIELDS, record_arrays
-from vs_mujoco.servo.loop_state import Capture, FrameState, LoopContext, LoopState, Window
+from vs_mujoco.servo.frame_record import record_arrays
+from vs_mujoco.servo.loop_state import (
+    Capture,
+    FrameState,
+    LoopContext,
+    LoopState,
+    Window,
+    start_loop,
+)
 from vs_mujoco.servo.records import Status
-from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.servo.reference import Reference
+from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
-from vs_mujoco.sim.windowed import RENDER_KINDS, CameraFrame
+from vs_mujoco.sim.windowed import RENDER_KINDS
 
 __all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "close_frame",
            "finish_loop", "next_windows", "open_frame", "servo_loop", "start_loop"]
@@ -162,45 +167,6 @@ def servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
         return finish_loop(ctx, st, t_start)
 
 
-def start_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
-               layout: FeatureLayout, rng: np.random.Generator, noise_px: float | None = None,
-               on_frame: Callable[[int, np.ndarray, list[Detection], dict], None] | None = None,
-               progress: Callable[[int, int], None] | None = None
-               ) -> tuple[LoopContext, LoopState]:
-    """The run's fixed context and its state before frame 0 (:func:`servo_loop`'s arguments);
-    each frame is then :func:`open_frame` and :func:`close_frame`, and :func:`finish_loop`
-    the result (:class:`vs_mujoco.servo.stepper.ServoStepper` runs them one at a time)."""
-    cfg = scene.controller
-    period = 1.0 / cfg.camera_rate_hz
-    tracker = Tracker(ref, cfg)
-    # trajectory tracking (planned, straight): the self-motion through the exact null-space
-    # projector; classical IBVS and segments mode keep the damped inverse's (JointCommand)
-    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
-                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian,
-                       exact_null_space=tracker.timed)
-    cam = scene.camera
-    ctx = LoopContext(
-        sim=sim, scene=scene, kin=kin, layout=layout, cmd=cmd, cfg=cfg,
-        intr_est=cam.intrinsics_estimate, period=period,
-        noise_px=cam.feature_noise_px if noise_px is None else noise_px, rng=rng,
-        filt=(AlphaBetaFilter(cfg.filter_alpha, cfg.filter_beta)
-              if cfg.feature_filter == "alpha_beta" else None),
-        # the sensor's frame drops (its latency: the inbox's length)
-        drop_rng=(np.random.default_rng([cam.seed, 0xD5]) if cam.drop_probability > 0
-                  else None),
-        t_sim0=sim.time,
-        # braking lasts at most max(v_max / a_max) plus a few frames; bound it in any case
-        max_brake=int(np.ceil(np.max(kin.v_max / PANDA_ACCELERATION_LIMITS) / period)) + 5,
-        colors=[t.color for t in scene.targets], on_frame=on_frame, progress=progress)
-    st = LoopState(
-        tracker=tracker, window=deque(maxlen=max(1, cfg.converge_frames)),
-        inbox=deque(maxlen=cam.latency_frames + 1), err=np.full(layout.size, np.nan),
-        rows={k: [] for k in RECORD_FIELDS},
-        stage=dict.fromkeys(("render", "extract", "control", "physics", "record", "video"),
-                            0.0))
-    return ctx, st
-
-
 def _frame(ctx: LoopContext, st: LoopState) -> bool:
     """One frame: render, extract, decide the command, record, show, then step the physics
     (or brake); False once the loop ends."""
@@ -221,6 +187,7 @@ def open_frame(ctx: LoopContext, st: LoopState) -> FrameState:
     st.prev_dets = dets
     t2 = time.perf_counter()
     fr = _new_frame(ctx, st, q, shot.image, dets)
+    fr.render_kind, fr.rendered_px = shot.kind, shot.rendered_px
     _decide(ctx, st, fr)
     st.stage["render"] += t1 - t0
     st.stage["extract"] += t2 - t1
@@ -233,7 +200,7 @@ def close_frame(ctx: LoopContext, st: LoopState, fr: FrameState) -> bool:
     physics under its command (or brake); False once the loop ends."""
     t3 = time.perf_counter()
     row, emax = _record(ctx, st, fr)
-    _record_render(st, row, shot)
+    _record_render(st, row, fr)
     t4 = time.perf_counter()
     _show(ctx, st, fr, row)
     st.stage["record"] += t4 - t3
@@ -241,11 +208,11 @@ def close_frame(ctx: LoopContext, st: LoopState, fr: FrameState) -> bool:
     return _step(ctx, st, fr, emax)
 
 
-def _record_render(st: LoopState, row: dict, shot: CameraFrame) -> None:
+def _record_render(st: LoopState, row: dict, fr: FrameState) -> None:
     """What the frame's render was (:data:`~vs_mujoco.sim.windowed.RENDER_KINDS`), into its
     row of the record."""
-    row["render_kind"] = RENDER_KINDS.index(shot.kind)
-    row["rendered_px"] = shot.rendered_px
+    row["render_kind"] = RENDER_KINDS.index(fr.render_kind)
+    row["rendered_px"] = fr.rendered_px
     for k in ("render_kind", "rendered_px"):
         st.rows[k].append(row[k])
 

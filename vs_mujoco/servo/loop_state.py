@@ -1,6 +1,7 @@
 """The servo loop's state (:func:`vs_mujoco.servo.loop.servo_loop`): what stays fixed over a
-run (:class:`LoopContext`), what it carries from frame to frame (:class:`LoopState`), and one
-frame's values, from its image to its command (:class:`FrameState`).
+run (:class:`LoopContext`), what it carries from frame to frame (:class:`LoopState`), one
+frame's values, from its image to its command (:class:`FrameState`), and the run's start
+(:func:`start_loop`).
 """
 
 from __future__ import annotations
@@ -16,12 +17,13 @@ from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.perception.extraction import Detection
 from vs_mujoco.scene.settings import ControllerConfig, Scene
 from vs_mujoco.servo.control import JointCommand
+from vs_mujoco.servo.frame_record import RECORD_FIELDS
 from vs_mujoco.servo.records import Status
-from vs_mujoco.servo.reference import AlphaBetaFilter, Tracker
-from vs_mujoco.sim.robot import Kinematics
+from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker
+from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
 from vs_mujoco.sim.simulation import Simulation
 
-__all__ = ["Capture", "FrameState", "LoopContext", "LoopState", "Window"]
+__all__ = ["Capture", "FrameState", "LoopContext", "LoopState", "Window", "start_loop"]
 
 #: a search window per target (x0, y0, x1, y1), image px, half-open
 Window = tuple[int, int, int, int]
@@ -117,6 +119,8 @@ class FrameState:
         twist, qd: the camera twist (6,) and the joint command (7,) [rad/s] (None: none).
         capture: the frame whose image the command used (-1: none arrived).
         braking: the run has ended and the arm brakes.
+        render_kind, rendered_px: what was rendered for the frame's extraction
+            (:data:`~vs_mujoco.sim.windowed.RENDER_KINDS`) and how many pixels.
     """
 
     q: np.ndarray
@@ -133,3 +137,46 @@ class FrameState:
     qd: np.ndarray | None = None
     capture: int = -1
     braking: bool = False
+    render_kind: str = "full"
+    rendered_px: int = 0
+
+
+def start_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
+               layout: FeatureLayout, rng: np.random.Generator, noise_px: float | None = None,
+               on_frame: Callable[[int, np.ndarray, list[Detection], dict], None] | None = None,
+               progress: Callable[[int, int], None] | None = None
+               ) -> tuple[LoopContext, LoopState]:
+    """The run's fixed context and its state before frame 0
+    (:func:`~vs_mujoco.servo.loop.servo_loop`'s arguments); each frame is then
+    :func:`~vs_mujoco.servo.loop.open_frame` and :func:`~vs_mujoco.servo.loop.close_frame`, and
+    :func:`~vs_mujoco.servo.loop.finish_loop` the result
+    (:class:`vs_mujoco.servo.stepper.ServoStepper` runs them one at a time)."""
+    cfg = scene.controller
+    period = 1.0 / cfg.camera_rate_hz
+    tracker = Tracker(ref, cfg)
+    # trajectory tracking (planned, straight): the self-motion through the exact null-space
+    # projector; classical IBVS and segments mode keep the damped inverse's (JointCommand)
+    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
+                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian,
+                       exact_null_space=tracker.timed)
+    cam = scene.camera
+    ctx = LoopContext(
+        sim=sim, scene=scene, kin=kin, layout=layout, cmd=cmd, cfg=cfg,
+        intr_est=cam.intrinsics_estimate, period=period,
+        noise_px=cam.feature_noise_px if noise_px is None else noise_px, rng=rng,
+        filt=(AlphaBetaFilter(cfg.filter_alpha, cfg.filter_beta)
+              if cfg.feature_filter == "alpha_beta" else None),
+        # the sensor's frame drops (its latency: the inbox's length)
+        drop_rng=(np.random.default_rng([cam.seed, 0xD5]) if cam.drop_probability > 0
+                  else None),
+        t_sim0=sim.time,
+        # braking lasts at most max(v_max / a_max) plus a few frames; bound it in any case
+        max_brake=int(np.ceil(np.max(kin.v_max / PANDA_ACCELERATION_LIMITS) / period)) + 5,
+        colors=[t.color for t in scene.targets], on_frame=on_frame, progress=progress)
+    st = LoopState(
+        tracker=tracker, window=deque(maxlen=max(1, cfg.converge_frames)),
+        inbox=deque(maxlen=cam.latency_frames + 1), err=np.full(layout.size, np.nan),
+        rows={k: [] for k in RECORD_FIELDS},
+        stage=dict.fromkeys(("render", "extract", "control", "physics", "record", "video"),
+                            0.0))
+    return ctx, st

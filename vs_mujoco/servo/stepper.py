@@ -1,7 +1,7 @@
 """The servo loop one frame at a time, with the command chosen from outside.
 
 :class:`ServoStepper` runs the frames of :func:`vs_mujoco.servo.loop.servo_loop` (the same
-:func:`~vs_mujoco.servo.loop.start_loop`, :func:`~vs_mujoco.servo.loop.open_frame`,
+:func:`~vs_mujoco.servo.loop_state.start_loop`, :func:`~vs_mujoco.servo.loop.open_frame`,
 :func:`~vs_mujoco.servo.loop.close_frame` and :func:`~vs_mujoco.servo.loop.finish_loop`), but
 stops between a frame's decision and its physics: there the caller may replace the law's
 camera twist (or send joint velocities), and the frame goes on with that command. Without a
@@ -28,8 +28,8 @@ from vs_mujoco.exceptions import ControlError, InvalidArgumentError
 from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.perception.extraction import Detection
 from vs_mujoco.scene.settings import Scene
-from vs_mujoco.servo.loop import LoopResult, close_frame, finish_loop, open_frame, start_loop
-from vs_mujoco.servo.loop_state import FrameState
+from vs_mujoco.servo.loop import LoopResult, close_frame, finish_loop, open_frame
+from vs_mujoco.servo.loop_state import FrameState, start_loop
 from vs_mujoco.servo.records import Status
 from vs_mujoco.servo.reference import Reference
 from vs_mujoco.sim.robot import Kinematics
