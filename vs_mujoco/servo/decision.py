@@ -20,10 +20,23 @@ from vs_mujoco.servo.control import ibvs_twist
 from vs_mujoco.servo.loop_state import FrameState, LoopContext, LoopState
 from vs_mujoco.servo.records import Status
 
-__all__ = ["DIVERGENCE_PX", "Command", "control_frame", "hold_frame", "interaction_matrix"]
+__all__ = ["DIVERGENCE_GROWTH", "Command", "control_frame", "divergence_bound_px", "hold_frame",
+           "interaction_matrix"]
 
-#: a run whose largest feature error [px] grows past this ends as ``diverged``
-DIVERGENCE_PX = 400.0
+#: a run ends as ``diverged`` when its largest feature error [px] grows past this multiple of
+#: its first frame's (unless that stays within the image diagonal)
+DIVERGENCE_GROWTH = 2.0
+
+
+def divergence_bound_px(width: int, height: int, err0_px: float) -> float:
+    """The largest feature error [px] a run may reach before it ends as ``diverged``: the
+    image diagonal of a ``width`` x ``height`` image [px], or :data:`DIVERGENCE_GROWTH` times
+    the first frame's largest error ``err0_px`` [px] where that is larger. The first frame
+    never passes it: divergence is an error that grew, not one that started large."""
+    if not (width > 0 and height > 0 and np.isfinite(err0_px) and err0_px >= 0.0):
+        raise ValueError(f"divergence bound of a {width} x {height} image with a first error "
+                         f"of {err0_px} px: the size must be positive and the error finite")
+    return max(float(np.hypot(width, height)), DIVERGENCE_GROWTH * err0_px)
 
 
 @dataclass(frozen=True)
@@ -58,8 +71,13 @@ def control_frame(ctx: LoopContext, st: LoopState, fr: FrameState, lost: list[De
     if tracker.final:
         window.append(err.copy())
     emax = float(np.max(np.abs(err)))
-    if emax > DIVERGENCE_PX:
-        return Command.end(Status.DIVERGED, f"frame {st.frame}: feature error {emax:.1f} px"), err
+    if st.err0_px is None:
+        st.err0_px = emax
+    bound = divergence_bound_px(ctx.intr_est.width, ctx.intr_est.height, st.err0_px)
+    if emax > bound:
+        return Command.end(Status.DIVERGED, f"frame {st.frame}: feature error {emax:.1f} px, "
+                           f"past {bound:.1f} px (the image diagonal, or "
+                           f"{DIVERGENCE_GROWTH:g} x the first frame's {st.err0_px:.1f} px)"), err
     if tracker.final and len(window) == window.maxlen and \
             np.max(np.abs(np.mean(window, axis=0))) < ctx.cfg.threshold_px:
         return Command.end(Status.CONVERGED, ""), err

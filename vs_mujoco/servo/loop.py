@@ -30,7 +30,7 @@ brakes to rest within its acceleration and jerk limits, still rendered and recor
 record's ``braking`` frames), and the last recorded command is zero. Statuses:
 ``converged``; ``target_lost`` (a target not cleanly visible: not visible, cut by the border,
 occluded, too small); ``timeout`` (``controller.time_limit`` of simulated time); ``diverged``
-(the error grew past :data:`~vs_mujoco.servo.decision.DIVERGENCE_PX`, or the error, the
+(the error grew past :func:`~vs_mujoco.servo.decision.divergence_bound_px`, or the error, the
 interaction matrix, the Jacobian or the command was not finite: nothing non-finite is ever
 sent); ``interrupted`` (SIGINT or SIGTERM); ``error`` (an unexpected exception inside a frame;
 the message names it). A callback that fails (the video, the progress display) never ends

@@ -80,6 +80,7 @@ class LoopState:
         t_prev_cmd: the simulated time [s] of the previous command (None before the first).
         prev_dets, search: the previous frame's detections and the search windows they give.
         held_twist: (6,) the twist held while no image arrives.
+        err0_px: the first commanded frame's largest feature error [px] (None before it).
         rows: the record so far, per field of ``RECORD_FIELDS``.
         stage: the wall time [s] spent per stage.
         failed_callbacks, warnings: the callbacks that failed (not called again) and why.
@@ -99,6 +100,7 @@ class LoopState:
     prev_dets: list[Detection] | None = None
     search: list[Window] | None = None
     held_twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    err0_px: float | None = None
     failed_callbacks: set[str] = field(default_factory=set)
     warnings: list[str] = field(default_factory=list)
 
