@@ -1,22 +1,28 @@
 """Every scene family, every strategy: one sweep per family and kind, then one
 figure of the success rates with their 95 % intervals and one markdown table.
 
-    python scripts/hard_scenes.py [--n 30] [--seed 8000] [--jobs 2] [--out out/families]
+    python scripts/hard_scenes.py [--n 30] [--seed 8000] [--jobs 2] [--resolution 320x240]
+                                  [--out out/families]
     python scripts/hard_scenes.py --report [--out out/families]
 
 Each sweep is a normal ``vs-mujoco sweep --family F --kind K`` folder under ``--out`` (resumable:
 a rerun skips finished scenes); ``families.png`` and ``families.md`` summarise them.
 ``--report`` runs nothing: it summarises the sweep folders already under ``--out`` (each with
-its own n, e.g. sweeps run separately with ``vs-mujoco sweep --family``).
+its own n, e.g. sweeps run separately with ``vs-mujoco sweep --family``). A second table
+pairs the planned and the classical IBVS run of each scene where both converged: the ratio of
+their times to converge (planned / IBVS), its median and quartiles per family.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from vs_mujoco.outputs.figures import STRATEGY_LABELS, success_figure
 from vs_mujoco.studies.sweep import run_sweep
@@ -40,12 +46,56 @@ def table(summaries: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def paired_ratios(rows: list[dict[str, str]], num: str = "planned", den: str = "baseline"
+                  ) -> list[float]:
+    """Per scene (``name``) where the runs ``num`` and ``den`` (classical IBVS) both
+    converged, the ratio of their times to converge; ``rows`` a sweep.csv's rows."""
+    times: dict[str, dict[str, float]] = {}
+    for r in rows:
+        if r["success"] in ("True", "true", "1") and r["time_to_converge_s"] not in ("", None):
+            times.setdefault(r["name"], {})[r["run"]] = float(r["time_to_converge_s"])
+    return [t[num] / t[den] for t in times.values() if num in t and den in t]
+
+
+def ratio_table(out: Path) -> str:
+    """The paired ratio of times to converge, planned / classical IBVS, per family under
+    ``out``: pairs, median, quartiles, range, and how many are at most 1.1."""
+    lines = ["| family | pairs | median planned / IBVS | quartiles | range | pairs <= 1.1 |",
+             "|---|---|---|---|---|---|"]
+    for f, k in SWEEPS:
+        table = out / f"{f}_{k}" / "sweep.csv"
+        if not table.is_file():
+            continue
+        with table.open(newline="") as fh:
+            r = np.array(paired_ratios(list(csv.DictReader(fh))))
+        if len(r) == 0:
+            lines.append(f"| {f} {k} | 0 | - | - | - | - |")
+            continue
+        q1, med, q3 = np.percentile(r, [25, 50, 75])
+        lines.append(f"| {f} {k} | {len(r)} | {med:.2f} | {q1:.2f}-{q3:.2f} | "
+                     f"{r.min():.2f}-{r.max():.2f} | {int(np.sum(r <= 1.1))} |")
+    return "\n".join(lines)
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    """``WxH`` as (W, H) [px]."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: use WxH, e.g. 800x600") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: both sizes must be > 0")
+    return w, h
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=30, help="scenes per family and kind")
     ap.add_argument("--seed", type=int, default=8000, help="first seed")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default="out/families")
+    ap.add_argument("--resolution", type=_resolution, default=(320, 240),
+                    help="image size WxH [px] of the generated scenes (default 320x240)")
     ap.add_argument("--report", action="store_true",
                     help="only summarise the finished sweep folders under --out")
     a = ap.parse_args()
@@ -72,7 +122,7 @@ def main() -> int:
             for family, kind in SWEEPS:
                 t0 = time.perf_counter()
                 s = run_sweep(kind, a.n, a.seed, out / f"{family}_{kind}", jobs=a.jobs,
-                              family=family, progress=False)
+                              resolution=a.resolution, family=family, progress=False)
                 summaries.append(s)
                 print(f"{family} {kind} ({time.perf_counter() - t0:.0f} s): " + ", ".join(
                     f"{label} {r['success']}/{r['scenes']}" for label, r in s["runs"].items()),
@@ -86,7 +136,8 @@ def main() -> int:
 
 def _write(summaries: list[dict], out: Path) -> int:
     success_figure(summaries, out / "families.png")
-    md = table(summaries)
+    md = table(summaries) + "\n\nTime to converge, planned / classical IBVS, paired by " \
+        "scene where both converged:\n\n" + ratio_table(out)
     (out / "families.md").write_text(md + "\n")
     (out / "families.json").write_text(json.dumps(summaries, indent=1) + "\n")
     print(md)

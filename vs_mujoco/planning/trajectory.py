@@ -1,13 +1,15 @@
 """The planned path in time: a time law w(t) and the time-parametrised reference s*(t), ds*/dt
 that the trajectory tracker follows (``controller.tracking = "trajectory"``).
 
-The time law is the fastest one along the path (a forward-backward pass over a dense grid of
-w) whose camera speed, rotation speed and acceleration stay within ``[controller]``'s camera
-limits, and whose joint velocities and accelerations, from the arm's Jacobian along the path
-(IK at sampled path points, ``qdot = J^+ xi wdot``), stay within the given fractions of the
-Panda's limits. It starts and ends at rest. (The curvature term of the joint acceleration,
-``q'' wdot^2``, is left out; the fractions leave room for it, and the joint command limits
-every command in any case.)
+The time law (``controller.time_law``) is the fastest w(t) along the path whose camera speed,
+rotation speed and acceleration stay within ``[controller]``'s camera limits (by default the
+Panda's own Cartesian limits: a scene sets lower ones to go slower), and whose joint velocities
+and accelerations, from the arm's Jacobian along the path (IK at sampled path points,
+``qdot = J^+ xi wdot``), stay within the given fractions of the arm's limits (the rest is kept
+for the feedback term). It starts and ends at rest. ``optimal`` (default): toppra's
+time-optimal parametrisation (:mod:`vs_mujoco.planning.time_law`), the joint accelerations
+with their curvature term ``q'' wdot^2``; ``pass``: a forward-backward pass over the grid of
+w that leaves the curvature term out.
 
 The reference's features are the model's at the planned poses and ds*/dt their central
 difference in time; its last row is the measured desired view itself, which the loop then
@@ -29,6 +31,7 @@ from vs_mujoco.geometry.frames import matrix_to_rotvec
 from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Target
 from vs_mujoco.geometry.targets import project_targets, stacked_features
+from vs_mujoco.planning.time_law import RateLimits, optimal_wdot, times_of
 from vs_mujoco.scene.settings import ControllerConfig
 from vs_mujoco.servo.control import SINGULAR_REGION, JointCommand, damped_pinv
 from vs_mujoco.servo.reference import Reference
@@ -98,7 +101,7 @@ def camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
 def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinematics,
                  T_world_f0: np.ndarray, q0: np.ndarray, damping: float = 1e-3,
                  q_hint: np.ndarray | None = None, continuation: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray]:
     """|dq/dw| (N, 7) along the path: IK at IK_POINTS points (a chain from q0), the
     controller's damped inverse of J times xi there (:func:`vs_mujoco.servo.control.damped_pinv`:
     near a singularity the joint rates stay bounded, as the commands will), taken to the grid
@@ -109,8 +112,9 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
     previous solution, ...), as the plan's IK check does; without it, the previous solution
     alone. With ``continuation`` the chain is the arm's joint path by continuation along
     every pose of the grid (:meth:`Kinematics.follow_poses`, inside the controller's margin,
-    no jump to another branch), where it reaches the path's end; else as without. The last
-    value returned says whether the chain is the continuation."""
+    no jump to another branch), where it reaches the path's end; else as without. Then
+    whether the chain is the continuation, and the signed dq/dw (N, 7) linearly interpolated
+    between the IK points."""
     idx = np.unique(np.linspace(0, len(w) - 1, IK_POINTS).round().astype(int))
     chain: np.ndarray | None = None
     if continuation:
@@ -131,11 +135,14 @@ def _joint_rates(poses: np.ndarray, w: np.ndarray, xi: np.ndarray, kin: Kinemati
                                         smin_min=0.5 * SINGULAR_REGION)[0]
             seeded.append(q)
         chain = np.array(seeded)
-    rates = np.array([np.abs(damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i])
-                      for q, i in zip(chain, idx, strict=True)])
+    signed = np.array([damped_pinv(kin.camera_jacobian(q), damping)[0] @ xi[i]
+                       for q, i in zip(chain, idx, strict=True)])
+    rates = np.abs(signed)
     # conservative between the IK points (above the linear interpolation there)
     k = np.clip(np.searchsorted(w[idx], w), 1, len(idx) - 1)
-    return np.maximum(rates[k - 1], rates[k]), w[idx].copy(), chain, by_continuation
+    interp = np.stack([np.interp(w, w[idx], signed[:, j]) for j in range(signed.shape[1])],
+                      axis=1)
+    return np.maximum(rates[k - 1], rates[k]), w[idx].copy(), chain, by_continuation, interp
 
 
 def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
@@ -161,8 +168,26 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     xi = camera_rates(poses, w)
     v = np.linalg.norm(xi[:, :3], axis=1)
     om = np.linalg.norm(xi[:, 3:], axis=1)
-    dq, ik_w, ik_q, by_continuation = _joint_rates(poses, w, xi, kin, T_world_f0, q0,
-                                                   cfg.damping, q_hint, continuation)
+    dq, ik_w, ik_q, by_continuation, dq_signed = _joint_rates(
+        poses, w, xi, kin, T_world_f0, q0, cfg.damping, q_hint, continuation)
+    if cfg.time_law == "optimal":
+        u = optimal_wdot(w, dq_signed, v, om, RateLimits(
+            cfg.joint_velocity_fraction * kin.v_max,
+            cfg.joint_acceleration_fraction * PANDA_ACCELERATION_LIMITS,
+            cfg.max_camera_speed, cfg.max_camera_rotation_speed, cfg.max_camera_acceleration,
+            cfg.max_camera_angular_acceleration))
+        return TimeLaw(w, times_of(w, u), u, v, om, ik_w, ik_q, by_continuation)
+    u = _forward_backward(w, v, om, dq, cfg, kin)
+    return TimeLaw(w, times_of(w, u), u, v, om, ik_w, ik_q, by_continuation)
+
+
+def _forward_backward(w: np.ndarray, v: np.ndarray, om: np.ndarray, dq: np.ndarray,
+                      cfg: ControllerConfig, kin: Kinematics) -> np.ndarray:
+    """The hand-written time law ``pass``: wdot (N,) [1/s] on the grid ``w`` (N,), from the
+    camera speed and rotation speed per unit w ``v``, ``om`` (N,) and |dq/dw| ``dq`` (N, 7),
+    at rest at both ends, by a forward (accelerate) and a backward (brake) pass; the
+    curvature term of the joint acceleration is left out."""
+    n = len(w)
     tiny = 1e-12
     vmax = np.minimum(cfg.max_camera_speed / np.maximum(v, tiny),
                       cfg.max_camera_rotation_speed / np.maximum(om, tiny))
@@ -180,8 +205,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     u[-1] = 0.0
     for i in range(n - 2, -1, -1):  # backward: brake to rest
         u[i] = min(u[i], np.sqrt(u[i + 1] ** 2 + 2.0 * min(amax[i], amax[i + 1]) * dw[i]))
-    t = np.concatenate([[0.0], np.cumsum(2.0 * dw / np.maximum(u[:-1] + u[1:], tiny))])
-    return TimeLaw(w, t, u, v, om, ik_w, ik_q, by_continuation)
+    return u
 
 
 def timed_reference(path: PolynomialPath, law: TimeLaw, model: tuple[Target, ...],

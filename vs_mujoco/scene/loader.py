@@ -297,6 +297,7 @@ def _read_controller(ctx: FieldReader, data: dict[str, Any]) -> ControllerConfig
     controller = config_table(ctx, data, "controller", ControllerConfig,
                               {"interaction": ("current", "desired", "mean"),
                                "tracking": ("trajectory", "segments"),
+                               "time_law": ("optimal", "pass"),
                                "feature_filter": ("none", "alpha_beta")})
     if controller.segment_threshold_px < controller.threshold_px:
         raise ctx.err("controller.segment_threshold_px",

@@ -212,12 +212,17 @@ class ControllerConfig:
             feed-forward (:mod:`vs_mujoco.planning.trajectory`); ``segments``: the paper's Sect.
             4.3,
             s_i* in turn.
+        time_law: ``optimal`` (default): the time-optimal time law by toppra
+            (:mod:`vs_mujoco.planning.time_law`); ``pass``: the forward-backward pass over the
+            path's grid, without the curvature term of the joint accelerations.
         max_camera_speed, max_camera_rotation_speed: the time law's camera speed limits
-            [m/s, rad/s].
+            [m/s, rad/s]. By default the Panda's Cartesian limits (1.7 m/s, 2.5 rad/s): the
+            joints bound the camera; a scene sets lower ones to go slower.
         max_camera_acceleration, max_camera_angular_acceleration: its acceleration limits
-            [m/s^2, rad/s^2].
+            [m/s^2, rad/s^2] (tangential). By default the Panda's (13 m/s^2, 25 rad/s^2).
         joint_velocity_fraction, joint_acceleration_fraction: the time law keeps the joint
-            rates along the path within these fractions of the Panda's limits.
+            rates along the path within these fractions of the arm's limits (0.8 and 0.5 by
+            default); the rest is kept for the feedback term.
         hold_error_px: trajectory mode: above this largest error the time law slows, and at
             twice it holds (path following) [px].
         feature_filter: ``none`` (default) or ``alpha_beta``: the measured features filtered
@@ -237,13 +242,14 @@ class ControllerConfig:
     damping: float = bounded(1e-3, 0.0, 1.0)
     ibvs_damping_px: float = bounded(20.0, 0.0, 1e4, unit="px")
     tracking: str = "trajectory"
-    max_camera_speed: float = bounded(0.1, 0.0, 2.0, lo_open=True, unit="m/s")
-    max_camera_rotation_speed: float = bounded(0.5, 0.0, 5.0, lo_open=True, unit="rad/s")
-    max_camera_acceleration: float = bounded(0.2, 0.0, 10.0, lo_open=True, unit="m/s^2")
-    max_camera_angular_acceleration: float = bounded(1.0, 0.0, 50.0, lo_open=True,
+    time_law: str = "optimal"
+    max_camera_speed: float = bounded(1.7, 0.0, 2.0, lo_open=True, unit="m/s")
+    max_camera_rotation_speed: float = bounded(2.5, 0.0, 5.0, lo_open=True, unit="rad/s")
+    max_camera_acceleration: float = bounded(13.0, 0.0, 20.0, lo_open=True, unit="m/s^2")
+    max_camera_angular_acceleration: float = bounded(25.0, 0.0, 50.0, lo_open=True,
                                                      unit="rad/s^2")
-    joint_velocity_fraction: float = bounded(0.5, 0.0, 1.0, lo_open=True)
-    joint_acceleration_fraction: float = bounded(0.3, 0.0, 1.0, lo_open=True)
+    joint_velocity_fraction: float = bounded(0.8, 0.0, 1.0, lo_open=True)
+    joint_acceleration_fraction: float = bounded(0.5, 0.0, 1.0, lo_open=True)
     hold_error_px: float = bounded(10.0, 0.0, 1000.0, lo_open=True, unit="px")
     feature_filter: str = "none"
     filter_alpha: float = bounded(0.5, 0.0, 1.0, lo_open=True)
