@@ -17,13 +17,15 @@ from vs_mujoco import __version__
 from vs_mujoco.exceptions import (
     EstimationError,
     InvalidArgumentError,
+    ProjectionError,
     TargetNotVisibleError,
 )
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec, pose_error
 from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.perception.extraction import Detection
 from vs_mujoco.pipeline.estimate import EstimateReport, estimate_scene
-from vs_mujoco.pipeline.strategies import Strategy, StrategyTask, get_strategy
+from vs_mujoco.pipeline.strategies import Prepared, Strategy, StrategyTask, get_strategy
+from vs_mujoco.planning.allowance import ExecutionAllowance, image_effect_px, thin_margin_note
 from vs_mujoco.planning.plan import Plan
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
@@ -35,7 +37,8 @@ from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import Views, resolve_views
 
-__all__ = ["LoopObserver", "RunResult", "initial_record", "loop_summary", "run_pipeline"]
+__all__ = ["LoopObserver", "RunResult", "initial_record", "loop_summary", "margin_note",
+           "run_pipeline"]
 
 #: frames of the moving average behind ``tracking.smoothed_path_length_m`` (0.5 s at 30 Hz)
 SMOOTHING_FRAMES = 15
@@ -178,6 +181,13 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
             parts[key] = getattr(prep, key)
     if prep.plan is not None:
         update(plan=prep.plan.summary())
+    note = margin_note(scene, rep, prep) if prep.reference is not None else None
+    if note is not None and parts["record"].plan is not None:
+        summary = parts["record"].plan
+        update(plan=replace(summary, notes=(*summary.notes, note)))
+        if scene.planner.require_margin:
+            return update(status=Status.INFEASIBLE_PLAN,
+                          message=f"{note} (planner.require_margin = true refuses it)")
     if prep.reference is None:
         return update(status=prep.status, message=prep.message)
     ref = prep.reference
@@ -207,6 +217,29 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
                          f"{sim.sphere_radius_limit_px:.0f} px its tessellation "
                          f"({q.numslices} x {q.numstacks}, chosen from the task's ends) keeps "
                          f"within {TESSELLATION_TOLERANCE_PX} px of the true outline"))
+
+
+def margin_note(scene: Scene, rep: EstimateReport, prep: Prepared) -> str | None:
+    """The ``thin_margin`` note of the tracked plan (the planned or the straight path) where
+    its thinnest image margin is below the execution allowance
+    (:mod:`vs_mujoco.planning.allowance`: the estimate's uncertainty at
+    ``planner.margin_sigmas`` plus ``planner.tracking_allowance_px``); None where it holds
+    or nothing planned is tracked."""
+    tracked = next((p for p in (prep.plan, prep.straight)
+                    if p is not None and p.path is prep.tracked_path), None)
+    if tracked is None:
+        return None
+    cfg = scene.planner
+    est = None
+    if rep.uncertainty is not None:
+        try:
+            est = image_effect_px(tracked.path, rep.model, rep.layout,
+                                  scene.camera.intrinsics_estimate, rep.uncertainty.covariance,
+                                  cfg.margin_sigmas)
+        except ProjectionError:
+            est = None
+    return thin_margin_note(tracked, cfg, ExecutionAllowance(est, cfg.tracking_allowance_px,
+                                                             cfg.margin_sigmas))
 
 
 def believed_kinematics(scene: Scene, kin: Kinematics, views: Views

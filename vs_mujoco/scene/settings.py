@@ -164,6 +164,13 @@ class PlannerConfig:
             the arm would stall on, at a joint limit or near a singular configuration, is
             refused with the reason rather than left to time out (it also refuses some
             plans the arm would have converged on).
+        margin_sigmas: the confidence of the execution allowance: the estimate's uncertainty
+            enters the image margins at this many standard deviations
+            (:mod:`vs_mujoco.planning.allowance`).
+        tracking_allowance_px: the image margin [px] the tracker's deviation from s*(t) may
+            use up (measured on the paper scenes and the hard families: see the documentation).
+        require_margin: refuse (``infeasible_plan``) a plan whose thinnest image margin is below
+            the execution allowance, instead of running it with a ``thin_margin`` note.
     """
 
     sigma: int = bounded(2, 1, 6)
@@ -180,6 +187,9 @@ class PlannerConfig:
     max_restarts: int = bounded(8, 0, 1000)
     check_ik: bool = True
     check_execution: bool = True
+    margin_sigmas: float = bounded(2.0, 0.0, 10.0)
+    tracking_allowance_px: float = bounded(3.0, 0.0, 1000.0, unit="px")
+    require_margin: bool = False
 
 
 @dataclass(frozen=True)
