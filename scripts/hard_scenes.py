@@ -77,6 +77,45 @@ def ratio_table(out: Path) -> str:
     return "\n".join(lines)
 
 
+def margin_shortfalls(run_dir: Path, scene_file: Path) -> tuple[float | None, float | None]:
+    """One planned run: (FOV, sphere gap) shortfall [px], the margin its plan kept to losing
+    a target (the scene's ``fov_margin_px`` / ``occlusion_margin_px`` plus the plan's
+    smallest margin) less the smallest margin measured over the run (None: not measured)."""
+    from vs_mujoco.scene.loader import load_scene
+
+    plan_file, result_file = run_dir / "plan.json", run_dir / "result.json"
+    if not (plan_file.is_file() and result_file.is_file()):
+        return None, None
+    cfg = load_scene(scene_file).planner
+    cons = json.loads(plan_file.read_text())["constraints"]
+    got = json.loads(result_file.read_text()).get("min_margins") or {}
+    fov = [c["margin_min"] for c in cons if c["unit"] == "px" and c["name"].endswith(".fov")]
+    gap = [c["margin_min"] for c in cons if c["name"].endswith(".occlusion")]
+    f = (cfg.fov_margin_px + min(fov) - got["fov_px"]
+         if fov and got.get("fov_px") is not None else None)
+    g = (cfg.occlusion_margin_px + min(gap) - got["occlusion_gap_px"]
+         if gap and got.get("occlusion_gap_px") is not None else None)
+    return f, g
+
+
+def margin_table(out: Path) -> str:
+    """Per family, how much thinner the planned runs' executed image margins were than their
+    plans' (:func:`margin_shortfalls`): runs, median, 90th and 95th percentile, largest."""
+    lines = ["| family | margin | runs | median shortfall | 90 % | 95 % | largest |",
+             "|---|---|---|---|---|---|---|"]
+    for f, k in SWEEPS:
+        runs = sorted((out / f"{f}_{k}" / "runs").glob("*/planned"))
+        rows = [margin_shortfalls(r, out / f"{f}_{k}" / "scenes" / f"{r.parent.name}.toml")
+                for r in runs]
+        for j, what in enumerate(("FOV", "sphere gap")):
+            v = np.array([x[j] for x in rows if x[j] is not None])
+            if len(v):
+                p50, p90, p95 = np.percentile(v, [50, 90, 95])
+                lines.append(f"| {f} {k} | {what} | {len(v)} | {p50:.1f} px | {p90:.1f} px | "
+                             f"{p95:.1f} px | {v.max():.1f} px |")
+    return "\n".join(lines)
+
+
 def _resolution(text: str) -> tuple[int, int]:
     """``WxH`` as (W, H) [px]."""
     try:
@@ -137,7 +176,8 @@ def main() -> int:
 def _write(summaries: list[dict], out: Path) -> int:
     success_figure(summaries, out / "families.png")
     md = table(summaries) + "\n\nTime to converge, planned / classical IBVS, paired by " \
-        "scene where both converged:\n\n" + ratio_table(out)
+        "scene where both converged:\n\n" + ratio_table(out) + "\n\nImage margins, " \
+        "planned runs: the plan's margin less the executed one:\n\n" + margin_table(out)
     (out / "families.md").write_text(md + "\n")
     (out / "families.json").write_text(json.dumps(summaries, indent=1) + "\n")
     print(md)

@@ -2,6 +2,11 @@
 camera followed its path. Prints markdown; writes out/tracking/*.json.
 
     python scripts/tracking_benchmark.py [--seeds 10] [--tracking trajectory|segments]
+    python scripts/tracking_benchmark.py --time-laws [--joint-fractions 0.8,0.8]
+
+``--time-laws`` runs no loop: per scene, each time law (``controller.time_law``) on the
+straight path, its duration, and the joint velocities and accelerations it asks for (IK
+along the timed path at 121 instants, finite differences) against the limits.
 """
 
 from __future__ import annotations
@@ -48,6 +53,39 @@ def fmt(v, f="{:.2f}"):
     return "-" if v is None else f.format(v)
 
 
+def time_law_table(names: list[str], fractions: tuple[float, float] | None) -> str:
+    """The ``--time-laws`` table (see the module docstring)."""
+    from vs_mujoco.geometry.path import PolynomialPath
+    from vs_mujoco.planning.trajectory import time_law
+    from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
+
+    lines = ["| scene, law | duration | largest joint velocity / limit | largest joint "
+             "acceleration / limit |", "|---|---|---|---|"]
+    for name in names:
+        scene = load_scene(ROOT / "scenes" / f"{name}.toml")
+        kin = Kinematics(scene.camera.T_hand_camera)
+        views = resolve_views(scene, kin)
+        path = PolynomialPath(views.T_initial_desired)
+        for law_name in ("pass", "optimal"):
+            cfg = dataclasses.replace(scene.controller, time_law=law_name)
+            if fractions is not None:
+                cfg = dataclasses.replace(cfg, joint_velocity_fraction=fractions[0],
+                                          joint_acceleration_fraction=fractions[1])
+            law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial)
+            ts = np.linspace(0.0, law.duration, 121)
+            q, qs = views.q_initial, []
+            for w in np.interp(ts, law.t, law.w):
+                q = kin.solve_ik(views.T_world_initial @ path.pose(float(w)), q,
+                                 limit_margin=0.0)
+                qs.append(q)
+            qd = np.gradient(np.array(qs), ts, axis=0)
+            qdd = np.gradient(qd, ts, axis=0)
+            lines.append(f"| {name}, `{law_name}` | {law.duration:.3f} s | "
+                         f"{np.max(np.abs(qd) / kin.v_max):.2f} | "
+                         f"{np.max(np.abs(qdd) / PANDA_ACCELERATION_LIMITS):.2f} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="number of noise seeds")
@@ -58,7 +96,16 @@ def main() -> int:
                     help="override controller.feature_filter")
     ap.add_argument("--scenes", default="two_circles,three_spheres")
     ap.add_argument("--strategies", default="planned,ibvs,straight")
+    ap.add_argument("--time-laws", action="store_true",
+                    help="compare the time laws on the straight paths (no loop)")
+    ap.add_argument("--joint-fractions", default=None,
+                    help="with --time-laws: joint velocity,acceleration fractions")
     a = ap.parse_args()
+    if a.time_laws:
+        fr = None if a.joint_fractions is None else tuple(
+            float(x) for x in a.joint_fractions.split(","))
+        print(time_law_table(a.scenes.split(","), fr))
+        return 0
     out = ROOT / "out" / "tracking"
     out.mkdir(parents=True, exist_ok=True)
     allrows = {}

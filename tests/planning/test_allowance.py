@@ -99,17 +99,16 @@ def test_margins_kept_add_the_configured_margin_and_lose_the_allowance():
 
 
 def test_a_run_notes_or_refuses_a_plan_thinner_than_the_allowance():
-    """three_spheres with a tracking allowance of 500 px (beyond any margin of a 320 x 240
-    image): the run refuses the plan before moving when planner.require_margin is set, the
-    plan summary carrying the thin_margin note; with the default allowance it is noted only
-    where thin, and the run starts."""
+    """three_spheres with a tracking allowance of the whole image diagonal (400 px, beyond any
+    margin of a 320 x 240 image): the run refuses the plan before moving when
+    planner.require_margin is set, the plan summary carrying the thin_margin note."""
     import dataclasses
 
     from vs_mujoco.pipeline.run import run_pipeline
 
     scene = load_scene(SCENES / "three_spheres.toml")
     strict = dataclasses.replace(scene, planner=dataclasses.replace(
-        scene.planner, tracking_allowance_px=500.0, require_margin=True))
+        scene.planner, tracking_allowance=1.0, require_margin=True))
     rec = run_pipeline(strict, strategy="planned", seed=0).record
     assert str(rec.status) == "infeasible_plan", rec.message
     assert rec.message.startswith("thin_margin: ") and "require_margin" in rec.message

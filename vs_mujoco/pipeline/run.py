@@ -25,7 +25,12 @@ from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.perception.extraction import Detection
 from vs_mujoco.pipeline.estimate import EstimateReport, estimate_scene
 from vs_mujoco.pipeline.strategies import Prepared, Strategy, StrategyTask, get_strategy
-from vs_mujoco.planning.allowance import ExecutionAllowance, image_effect_px, thin_margin_note
+from vs_mujoco.planning.allowance import (
+    ExecutionAllowance,
+    image_effect_px,
+    planned_margins_px,
+    thin_margin_note,
+)
 from vs_mujoco.planning.plan import Plan
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
@@ -181,7 +186,8 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
             parts[key] = getattr(prep, key)
     if prep.plan is not None:
         update(plan=prep.plan.summary())
-    note = margin_note(scene, rep, prep) if prep.reference is not None else None
+    note, allowance = margin_note(scene, rep, prep) if prep.reference is not None else (None,
+                                                                                          None)
     if note is not None and parts["record"].plan is not None:
         summary = parts["record"].plan
         update(plan=replace(summary, notes=(*summary.notes, note)))
@@ -191,6 +197,11 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
     if prep.reference is None:
         return update(status=prep.status, message=prep.message)
     ref = prep.reference
+    if allowance is not None and ref.t is not None and scene.controller.tracking == "trajectory":
+        # the tracker slows the reference where the measured margin falls short of this
+        ref = replace(ref, margins_px=planned_margins_px(
+            ref.projections, [t.kind for t in rep.model], scene.camera.intrinsics_estimate),
+            margin_allowance_px=allowance.total_px)
     parts["reference"] = ref
     update(stage="servoing")
     sim.reset(views.q_initial)
@@ -219,27 +230,29 @@ def _stages(scene: Scene, kin: Kinematics, views: Views, sim: Simulation, strate
                          f"within {TESSELLATION_TOLERANCE_PX} px of the true outline"))
 
 
-def margin_note(scene: Scene, rep: EstimateReport, prep: Prepared) -> str | None:
-    """The ``thin_margin`` note of the tracked plan (the planned or the straight path) where
-    its thinnest image margin is below the execution allowance
-    (:mod:`vs_mujoco.planning.allowance`: the estimate's uncertainty at
-    ``planner.margin_sigmas`` plus ``planner.tracking_allowance_px``); None where it holds
-    or nothing planned is tracked."""
+def margin_note(scene: Scene, rep: EstimateReport, prep: Prepared
+                ) -> tuple[str | None, ExecutionAllowance | None]:
+    """The execution allowance of the tracked plan (the planned or the straight path;
+    :mod:`vs_mujoco.planning.allowance`: the estimate's uncertainty at
+    ``planner.margin_sigmas`` plus ``planner.tracking_allowance`` of the image diagonal) and
+    its ``thin_margin``
+    note where the plan's thinnest image margin is below it (None where it holds); (None,
+    None) where nothing planned is tracked."""
     tracked = next((p for p in (prep.plan, prep.straight)
                     if p is not None and p.path is prep.tracked_path), None)
     if tracked is None:
-        return None
-    cfg = scene.planner
+        return None, None
+    cfg, intr = scene.planner, scene.camera.intrinsics_estimate
     est = None
     if rep.uncertainty is not None:
         try:
-            est = image_effect_px(tracked.path, rep.model, rep.layout,
-                                  scene.camera.intrinsics_estimate, rep.uncertainty.covariance,
-                                  cfg.margin_sigmas)
+            est = image_effect_px(tracked.path, rep.model, rep.layout, intr,
+                                  rep.uncertainty.covariance, cfg.margin_sigmas)
         except ProjectionError:
             est = None
-    return thin_margin_note(tracked, cfg, ExecutionAllowance(est, cfg.tracking_allowance_px,
-                                                             cfg.margin_sigmas))
+    allowance = ExecutionAllowance(
+        est, cfg.tracking_allowance * float(np.hypot(intr.width, intr.height)), cfg.margin_sigmas)
+    return thin_margin_note(tracked, cfg, allowance), allowance
 
 
 def believed_kinematics(scene: Scene, kin: Kinematics, views: Views

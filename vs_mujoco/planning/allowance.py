@@ -12,7 +12,7 @@ camera exactly on the path. The executed run differs by two things:
   the model's features there). :func:`image_effect_px` is ``sigmas`` standard deviations of
   the worst feature over the path;
 * the tracking deviation: the feedback follows s*(t) with an error, a measured allowance
-  (``planner.tracking_allowance_px``).
+  (``planner.tracking_allowance`` of the image diagonal).
 
 A margin [px] the plan keeps to losing a target is the configured margin plus the plan's
 (``fov_margin_px + margin_min`` for a target's field of view, ``occlusion_margin_px +
@@ -31,12 +31,13 @@ from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.frames import invert_transform, skew
 from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Target
-from vs_mujoco.geometry.targets import project_targets, stacked_features
+from vs_mujoco.geometry.projection import Projection, ellipse_gap_px
+from vs_mujoco.geometry.targets import ellipse_margin_px, project_targets, stacked_features
 from vs_mujoco.planning.plan import ConstraintResult, Plan
 from vs_mujoco.scene.settings import PlannerConfig
 
 __all__ = ["ExecutionAllowance", "PredictedMargin", "adjoint", "image_effect_px",
-           "predicted_margins", "thin_margin_note"]
+           "planned_margins_px", "predicted_margins", "thin_margin_note"]
 
 #: samples of w the image effect is evaluated at
 EFFECT_SAMPLES = 21
@@ -137,3 +138,23 @@ def thin_margin_note(plan: Plan, cfg: PlannerConfig, allowance: ExecutionAllowan
             f"allowance of {allowance.total_px:.1f} px (the estimate's uncertainty in the "
             f"image: {est}; tracking deviation: {allowance.tracking_px:.1f} px); a target may "
             "be lost")
+
+
+def planned_margins_px(projections: list[list[Projection]], kinds: list[str],
+                       intr: Intrinsics, every: int = 4) -> np.ndarray:
+    """Per row of a reference (its model projections, each target's ``kinds``), the planned
+    image margin [px of ``intr``]: the smallest distance of an ellipse to the image border and
+    of the gaps between sphere images, the same measures as the loop's measured margins
+    (:func:`vs_mujoco.servo.evaluation.measured_margins`). Computed at every ``every``-th row
+    and the last, linearly interpolated between; (rows,)."""
+    n = len(projections)
+    idx = np.unique(np.r_[np.arange(0, n, max(int(every), 1)), n - 1])
+    vals = []
+    for i in idx:
+        ells = [p.ellipse.to_pixels(intr) for p in projections[i]]
+        fov = min(ellipse_margin_px(e, intr) for e in ells)
+        sph = [e for e, k in zip(ells, kinds, strict=True) if k == "sphere"]
+        gap = min((ellipse_gap_px(sph[a], sph[b]) for a in range(len(sph)) for b in range(a)),
+                  default=np.inf)
+        vals.append(min(fov, gap))
+    return np.interp(np.arange(n), idx, np.array(vals, dtype=float))

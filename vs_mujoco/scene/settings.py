@@ -167,8 +167,9 @@ class PlannerConfig:
         margin_sigmas: the confidence of the execution allowance: the estimate's uncertainty
             enters the image margins at this many standard deviations
             (:mod:`vs_mujoco.planning.allowance`).
-        tracking_allowance_px: the image margin [px] the tracker's deviation from s*(t) may
-            use up (measured on the paper scenes and the hard families: see the documentation).
+        tracking_allowance: the image margin the tracker's deviation from s*(t) may use up,
+            as a fraction of the image diagonal (0.01: 4 px at 320 x 240, 10 px at 800 x 600;
+            measured on tuning scenes of the hard families: see the documentation).
         require_margin: refuse (``infeasible_plan``) a plan whose thinnest image margin is below
             the execution allowance, instead of running it with a ``thin_margin`` note.
     """
@@ -188,7 +189,7 @@ class PlannerConfig:
     check_ik: bool = True
     check_execution: bool = True
     margin_sigmas: float = bounded(2.0, 0.0, 10.0)
-    tracking_allowance_px: float = bounded(3.0, 0.0, 1000.0, unit="px")
+    tracking_allowance: float = bounded(0.01, 0.0, 1.0)
     require_margin: bool = False
 
 

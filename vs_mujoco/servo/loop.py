@@ -66,7 +66,7 @@ from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
 from vs_mujoco.servo.control import JointCommand
 from vs_mujoco.servo.decision import Command, control_frame, hold_frame
-from vs_mujoco.servo.evaluation import ellipse_rows, largest_semi_axis_px
+from vs_mujoco.servo.evaluation import ellipse_rows, largest_semi_axis_px, measured_margins
 from vs_mujoco.servo.frame_record import RECORD_FIELDS, record_arrays
 from vs_mujoco.servo.loop_state import Capture, FrameState, LoopContext, LoopState, Window
 from vs_mujoco.servo.records import Status
@@ -348,7 +348,7 @@ def _step(ctx: LoopContext, st: LoopState, fr: FrameState, emax: float) -> bool:
     if fr.braking and (not np.any(fr.qd) or st.frame - st.end_frame >= ctx.max_brake):
         return False
     if not fr.braking:
-        st.tracker.advance(fr.dt_next, emax)
+        st.tracker.advance(fr.dt_next, emax, _image_margin_px(ctx, fr))
     t5 = time.perf_counter()
     try:
         assert fr.qd is not None  # a command was decided, or the brake's
@@ -362,6 +362,14 @@ def _step(ctx: LoopContext, st: LoopState, fr: FrameState, emax: float) -> bool:
     st.stage["physics"] += time.perf_counter() - t5
     st.frame += 1
     return True
+
+
+def _image_margin_px(ctx: LoopContext, fr: FrameState) -> float:
+    """The frame's measured image margin [px]: the smaller of the FOV margin and the sphere
+    gap of its detections (NaN: none measured)."""
+    vals = [v for v in measured_margins(fr.dets, ctx.intr_est,
+                                        [t.kind for t in ctx.scene.targets]) if np.isfinite(v)]
+    return min(vals) if vals else float("nan")
 
 
 def _finish(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:

@@ -20,7 +20,11 @@ from vs_mujoco.geometry.projection import Ellipse, Projection
 from vs_mujoco.geometry.targets import project_targets, stacked_features
 from vs_mujoco.scene.settings import ControllerConfig
 
-__all__ = ["AlphaBetaFilter", "PlannedPath", "Reference", "Tracker", "make_reference"]
+__all__ = ["MIN_MARGIN_RATE", "AlphaBetaFilter", "PlannedPath", "Reference", "Tracker",
+           "make_reference"]
+
+#: the slowest the reference goes for a margin short of the plan (a share of its time law)
+MIN_MARGIN_RATE = 0.25
 
 
 class PlannedPath(Protocol):
@@ -59,6 +63,13 @@ class Reference:
         postures: (S + 1, 7) joint angles [rad] of the arm's planned branch at the rows (the
             IK chain along the path, :attr:`vs_mujoco.planning.trajectory.TimeLaw.ik_q`), which the
             joint command's null space follows; None: the middle of the joint ranges.
+        twists: (S + 1, 6) the planned camera twist at the rows [m/s, rad/s] (the
+            feed-forward), or None.
+        margins_px: (S + 1,) the planned image margin at the rows [px]: the smallest of the
+            model's ellipses' distances to the image border and of the gaps between sphere
+            images (estimated K), or None (no slowing on the margin).
+        margin_allowance_px: how far [px] the measured margin may fall below the planned one
+            before the trajectory tracker slows the reference (:meth:`Tracker.advance`).
     """
 
     features: np.ndarray
@@ -69,6 +80,8 @@ class Reference:
     rates: np.ndarray | None = None
     postures: np.ndarray | None = None
     twists: np.ndarray | None = None
+    margins_px: np.ndarray | None = None
+    margin_allowance_px: float = float("inf")
 
     @property
     def num_seg(self) -> int:
@@ -156,7 +169,11 @@ class Tracker:
     reference's time ``tau``, which advances with the simulated time at the rate
     ``r = clip(2 - e / hold_error_px, 0, 1)`` (e the largest error to s*(tau)): the time law
     slows above ``hold_error_px`` and holds at twice it (path following), and the
-    feed-forward is scaled by r.
+    feed-forward is scaled by r. Where the measured image margin falls below the planned one
+    (``Reference.margins_px`` at tau) by more than ``Reference.margin_allowance_px`` = a,
+    the rate is scaled down too, linearly from 1 at a shortfall of a to MIN_MARGIN_RATE at
+    2 a and beyond: the feedback gets time to bring the image back to the plan before a
+    target is lost, and the path still ends.
     """
 
     def __init__(self, ref: Reference, cfg: ControllerConfig):
@@ -239,9 +256,24 @@ class Tracker:
             err = layout.pixel_error(s, self.ref.features[self.seg], intr)
         return err
 
-    def advance(self, dt: float, emax: float) -> None:
-        """Trajectory mode: move tau on by dt at the rate set by the error."""
+    def advance(self, dt: float, emax: float, margin_px: float = float("nan")) -> None:
+        """Trajectory mode: move tau on by dt at the rate set by the error ``emax`` [px] and
+        the measured image margin ``margin_px`` [px] (NaN: not measured; see the class)."""
         if self.timed:
             h = self.cfg.hold_error_px
             self.rate = float(np.clip(2.0 - emax / h, 0.0, 1.0)) if np.isfinite(emax) else 0.0
+            self.rate *= self.margin_factor(margin_px)
             self.tau += self.rate * dt
+
+    def margin_factor(self, margin_px: float) -> float:
+        """The factor (MIN_MARGIN_RATE .. 1) the measured margin ``margin_px`` [px] sets on
+        the rate at the current tau (1: not measured, no planned margins, or the path done)."""
+        ref, a = self.ref, self.ref.margin_allowance_px
+        if ref.margins_px is None or ref.t is None or not np.isfinite(margin_px) or \
+                not np.isfinite(a) or a <= 0.0 or self.tau >= ref.t[-1]:
+            return 1.0
+        i, f = self._bracket(ref.t)
+        planned = (1 - f) * ref.margins_px[i] + f * ref.margins_px[i + 1]
+        short = planned - margin_px
+        return float(np.clip(1.0 - (1.0 - MIN_MARGIN_RATE) * (short - a) / a,
+                             MIN_MARGIN_RATE, 1.0))
