@@ -116,6 +116,41 @@ def margin_table(out: Path) -> str:
     return "\n".join(lines)
 
 
+def limit_ratios(npz: Path, v_max: np.ndarray) -> tuple[float, float]:
+    """One run's (largest |joint command| / velocity limit ``v_max`` (7,), largest |change of
+    the joint command| / time between the two commands / acceleration limit) over every
+    frame, braking included (the first frame: from rest, over its own interval)."""
+    from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
+
+    with np.load(npz) as z:
+        v, t = z["qdot_cmd"], z["t"]
+    if not len(v):
+        return 0.0, 0.0
+    dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)
+    dt = np.diff(t)
+    dt = np.concatenate([[dt[0]], dt]) if len(dt) else np.array([1.0 / 30])
+    return (float(np.max(np.abs(v) / v_max)),
+            float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS)))
+
+
+def limit_table(out: Path) -> str:
+    """Per family and run, the largest joint velocity and acceleration over the limits on
+    any frame of any scene (:func:`limit_ratios`)."""
+    from vs_mujoco.sim.robot import Kinematics
+
+    v_max = Kinematics(np.eye(4)).v_max
+    lines = ["| family | run | runs | largest joint velocity / limit | largest joint "
+             "acceleration / limit |", "|---|---|---|---|---|"]
+    for f, k in SWEEPS:
+        for label in ("planned", "baseline", "straight"):
+            r = [limit_ratios(p, v_max) for p in sorted((out / f"{f}_{k}" / "runs").glob(
+                f"*/{label}/trajectory.npz"))]
+            if r:
+                lines.append(f"| {f} {k} | {STRATEGY_LABELS[label]} | {len(r)} | "
+                             f"{max(x[0] for x in r):.3f} | {max(x[1] for x in r):.3f} |")
+    return "\n".join(lines)
+
+
 def _resolution(text: str) -> tuple[int, int]:
     """``WxH`` as (W, H) [px]."""
     try:
@@ -177,7 +212,8 @@ def _write(summaries: list[dict], out: Path) -> int:
     success_figure(summaries, out / "families.png")
     md = table(summaries) + "\n\nTime to converge, planned / classical IBVS, paired by " \
         "scene where both converged:\n\n" + ratio_table(out) + "\n\nImage margins, " \
-        "planned runs: the plan's margin less the executed one:\n\n" + margin_table(out)
+        "planned runs: the plan's margin less the executed one:\n\n" + margin_table(out) + \
+        "\n\nJoint limits on every frame:\n\n" + limit_table(out)
     (out / "families.md").write_text(md + "\n")
     (out / "families.json").write_text(json.dumps(summaries, indent=1) + "\n")
     print(md)

@@ -20,6 +20,18 @@ from vs_mujoco.sim.views import resolve_views
 DATA = Path(__file__).parents[1] / "data"
 
 
+def _slow(cfg):
+    """The controller settings with the slow time law these dry runs were measured under
+    (0.1 m/s, 0.5 rad/s, 0.2 m/s^2, 1 rad/s^2; joint fractions 0.5 and 0.3): at the arm's own
+    limits the arm lags the path's end by a few mm and reaches a fast roll's end with joint 7
+    at its margin, and the cases below are then not the ones they describe."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, max_camera_speed=0.1, max_camera_rotation_speed=0.5,
+                               max_camera_acceleration=0.2, max_camera_angular_acceleration=1.0,
+                               joint_velocity_fraction=0.5, joint_acceleration_fraction=0.3)
+
+
 def test_a_followable_path_is_executed_to_its_end_within_the_limits(spheres_scene):
     """The three spheres' straight path to the true desired view: the dry run ends on the
     path's end (checked by forward kinematics of its last joints, against the true desired
@@ -64,18 +76,18 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
     views = resolve_views(scene, kin)
     for path, reached in ((res.plan.path, False), (PolynomialPath(views.T_initial_desired),
                                                   True)):
-        law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+        cfg = _slow(scene.controller)
+        law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                        q_hint=views.q_desired)
         run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller, T_world_final=views.T_world_desired)
+                      cfg, T_world_final=views.T_world_desired)
         assert run.reached == reached, run
         if not reached:  # joint 7 at its margin when the path ends
             assert 7 in run.held_at_path_end and "joint(s) 7 held" in run.reason()
         # aimed at the path's end itself, the arm stops short of it where it stalls (forward
         # kinematics of its last joints against the planned end: 1.7 cm on the refused plan,
         # joint 7 within 0.03 rad of its upper limit) and reaches it on the straight path
-        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller)
+        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial, cfg)
         E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_initial \
             @ path.pose(1.0)
         stopped = np.linalg.norm(E[:3, 3]) > END_TOL_M or \
@@ -132,12 +144,13 @@ def test_the_dry_run_settles_on_the_desired_view_beyond_the_paths_end(spheres_sc
     off = np.eye(4)
     off[:3, 3] = [0.009, -0.012, 0.0]  # 1.5 cm, in the desired camera's frame
     path = PolynomialPath(views.T_initial_desired @ off)
-    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+    cfg = _slow(scene.controller)
+    law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                    q_hint=views.q_desired)
     for final, goal in ((views.T_world_desired, views.T_world_desired),
                         (None, views.T_world_desired @ off)):
         run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller, T_world_final=final)
+                      cfg, T_world_final=final)
         assert run.reached, run.reason()
         assert run.closest_to_plan_end_m < 2e-3 < NEAR_END_M and run.held_at_path_end == ()
         E = invert_transform(kin.camera_pose(run.q_end)) @ goal

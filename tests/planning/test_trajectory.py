@@ -165,7 +165,11 @@ def test_feed_forward_alone_moves_the_features_along_the_reference(quick_sim):
     (The execution check is off: with no feedback the arm cannot close the gap between the
     planned end and the desired view, and the check rightly refuses the plan.)"""
     sim, scene = quick_sim
-    scene = without_execution_check(_controller(scene, gain=1e-6, time_limit=3.0))
+    # the camera capped at 0.1 m/s and 0.5 rad/s: at the arm's own limits the path takes
+    # about 0.4 s, too few frames to compare the features with the reference
+    scene = without_execution_check(_controller(
+        scene, gain=1e-6, time_limit=3.0, max_camera_speed=0.1, max_camera_rotation_speed=0.5,
+        max_camera_acceleration=0.2, max_camera_angular_acceleration=1.0))
     scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera,
                                                                   feature_noise_px=0.0))
     result = run_pipeline(scene, sim=sim)

@@ -82,6 +82,10 @@ def test_paper_scene_planned_keeps_every_constraint(name, circles_sim, spheres_s
     assert r["joint_limit_margin"].min() > 0
     if name == "three_spheres":
         assert np.nanmin(r["occlusion_gap_px"]) > 0
+    # the joint velocity and acceleration limits on every frame, braking included
+    assert np.all(np.abs(r["qdot_cmd"]) <= Kinematics(scene.camera.T_hand_camera).v_max
+                  * (1 + 1e-9))
+    assert accel_ratio(r) <= 1.0 + 1e-9
 
 
 def test_classical_ibvs_on_spheres_loses_a_target_and_stops_the_arm(spheres_sim):
@@ -120,8 +124,10 @@ def test_time_limit_ends_the_run_with_timeout(spheres_sim):
     import dataclasses
 
     sim, scene = spheres_sim
-    short = dataclasses.replace(scene, controller=dataclasses.replace(scene.controller,
-                                                                      time_limit=0.3))
+    # the execution check settles the dry run within the time limit: 0.3 s is shorter than
+    # the path, so it is off here (this is the loop's timeout, not the plan's)
+    short = without_execution_check(dataclasses.replace(
+        scene, controller=dataclasses.replace(scene.controller, time_limit=0.3)))
     res, views, ref = _run(sim, short)
     assert res.status == "timeout" and "time limit" in res.message
     assert res.record["t"][res.frame] < 0.3 + 1e-9

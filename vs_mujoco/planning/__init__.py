@@ -23,7 +23,9 @@ The rest: :mod:`.terms` (the shared q(w), t(w), conics and ellipse terms), :mod:
 (:class:`~.problem.Problem` and its constraints), :mod:`.certify` (margins, g*, exact
 minima), :mod:`.optimize` (Nelder-Mead on g*), :mod:`.plan` (:class:`~.plan.Plan`,
 segmentation, plan.json), :mod:`.trajectory` (the time law and the timed reference),
-:mod:`.execution_check` (the kinematic dry run), :mod:`.arm` (the arm's reach, IK and
+:mod:`.time_law` (the time-optimal parametrisation by toppra), :mod:`.allowance` (what
+execution adds to the image margins: the ``thin_margin`` note), :mod:`.execution_check` (the
+kinematic dry run), :mod:`.arm` (the arm's reach, IK and
 execution checks), :mod:`.scene_planner` (a scene's planning task).
 
 Corrections to the paper (see the documentation; checked in tests/planning/test_optimize.py
