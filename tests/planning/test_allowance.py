@@ -79,11 +79,13 @@ def _plan(*results: ConstraintResult) -> SimpleNamespace:
 
 def test_margins_kept_add_the_configured_margin_and_lose_the_allowance():
     """A FOV margin of 2 px beyond the 10 px of fov_margin_px keeps 12 px; an occlusion
-    margin of 1 px beyond the 2 px gap keeps 3 px; a margin in m is not an image margin."""
+    margin of 1 px beyond the 2 px gap keeps 3 px; a margin in m, or a polynomial's sampled
+    values (certify's "(polynomial)" rows, in px), is not an image margin kept."""
     cfg = PlannerConfig()
     plan = _plan(ConstraintResult("a.fov", "px", 2.0, 0.5),
                  ConstraintResult("a|b.occlusion", "px", 1.0, 0.7),
-                 ConstraintResult("a.depth", "m", 0.001, 0.1))
+                 ConstraintResult("a.depth", "m", 0.001, 0.1),
+                 ConstraintResult("a.ellipse (polynomial)", "px", -50.0, 0.2))
     allow = ExecutionAllowance(1.5, 2.0, 2.0)
     got = predicted_margins(plan, cfg, allow)
     assert [m.name for m in got] == ["a|b.occlusion", "a.fov"]

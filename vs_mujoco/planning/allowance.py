@@ -109,7 +109,9 @@ def _kept_px(c: ConstraintResult, cfg: PlannerConfig) -> float | None:
         return None
     if c.name.endswith(".fov"):
         return cfg.fov_margin_px + c.margin_min
-    return cfg.occlusion_margin_px + c.margin_min
+    if c.name.endswith((".occlusion", ".separation")):
+        return cfg.occlusion_margin_px + c.margin_min
+    return None  # a polynomial's sampled values (certify.py), not a margin kept
 
 
 def predicted_margins(plan: Plan, cfg: PlannerConfig, allowance: ExecutionAllowance
