@@ -38,6 +38,19 @@ def without_execution_check(scene):
     return replace(scene, planner=replace(scene.planner, check_execution=False))
 
 
+def slow_time_law(cfg):
+    """Controller settings ``cfg`` with the slow time law of the project's earlier defaults
+    (camera 0.1 m/s, 0.5 rad/s, 0.2 m/s^2, 1 rad/s^2; joint fractions 0.5 and 0.3): for the
+    tests of executions measured under it. At the arm's own limits the arm lags a path's end
+    by a few mm, can reach a fast roll's end with a joint at its margin, and its planned branch
+    moves faster than the posture rate's cap, so those cases are not the ones described."""
+    from dataclasses import replace
+
+    return replace(cfg, max_camera_speed=0.1, max_camera_rotation_speed=0.5,
+                   max_camera_acceleration=0.2, max_camera_angular_acceleration=1.0,
+                   joint_velocity_fraction=0.5, joint_acceleration_fraction=0.3)
+
+
 @pytest.fixture(scope="session")
 def circles_scene():
     from vs_mujoco.scene.loader import load_scene

@@ -1,10 +1,11 @@
 """The planner is robot-aware: a task the arm can only execute through a singular
 configuration is planned infeasible with the reason, rather than left to time out."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
-from conftest import SCENES, without_execution_check
+from conftest import SCENES, slow_time_law, without_execution_check
 
 from vs_mujoco.pipeline.run import run_pipeline
 from vs_mujoco.scene.loader import load_scene
@@ -144,6 +145,9 @@ def test_the_arm_converges_where_its_planned_branch_moves_fast(tmp_path, monkeyp
 
     scene = without_execution_check(
         load_scene(family_scene("fov", "spheres", 8340, tmp_path)))
+    # under the slow time law the 5.9 s above were measured with: at the arm's own limits
+    # the branch moves faster than the posture rate's cap, and both runs lag
+    scene = dataclasses.replace(scene, controller=slow_time_law(scene.controller))
     res = run_pipeline(scene, strategy="planned")
     assert res.record.status == Status.CONVERGED, res.record.message
     ref = res.reference

@@ -6,6 +6,7 @@ is planned infeasible, with the reason, instead of timing out."""
 from pathlib import Path
 
 import numpy as np
+from conftest import slow_time_law
 
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec
 from vs_mujoco.geometry.path import PolynomialPath
@@ -19,17 +20,6 @@ from vs_mujoco.sim.views import resolve_views
 
 DATA = Path(__file__).parents[1] / "data"
 
-
-def _slow(cfg):
-    """The controller settings with the slow time law these dry runs were measured under
-    (0.1 m/s, 0.5 rad/s, 0.2 m/s^2, 1 rad/s^2; joint fractions 0.5 and 0.3): at the arm's own
-    limits the arm lags the path's end by a few mm and reaches a fast roll's end with joint 7
-    at its margin, and the cases below are then not the ones they describe."""
-    import dataclasses
-
-    return dataclasses.replace(cfg, max_camera_speed=0.1, max_camera_rotation_speed=0.5,
-                               max_camera_acceleration=0.2, max_camera_angular_acceleration=1.0,
-                               joint_velocity_fraction=0.5, joint_acceleration_fraction=0.3)
 
 
 def test_a_followable_path_is_executed_to_its_end_within_the_limits(spheres_scene):
@@ -76,7 +66,7 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
     views = resolve_views(scene, kin)
     for path, reached in ((res.plan.path, False), (PolynomialPath(views.T_initial_desired),
                                                   True)):
-        cfg = _slow(scene.controller)
+        cfg = slow_time_law(scene.controller)
         law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                        q_hint=views.q_desired)
         run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
@@ -144,7 +134,7 @@ def test_the_dry_run_settles_on_the_desired_view_beyond_the_paths_end(spheres_sc
     off = np.eye(4)
     off[:3, 3] = [0.009, -0.012, 0.0]  # 1.5 cm, in the desired camera's frame
     path = PolynomialPath(views.T_initial_desired @ off)
-    cfg = _slow(scene.controller)
+    cfg = slow_time_law(scene.controller)
     law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                    q_hint=views.q_desired)
     for final, goal in ((views.T_world_desired, views.T_world_desired),

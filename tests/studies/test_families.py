@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from brute_force import polygon_signed_gap, project, sphere_silhouette_rays
+from conftest import slow_time_law
 
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec
 from vs_mujoco.geometry.path import PolynomialPath
@@ -42,9 +43,10 @@ def _straight_dry_run(scene, views):
     continuation where there is one), settling on the desired view."""
     kin = default_kinematics()
     path = PolynomialPath(views.T_initial_desired, 2, 2)
-    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+    cfg = slow_time_law(scene.controller)  # the law the families' property was checked at
+    law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                    q_hint=views.q_desired, continuation=True)
-    return dry_run(path, law, kin, views.T_world_initial, views.q_initial, scene.controller,
+    return dry_run(path, law, kin, views.T_world_initial, views.q_initial, cfg,
                    T_world_final=views.T_world_desired)
 
 
