@@ -6,6 +6,7 @@ is planned infeasible, with the reason, instead of timing out."""
 from pathlib import Path
 
 import numpy as np
+from conftest import slow_time_law
 
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec
 from vs_mujoco.geometry.path import PolynomialPath
@@ -18,6 +19,7 @@ from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import resolve_views
 
 DATA = Path(__file__).parents[1] / "data"
+
 
 
 def test_a_followable_path_is_executed_to_its_end_within_the_limits(spheres_scene):
@@ -64,18 +66,18 @@ def test_with_the_execution_check_a_plan_the_arm_stalls_on_is_refused():
     views = resolve_views(scene, kin)
     for path, reached in ((res.plan.path, False), (PolynomialPath(views.T_initial_desired),
                                                   True)):
-        law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+        cfg = slow_time_law(scene.controller)
+        law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                        q_hint=views.q_desired)
         run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller, T_world_final=views.T_world_desired)
+                      cfg, T_world_final=views.T_world_desired)
         assert run.reached == reached, run
         if not reached:  # joint 7 at its margin when the path ends
             assert 7 in run.held_at_path_end and "joint(s) 7 held" in run.reason()
         # aimed at the path's end itself, the arm stops short of it where it stalls (forward
         # kinematics of its last joints against the planned end: 1.7 cm on the refused plan,
         # joint 7 within 0.03 rad of its upper limit) and reaches it on the straight path
-        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller)
+        run = dry_run(path, law, kin, views.T_world_initial, views.q_initial, cfg)
         E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_initial \
             @ path.pose(1.0)
         stopped = np.linalg.norm(E[:3, 3]) > END_TOL_M or \
@@ -132,12 +134,13 @@ def test_the_dry_run_settles_on_the_desired_view_beyond_the_paths_end(spheres_sc
     off = np.eye(4)
     off[:3, 3] = [0.009, -0.012, 0.0]  # 1.5 cm, in the desired camera's frame
     path = PolynomialPath(views.T_initial_desired @ off)
-    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+    cfg = slow_time_law(scene.controller)
+    law = time_law(path, cfg, kin, views.T_world_initial, views.q_initial,
                    q_hint=views.q_desired)
     for final, goal in ((views.T_world_desired, views.T_world_desired),
                         (None, views.T_world_desired @ off)):
         run = dry_run(path, law, kin, views.T_world_initial, views.q_initial,
-                      scene.controller, T_world_final=final)
+                      cfg, T_world_final=final)
         assert run.reached, run.reason()
         assert run.closest_to_plan_end_m < 2e-3 < NEAR_END_M and run.held_at_path_end == ()
         E = invert_transform(kin.camera_pose(run.q_end)) @ goal

@@ -30,7 +30,7 @@ brakes to rest within its acceleration and jerk limits, still rendered and recor
 record's ``braking`` frames), and the last recorded command is zero. Statuses:
 ``converged``; ``target_lost`` (a target not cleanly visible: not visible, cut by the border,
 occluded, too small); ``timeout`` (``controller.time_limit`` of simulated time); ``diverged``
-(the error grew past :data:`~vs_mujoco.servo.decision.DIVERGENCE_PX`, or the error, the
+(the error grew past :func:`~vs_mujoco.servo.decision.divergence_bound_px`, or the error, the
 interaction matrix, the Jacobian or the command was not finite: nothing non-finite is ever
 sent); ``interrupted`` (SIGINT or SIGTERM); ``error`` (an unexpected exception inside a frame;
 the message names it). A callback that fails (the video, the progress display) never ends
@@ -64,7 +64,7 @@ from vs_mujoco.perception.extraction import (
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo import signals
 from vs_mujoco.servo.decision import Command, control_frame, hold_frame
-from vs_mujoco.servo.evaluation import ellipse_rows, largest_semi_axis_px
+from vs_mujoco.servo.evaluation import ellipse_rows, largest_semi_axis_px, measured_margins
 from vs_mujoco.servo.frame_record import record_arrays
 from vs_mujoco.servo.loop_state import (
     Capture,
@@ -81,7 +81,7 @@ from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.windowed import RENDER_KINDS
 
 __all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "close_frame",
-           "finish_loop", "next_windows", "open_frame", "servo_loop", "start_loop"]
+           "finish_loop", "next_windows", "open_frame", "servo_loop"]
 
 #: The search window of the next frame's extraction: the ellipses' boxes grown by this many px
 #: plus WINDOW_MOTION_FACTOR times their largest motion over the last frame. A window too small
@@ -347,7 +347,7 @@ def _step(ctx: LoopContext, st: LoopState, fr: FrameState, emax: float) -> bool:
     if fr.braking and (not np.any(fr.qd) or st.frame - st.end_frame >= ctx.max_brake):
         return False
     if not fr.braking:
-        st.tracker.advance(fr.dt_next, emax)
+        st.tracker.advance(fr.dt_next, emax, _image_margin_px(ctx, fr))
     t5 = time.perf_counter()
     try:
         assert fr.qd is not None  # a command was decided, or the brake's
@@ -361,6 +361,14 @@ def _step(ctx: LoopContext, st: LoopState, fr: FrameState, emax: float) -> bool:
     st.stage["physics"] += time.perf_counter() - t5
     st.frame += 1
     return True
+
+
+def _image_margin_px(ctx: LoopContext, fr: FrameState) -> float:
+    """The frame's measured image margin [px]: the smaller of the FOV margin and the sphere
+    gap of its detections (NaN: none measured)."""
+    vals = [v for v in measured_margins(fr.dets, ctx.intr_est,
+                                        [t.kind for t in ctx.scene.targets]) if np.isfinite(v)]
+    return min(vals) if vals else float("nan")
 
 
 def finish_loop(ctx: LoopContext, st: LoopState, t_start: float) -> LoopResult:
