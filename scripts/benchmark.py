@@ -63,7 +63,7 @@ def scaled(scene, w, h, **camera):
 
 
 def loop_cost(scene, frames: int) -> dict:
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     scene = dataclasses.replace(scene, controller=dataclasses.replace(
         scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
@@ -111,7 +111,7 @@ def video_cost(scene, frames: int, tmp: Path) -> dict:
     """The loop's frames per second while the run's video is written (as ``run`` does)."""
     from vs_mujoco.outputs.run_folder import RunVideoObserver
 
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     scene = dataclasses.replace(scene, controller=dataclasses.replace(
         scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
@@ -142,7 +142,7 @@ def sweep_rate(n: int, tmp: Path) -> dict:
 
 def multisample_gain(scene, n: int = 20) -> dict:
     """Render cost and largest centroid error [px], without and with 4x multisampling."""
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     out = {}
     for ms in (False, True):
@@ -208,7 +208,7 @@ def render_floor(scene, n: int = 60) -> dict:
 
     from vs_mujoco.sim.model import ARM_GROUP, VISUAL_GROUP
 
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     qs = [(1 - a) * views.q_initial + a * views.q_desired for a in np.linspace(0, 1, n)]
     intr = scene.camera.intrinsics
@@ -249,7 +249,7 @@ def render_floor(scene, n: int = 60) -> dict:
 
 def vvs_cost(name: str) -> dict:
     scene = load_scene(ROOT / "scenes" / f"{name}.toml")
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     with Simulation(scene) as sim:
         t0 = time.perf_counter()

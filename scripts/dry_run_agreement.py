@@ -52,7 +52,7 @@ def agreement(task: tuple[str, str, int, str]) -> dict:
                  "final_error_px": res.record.final_error_px}
     if res.plan is None or not res.plan.feasible:
         return row
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     kin, views = believed_kinematics(scene, kin, resolve_views(scene, kin))
     law = time_law(res.plan.path, scene.controller, kin, views.T_world_initial,
                    views.q_initial, q_hint=views.q_desired)

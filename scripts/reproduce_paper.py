@@ -54,7 +54,7 @@ def main() -> None:
                     help="refresh the documentation's images in docs/")
     a = ap.parse_args()
     scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml")
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     # an output folder as the CLI's: it replaces only what vs-mujoco wrote there
     with OutputFolder(Path(a.out) / a.scene, "reproduce_paper", scene.path,

@@ -68,7 +68,7 @@ def main() -> int:
         if over:
             scene = dataclasses.replace(scene, controller=dataclasses.replace(
                 scene.controller, **over))
-        kin = Kinematics(scene.camera.T_hand_camera)
+        kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
         views = resolve_views(scene, kin)
         with Simulation(scene) as sim:
             for st in a.strategies.split(","):

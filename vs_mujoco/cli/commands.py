@@ -49,7 +49,7 @@ def _views(scene: Scene) -> tuple[Kinematics, Views]:
     from vs_mujoco.sim.robot import Kinematics
     from vs_mujoco.sim.views import resolve_views
 
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     return kin, resolve_views(scene, kin)
 
 
@@ -359,7 +359,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     s = run_sweep(args.kind, args.n, args.seed, Path(args.out), jobs=args.jobs,
                   resolution=(w, h), time_limit=args.time_limit,
                   dask_address=args.dask, progress=not args.quiet, family=args.family,
-                  figures=args.figures, runs=args.runs)
+                  figures=args.figures, runs=args.runs, robot=args.robot)
     _report(Path(args.out))
     print(summary_markdown(s))
     print(f"wrote {args.out}/sweep.csv, summary.json, summary.md, success.png, index.html "

@@ -31,6 +31,7 @@ from vs_mujoco.exceptions import (
     StorageError,
     VsMujocoError,
 )
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, ROBOTS
 
 __all__ = ["build_parser", "main"]
 
@@ -113,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
                     default="easy", help="scene family (vs_mujoco.studies.families; fov and "
                     "occlusion: spheres only)")
     sw.add_argument("--kind", choices=("spheres", "circles"), default="spheres")
+    sw.add_argument("--robot", choices=tuple(ROBOTS), default=DEFAULT_ROBOT.name,
+                    help="the arm of the generated scenes (vs_mujoco.scene.robots)")
     sw.add_argument("--n", type=_positive_int, default=20, help="number of scenes")
     sw.add_argument("--seed", type=_nonneg_int, default=0, help="first scene seed")
     sw.add_argument("--jobs", type=_positive_int, default=1, help="parallel worker processes")
@@ -128,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="draw every run's figures (off: a quarter of the time; `vs-mujoco run` "
                     "on a kept scene file replays any run with its figures)")
     sw.add_argument("--out", default=None, help="output folder (default "
-                    "out/sweep_<kind>, out/sweep_<family>_<kind> for the hard families)")
+                    "out/sweep_<kind>, out/sweep_<family>_<kind> for the hard families, "
+                    "with <robot>_ before the family for another arm than the Panda)")
     sw.set_defaults(func=cmd_sweep, scene=None)
     rp = sub.add_parser("report", help="index.html for a run, compare or sweep folder "
                         "(static: open it from the file system)")
@@ -153,10 +157,12 @@ def _resolve_strategies(args: argparse.Namespace) -> None:
 def _default_out(args: argparse.Namespace) -> str:
     """out/<scene>/<command> (a run: out/<scene> for the planned strategy, out/<scene>/no_plan
     for ibvs, else out/<scene>/<the strategy's name>); out/sweep_<kind> or
-    out/sweep_<family>_<kind> for a sweep."""
+    out/sweep_<family>_<kind> for a sweep (out/sweep_<robot>_... for another robot than the
+    default)."""
     if args.command == "sweep":
-        return str(Path("out") / ("sweep_" + ("" if args.family == "easy" else
-                                               f"{args.family}_") + args.kind))
+        robot = "" if args.robot == DEFAULT_ROBOT.name else f"{args.robot}_"
+        return str(Path("out") / ("sweep_" + robot + ("" if args.family == "easy" else
+                                                       f"{args.family}_") + args.kind))
     stem = Path(args.scene).stem
     sub = args.command
     if args.command == "run":

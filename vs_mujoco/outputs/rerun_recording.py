@@ -37,7 +37,6 @@ from vs_mujoco.geometry.primitives import Circle
 from vs_mujoco.geometry.projection import Ellipse
 from vs_mujoco.outputs.atomic import atomic_file
 from vs_mujoco.scene.settings import Scene
-from vs_mujoco.sim.robot import ARM_JOINTS
 from vs_mujoco.sim.views import Views
 
 if TYPE_CHECKING:
@@ -115,7 +114,7 @@ def write_rerun(path: str | Path, scene: Scene, views: Views, result: RunResult)
             desired = _log_static(rr, rec, scene, views, result)
             arm = _log_arm_meshes(rr, rec, scene)
             _log_frames(rr, rec, scene, res.record, desired, arm)
-            _log_series(rr, rec, res.record)
+            _log_series(rr, rec, res.record, scene.robot.arm_joints)
             rec.flush()
         finally:
             rec.disconnect()
@@ -247,13 +246,14 @@ def _log_targets(rr: ModuleType, rec: RecordingStream, scene: Scene) -> None:
                                     colors=[col], fill_mode="solid"), static=True)
 
 
-def _log_series(rr: ModuleType, rec: RecordingStream, r: dict[str, np.ndarray]) -> None:
+def _log_series(rr: ModuleType, rec: RecordingStream, r: dict[str, np.ndarray],
+                joints: tuple[str, ...]) -> None:
     idx = [rr.TimeColumn("frame", sequence=np.arange(len(r["t"]))),
            rr.TimeColumn("time", duration=np.asarray(r["t"], dtype=float))]
     series = {"plots/error_px": r["error_px"], "plots/fov_margin_px": r["fov_margin_px"],
               "plots/occlusion_gap_px": r["occlusion_gap_px"],
               "plots/command_scale": r["command_scale"]}
-    for j, name in enumerate(ARM_JOINTS):
+    for j, name in enumerate(joints):
         series[f"plots/joint_velocity/{name}"] = r["qdot_cmd"][:, j]
     for entity, values in series.items():
         rr.send_columns(entity, indexes=idx,

@@ -109,7 +109,7 @@ def run_pipeline(scene: Scene, *, strategy: str | Strategy = "planned", seed: in
     rec = initial_record(scene, strategy, seed)
     seed = rec.seed
     t_wall = time.perf_counter()
-    kin = kin or Kinematics(scene.camera.T_hand_camera)
+    kin = kin or Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = views or resolve_views(scene, kin)
     parts: dict = {"record": rec}  # filled in as the stages go, so a fault keeps what ran
     own_sim = sim is None
@@ -217,7 +217,7 @@ def believed_kinematics(scene: Scene, kin: Kinematics, views: Views
     and ``views`` themselves when the hand-eye pose is known exactly."""
     if scene.camera.T_hand_camera_estimate is None:
         return kin, views
-    kb = Kinematics(scene.camera.T_hand_camera_believed)
+    kb = Kinematics(scene.camera.T_hand_camera_believed, scene.robot)
     return kb, Views(views.q_initial, views.q_desired, kb.camera_pose(views.q_initial),
                      kb.camera_pose(views.q_desired))
 

@@ -22,7 +22,7 @@ from vs_mujoco.servo.control import SINGULAR_REGION
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import Views
 
-__all__ = ["ARM_END_RANDOM", "ARM_END_TURNS", "CONTINUATION", "END_EXCUSE_M", "END_EXCUSE_RAD",
+__all__ = ["ARM_END_RANDOM", "CONTINUATION", "END_EXCUSE_M", "END_EXCUSE_RAD",
            "REACH_MARGIN_M", "ArmChain", "EndCandidates", "arm_end_candidates", "arm_follows",
            "arm_reach", "check_reachable"]
 
@@ -30,7 +30,7 @@ __all__ = ["ARM_END_RANDOM", "ARM_END_TURNS", "CONTINUATION", "END_EXCUSE_M", "E
 #: maximum, Kinematics.wrist_reach_m), or as far as the path's ends are where they are closer
 REACH_MARGIN_M = 0.02
 
-#: the end configurations to try for an end pose (4, 4, world): (name, q (7,) [rad]) each, as
+#: the end configurations to try for an end pose (4, 4, world): (name, q (n,) [rad]) each, as
 #: :func:`arm_end_candidates` gives them
 EndCandidates = Callable[[np.ndarray], list[tuple[str, np.ndarray]]]
 
@@ -100,29 +100,29 @@ def check_reachable(plan: Plan, kin: Kinematics, views: Views, max_checks: int =
 
 #: other configurations at the path's end for the time law's IK chain, tried in this order
 #: when the arm does not execute the plan on the desired view's: IK at the planned end seeded
-#: at the desired view's configuration with joint 7, then joint 5, turned by these [rad] (the
-#: joints a large camera roll holds at their margins), then ARM_END_RANDOM seeded random
+#: at the desired view's configuration with a joint turned, as the robot's description's
+#: ``end_turns`` say (the Panda: joint 7, then joint 5, by one or two radians, the joints a
+#: large camera roll holds at their margins), then ARM_END_RANDOM seeded random
 #: configurations. A plan refused on the desired view's branch, with those joints held, can
-#: execute on a branch with joint 7 or 5 turned by one or two radians.
-ARM_END_TURNS = ((6, 1.0), (6, -1.0), (6, 2.0), (6, -2.0),
-                 (4, 1.0), (4, -1.0), (4, 2.0), (4, -2.0))
+#: execute on another branch.
 ARM_END_RANDOM = 4
 
 
 def arm_end_candidates(kin: Kinematics, views: Views, T_end: np.ndarray,
                        limit_margin: float = 0.05) -> list[tuple[str, np.ndarray]]:
-    """Configurations (name, q (7,) [rad]) placing the camera at ``T_end`` (4, 4, world), on
-    other branches than the desired view's: IK from the seeds of ``ARM_END_TURNS`` and
+    """Configurations (name, q (n,) [rad]) placing the camera at ``T_end`` (4, 4, world), on
+    other branches than the desired view's: IK from the seeds of the description's
+    ``end_turns`` and
     ``ARM_END_RANDOM`` (deterministic), ``limit_margin`` inside the limits, outside the
     controller's damped region, each at least 0.1 rad (norm) from the desired view's and from
     the others."""
     seeds = []
-    for j, turn in ARM_END_TURNS:
+    for j, turn in kin.robot.end_turns:
         q = np.array(views.q_desired, dtype=float)
         q[j] += turn
-        seeds.append((f"joint {j + 1} {turn:+g} rad", q))
+        seeds.append((f"joint {j + 1} {turn:+.3g} rad", q))
     rng = np.random.default_rng(0xA4E)
-    seeds += [(f"random {k}", kin.q_lower + rng.uniform(size=7) * (kin.q_upper - kin.q_lower))
+    seeds += [(f"random {k}", kin.q_lower + rng.uniform(size=kin.nq) * (kin.q_upper - kin.q_lower))
               for k in range(ARM_END_RANDOM)]
     out: list[tuple[str, np.ndarray]] = []
     for name, seed in seeds:
@@ -148,7 +148,7 @@ class ArmChain:
 
     Attributes:
         name: what the chain is, for the plan's notes.
-        q_end: (7,) [rad] the configuration the chain is led to at the path's end
+        q_end: (n,) [rad] the configuration the chain is led to at the path's end
             (``Plan.arm_end``); None for the chain by continuation from the arm's start
             (``Plan.arm_continuation``).
     """

@@ -3,8 +3,10 @@
 The plan's IK check (:func:`vs_mujoco.planning.arm.check_reachable`) asks whether each sampled
 pose has *a* configuration within the limits; the arm, though, moves continuously from its
 start, its self-motion drawn by the null space, joints clamped at their margins. A plan can
-have every pose reachable and still stall the arm: a large camera roll takes a joint (7 or 5)
-to its margin on the arm's branch, and the joints left can be near-singular there.
+have every pose reachable and still stall the arm: a large camera roll takes a joint (on the
+Panda 7 or 5) to its margin on the arm's branch, and the joints left can be near-singular
+there. The same runs for any number of joints (a 6-joint arm has no self-motion: its null
+space is empty away from singular configurations).
 
 :func:`dry_run` integrates the arm kinematically (no images, no dynamics) at the camera rate
 with the loop's :class:`~vs_mujoco.servo.control.JointCommand` (the same limits, task priority,
@@ -43,7 +45,7 @@ from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.planning.trajectory import TimeLaw, camera_rates
 from vs_mujoco.scene.settings import ControllerConfig
 from vs_mujoco.servo.control import JointCommand
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.sim.robot import Kinematics
 
 __all__ = ["END_TOL_M", "END_TOL_RAD", "NEAR_END_M", "DryRun", "dry_run"]
 
@@ -71,7 +73,7 @@ class DryRun:
             planned pose (None: never).
         min_limit_margin_rad: the smallest joint-limit margin on the way [rad].
         min_jacobian_smin: the smallest singular value of the camera Jacobian on the way.
-        q_end: (7,) the arm's joints at the last step [rad].
+        q_end: (n,) the arm's joints at the last step [rad].
         limit_joints: the joints (1-based) within 0.01 rad of their margins at the last step.
         behind_to_end_m, behind_to_end_rad: how far the planned pose at ``behind_w`` is from
             the planned end (None: never behind).
@@ -128,7 +130,7 @@ class DryRun:
 def dry_run(path: PolynomialPath, law: TimeLaw, kin: Kinematics, T_world_f0: np.ndarray,
             q0: np.ndarray, cfg: ControllerConfig, settle_s: float | None = None,
             T_world_final: np.ndarray | None = None) -> DryRun:
-    """Execute ``path`` timed by ``law`` kinematically from the joints ``q0`` (7,) [rad] at
+    """Execute ``path`` timed by ``law`` kinematically from the joints ``q0`` (n,) [rad] at
     the path's start ``T_world_f0`` (4, 4) (see the module docstring); ``cfg`` gives the
     camera rate, the feedback gain, the DLS damping and the time limit (``settle_s``: how
     long after the plan's duration, default what the time limit leaves: with a time limit
@@ -137,8 +139,8 @@ def dry_run(path: PolynomialPath, law: TimeLaw, kin: Kinematics, T_world_f0: np.
     ``T_world_final`` (4, 4): the pose to settle on once the path is done (default the path's
     end). A command the joint command refuses (non-finite) ends the run where it is, as not
     reached."""
-    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
-                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian)
+    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, kin.a_max, kin.j_max,
+                       damping=cfg.damping, jacobian=kin.camera_jacobian)
     plan = _timed_plan(path, law, T_world_f0, T_world_final)
     if settle_s is None:
         settle_s = max(cfg.time_limit - law.duration, 0.0)
@@ -156,7 +158,7 @@ class _TimedPlan:
         T_plan_end: (4, 4) the path's end in the world.
         T_end: (4, 4) the pose to settle on once the path is done (world).
         twists: (N, 6) the planned camera twist [m/s, rad/s], camera frame.
-        postures, rates: (N, 7) the time law's IK chain [rad] and its rate [rad/s]; None
+        postures, rates: (N, n) the time law's IK chain [rad] and its rate [rad/s]; None
             without a chain.
     """
 
@@ -180,10 +182,11 @@ class _TimedPlan:
         ff = np.array([np.interp(tau, law.t, self.twists[:, j]) for j in range(6)]) if moving \
             else np.zeros(6)
         if self.postures is not None and self.rates is not None:
+            n = self.postures.shape[1]
             cmd.posture = np.array([np.interp(tau, law.t, self.postures[:, j])
-                                    for j in range(7)])
+                                    for j in range(n)])
             cmd.posture_rate = (np.array([np.interp(tau, law.t, self.rates[:, j])
-                                          for j in range(7)]) if moving else np.zeros(7))
+                                          for j in range(n)]) if moving else np.zeros(n))
         return ff
 
 
@@ -205,7 +208,7 @@ class _Trace:
     """What the integration saw (:func:`_integrate`).
 
     Attributes:
-        q: (7,) the joints at the last step [rad].
+        q: (n,) the joints at the last step [rad].
         closest_m: the camera's closest approach to the path's end before the last step [m].
         behind_w: see :attr:`DryRun.behind_w`; ``behind_to_end``: (m, rad) from the planned
             pose there to the planned end, (None, None) where never behind.
@@ -223,14 +226,14 @@ class _Trace:
 
 
 def _held_joints(q: np.ndarray, kin: Kinematics, cmd: JointCommand) -> tuple[int, ...]:
-    """The joints (1-based) within HELD_RAD of their margins at q (7,) [rad]."""
+    """The joints (1-based) within HELD_RAD of their margins at q (n,) [rad]."""
     margin = np.minimum(q - kin.q_lower, kin.q_upper - q) - cmd.limit_margin
     return tuple(int(j) + 1 for j in np.flatnonzero(margin < HELD_RAD))
 
 
 def _integrate(plan: _TimedPlan, kin: Kinematics, cmd: JointCommand, cfg: ControllerConfig,
                q: np.ndarray, settle_s: float) -> _Trace:
-    """Step the arm at the camera rate from the joints ``q`` (7,) [rad] along the path, then
+    """Step the arm at the camera rate from the joints ``q`` (n,) [rad] along the path, then
     ``settle_s`` [s] on ``plan.T_end``: the planned twist plus ``cfg.gain`` times the pose
     error, through the joint command; until settled, refused or out of time."""
     law, dt, dur = plan.law, 1.0 / cfg.camera_rate_hz, plan.law.duration

@@ -5,7 +5,7 @@ The time law is the fastest one along the path (a forward-backward pass over a d
 w) whose camera speed, rotation speed and acceleration stay within ``[controller]``'s camera
 limits, and whose joint velocities and accelerations, from the arm's Jacobian along the path
 (IK at sampled path points, ``qdot = J^+ xi wdot``), stay within the given fractions of the
-Panda's limits. It starts and ends at rest. (The curvature term of the joint acceleration,
+arm's limits. It starts and ends at rest. (The curvature term of the joint acceleration,
 ``q'' wdot^2``, is left out; the fractions leave room for it, and the joint command limits
 every command in any case.)
 
@@ -32,7 +32,7 @@ from vs_mujoco.geometry.targets import project_targets, stacked_features
 from vs_mujoco.scene.settings import ControllerConfig
 from vs_mujoco.servo.control import SINGULAR_REGION, JointCommand, damped_pinv
 from vs_mujoco.servo.reference import Reference
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, Kinematics
+from vs_mujoco.sim.robot import Kinematics
 
 __all__ = ["TimeLaw", "camera_rates", "time_law", "timed_reference"]
 
@@ -78,7 +78,8 @@ class TimeLaw:
         if self.ik_w is None or self.ik_q is None:
             return None
         w = np.atleast_1d(np.asarray(w, dtype=float))
-        return np.stack([np.interp(w, self.ik_w, self.ik_q[:, j]) for j in range(7)], axis=1)
+        return np.stack([np.interp(w, self.ik_w, self.ik_q[:, j])
+                         for j in range(self.ik_q.shape[1])], axis=1)
 
 
 def camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -170,7 +171,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
                                    / np.maximum(dq, tiny), axis=1))
     amax = np.minimum(cfg.max_camera_acceleration / np.maximum(v, tiny),
                       cfg.max_camera_angular_acceleration / np.maximum(om, tiny))
-    amax = np.minimum(amax, np.min(cfg.joint_acceleration_fraction * PANDA_ACCELERATION_LIMITS
+    amax = np.minimum(amax, np.min(cfg.joint_acceleration_fraction * kin.a_max
                                    / np.maximum(dq, tiny), axis=1))
     dw = np.diff(w)
     u = vmax.copy()

@@ -26,9 +26,8 @@ from vs_mujoco.geometry.frames import transform_from_rotvec
 from vs_mujoco.geometry.primitives import Circle, Obstacle, Sphere, Target
 from vs_mujoco.scene.colours import noise_box_margin, noise_conflict, palette_conflict
 from vs_mujoco.scene.fields import FieldReader, config_table, toml_value
+from vs_mujoco.scene.robots import RobotDescription, read_robot
 from vs_mujoco.scene.settings import (
-    DEFAULT_HAND_EYE_ROTVEC,
-    DEFAULT_HAND_EYE_TRANSLATION,
     MAX_FRAMES,
     CameraConfig,
     ControllerConfig,
@@ -82,8 +81,8 @@ def _parse_target(ctx: FieldReader, t: Any, i: int) -> Target:
     center = ctx.vector(t, "center", where, 3)
     if np.linalg.norm(center) > MAX_DISTANCE_M:
         raise ctx.err(f"{where}.center", f"is {np.linalg.norm(center):.4g} m from the robot "
-                      f"base; targets must lie within {MAX_DISTANCE_M:g} m (the Panda reaches "
-                      "about 0.85 m)")
+                      f"base; targets must lie within {MAX_DISTANCE_M:g} m (the arms reach "
+                      "less than 1 m)")
     radius = ctx.number(t, "radius", where, lo=0.0, hi=MAX_SIZE_M, lo_open=True, unit="m")
     color = tuple(ctx.vector(t, "color", where, 3, default=_COLORS[i % len(_COLORS)]))
     if not all(0.0 <= c <= 1.0 for c in color):
@@ -142,12 +141,11 @@ def load_scene(path: str | Path) -> Scene:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ctx.err("description", "must be a string")
-    camera = _read_camera(ctx, data)
+    robot, initial_q = read_robot(ctx, data)
+    camera = _read_camera(ctx, data, robot)
     targets = _read_targets(ctx, data)
     obstacles = _read_obstacles(ctx, data)
-    rob = ctx.table(data, "robot", {"initial_q"}, required=True)
-    initial_q = ctx.vector(rob, "initial_q", "robot", 7)
-    desired = _read_desired(ctx, data)
+    desired = _read_desired(ctx, data, robot.dof)
     planner = config_table(ctx, data, "planner", PlannerConfig,
                            {"occlusion": ("exact", "paper", "none")})
     controller = _read_controller(ctx, data)
@@ -162,7 +160,7 @@ def load_scene(path: str | Path) -> Scene:
                  targets=targets, obstacles=obstacles, initial_q=initial_q,
                  desired=desired, planner=planner, controller=controller,
                  estimation=estimation, sha256=hashlib.sha256(raw).hexdigest(),
-                 features=features)
+                 features=features, robot=robot)
 
 
 def _read_toml(path: Path) -> tuple[bytes, dict[str, Any]]:
@@ -194,8 +192,10 @@ def _read_toml(path: Path) -> tuple[bytes, dict[str, Any]]:
     return raw, data
 
 
-def _read_camera(ctx: FieldReader, data: dict[str, Any]) -> CameraConfig:
-    """The [camera] table: resolution, intrinsics, hand-eye pose, noise and sensor models."""
+def _read_camera(ctx: FieldReader, data: dict[str, Any], robot: RobotDescription
+                 ) -> CameraConfig:
+    """The [camera] table: resolution, intrinsics, hand-eye pose (default: the robot's
+    mount), noise and sensor models."""
     cam = ctx.table(data, "camera", {"resolution", "intrinsics", "intrinsics_estimate",
                                       "hand_eye", "feature_noise_px", "seed", "multisample",
                                       *SENSOR_FIELDS}, required=True)
@@ -206,8 +206,8 @@ def _read_camera(ctx: FieldReader, data: dict[str, Any]) -> CameraConfig:
     res_i = (int(res[0]), int(res[1]))
     K_true = ctx.intrinsics(cam, "intrinsics", "camera", res_i)
     K_est = ctx.intrinsics(cam, "intrinsics_estimate", "camera", res_i, default=K_true)
-    T_hand_camera = _pose(ctx, cam, "hand_eye", DEFAULT_HAND_EYE_ROTVEC,
-                          DEFAULT_HAND_EYE_TRANSLATION)
+    T_hand_camera = _pose(ctx, cam, "hand_eye", robot.hand_eye_rotvec,
+                          robot.hand_eye_translation)
     return CameraConfig(
         intrinsics=K_true, intrinsics_estimate=K_est, T_hand_camera=T_hand_camera,
         feature_noise_px=ctx.number(cam, "feature_noise_px", "camera", default=0.0, lo=0.0,
@@ -272,14 +272,15 @@ def _read_obstacles(ctx: FieldReader, data: dict[str, Any]) -> tuple[Obstacle, .
     return tuple(obstacles)
 
 
-def _read_desired(ctx: FieldReader, data: dict[str, Any]) -> DesiredConfig:
-    """The [desired] table: joint angles, or a displacement from the initial camera frame."""
+def _read_desired(ctx: FieldReader, data: dict[str, Any], dof: int) -> DesiredConfig:
+    """The [desired] table: joint angles (``dof`` of them), or a displacement from the
+    initial camera frame."""
     des = ctx.table(data, "desired", {"q", "displacement"}, required=True)
     if ("q" in des) == ("displacement" in des):
-        raise ctx.err("desired", "give exactly one of q = [7 angles] or displacement = "
+        raise ctx.err("desired", f"give exactly one of q = [{dof} angles] or displacement = "
                       "{ rotation_vector = [...], translation = [...] }")
     if "q" in des:
-        return DesiredConfig(ctx.vector(des, "q", "desired", 7), None, None)
+        return DesiredConfig(ctx.vector(des, "q", "desired", dof), None, None)
     disp = des["displacement"]
     if not isinstance(disp, dict):
         raise ctx.err("desired.displacement", "must be a table")

@@ -19,16 +19,16 @@ from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout, feature_kind
 from vs_mujoco.geometry.frames import transform_from_rotvec
 from vs_mujoco.geometry.primitives import Obstacle, Target
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, PANDA, RobotDescription
 
 __all__ = ["DEFAULT_HAND_EYE_ROTVEC", "DEFAULT_HAND_EYE_TRANSLATION", "CameraConfig",
            "ControllerConfig", "DesiredConfig", "EstimationConfig", "FeatureConfig", "MAX_FRAMES",
            "MAX_SEGMENTS", "PHYSICS_RATE_HZ", "PlannerConfig", "Scene", "bounded"]
 
-#: Default hand-eye pose: camera in ``panda_hand``, OpenCV axes, optical axis along the hand's
-#: +z (out of the gripper), level with the fingertips and 5 cm beside them, so that neither
-#: the hand nor the fingers are in view.
-DEFAULT_HAND_EYE_TRANSLATION = (0.05, 0.0, 0.11)
-DEFAULT_HAND_EYE_ROTVEC = (0.0, 0.0, 0.0)
+#: The Panda's default hand-eye pose (each robot's is on its description,
+#: :mod:`vs_mujoco.scene.robots`): camera in ``panda_hand``, OpenCV axes.
+DEFAULT_HAND_EYE_TRANSLATION = PANDA.hand_eye_translation
+DEFAULT_HAND_EYE_ROTVEC = PANDA.hand_eye_rotvec
 #: the physics rate of the simulation (``model.opt.timestep`` = 2 ms); a camera cannot be faster
 PHYSICS_RATE_HZ = 500.0
 #: most camera frames a run may take (time_limit x camera_rate_hz): beyond this a run is
@@ -56,7 +56,8 @@ class CameraConfig:
     Attributes:
         intrinsics: the true K used to render.
         intrinsics_estimate: the K that estimation, planning and control believe.
-        T_hand_camera: camera pose in ``panda_hand`` (OpenCV camera axes), 4x4.
+        T_hand_camera: camera pose in the robot's flange frame (``panda_hand`` for the
+            Panda; :attr:`RobotDescription.flange`), OpenCV camera axes, 4x4.
         feature_noise_px: half-width a of the uniform noise [-a, a] px added to each feature.
         seed: seed of the noise generators.
         multisample: render with 4x multisampling (slower, antialiased edges).
@@ -279,7 +280,10 @@ class EstimationConfig:
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene. Immutable; arrays are copies owned by the scene."""
+    """A validated scene. Immutable; arrays are copies owned by the scene.
+
+    ``robot`` is the arm (``[robot] model``); ``initial_q`` has one angle per arm joint [rad].
+    """
 
     path: Path
     name: str
@@ -294,6 +298,7 @@ class Scene:
     estimation: EstimationConfig
     sha256: str = field(default="")
     features: FeatureConfig = field(default_factory=FeatureConfig)
+    robot: RobotDescription = DEFAULT_ROBOT
 
 
 def layout_for(targets: Sequence[Target], features: FeatureConfig) -> FeatureLayout:

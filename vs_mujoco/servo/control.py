@@ -5,11 +5,13 @@
   the areas' 1/m00 do not drown the positions, as in :mod:`vs_mujoco.perception.estimation`).
   The twist ``[v, omega]`` (m/s, rad/s) is the camera's, in the current camera frame (OpenCV
   axes).
-* :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian, the arm's 7th
-  degree of freedom used in the null space (towards the planned branch, at its rate, and away
-  from singular configurations), and the command scaled to the joint velocity, acceleration
-  and jerk limits and to the joint position limits: the camera's part first (one factor, so
-  its direction of motion is kept), then the self-motion with what the limits leave.
+* :class:`JointCommand`: damped least squares on Pinocchio's camera Jacobian (6, n) of an
+  n-joint arm, a 7-joint arm's extra degree of freedom used in the null space (towards the
+  planned branch, at its rate, and away from singular configurations; a 6-joint arm has no
+  null space but at singular configurations), and the command scaled to the joint
+  velocity, acceleration and jerk limits and to the joint position limits: the camera's part
+  first (one factor, so its direction of motion is kept), then the self-motion with what the
+  limits leave.
 """
 
 from __future__ import annotations
@@ -37,10 +39,10 @@ AVOID_REGION = 2 * SINGULAR_REGION
 AVOID_SPEED = 0.3
 #: most joints the command holds at their position margins at once (joint clamping)
 MAX_LOCKED = 3
-#: the posture's rate (the planned branch's joint velocity) is fed forward up to this
-#: fraction of each joint's velocity limit. The IK chain the posture interpolates may change
-#: branch between two of its points, with rates of several rad/s there; fed forward whole,
-#: such a rate takes the arm's velocity and acceleration budget from the camera's motion.
+#: the posture's rate (the planned branch's joint velocity) is fed forward up to this fraction
+#: of each joint's velocity limit (the IK chain the posture interpolates may change branch
+#: between two of its points, with rates of several rad/s there, which fed forward whole
+#: would take the arm's velocity and acceleration budget from the camera's motion).
 POSTURE_RATE_FRACTION = 0.25
 
 
@@ -57,15 +59,13 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
         L: (F, 6) the interaction matrix L^ (normalised).
         gain: lambda [1/s].
         damping_px: mu of the feedback's damped least squares, in px per unit twist (m/s or
-            rad/s): ``x = argmin |D L x - e|^2 + mu^2 |x|^2``. A direction of the twist that
-            moves the image by sigma px per unit gets sigma / (sigma^2 + mu^2) of the error
-            instead of 1 / sigma, so no pixel of error (or noise) commands more than
-            gain / (2 mu) of twist; 0 is the plain least squares of eq. (56).
+            rad/s): ``x = argmin |D L x - e|^2 + mu^2 |x|^2``: a direction moving the image by
+            sigma px per unit gets sigma / (sigma^2 + mu^2) of the error instead of 1 / sigma
+            (at most gain / (2 mu) of twist per px); 0 is eq. (56)'s plain least squares.
 
     Raises:
         ControlError: the error or L is not finite, or a least squares fails (nothing is
-            commanded; the loop ends the run as ``diverged`` with the message).
-    """
+            commanded; the loop ends the run as ``diverged`` with the message)."""
     x, err, Lpx = pixel_weighted_solve(L, s, s_star, layout, intr, damping_px)
     twist = -gain * x
     if s_star_rate is not None and feed_forward > 0 and np.any(s_star_rate):
@@ -83,7 +83,7 @@ NULL_TOL = 1e-9
 
 
 def null_projector(J: np.ndarray) -> np.ndarray:
-    """The orthogonal projector (7, 7) onto the null space of J (6, 7), ``I - J^+ J`` with the
+    """The orthogonal projector (n, n) onto the null space of J (6, n), ``I - J^+ J`` with the
     exact (undamped) pseudo-inverse: a joint velocity it passes moves the camera by nothing,
     also near a singularity.
 
@@ -100,7 +100,7 @@ def null_projector(J: np.ndarray) -> np.ndarray:
 
 
 def damped_pinv(J: np.ndarray, damping: float = 1e-3) -> tuple[np.ndarray, float]:
-    """The damped least-squares inverse (7, 6) of the camera Jacobian J (6, 7), and J's
+    """The damped least-squares inverse (n, 6) of the camera Jacobian J (6, n), and J's
     smallest singular value: ``J^T (J J^T + lambda^2 I)^-1``, with lambda^2 = damping^2 +
     (1 - (sigma_min / SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION
     (Nakamura-Hanafusa / Maciejewski-Klein), damping^2 elsewhere."""
@@ -117,31 +117,30 @@ class JointCommand:
     """Joint velocities for a camera twist, within the arm's limits.
 
     Attributes:
-        q_lower, q_upper: joint position limits [rad] (7,).
+        q_lower, q_upper: joint position limits [rad] (n,).
         v_max, a_max, j_max: velocity [rad/s], acceleration [rad/s^2], jerk [rad/s^3] limits.
         damping: DLS damping (in the units of the twist).
         null_gain: gain [1/s] of the null-space motion towards ``posture``.
-        posture: joint angles (7,) [rad] the null-space motion draws the arm towards (the
+        posture: joint angles (n,) [rad] the null-space motion draws the arm towards (the
             planned branch of its self-motion, set each frame by the loop); None: the middle
             of the joint ranges.
         posture_gain: the null-space gain [1/s] while a posture is set: strong enough that the
             arm follows the planned branch instead of drifting along its self-motion into a
             singular configuration.
-        posture_rate: d(posture)/dt (7,) [rad/s], fed forward in the null space (set each
+        posture_rate: d(posture)/dt (n,) [rad/s], fed forward in the null space (set each
             frame by the loop) so that the arm keeps up with the planned branch instead of
-            lagging it by rate / gain (and falling behind where the branch moves fast, onto
-            another branch held at joint limits); clipped to ``posture_rate_fraction`` of the
-            velocity limits (see POSTURE_RATE_FRACTION).
+            lagging it by rate / gain (falling, where the branch moves fast, onto another
+            branch held at joint limits); clipped (POSTURE_RATE_FRACTION).
         limit_margin: joint positions are kept this far inside their limits [rad].
-        jacobian: the camera Jacobian (6, 7) as a function of q; with it, near a singularity
+        jacobian: the camera Jacobian (6, n) as a function of q; with it, near a singularity
             (smallest singular value below AVOID_REGION) the null-space motion also climbs the
-            manipulability gradient (forward differences, 7 Jacobians), at up to AVOID_SPEED.
+            manipulability gradient (forward differences, n Jacobians), at up to AVOID_SPEED.
         exact_null_space: the null-space part through :func:`null_projector` (default; the
             loop's trajectory tracking and the execution check's dry run); False: through the
             damped inverse's ``I - J_dls^+ J``, which near a singularity passes part of the
-            self-motion into the camera's motion, so the climb away from the singularity also
-            moves the camera off it. The loop keeps that for classical IBVS and segments mode,
-            where the exact projector leaves more runs stalled near singular configurations.
+            self-motion into the camera's motion (the climb away from a singularity moves the
+            camera off it), kept for classical IBVS and segments mode, where the exact
+            projector leaves more runs stalled near singular configurations.
     """
 
     q_lower: np.ndarray
@@ -158,26 +157,30 @@ class JointCommand:
     posture_rate: np.ndarray | None = None
     posture_rate_fraction: float = POSTURE_RATE_FRACTION
     exact_null_space: bool = True
-    _prev_v: np.ndarray = field(default_factory=lambda: np.zeros(7))
-    _prev_a: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    _prev_v: np.ndarray = field(init=False, repr=False)
+    _prev_a: np.ndarray = field(init=False, repr=False)
     last_scale: float = 1.0
     last_locked: int = -1
 
+    def __post_init__(self) -> None:
+        self.n: int = len(self.q_lower)  #: the number of joints
+        self.reset()
+
     @property
     def last_command(self) -> np.ndarray:
-        """The last joint velocities sent (7,) [rad/s] (a copy; zero after :meth:`reset`)."""
+        """The last joint velocities sent (n,) [rad/s] (a copy; zero after :meth:`reset`)."""
         return self._prev_v.copy()
 
     def reset(self, qdot: np.ndarray | None = None) -> None:
         """Forget the command history (the arm at rest, or moving at ``qdot``)."""
-        self._prev_v = np.zeros(7) if qdot is None else np.array(qdot, dtype=float)
-        self._prev_a = np.zeros(7)
+        self._prev_v = np.zeros(self.n) if qdot is None else np.array(qdot, dtype=float)
+        self._prev_a = np.zeros(self.n)
 
     def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
             locked: np.ndarray | None = None) -> np.ndarray:
-        """DLS solution plus the null-space term, before any limit (7,).
+        """DLS solution plus the null-space term, before any limit (n,).
 
-        The damping grows near a singularity (:func:`damped_pinv`). ``locked`` (7,) bool:
+        The damping grows near a singularity (:func:`damped_pinv`). ``locked`` (n,) bool:
         joints held still (their Jacobian columns removed), the others doing the motion.
         """
         task, null = self.parts(J, twist, q, locked)
@@ -185,7 +188,7 @@ class JointCommand:
 
     def parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
               locked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The two parts (7,) of :meth:`raw`: the DLS solution for the twist (the camera's
+        """The two parts (n,) of :meth:`raw`: the DLS solution for the twist (the camera's
         motion) and the null-space term (the self-motion: the posture's pull and rate, and
         the climb away from singular configurations)."""
         if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
@@ -212,17 +215,17 @@ class JointCommand:
                 z = z + AVOID_SPEED * (1.0 - smin / AVOID_REGION) * g / n
         if locked is not None:
             z = np.where(locked, 0.0, z)
-        N = null_projector(J) if self.exact_null_space else np.eye(7) - J_pinv @ J
+        N = null_projector(J) if self.exact_null_space else np.eye(self.n) - J_pinv @ J
         return J_pinv @ twist, N @ z
 
     def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
                                  h: float = 1e-5) -> np.ndarray:
-        """d/dq of log det(J J^T) (7,), forward differences."""
+        """d/dq of log det(J J^T) (n,), forward differences."""
         assert self.jacobian is not None
         f0 = np.linalg.slogdet(J @ J.T)[1]
-        g = np.empty(7)
-        for i in range(7):
-            dq = np.zeros(7)
+        g = np.empty(self.n)
+        for i in range(self.n):
+            dq = np.zeros(self.n)
             dq[i] = h
             Ji = self.jacobian(q + dq)
             g[i] = (np.linalg.slogdet(Ji @ Ji.T)[1] - f0) / h
@@ -230,7 +233,7 @@ class JointCommand:
 
     def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float,
                  dt_prev: float | None = None) -> np.ndarray:
-        """Joint velocities (7,) [rad/s] for the camera twist, held for the next ``dt`` s,
+        """Joint velocities (n,) [rad/s] for the camera twist, held for the next ``dt`` s,
         within the velocity, acceleration and jerk limits (relative to the previous command)
         and the position limits after dt: joints held at their margins
         (:meth:`_clamped_parts`), then the camera's part of the command scaled first
@@ -255,13 +258,13 @@ class JointCommand:
 
     def _clamped_parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
                        lo_p: np.ndarray, hi_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The two parts (7,) of the raw command (:meth:`parts`), joints clamped: a joint
-        whose raw command passes its position bounds ``lo_p``, ``hi_p`` (7,) [rad/s] is held
+        """The two parts (n,) of the raw command (:meth:`parts`), joints clamped: a joint
+        whose raw command passes its position bounds ``lo_p``, ``hi_p`` (n,) [rad/s] is held
         (the one most over), and the command solved again with the others, up to
         ``MAX_LOCKED`` joints in turn, so that the camera keeps moving instead of stalling
         at the limits as a scaled whole command would (several joints may reach their
-        margins together: on large rolls, joints 5 and 7). ``last_locked``: the first joint
-        held, -1 if none.
+        margins together: on the Panda's large rolls, joints 5 and 7). ``last_locked``: the
+        first joint held, -1 if none.
 
         Raises:
             ControlError: the command came out non-finite.
@@ -269,7 +272,7 @@ class JointCommand:
         qt, qn = self.parts(J, twist, q)
         qd = qt + qn
         self.last_locked = -1
-        locked = np.zeros(7, dtype=bool)
+        locked = np.zeros(self.n, dtype=bool)
         for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first
             over = np.maximum(lo_p - qd, qd - hi_p)
             over[locked] = 0.0
@@ -288,7 +291,7 @@ class JointCommand:
 
     def _task_first(self, qt: np.ndarray, qn: np.ndarray, dp: float, lo_p: np.ndarray,
                     hi_p: np.ndarray) -> np.ndarray | None:
-        """The camera's part ``qt`` (7,) times the largest alpha in [0, 1] that keeps every
+        """The camera's part ``qt`` (n,) times the largest alpha in [0, 1] that keeps every
         limit (one factor: its direction is kept), plus the self-motion ``qn`` times the
         largest factor in [0, 1] that still keeps them (emitted); None if no alpha meets
         them all (``lo_p``, ``hi_p``: the position bounds [rad/s]). Task priority: a fast
@@ -308,7 +311,7 @@ class JointCommand:
 
     def _scaled_whole(self, qd: np.ndarray, dp: float, lo_p: np.ndarray,
                       hi_p: np.ndarray) -> np.ndarray:
-        """The whole raw command ``qd`` (7,) scaled by one factor into every limit, or a step
+        """The whole raw command ``qd`` (n,) scaled by one factor into every limit, or a step
         from the previous command towards it (emitted)."""
         bounds = [(0.0, 1.0)]
         bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
@@ -331,18 +334,18 @@ class JointCommand:
         return self._emit(out, alpha, dp)
 
     def brake(self, dt_prev: float) -> np.ndarray:
-        """The next command of a stop (7,) [rad/s]: the previous command scaled down by one
+        """The next command of a stop (n,) [rad/s]: the previous command scaled down by one
         factor (so the camera keeps its direction while it slows), as hard as the
         acceleration and jerk limits allow over ``dt_prev`` seconds; zero once they allow it.
         Repeated each frame, it brings the arm to rest within the limits."""
         v = self._prev_v
         if not np.any(v):
-            return self._emit(np.zeros(7), 0.0, dt_prev)
+            return self._emit(np.zeros(self.n), 0.0, dt_prev)
         lo, hi = _intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
         if lo > hi:  # the jerk bound cannot be met as well: acceleration alone
             lo = _intersect([(0.0, 1.0), *_alpha_bounds(v, *self._rate_windows(dt_prev)[0])])[0]
         beta = float(np.clip(lo, 0.0, 1.0))
-        return self._emit(beta * v if beta > 0.0 else np.zeros(7), beta, dt_prev)
+        return self._emit(beta * v if beta > 0.0 else np.zeros(self.n), beta, dt_prev)
 
     def _toward(self, target: np.ndarray, dt: float, lo_q: np.ndarray,
                 hi_q: np.ndarray) -> tuple[np.ndarray, float]:
@@ -364,7 +367,7 @@ class JointCommand:
 
     def _rate_windows(self, dt: float) -> tuple[tuple[np.ndarray, np.ndarray],
                                                 tuple[np.ndarray, np.ndarray]]:
-        """The (lo, hi) joint velocities [rad/s] (7,) the acceleration and the jerk limits
+        """The (lo, hi) joint velocities [rad/s] (n,) the acceleration and the jerk limits
         allow for the next command, dt after the last one."""
         v, a = self._prev_v, self._prev_a
         return ((v - self.a_max * dt, v + self.a_max * dt),

@@ -71,7 +71,7 @@ from vs_mujoco.servo.frame_record import RECORD_FIELDS, record_arrays
 from vs_mujoco.servo.loop_state import Capture, FrameState, LoopContext, LoopState, Window
 from vs_mujoco.servo.records import Status
 from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 
 __all__ = ["WINDOW_MARGIN_PX", "WINDOW_MOTION_FACTOR", "LoopResult", "next_windows",
@@ -163,8 +163,8 @@ def _servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
     tracker = Tracker(ref, cfg)
     # trajectory tracking (planned, straight): the self-motion through the exact null-space
     # projector; classical IBVS and segments mode keep the damped inverse's (JointCommand)
-    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
-                       PANDA_JERK_LIMITS, damping=cfg.damping, jacobian=kin.camera_jacobian,
+    cmd = JointCommand(kin.q_lower, kin.q_upper, kin.v_max, kin.a_max,
+                       kin.j_max, damping=cfg.damping, jacobian=kin.camera_jacobian,
                        exact_null_space=tracker.timed)
     cam = scene.camera
     ctx = LoopContext(
@@ -178,7 +178,7 @@ def _servo_loop(sim: Simulation, scene: Scene, kin: Kinematics, ref: Reference,
                   else None),
         t_sim0=sim.time,
         # braking lasts at most max(v_max / a_max) plus a few frames; bound it in any case
-        max_brake=int(np.ceil(np.max(kin.v_max / PANDA_ACCELERATION_LIMITS) / period)) + 5,
+        max_brake=int(np.ceil(np.max(kin.v_max / kin.a_max) / period)) + 5,
         colors=[t.color for t in scene.targets], on_frame=on_frame, progress=progress)
     st = LoopState(
         tracker=tracker, window=deque(maxlen=max(1, cfg.converge_frames)),

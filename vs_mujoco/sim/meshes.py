@@ -1,4 +1,4 @@
-"""The Panda's visual meshes, converted once from example-robot-data's COLLADA files.
+"""An arm's visual meshes, converted once from example-robot-data's COLLADA files.
 
 MuJoCo cannot load COLLADA (``.dae``), the format of the URDF's visual meshes, so the arm
 is simulated and seen by the hand camera with its collision STLs. For the external view
@@ -8,9 +8,9 @@ visual origin applied), its duplicate vertices merged and its faces decimated to
 :data:`FACE_FRACTION` of their number (fast-simplification's quadric decimation, through
 trimesh; skipped if that package is missing), and caches them outside the repository, in
 ``$VS_MUJOCO_CACHE`` or ``$XDG_CACHE_HOME/vs_mujoco`` (default ``~/.cache/vs_mujoco``), in a
-folder named after the installed example-robot-data version and :data:`FORMAT`. The cache is
-written to a temporary folder and renamed into place, so concurrent runs (a sweep's workers)
-never see half of it, and a kill during the conversion leaves no half cache.
+folder named after the robot, the installed example-robot-data version and :data:`FORMAT`.
+The cache is written to a temporary folder and renamed into place, so concurrent runs (a
+sweep's workers) never see half of it, and a kill during the conversion leaves no half cache.
 
 The cache verifies itself: its manifest holds each file's SHA-256, checked on the first use
 in a process (:func:`read_cache`); a file changed, missing or unreadable, or a garbled
@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from vs_mujoco.exceptions import DependencyError
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, RobotDescription
 from vs_mujoco.sim.robot import urdf_text
 
 if TYPE_CHECKING:
@@ -84,12 +85,12 @@ def cache_root() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "vs_mujoco"
 
 
-def urdf_visuals() -> list[tuple[str, Path, np.ndarray]]:
-    """Every ``<visual>`` mesh of the Panda URDF: (link, mesh file, T_link_visual (4, 4))."""
+def urdf_visuals(robot: RobotDescription = DEFAULT_ROBOT) -> list[tuple[str, Path, np.ndarray]]:
+    """Every ``<visual>`` mesh of the arm's URDF: (link, mesh file, T_link_visual (4, 4))."""
     from scipy.spatial.transform import Rotation
 
     out = []
-    for link in ET.fromstring(urdf_text()).iter("link"):
+    for link in ET.fromstring(urdf_text(robot)).iter("link"):
         for vis in link.findall("visual"):
             mesh = vis.find("geometry/mesh")
             if mesh is None:
@@ -106,14 +107,15 @@ def urdf_visuals() -> list[tuple[str, Path, np.ndarray]]:
     return out
 
 
-def cache_folder() -> Path:
-    """The folder of the converted meshes in :func:`cache_root`, named after the installed
-    example-robot-data version and :data:`FORMAT`."""
+def cache_folder(robot: RobotDescription = DEFAULT_ROBOT) -> Path:
+    """The folder of the converted meshes in :func:`cache_root`, named after the robot, the
+    installed example-robot-data version and :data:`FORMAT`."""
     erd = importlib.metadata.version("example-robot-data")
-    return cache_root() / f"panda_visual-erd{erd}-f{FORMAT}"
+    return cache_root() / f"{robot.name}_visual-erd{erd}-f{FORMAT}"
 
 
-def convert_visual_meshes(dest: Path) -> list[VisualPart]:
+def convert_visual_meshes(dest: Path, robot: RobotDescription = DEFAULT_ROBOT
+                          ) -> list[VisualPart]:
     """Convert the URDF's visual meshes into ``dest`` (OBJ files and a manifest), now.
 
     Raises:
@@ -125,7 +127,7 @@ def convert_visual_meshes(dest: Path) -> list[VisualPart]:
 
     parts = []
     manifest = []
-    for k, (link, src, T) in enumerate(urdf_visuals()):
+    for k, (link, src, T) in enumerate(urdf_visuals(robot)):
         scene: Any = trimesh.load(str(src), force="scene")
         by_colour: dict[tuple[int, ...], list] = {}
         for m in scene.dump():  # meshes with the file's node transforms applied
@@ -198,7 +200,7 @@ def read_cache(folder: Path) -> list[VisualPart]:
     return [part for part, _ in parts]
 
 
-def _install(folder: Path, replace: bool) -> tuple[VisualPart, ...]:
+def _install(folder: Path, replace: bool, robot: RobotDescription) -> tuple[VisualPart, ...]:
     """Convert the meshes into a temporary sibling of ``folder`` and rename it into place
     (``replace``: over a damaged ``folder``, moved aside and removed first). A kill during
     the conversion leaves only the temporary folder (removed by a later conversion); a
@@ -210,7 +212,7 @@ def _install(folder: Path, replace: bool) -> tuple[VisualPart, ...]:
             shutil.rmtree(old, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".tmp", dir=parent))
     try:
-        convert_visual_meshes(tmp)
+        convert_visual_meshes(tmp, robot)
         if replace:
             trash = Path(tempfile.mkdtemp(prefix=folder.name + ".tmp-damaged", dir=parent))
             with contextlib.suppress(FileNotFoundError):  # another process moved it first
@@ -231,8 +233,8 @@ def _warn(message: str) -> None:
     warnings.warn(f"vs_mujoco: {message}", RuntimeWarning, stacklevel=3)
 
 
-@lru_cache(maxsize=1)
-def visual_parts() -> tuple[VisualPart, ...] | None:
+@lru_cache(maxsize=8)
+def visual_parts(robot: RobotDescription = DEFAULT_ROBOT) -> tuple[VisualPart, ...] | None:
     """The converted visual meshes (converted and cached on first use, checked against
     their checksums on every first use in a process), or None with a one-line warning if
     that is impossible here (the external view then draws the collision meshes). A damaged
@@ -240,16 +242,16 @@ def visual_parts() -> tuple[VisualPart, ...] | None:
     with one warning."""
     damaged, folder = None, None
     try:
-        folder = cache_folder()
+        folder = cache_folder(robot)
         if folder.exists():
             try:
                 return tuple(read_cache(folder))
             except (OSError, ValueError) as e:
                 damaged = _one_line(e)
-        parts = _install(folder, replace=damaged is not None)
+        parts = _install(folder, replace=damaged is not None, robot=robot)
     except Exception as e:  # any failure: fall back, say why in one line
         cache = f"the cache {folder} is damaged ({damaged}) and " if damaged else ""
-        _warn(f"the Panda's visual meshes are unavailable ({cache}{_one_line(e)}); the "
+        _warn(f"the {robot.title}'s visual meshes are unavailable ({cache}{_one_line(e)}); the "
               "external view draws the collision meshes. Install the converter with: pip "
               "install trimesh pycollada")
         return None

@@ -1,10 +1,12 @@
 """Build the MuJoCo model of a scene: the URDF arm, the hand camera, targets and obstacles.
 
-The arm comes from the same URDF as :class:`vs_mujoco.sim.robot.Kinematics` (MuJoCo's URDF importer,
-collision STL meshes for drawing). The finger joints are removed (fingers welded closed, as
-Pinocchio locks them). Each arm joint has a velocity servo ``force = kv (qdot_cmd - qdot)``
-with gravity compensation on every body, the URDF's effort as force limit and its velocity
-limit as control range; the joint position limits are enforced by MuJoCo's joint limits.
+The arm is the scene's (``scene.robot``, a :class:`~vs_mujoco.scene.robots.RobotDescription`),
+from the same URDF as :class:`vs_mujoco.sim.robot.Kinematics` (MuJoCo's URDF importer,
+collision STL meshes for drawing). Its locked joints are removed (the Panda's fingers welded
+closed, as Pinocchio locks them). Each arm joint has a velocity servo
+``force = kv (qdot_cmd - qdot)`` with gravity compensation on every body, the URDF's effort as
+force limit and its velocity limit as control range; the joint position limits are enforced
+by MuJoCo's joint limits.
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ from vs_mujoco.geometry.frames import R_MJCAM_CVCAM, quat_wxyz_from_matrix
 from vs_mujoco.geometry.primitives import Circle
 from vs_mujoco.perception.sensor import render_intrinsics
 from vs_mujoco.scene.colours import material_rgba
+from vs_mujoco.scene.robots import RobotDescription
 from vs_mujoco.scene.settings import Scene
-from vs_mujoco.sim.robot import ARM_JOINTS, FINGER_JOINTS, HAND_FRAME, urdf_joint_limits, urdf_text
+from vs_mujoco.sim.robot import urdf_joint_limits, urdf_text
 
 if TYPE_CHECKING:
     import mujoco
@@ -30,17 +33,14 @@ if TYPE_CHECKING:
 __all__ = ["ARM_GROUP", "VISUAL_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES",
            "PATH_RADIUS_FACTOR", "TESSELLATION_TOLERANCE_PX", "largest_sphere_radius_px",
            "outline_deviation_px", "sphere_tessellation", "DISC_HALF_THICKNESS",
-           "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION", "JOINT_ARMATURE", "MODELS_DIR",
-           "RING_SEGMENTS", "SCENE_BASE", "SERVO_KV", "annulus_mesh", "build_model", "build_spec",
+           "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION", "MODELS_DIR",
+           "RING_SEGMENTS", "SCENE_BASE", "annulus_mesh", "build_model", "build_spec",
            "principal_pixel_offset"]
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 SCENE_BASE = "scene_base.xml"
 CAMERA_NAME = "hand_camera"
 EXTERNAL_CAMERA = "external"
-#: Velocity-servo gains [N m s/rad] per joint; tracking time constants of a few ms.
-SERVO_KV = np.array([400.0, 400.0, 300.0, 300.0, 100.0, 100.0, 60.0])
-JOINT_ARMATURE = 0.1  # [kg m^2] reflected rotor inertia, typical of the Panda's drives
 DISC_HALF_THICKNESS = 5e-5  # [m]; its edge shows < 0.1 px at 0.3 m
 RING_SEGMENTS = 512  # polygon sides of a ring's outline
 EXTERNAL_RESOLUTION = (640, 480)
@@ -73,12 +73,12 @@ def _base_xml() -> str:
     return path.read_text()
 
 
-def _arm_spec() -> mujoco.MjSpec:
+def _arm_spec(robot: RobotDescription) -> mujoco.MjSpec:
     import mujoco
 
     text = re.sub(r"(<robot[^>]*>)", r"\1<mujoco><compiler strippath='false' "
                   r"discardvisual='true' fusestatic='false' balanceinertia='true'/></mujoco>",
-                  urdf_text(), count=1)
+                  urdf_text(robot), count=1)
     return mujoco.MjSpec.from_string(text)
 
 
@@ -92,32 +92,33 @@ def build_spec(scene: Scene, arm_visual: bool = False) -> mujoco.MjSpec:
     import mujoco
 
     spec = mujoco.MjSpec.from_string(_base_xml())
-    _attach_arm(spec, arm_visual)
+    _attach_arm(spec, scene.robot, arm_visual)
     render_intr = render_intrinsics(scene.camera)  # wider than the image under distortion
     _set_render_quality(spec, scene, render_intr)
-    _add_velocity_servos(spec)
+    _add_velocity_servos(spec, scene.robot)
     _add_cameras(spec, scene, render_intr)
     _add_targets(spec, scene)
     return spec
 
 
-def _attach_arm(spec: mujoco.MjSpec, arm_visual: bool) -> None:
-    """The URDF arm, fingers welded, gravity-compensated, its geoms in :data:`ARM_GROUP`
-    (and its visual meshes with ``arm_visual``), attached to the world."""
+def _attach_arm(spec: mujoco.MjSpec, robot: RobotDescription, arm_visual: bool) -> None:
+    """The URDF arm, its locked joints welded, gravity-compensated, its geoms in
+    :data:`ARM_GROUP` (and its visual meshes with ``arm_visual``), attached to the world by
+    its root link."""
     import mujoco
 
-    arm = _arm_spec()
+    arm = _arm_spec(robot)
     for j in list(arm.joints):
-        if j.name in FINGER_JOINTS:
+        if j.name in robot.locked_joints:
             arm.delete(j)
     for b in arm.bodies:
         b.gravcomp = 1.0
     for g in arm.geoms:
         g.group = ARM_GROUP
     for j in arm.joints:
-        j.armature = JOINT_ARMATURE
+        j.armature = robot.joint_armature
     if arm_visual:
-        _add_visual_meshes(arm)
+        _add_visual_meshes(arm, robot)
     frame = spec.worldbody.add_frame()
     # Names are kept as in the URDF on purpose (no prefix); silence MuJoCo's note about it.
     previous = mujoco.get_mju_user_warning()
@@ -125,7 +126,7 @@ def _attach_arm(spec: mujoco.MjSpec, arm_visual: bool) -> None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            frame.attach_body(arm.body("panda_link0"), "", "")
+            frame.attach_body(arm.body(robot.root_link), "", "")
     finally:
         mujoco.set_mju_user_warning(previous)
 
@@ -143,18 +144,18 @@ def _set_render_quality(spec: mujoco.MjSpec, scene: Scene, render_intr: Intrinsi
     spec.visual.quality.numslices, spec.visual.quality.numstacks = ns, nst
 
 
-def _add_velocity_servos(spec: mujoco.MjSpec) -> None:
-    """A velocity servo per arm joint (gain :data:`SERVO_KV`), its control range the URDF's
-    velocity limit and its force range the URDF's effort."""
+def _add_velocity_servos(spec: mujoco.MjSpec, robot: RobotDescription) -> None:
+    """A velocity servo per arm joint (gain: the description's ``servo_kv``), its control
+    range the URDF's velocity limit and its force range the URDF's effort."""
     import mujoco
 
-    limits = urdf_joint_limits()
-    for i, name in enumerate(ARM_JOINTS):
+    limits = urdf_joint_limits(robot)
+    for i, name in enumerate(robot.arm_joints):
         act = spec.add_actuator()
         act.name = f"{name}_velocity"
         act.target = name
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_velocity(kv=float(SERVO_KV[i]))
+        act.set_to_velocity(kv=float(robot.servo_kv[i]))
         act.ctrllimited = 1
         act.ctrlrange = [-limits[name]["velocity"], limits[name]["velocity"]]
         act.forcelimited = 1
@@ -166,7 +167,7 @@ def _add_cameras(spec: mujoco.MjSpec, scene: Scene, render_intr: Intrinsics) -> 
     camera."""
     # The hand camera: OpenCV pose from the scene, converted to MuJoCo's axes here, once.
     T = scene.camera.T_hand_camera
-    cam = spec.body(HAND_FRAME).add_camera()
+    cam = spec.body(scene.robot.flange).add_camera()
     cam.name = CAMERA_NAME
     cam.pos = T[:3, 3]
     cam.quat = quat_wxyz_from_matrix(T[:3, :3] @ R_MJCAM_CVCAM)
@@ -292,7 +293,7 @@ def largest_sphere_radius_px(scene: Scene) -> float | None:
     if not spheres:
         return 0.0
     try:
-        kin = Kinematics(scene.camera.T_hand_camera)
+        kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
         T_wi = kin.camera_pose(scene.initial_q)
         T_wd = (kin.camera_pose(scene.desired.q) if scene.desired.q is not None
                 else T_wi @ scene.desired.T_initial_desired)
@@ -316,7 +317,7 @@ def build_model(scene: Scene, arm_visual: bool = False) -> mujoco.MjModel:
         return build_spec(scene, arm_visual).compile()
 
 
-def _add_visual_meshes(arm: mujoco.MjSpec) -> None:
+def _add_visual_meshes(arm: mujoco.MjSpec, robot: RobotDescription) -> None:
     """Add the converted visual meshes to the arm's bodies; nothing where they are
     unavailable (:func:`vs_mujoco.sim.meshes.visual_parts` warned; the model then has no geom in
     :data:`VISUAL_GROUP`)."""
@@ -324,7 +325,7 @@ def _add_visual_meshes(arm: mujoco.MjSpec) -> None:
 
     from vs_mujoco.sim.meshes import visual_parts
 
-    parts = visual_parts()
+    parts = visual_parts(robot)
     for i, p in enumerate(parts or ()):
         mesh = arm.add_mesh()
         mesh.name = f"visual_{i}"

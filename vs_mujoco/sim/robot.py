@@ -1,8 +1,10 @@
-"""The Panda: where its URDF lives, and its kinematics in Pinocchio (camera frame included).
+"""An arm's URDF files and its kinematics in Pinocchio (camera frame included).
 
 The URDF and meshes are read from the installed ``example-robot-data`` package; nothing of it is
-copied into this repository. :class:`Kinematics` owns the Pinocchio model and data (fingers
-locked) with an operational frame ``camera`` (OpenCV axes) placed by the hand-eye transform.
+copied into this repository. Which arm, which joints and which flange come from its
+:class:`~vs_mujoco.scene.robots.RobotDescription`. :class:`Kinematics` owns the Pinocchio model
+and data (the description's locked joints held at zero) with an operational frame ``camera``
+(OpenCV axes) placed on the flange by the hand-eye transform.
 """
 
 from __future__ import annotations
@@ -16,132 +18,138 @@ from pathlib import Path
 import numpy as np
 
 from vs_mujoco.exceptions import DependencyError, UnreachablePoseError
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, RobotDescription
 
-__all__ = ["ARM_JOINTS", "CAMERA_FRAME", "FINGER_JOINTS", "HAND_FRAME",
-           "PANDA_ACCELERATION_LIMITS", "PANDA_JERK_LIMITS", "REACH_SLACK_M", "Kinematics",
-           "RobotFiles", "find_panda_files", "urdf_joint_limits", "urdf_text"]
+__all__ = ["CAMERA_FRAME", "REACH_SLACK_M", "Kinematics", "RobotFiles", "find_robot_files",
+           "urdf_joint_limits", "urdf_text"]
 
-ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
-FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
-HAND_FRAME = "panda_hand"
 CAMERA_FRAME = "camera"
-#: the wrist point: its origin lies on joint 7's axis (Kinematics.wrist_in_camera)
-WRIST_FRAME = "panda_link7"
-_URDF_SUFFIX = "robots/panda_description/urdf/panda.urdf"
-
-#: Franka's published joint limits (Franka Control Interface documentation, Panda):
-#: acceleration [rad/s^2] and jerk [rad/s^3] per joint. Position and velocity limits come
-#: from the URDF.
-PANDA_ACCELERATION_LIMITS = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
-PANDA_JERK_LIMITS = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 
 
 @dataclass(frozen=True)
 class RobotFiles:
     """Locations inside the installed example-robot-data package."""
 
-    urdf: Path  # .../share/example-robot-data/robots/panda_description/urdf/panda.urdf
+    urdf: Path  # .../share/example-robot-data/<description.urdf>
     share: Path  # .../share/example-robot-data (what package://example-robot-data/ names)
 
 
-@lru_cache(maxsize=1)
-def find_panda_files() -> RobotFiles:
-    """Find the Panda URDF shipped by the installed ``example-robot-data`` distribution.
+@lru_cache(maxsize=8)
+def find_robot_files(robot: RobotDescription = DEFAULT_ROBOT) -> RobotFiles:
+    """Find the arm's URDF shipped by the installed ``example-robot-data`` distribution.
 
     Raises:
-        DependencyError: the package is not installed or does not ship the Panda.
+        DependencyError: the package is not installed or does not ship the arm.
     """
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError:
         raise DependencyError(
-            "the Python package 'example-robot-data' is not installed; it provides the Panda "
-            "URDF. Install it with: pip install example-robot-data") from None
+            f"the Python package 'example-robot-data' is not installed; it provides the "
+            f"{robot.title} URDF. Install it with: pip install example-robot-data") from None
+    suffix = robot.urdf
     for f in dist.files or ():
-        if str(f).replace("\\", "/").endswith(_URDF_SUFFIX):
+        if str(f).replace("\\", "/").endswith(suffix):
             urdf = Path(str(dist.locate_file(f))).resolve()
             if urdf.is_file():
-                return RobotFiles(urdf=urdf, share=urdf.parents[3])
+                return RobotFiles(urdf=urdf, share=urdf.parents[len(Path(suffix).parts) - 1])
     raise DependencyError(
-        f"example-robot-data {dist.version} is installed but does not contain {_URDF_SUFFIX}; "
+        f"example-robot-data {dist.version} is installed but does not contain {suffix}; "
         "reinstall it with: pip install --force-reinstall example-robot-data")
 
 
-def urdf_text() -> str:
-    """The Panda URDF with ``package://example-robot-data/`` resolved to absolute paths."""
-    files = find_panda_files()
+def urdf_text(robot: RobotDescription = DEFAULT_ROBOT) -> str:
+    """The arm's URDF with ``package://example-robot-data/`` resolved to absolute paths."""
+    files = find_robot_files(robot)
     return files.urdf.read_text().replace("package://example-robot-data/", f"{files.share}/")
 
 
-@lru_cache(maxsize=1)
-def urdf_joint_limits() -> dict[str, dict[str, float]]:
+@lru_cache(maxsize=8)
+def urdf_joint_limits(robot: RobotDescription = DEFAULT_ROBOT) -> dict[str, dict[str, float]]:
     """Per arm joint, the URDF's ``<limit>``: lower, upper [rad], velocity [rad/s], effort
     [N m] (read once; the same values Pinocchio loads)."""
     import xml.etree.ElementTree as ET
 
-    root = ET.fromstring(urdf_text())
+    root = ET.fromstring(urdf_text(robot))
     out = {}
     for j in root.iter("joint"):
         name = j.get("name")
         lim = j.find("limit")
-        if name in ARM_JOINTS and lim is not None:
+        if name in robot.arm_joints and lim is not None:
             out[name] = {k: float(lim.get(k, "nan"))
                          for k in ("lower", "upper", "velocity", "effort")}
-    missing = [n for n in ARM_JOINTS if n not in out]
+    missing = [n for n in robot.arm_joints if n not in out]
     if missing:
-        raise DependencyError(f"the Panda URDF has no <limit> for {missing}")
+        raise DependencyError(f"the {robot.title} URDF has no <limit> for {missing}")
     return out
 
 
 #: added to :meth:`Kinematics.camera_reach_m` where a pose is refused for its distance alone
 #: (the numerical maximum could miss a slightly farther configuration)
 REACH_SLACK_M = 0.03
-#: Kinematics._reach per (point, hand-eye pose (T_hand_camera's bytes))
-_REACH: dict[tuple[str, bytes], float] = {}
+#: Kinematics._reach per (robot, point, hand-eye pose (T_hand_camera's bytes))
+_REACH: dict[tuple[str, str, bytes], float] = {}
 
 
 class Kinematics:
-    """Pinocchio model of the 7-joint arm (fingers locked closed) with a ``camera`` frame.
+    """Pinocchio model of an n-joint arm (its locked joints held at zero) with a ``camera``
+    frame on its flange and a ``wrist`` frame at its last joint's origin.
 
     Args:
-        T_hand_camera: camera pose in ``panda_hand``, OpenCV axes, shape (4, 4).
+        T_hand_camera: camera pose in the flange frame (the description's ``flange``), OpenCV
+            axes, shape (4, 4).
+        robot: the arm (default: the Panda).
 
     Attributes:
-        model, data: Pinocchio model and data (nq = nv = 7, order of ``ARM_JOINTS``).
-        q_lower, q_upper: joint position limits [rad] (7,), from the URDF.
-        v_max: joint velocity limits [rad/s] (7,), from the URDF.
+        robot: the description.
+        model, data: Pinocchio model and data (nq = nv = n, order of ``robot.arm_joints``).
+        q_lower, q_upper: joint position limits [rad] (n,), from the URDF.
+        v_max: joint velocity limits [rad/s] (n,), from the URDF.
+        a_max, j_max: joint acceleration [rad/s^2] and jerk [rad/s^3] limits (n,), from the
+            description.
     """
 
-    def __init__(self, T_hand_camera: np.ndarray):
+    def __init__(self, T_hand_camera: np.ndarray, robot: RobotDescription = DEFAULT_ROBOT):
         import pinocchio as pin
 
         self._pin = pin
-        full = pin.buildModelFromXML(urdf_text())
-        lock = [full.getJointId(n) for n in FINGER_JOINTS]
-        reduced = pin.buildReducedModel(full, lock, pin.neutral(full))
-        hand = reduced.getFrameId(HAND_FRAME)
+        self.robot = robot
+        full = pin.buildModelFromXML(urdf_text(robot))
+        lock = [full.getJointId(n) for n in robot.locked_joints]
+        reduced = (pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full)
+        names = [reduced.names[i] for i in range(1, reduced.njoints)]
+        if tuple(names) != robot.arm_joints:
+            raise DependencyError(f"unexpected {robot.title} joints in the URDF: {names}, "
+                                  f"expected {list(robot.arm_joints)}")
+        if not reduced.existFrame(robot.flange):
+            raise DependencyError(f"the {robot.title} URDF has no flange link {robot.flange!r}")
+        hand = reduced.getFrameId(robot.flange)
         fr = reduced.frames[hand]
         placement = fr.placement * pin.SE3(np.asarray(T_hand_camera, dtype=float))
         self.camera_frame_id = reduced.addFrame(
             pin.Frame(CAMERA_FRAME, fr.parentJoint, hand, placement, pin.FrameType.OP_FRAME))
+        last = reduced.njoints - 1
+        self.wrist_frame_id = reduced.addFrame(
+            pin.Frame("wrist", last, reduced.getFrameId(names[-1]), pin.SE3.Identity(),
+                      pin.FrameType.OP_FRAME))
         self.model = reduced
         self.data = reduced.createData()
-        names = [reduced.names[i] for i in range(1, reduced.njoints)]
-        if tuple(names) != ARM_JOINTS:
-            raise DependencyError(f"unexpected Panda joints in the URDF: {names}")
+        self.nq = len(names)
         self.q_lower = reduced.lowerPositionLimit.copy()
         self.q_upper = reduced.upperPositionLimit.copy()
         self.v_max = reduced.velocityLimit.copy()
+        self.a_max = np.array(robot.acceleration_limits, dtype=float)
+        self.j_max = np.array(robot.jerk_limits, dtype=float)
         self.T_hand_camera = np.array(T_hand_camera, dtype=float)
 
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
-        """T_world_camera (4, 4), OpenCV camera axes, at joint angles q (7,) [rad]."""
+        """T_world_camera (4, 4), OpenCV camera axes, at joint angles q (n,) [rad]."""
         pin = self._pin
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         return self.data.oMf[self.camera_frame_id].homogeneous.copy()
 
     def camera_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Camera Jacobian (6, 7): qdot [rad/s] -> camera twist [v, omega] in the camera frame."""
+        """Camera Jacobian (6, n): qdot [rad/s] -> camera twist [v, omega] in the camera frame."""
         pin = self._pin
         return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, dtype=float),
                                         self.camera_frame_id, pin.ReferenceFrame.LOCAL)
@@ -164,30 +172,27 @@ class Kinematics:
         return self._reach("camera", self.camera_frame_id)
 
     def wrist_in_camera(self) -> np.ndarray:
-        """The wrist point (3,) [m] in the camera frame: the origin of ``panda_link7``, on
-        joint 7's axis, so the same for every q (joint 7 turns the camera about it)."""
+        """The wrist point (3,) [m] in the camera frame: the last joint's origin, on its axis,
+        so the same for every q (the last joint turns the camera about it)."""
         pin = self._pin
         q = 0.5 * (self.q_lower + self.q_upper)
         pin.framesForwardKinematics(self.model, self.data, q)
         T_c = self.data.oMf[self.camera_frame_id]
-        return np.array(T_c.actInv(self.data.oMf[self._wrist_frame()].translation))
+        return np.array(T_c.actInv(self.data.oMf[self.wrist_frame_id].translation))
 
     def wrist_reach_m(self) -> float:
         """The wrist point's largest distance [m] from :meth:`shoulder` over the joint ranges
         (:meth:`_reach`): a camera pose whose wrist point (:meth:`wrist_in_camera`)
-        lies farther is out of reach whatever its joint 7 angle. A numerical maximum: callers
+        lies farther is out of reach whatever its last joint's angle. A numerical maximum: callers
         add :data:`REACH_SLACK_M`."""
-        return self._reach("wrist", self._wrist_frame())
-
-    def _wrist_frame(self) -> int:
-        return self.model.getFrameId(WRIST_FRAME)
+        return self._reach("wrist", self.wrist_frame_id)
 
     def _reach(self, what: str, frame_id: int) -> float:
         """A frame's largest distance [m] from :meth:`shoulder` over the joint ranges: the
         farthest of 2000 seeded random configurations, each of the 5 farthest refined by
-        bounded local maximisation (L-BFGS-B). Cached per (frame, hand-eye pose) for the
+        bounded local maximisation (L-BFGS-B). Cached per (robot, frame, hand-eye pose) for the
         process."""
-        key = (what, self.T_hand_camera.tobytes())
+        key = (self.robot.name, what, self.T_hand_camera.tobytes())
         if key in _REACH:
             return _REACH[key]
         from scipy.optimize import minimize
@@ -199,7 +204,7 @@ class Kinematics:
             return float(np.linalg.norm(self.data.oMf[frame_id].translation - c))
 
         rng = np.random.default_rng(0x5EAC)
-        qs = rng.uniform(self.q_lower, self.q_upper, (2000, 7))
+        qs = rng.uniform(self.q_lower, self.q_upper, (2000, self.nq))
         d = np.array([dist(q) for q in qs])
         best = float(d.max())
         for q0 in qs[np.argsort(-d)[:5]]:
@@ -216,7 +221,7 @@ class Kinematics:
 
     def branch_seeds(self, q_prev: np.ndarray, w: float, q_initial: np.ndarray,
                      q_desired: np.ndarray) -> tuple[np.ndarray, ...]:
-        """IK seeds (7,) at path abscissa w, in order: the joint-space interpolation from the
+        """IK seeds (n,) at path abscissa w, in order: the joint-space interpolation from the
         initial to the desired configuration at w (the arm took both views, so that homotopy
         ends on a branch that reaches the path's end; a chain that only continues the
         previous solution can ride a joint into its limit on large rolls and jump to another
@@ -233,7 +238,7 @@ class Kinematics:
         """IK from each seed in turn (:meth:`solve_ik`), keeping the first solution whose
         camera Jacobian's smallest singular value is at least ``smin_min`` (away from
         singular configurations); if none is, the solution with the largest one. Returns
-        (q (7,), its smallest singular value, "" or why the last seed failed).
+        (q (n,), its smallest singular value, "" or why the last seed failed).
 
         Raises:
             UnreachablePoseError: no seed reaches the pose within the limits.
@@ -269,9 +274,9 @@ class Kinematics:
 
         Args:
             T_world_cameras: (N, 4, 4) camera poses in the world, to follow from ``q0``.
-            q0: (7,) the arm's joints [rad] at the pose before the first.
+            q0: (n,) the arm's joints [rad] at the pose before the first.
         Returns:
-            (qs (k + 1, 7): q0 and the configurations of the poses followed; None or the
+            (qs (k + 1, n): q0 and the configurations of the poses followed; None or the
             index of the pose where it stopped; "" or why).
         """
         q = np.asarray(q0, dtype=float).copy()
@@ -338,6 +343,6 @@ class Kinematics:
         dp, dr = float(np.linalg.norm(r[:3])), float(np.linalg.norm(r[3:]))
         if dp > tol_m or dr > tol_rad:
             raise UnreachablePoseError(
-                f"no joint configuration within the Panda's limits (margin {limit_margin} rad) "
-                "reaches the camera pose", dp, dr)
+                f"no joint configuration within the {self.robot.title}'s limits (margin "
+                f"{limit_margin} rad) reaches the camera pose", dp, dr)
         return sol.x

@@ -28,7 +28,6 @@ from vs_mujoco.sim.model import (
     build_model,
     outline_deviation_px,
 )
-from vs_mujoco.sim.robot import ARM_JOINTS
 
 if TYPE_CHECKING:
     import mujoco
@@ -61,9 +60,9 @@ def _camera_pose(data: mujoco.MjData, camera_id: int) -> np.ndarray:
     return make_transform(R_world_mjcam @ R_MJCAM_CVCAM, data.cam_xpos[camera_id])
 
 
-def _arm_qpos_adr(model: mujoco.MjModel) -> np.ndarray:
-    """(7,) indices in qpos of the arm joints of ``model``, in the order of ``ARM_JOINTS``."""
-    return np.array([model.jnt_qposadr[model.joint(n).id] for n in ARM_JOINTS])
+def _arm_qpos_adr(model: mujoco.MjModel, joints: tuple[str, ...]) -> np.ndarray:
+    """(n,) indices in qpos of the arm joints ``joints`` of ``model``, in their order."""
+    return np.array([model.jnt_qposadr[model.joint(n).id] for n in joints])
 
 
 def _box_corners(aabb: np.ndarray) -> np.ndarray:
@@ -128,8 +127,9 @@ class ExternalView:
             return build_model(self.scene, arm_visual=True)
         except Exception as e:
             reason = f"{type(e).__name__}: {e}".splitlines()[0]
-            warnings.warn(f"vs_mujoco: the external view cannot load the Panda's visual meshes "
-                          f"({reason}); it draws the collision meshes", RuntimeWarning,
+            warnings.warn(f"vs_mujoco: the external view cannot load the "
+                          f"{self.scene.robot.title}'s visual meshes ({reason}); it draws "
+                          "the collision meshes", RuntimeWarning,
                           stacklevel=3)
             return build_model(self.scene)
 
@@ -151,11 +151,12 @@ class ExternalView:
 
     def render_joints(self, q: np.ndarray, decorations: list[Polyline] | tuple = ()
                       ) -> np.ndarray:
-        """:meth:`render` with the arm at joint angles ``q`` [rad] (7,, ``ARM_JOINTS``)."""
+        """:meth:`render` with the arm at joint angles ``q`` [rad] (n,: the order of
+        ``scene.robot.arm_joints``)."""
         if self._renderer is None:
             self._build()
         qpos = self._data.qpos.copy()
-        qpos[_arm_qpos_adr(self.model)] = q
+        qpos[_arm_qpos_adr(self.model, self.scene.robot.arm_joints)] = q
         return self.render(qpos, decorations)
 
     def camera_matrix(self) -> tuple[np.ndarray, Intrinsics]:
@@ -185,7 +186,8 @@ class Simulation:
     Attributes:
         scene: the scene.
         model, data: MuJoCo model and data.
-        qpos_adr, dof_adr: indices of the 7 arm joints in qpos / qvel (order of ``ARM_JOINTS``).
+        qpos_adr, dof_adr: indices of the n arm joints in qpos / qvel (order of
+            ``scene.robot.arm_joints``).
     """
 
     def __init__(self, scene: Scene):
@@ -195,11 +197,12 @@ class Simulation:
         self.scene = scene
         self.model = build_model(scene)
         self.data = mujoco.MjData(self.model)
-        ids = [self.model.joint(n).id for n in ARM_JOINTS]
-        self.qpos_adr = _arm_qpos_adr(self.model)
+        joints = scene.robot.arm_joints
+        ids = [self.model.joint(n).id for n in joints]
+        self.qpos_adr = _arm_qpos_adr(self.model, joints)
         self.dof_adr = np.array([self.model.jnt_dofadr[i] for i in ids])
         self.actuator_ids = np.array([self.model.actuator(f"{n}_velocity").id
-                                      for n in ARM_JOINTS])
+                                      for n in joints])
         self.camera_id = self.model.camera(CAMERA_NAME).id
         #: the camera's imperfections (:mod:`vs_mujoco.perception.sensor`; all off by default)
         self.sensor = Sensor(scene.camera, np.random.default_rng([scene.camera.seed, 0x5E]))
@@ -227,23 +230,23 @@ class Simulation:
 
     @property
     def q(self) -> np.ndarray:
-        """Arm joint angles [rad] (7,), a copy."""
+        """Arm joint angles [rad] (n,), a copy."""
         return self.data.qpos[self.qpos_adr].copy()
 
     @property
     def qdot(self) -> np.ndarray:
-        """Arm joint velocities [rad/s] (7,), a copy."""
+        """Arm joint velocities [rad/s] (n,), a copy."""
         return self.data.qvel[self.dof_adr].copy()
 
     def set_q(self, q: np.ndarray) -> None:
-        """Teleport the arm to joint angles q (7,) at rest."""
+        """Teleport the arm to joint angles q (n,) at rest."""
         self.data.qpos[self.qpos_adr] = np.asarray(q, dtype=float)
         self.data.qvel[:] = 0.0
         self.data.ctrl[:] = 0.0
         self._mj.mj_forward(self.model, self.data)
 
     def reset(self, q: np.ndarray) -> None:
-        """Teleport the arm to q (7,) at rest and set the simulated time to zero."""
+        """Teleport the arm to q (n,) at rest and set the simulated time to zero."""
         self.set_q(q)
         self.data.time = 0.0
 
@@ -263,15 +266,16 @@ class Simulation:
 
     def step(self, qdot_cmd: np.ndarray, duration: float | None = None, *,
              nstep: int | None = None) -> None:
-        """Hold the joint-velocity command qdot_cmd [rad/s] (7,) for ``duration`` seconds
+        """Hold the joint-velocity command qdot_cmd [rad/s] (n,) for ``duration`` seconds
         (rounded to whole physics steps, at least one) or for exactly ``nstep`` steps.
 
         Raises:
-            ControlError: the command is not 7 finite numbers (nothing is sent).
+            ControlError: the command is not n finite numbers (nothing is sent).
         """
         cmd = np.asarray(qdot_cmd, dtype=float)
-        if cmd.shape != (7,) or not np.all(np.isfinite(cmd)):
-            raise ControlError(f"joint velocity command must be 7 finite numbers, got {cmd}; "
+        n = len(self.qpos_adr)
+        if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
+            raise ControlError(f"joint velocity command must be {n} finite numbers, got {cmd}; "
                                "nothing was sent to the actuators")
         if nstep is None:
             if duration is None:

@@ -11,7 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vs_mujoco.exceptions import ProjectionError, SceneError, UnreachablePoseError
+from vs_mujoco.exceptions import (
+    InvalidArgumentError,
+    ProjectionError,
+    SceneError,
+    UnreachablePoseError,
+)
 from vs_mujoco.geometry.frames import invert_transform
 from vs_mujoco.geometry.projection import sphere_cone_gap
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets
@@ -26,7 +31,7 @@ class Views:
     """Initial and desired configurations.
 
     Attributes:
-        q_initial, q_desired: joint angles [rad] (7,).
+        q_initial, q_desired: joint angles [rad] (n,), n the scene robot's joints.
         T_world_initial, T_world_desired: camera poses (4, 4), OpenCV axes, world frame.
     """
 
@@ -45,7 +50,7 @@ def _check_limits(scene: Scene, kin: Kinematics, q: np.ndarray, fld: str) -> Non
     for i, (lo, hi, v) in enumerate(zip(kin.q_lower, kin.q_upper, q, strict=True)):
         if not lo <= v <= hi:
             raise SceneError(str(scene.path), f"{fld}[{i}]",
-                             f"panda_joint{i + 1} = {v:.4f} rad is outside its limits "
+                             f"{kin.robot.arm_joints[i]} = {v:.4f} rad is outside its limits "
                              f"[{lo:.4f}, {hi:.4f}]; choose an angle inside them")
 
 
@@ -120,8 +125,12 @@ def resolve_views(scene: Scene, kin: Kinematics | None = None) -> Views:
         SceneError: a joint angle is outside the limits, the desired displacement cannot be
             reached (the message gives the IK residual), a target is not fully in view, or the
             path would have more segments than the run has frames.
+        InvalidArgumentError: ``kin`` is another robot's than the scene's.
     """
-    kin = kin or Kinematics(scene.camera.T_hand_camera)
+    kin = kin or Kinematics(scene.camera.T_hand_camera, scene.robot)
+    if kin.robot != scene.robot:
+        raise InvalidArgumentError(f"the kinematics are the {kin.robot.title}'s, the scene "
+                                   f"{scene.name!r} is the {scene.robot.title}'s")
     _check_limits(scene, kin, scene.initial_q, "robot.initial_q")
     T_wi = kin.camera_pose(scene.initial_q)
     if scene.desired.q is not None:

@@ -55,6 +55,7 @@ from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Sphere
 from vs_mujoco.geometry.projection import ellipse_gap_px
 from vs_mujoco.geometry.targets import project_targets
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, RobotDescription
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.studies.family_checks import (
     END_GAP_PX,
@@ -357,8 +358,9 @@ def check_family(family: str, kind: str) -> None:
 
 def family_scene(family: str, kind: str, seed: int, out_dir: Path,
                  resolution: tuple[int, int] = (320, 240), time_limit: float = 30.0,
-                 attempts: int = 200, render_check: bool = True) -> Path:
-    """Write a scene of ``family`` (see the module docstring) as
+                 attempts: int = 200, render_check: bool = True,
+                 robot: RobotDescription = DEFAULT_ROBOT) -> Path:
+    """Write a scene of ``family`` (see the module docstring) for ``robot`` as
     ``<family>_<kind>_<seed>.toml`` (``<kind>_<seed>.toml`` for easy) into ``out_dir``.
 
     Raises:
@@ -370,14 +372,15 @@ def family_scene(family: str, kind: str, seed: int, out_dir: Path,
     out_dir.mkdir(parents=True, exist_ok=True)
     if family == "easy":
         return random_scene(kind, seed, out_dir, resolution, time_limit=time_limit,
-                            attempts=attempts, render_check=render_check)
+                            attempts=attempts, render_check=render_check, robot=robot)
     rng = np.random.default_rng([seed, FAMILIES.index(family), KINDS["easy"].index(kind)])
-    kin = default_kinematics()
+    kin = default_kinematics(robot)
     intr = generated_intrinsics(resolution)
     draws = {"fov": lambda: _draw_fov(rng, kin, intr),
              "occlusion": lambda: _draw_occlusion(rng, kin, intr),
              "rotation": lambda: _draw_rotation(kind, rng, kin, intr)}
     return write_valid_scene(
         scene_name(family, kind, seed), kind, seed, out_dir, resolution, time_limit, attempts,
-        draws[family], render_check=render_check, check=family_check(family),
+        draws[family], render_check=render_check, check=family_check(family, robot),
+        robot=robot,
         description=lambda d: f"{family} family, {kind}, seed {seed} (vs_mujoco.studies.families).")

@@ -29,6 +29,7 @@ from vs_mujoco.geometry.primitives import Sphere, Target
 from vs_mujoco.geometry.projection import ellipse_gap_px
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets, targets_in_frame
 from vs_mujoco.perception.estimation import pose_uncertainty
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, RobotDescription
 from vs_mujoco.scene.settings import Scene, default_layout, layout_for
 from vs_mujoco.servo.control import AVOID_REGION, JointCommand
 from vs_mujoco.sim.robot import Kinematics
@@ -119,8 +120,9 @@ def arm_follows_straight_path(kin: Kinematics, views: Views, n: int = ARM_SAMPLE
 
     A family's promise is about the images (the straight path loses a target, images
     overlap, IBVS retreats), so its poses must be ones the arm can move between: a large turn
-    of the camera can take joint 7 to its limit, and the configuration that reaches the
-    desired view on another branch is then too far from the initial one for a self-motion."""
+    of the camera can take a joint (the Panda's 7) to its limit, and the configuration that
+    reaches the desired view on another branch is then too far from the initial one for a
+    self-motion."""
     poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
     _, stop, why = kin.follow_poses(views.T_world_initial @ poses[1:], views.q_initial,
                                     limit_margin=JointCommand.limit_margin)
@@ -145,10 +147,11 @@ def _property_failures(family: str, scene: Scene, views: Views) -> list[str]:
         "sphere images too close at an end"])
 
 
-def family_check(family: str) -> Callable[[Scene, Views], list[str]]:
-    """The checks of a ``fov``, ``occlusion`` or ``rotation`` scene (see the module docstring),
-    on the validated scene: what fails (empty: it holds)."""
-    kin = default_kinematics()  # once per scene, not per draw
+def family_check(family: str, robot: RobotDescription = DEFAULT_ROBOT
+                 ) -> Callable[[Scene, Views], list[str]]:
+    """The checks of a ``fov``, ``occlusion`` or ``rotation`` scene of ``robot`` (see the
+    module docstring), on the validated scene: what fails (empty: it holds)."""
+    kin = default_kinematics(robot)  # once per scene, not per draw
 
     def check(scene: Scene, views: Views) -> list[str]:
         bad = [f"the {which} arm configuration is in the controller's avoidance region "

@@ -29,7 +29,8 @@ from vs_mujoco.geometry.frames import make_transform, matrix_to_rotvec, transfor
 from vs_mujoco.outputs.atomic import write_text
 from vs_mujoco.planning.reach import Reach
 from vs_mujoco.scene.loader import load_scene
-from vs_mujoco.scene.settings import DEFAULT_HAND_EYE_ROTVEC, DEFAULT_HAND_EYE_TRANSLATION, Scene
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, PANDA, RobotDescription
+from vs_mujoco.scene.settings import Scene
 from vs_mujoco.servo.control import SINGULAR_REGION
 from vs_mujoco.sim.robot import REACH_SLACK_M, Kinematics
 from vs_mujoco.sim.views import Views, resolve_views
@@ -39,9 +40,9 @@ __all__ = ["BASE_Q", "COLORS", "END_OCCLUDED_SHARE", "END_SLACK", "FEATURE_NOISE
            "extraction_failures", "generated_intrinsics", "initial_configuration",
            "look_at_rotation", "random_scene", "scene_draw", "write_valid_scene"]
 
-#: initial arm configurations the draws start from (the paper scenes').
-BASE_Q = (np.array([-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25]),
-          np.array([0.334, -0.614, 0.807, -1.495, 0.545, 1.761, -0.213]))
+#: the Panda's initial arm configurations the draws start from (the paper scenes'; each
+#: robot's are its description's ``base_configurations``).
+BASE_Q = tuple(np.array(q) for q in PANDA.base_configurations)
 COLORS = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
 #: rings at either end must have a minor semi-axis of at least this many px and this share of
 #: the major one (an edge-on ring's band is too thin to extract).
@@ -73,9 +74,11 @@ def look_at_rotation(z_axis: np.ndarray, roll: float) -> np.ndarray:
 
 def initial_configuration(rng: np.random.Generator, kin: Kinematics
                           ) -> tuple[np.ndarray, np.ndarray]:
-    """An initial arm configuration near a paper scene's (q0 (7,) [rad]) and its camera pose
-    T_world_camera (4, 4)."""
-    q0 = BASE_Q[rng.integers(len(BASE_Q))] + rng.normal(0, 0.12, 7)
+    """An initial arm configuration near one of the robot's base configurations (the Panda's:
+    the paper scenes'), q0 (n,) [rad], and its camera pose T_world_camera (4, 4)."""
+    base = kin.robot.base_configurations
+    q0 = (np.array(base[rng.integers(len(base))])
+          + rng.normal(0, kin.robot.config_sigma, kin.nq))
     q0 = np.clip(q0, kin.q_lower + 0.1, kin.q_upper - 0.1)
     return q0, kin.camera_pose(q0)
 
@@ -137,7 +140,8 @@ def generated_intrinsics(resolution: tuple[int, int]) -> Intrinsics:
 
 
 def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
-          time_limit: float, description: str | None = None) -> str:
+          time_limit: float, description: str | None = None,
+          robot: RobotDescription = DEFAULT_ROBOT) -> str:
     W, H = res
     f = 0.62 * W
     fmt = ", ".join
@@ -161,7 +165,8 @@ def _toml(name: str, kind: str, seed: int, draw: dict, res: tuple[int, int],
         if "normal" in t:
             lines.append(f"normal = {v(t['normal'] / np.linalg.norm(t['normal']))}")
         lines.append("")
-    lines += ["[robot]", f"initial_q = {v(draw['q0'])}", "", "[desired]",
+    model = [] if robot == DEFAULT_ROBOT else [f'model = "{robot.name}"']
+    lines += ["[robot]", *model, f"initial_q = {v(draw['q0'])}", "", "[desired]",
               f"displacement = {{ rotation_vector = {v(draw['rotvec'])}, translation = "
               f"{v(draw['translation'])} }}", "", "[planner]",
               "segment_length = 0.03", f"fov_margin_px = {max(2.0, 0.01 * W):.1f}",
@@ -184,7 +189,7 @@ def _end_margins(scene: Scene, views: Views) -> list[str]:
     bad = [f"{k} ({np.min(v):.3g} {u} < {END_SLACK[u]:g})" for k, (v, u) in ms.items()
            if np.min(v) < END_SLACK[u]]
     # both ends outside the controller's damped region around singular configurations
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     for which, q in (("initial", views.q_initial), ("desired", views.q_desired)):
         smin = kin.jacobian_smin(q)
         if smin < SINGULAR_REGION:
@@ -228,8 +233,9 @@ def extraction_failures(scene: Scene, views: Views) -> list[str]:
 def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int] = (320, 240),
                  max_angle_deg: float = 60.0, max_translation_m: float = 0.4,
                  time_limit: float = 30.0, attempts: int = 200,
-                 render_check: bool = True) -> Path:
-    """Write a valid random scene ``<kind>_<seed>.toml`` into ``out_dir``; return its path.
+                 render_check: bool = True, robot: RobotDescription = DEFAULT_ROBOT) -> Path:
+    """Write a valid random scene ``<kind>_<seed>.toml`` into ``out_dir`` for ``robot``;
+    return its path.
 
     With ``render_check`` the scene must also render with every target cleanly extracted
     (status ``ok``) at both ends.
@@ -242,34 +248,36 @@ def random_scene(kind: str, seed: int, out_dir: Path, resolution: tuple[int, int
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([seed, 0 if kind == "spheres" else 1])
-    kin = default_kinematics()
+    kin = default_kinematics(robot)
     return write_valid_scene(
         f"{kind}_{seed:05d}", kind, seed, out_dir, resolution, time_limit, attempts,
         lambda: _draw(kind, rng, kin, np.deg2rad(max_angle_deg), max_translation_m),
-        render_check=render_check)
+        render_check=render_check, robot=robot)
 
 
-def default_kinematics() -> Kinematics:
-    """The robot model of every generated scene (the default hand-eye pose: the scenes have
-    no [camera.hand_eye] table)."""
-    return Kinematics(transform_from_rotvec(np.array(DEFAULT_HAND_EYE_ROTVEC),
-                                            np.array(DEFAULT_HAND_EYE_TRANSLATION)))
+def default_kinematics(robot: RobotDescription = DEFAULT_ROBOT) -> Kinematics:
+    """The robot model of every generated scene of ``robot`` (its default hand-eye pose: the
+    scenes have no [camera.hand_eye] table)."""
+    return Kinematics(transform_from_rotvec(np.array(robot.hand_eye_rotvec),
+                                            np.array(robot.hand_eye_translation)), robot)
 
 
 def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
                       resolution: tuple[int, int], time_limit: float, attempts: int,
                       draw: Callable[[], dict], *, render_check: bool = True,
                       check: Callable[[Scene, Views], list[str]] | None = None,
-                      description: Callable[[dict], str] | None = None) -> Path:
+                      description: Callable[[dict], str] | None = None,
+                      robot: RobotDescription = DEFAULT_ROBOT) -> Path:
     """Draw (``draw()``, which may raise SceneError to ask for another) until a scene passes
     the loader, :func:`~vs_mujoco.sim.views.resolve_views`, the end checks (margins with room,
     singularities), ``check`` (a family's own property: a list of what fails) and, with
-    ``render_check``, clean extraction at both ends; write it as ``<name>.toml``.
+    ``render_check``, clean extraction at both ends; write it as ``<name>.toml`` (for
+    ``robot``: ``draw`` draws its configurations).
 
     Raises:
         SceneError: no valid scene in ``attempts`` draws (the message says what failed last).
     """
-    kin = default_kinematics()
+    kin = default_kinematics(robot)
     reach = kin.camera_reach_m() + REACH_SLACK_M
     wrist = Reach(kin.shoulder(), kin.wrist_in_camera(), kin.wrist_reach_m() + REACH_SLACK_M)
     path = Path(out_dir) / f"{name}.toml"
@@ -289,7 +297,8 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
             last = (f"the desired camera is {far:.3f} m from the arm's shoulder, beyond its "
                     f"reach ({reach:.3f} m)")
             continue
-        # its wrist point likewise (whatever joint 7 does): most of the draws the IK would
+        # its wrist point likewise (whatever the last joint does): most of the draws the IK
+        # would
         # fail on, refused at a fraction of its cost
         far = wrist.distance(T_des)
         if far > wrist.radius:
@@ -297,7 +306,8 @@ def write_valid_scene(name: str, kind: str, seed: int, out_dir: Path,
                     f"shoulder, beyond its reach ({wrist.radius:.3f} m)")
             continue
         write_text(path, _toml(name, kind, seed, d, resolution, time_limit,
-                               description(d) if description else None))  # whole or absent
+                               description(d) if description else None,
+                               robot))  # whole or absent
         try:
             scene = load_scene(path)
             views = resolve_views(scene, kin)

@@ -89,7 +89,7 @@ def poses_between(scene: Scene, n: int, seed: int,
     The same (scene, n, seed) always gives the same poses (those of the tests' fixtures
     ``circle_poses``/``sphere_poses`` for seeds 0/1).
     """
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     v = resolve_views(scene, kin)
     rng = np.random.default_rng(seed)
     out: list[np.ndarray] = []

@@ -31,7 +31,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from vs_mujoco.exceptions import DependencyError, SceneError
+from vs_mujoco.exceptions import DependencyError, InvalidArgumentError, SceneError
 from vs_mujoco.outputs.atomic import remove_temporaries, write_text
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.outputs.outdir import FolderLock, check_output_path, write_marker
@@ -69,6 +69,8 @@ class Task:
     figures: bool = False
     #: (label, strategy) of the runs of each scene (:func:`~vs_mujoco.studies.compare.runs_for`)
     runs: tuple[tuple[str, str], ...] = RUNS
+    #: the arm of the generated scenes (a name of :data:`vs_mujoco.scene.robots.ROBOTS`)
+    robot: str = "panda"
 
 
 def stop_if_interrupted(r: RunRecord) -> None:
@@ -103,6 +105,7 @@ def run_task(task: Task) -> list[dict]:
     if the scene is already finished)."""
     from vs_mujoco.outputs.run_folder import run_scene
     from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.scene.robots import robot_named
     from vs_mujoco.sim.robot import Kinematics
     from vs_mujoco.sim.views import resolve_views
     from vs_mujoco.studies.families import family_scene, scene_name
@@ -116,14 +119,14 @@ def run_task(task: Task) -> list[dict]:
     remove_temporaries(done.parent)  # a killed attempt's half row
     try:
         path = family_scene(task.family, task.kind, task.seed, out / "scenes", task.resolution,
-                            time_limit=task.time_limit)
+                            time_limit=task.time_limit, robot=robot_named(task.robot))
     except SceneError as e:  # no scene for this seed: recorded, and the sweep goes on
         done.parent.mkdir(parents=True, exist_ok=True)
         write_json(done.parent / "generation_error.json", {"seed": task.seed, "error": str(e)})
         write_json(done, [])
         return []
     scene = load_scene(path)
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     chord = float(np.linalg.norm(views.T_initial_desired[:3, 3]))
     rows = []
@@ -165,22 +168,26 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
               resolution: tuple[int, int] = (320, 240), time_limit: float = 30.0,
               dask_address: str | None = None, progress: bool = True,
               family: str = "easy", figures: bool = False,
-              runs: tuple[tuple[str, str], ...] = RUNS) -> dict:
-    """Run (or resume) a sweep of ``n`` scenes of ``family`` with seeds ``seed .. seed + n -
-    1``; write ``sweep.csv``, ``summary.json``, ``summary.md`` and ``success.png`` into
-    ``out`` and return the summary.
+              runs: tuple[tuple[str, str], ...] = RUNS, robot: str = "panda") -> dict:
+    """Run (or resume) a sweep of ``n`` scenes of ``family`` for the arm ``robot`` (a name of
+    :data:`vs_mujoco.scene.robots.ROBOTS`) with seeds ``seed .. seed + n - 1``; write
+    ``sweep.csv``, ``summary.json``, ``summary.md`` and ``success.png`` into ``out`` and
+    return the summary.
 
     Each run's folder has its result.json, estimate.json, plan.json and trajectory.npz;
     with ``figures`` also its figures (``vs-mujoco run`` on the kept scene file replays any
     run with them: the same seed gives the same run).
 
     Raises:
-        InvalidArgumentError: an unknown family, or a kind it does not build (before any
-            work).
+        InvalidArgumentError: an unknown family or robot, or a kind the family does not build
+            (before any work).
     """
+    from vs_mujoco.scene.robots import ROBOTS
     from vs_mujoco.studies.families import check_family
 
     check_family(family, kind)
+    if robot not in ROBOTS:
+        raise InvalidArgumentError(f"robot must be one of {', '.join(ROBOTS)}, got {robot!r}")
     out = check_output_path(Path(out))
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out):
@@ -188,16 +195,16 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
             remove_temporaries(folder)  # a killed sweep's half tables and scene files
         write_marker(out, "sweep", list(SWEEP_ENTRIES))
         return _run_sweep(kind, n, seed, out, jobs, resolution, time_limit, dask_address,
-                          progress, family, figures, runs)
+                          progress, family, figures, runs, robot)
 
 
 def _run_sweep(kind: str, n: int, seed: int, out: Path, jobs: int, resolution: tuple[int, int],
                time_limit: float, dask_address: str | None, progress: bool, family: str,
-               figures: bool, runs: tuple[tuple[str, str], ...]) -> dict:
+               figures: bool, runs: tuple[tuple[str, str], ...], robot: str) -> dict:
     from vs_mujoco.studies.families import scene_name
 
     res = (resolution[0], resolution[1])
-    tasks = [Task(kind, s, str(out), res, time_limit, family, figures, runs)
+    tasks = [Task(kind, s, str(out), res, time_limit, family, figures, runs, robot)
              for s in range(seed, seed + n)]
     skipped = sum(read_row(out / "runs" / scene_name(family, kind, t.seed) / "row.json",
                            list) is not None for t in tasks)
@@ -235,6 +242,7 @@ def _run_sweep(kind: str, n: int, seed: int, out: Path, jobs: int, resolution: t
     w.writerows(rows)
     write_text(out / "sweep.csv", table.getvalue())
     summary = summarise(rows, kind, n, seed, family, runs)
+    summary["robot"] = robot
     with_rows = {r["seed"] for r in rows}
     summary["generation_failed"] = [t.seed for t in tasks if t.seed not in with_rows]
     summary["skipped_finished"] = skipped
