@@ -216,13 +216,13 @@ def probe_inputs(base: Path) -> None:
 
 
 def accel_ratio(z) -> float:
-    from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
+    from vs_mujoco.scene.robots import PANDA
 
     v, t = z["qdot_cmd"], z["t"]
     dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)
     dt = np.diff(t)
     dt = np.concatenate([[dt[0]], dt])
-    return float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS))
+    return float(np.max(np.abs(dv) / dt[:, None] / np.array(PANDA.acceleration_limits)))
 
 
 def probe_limits(base: Path) -> list[tuple]:

@@ -20,7 +20,7 @@ if "VS_MUJOCO_CACHE" not in os.environ:
     os.environ["VS_MUJOCO_CACHE"] = _cache
     atexit.register(shutil.rmtree, _cache, True)
 
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
+from vs_mujoco.scene.robots import PANDA
 from vs_mujoco.studies.straight_path import poses_between
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -99,7 +99,7 @@ def accel_ratio(record) -> float:
     dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)
     dt = np.diff(t)
     dt = np.concatenate([[dt[0]], dt]) if len(dt) else np.array([1.0 / 30])
-    return float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS))
+    return float(np.max(np.abs(dv) / dt[:, None] / np.array(PANDA.acceleration_limits)))
 
 
 @pytest.fixture

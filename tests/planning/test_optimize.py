@@ -271,14 +271,14 @@ def test_arm_reach_margin_and_polynomial_match_the_wrist_point_by_forward_kinema
     from vs_mujoco.geometry.path import chebyshev_w
     from vs_mujoco.planning.reach import ArmReach, Reach
     from vs_mujoco.planning.terms import path_terms
-    from vs_mujoco.sim.robot import WRIST_FRAME, Kinematics
+    from vs_mujoco.sim.robot import Kinematics
 
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     prob, views = _problem(spheres_scene)
     T0 = invert_transform(views.T_world_initial)
     reach = Reach(T0[:3, :3] @ kin.shoulder() + T0[:3, 3], kin.wrist_in_camera(), 0.6)
     c = ArmReach(reach)
-    fid = kin.model.getFrameId(WRIST_FRAME)
+    fid = kin.model.getFrameId("panda_link7")
     rng = np.random.default_rng(11)
     signs = set()
     for _ in range(5):

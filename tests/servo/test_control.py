@@ -12,13 +12,12 @@ from vs_mujoco.geometry.targets import (
 )
 from vs_mujoco.scene.settings import default_layout
 from vs_mujoco.servo.control import JointCommand, ibvs_twist
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import resolve_views
 
 
 def _command(kin, **kw):
-    return JointCommand(kin.q_lower, kin.q_upper, kin.v_max, PANDA_ACCELERATION_LIMITS,
-                        PANDA_JERK_LIMITS, **kw)
+    return JointCommand(kin.q_lower, kin.q_upper, kin.v_max, kin.a_max, kin.j_max, **kw)
 
 
 def test_joint_velocities_reproduce_the_camera_twist_in_mujoco(spheres_sim):

@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 
 from vs_mujoco.servo.control import JointCommand
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, PANDA_JERK_LIMITS, Kinematics
+from vs_mujoco.scene.robots import PANDA
+from vs_mujoco.sim.robot import Kinematics
+
+PANDA_ACCELERATION_LIMITS = np.array(PANDA.acceleration_limits)
+PANDA_JERK_LIMITS = np.array(PANDA.jerk_limits)
 
 
 def _command(kin, **kw):

@@ -10,7 +10,7 @@ from conftest import render_external_view
 
 from vs_mujoco.sim import meshes
 from vs_mujoco.sim.model import ARM_GROUP, CAMERA_NAME, VISUAL_GROUP, build_model
-from vs_mujoco.sim.robot import ARM_JOINTS
+from vs_mujoco.scene.robots import PANDA
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_hand_camera_images_are_the_same_with_the_visual_meshes(quick_sim, parts
     opt.geomgroup[VISUAL_GROUP] = 0
     cam = m.camera(CAMERA_NAME).id
     rng = np.random.default_rng(3)
-    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in PANDA.arm_joints]].T
     seen = 0
     try:
         for _ in range(300):

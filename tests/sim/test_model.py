@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from vs_mujoco.sim.model import annulus_mesh
-from vs_mujoco.sim.robot import ARM_JOINTS, HAND_FRAME, Kinematics
+from vs_mujoco.scene.robots import PANDA
+from vs_mujoco.sim.robot import Kinematics
 
 SIMS = ["circles_sim", "spheres_sim", "quick_sim"]
 
@@ -24,8 +25,8 @@ def test_arm_joints_and_limits_are_pinocchios(circles_sim):
     m = sim.model
     kin = Kinematics(scene.camera.T_hand_camera)
     assert m.njnt == 7 and m.nq == 7 and m.nv == 7 and m.nu == 7
-    assert tuple(m.joint(i).name for i in range(m.njnt)) == ARM_JOINTS
-    for i, name in enumerate(ARM_JOINTS):
+    assert tuple(m.joint(i).name for i in range(m.njnt)) == PANDA.arm_joints
+    for i, name in enumerate(PANDA.arm_joints):
         j = m.joint(name)
         assert j.type[0] == mujoco.mjtJoint.mjJNT_HINGE
         assert m.jnt_limited[j.id]
@@ -62,7 +63,7 @@ def test_hand_camera_sits_at_the_hand_eye_pose(circles_sim):
     sim, scene = circles_sim
     m, c = sim.model, sim.camera_id
     T = scene.camera.T_hand_camera
-    assert m.body(m.cam_bodyid[c]).name == HAND_FRAME
+    assert m.body(m.cam_bodyid[c]).name == PANDA.flange
     np.testing.assert_allclose(m.cam_pos[c], T[:3, 3], atol=1e-12)
     w, x, y, z = m.cam_quat[c]
     # rotation matrix of a unit (w, x, y, z) quaternion, written out
@@ -269,7 +270,7 @@ def test_coarse_tessellation_shrinks_the_rendered_sphere_within_the_bound(sphere
         model = spec.compile()
     data = mujoco.MjData(model)
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
-    ids = [model.joint(n).id for n in ARM_JOINTS]
+    ids = [model.joint(n).id for n in PANDA.arm_joints]
     data.qpos[[model.jnt_qposadr[i] for i in ids]] = spheres_scene.initial_q
     mujoco.mj_forward(model, data)
     intr = spheres_scene.camera.intrinsics

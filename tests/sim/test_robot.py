@@ -5,13 +5,13 @@ import pytest
 from brute_force import central_difference
 
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec, pose_error
-from vs_mujoco.sim.robot import Kinematics, find_panda_files
+from vs_mujoco.sim.robot import Kinematics, find_robot_files
 from vs_mujoco.sim.views import resolve_views
 
 
 def test_urdf_comes_from_example_robot_data():
     """The URDF is read from the installed package, not from this repository."""
-    f = find_panda_files()
+    f = find_robot_files()
     assert f.urdf.is_file() and "example-robot-data" in str(f.share)
 
 
@@ -147,12 +147,11 @@ def test_wrist_point_is_fixed_in_the_camera_frame_and_its_reach_bounds_it():
     within 5 cm of it; and it is shorter than the camera's reach."""
     import pinocchio as pin
 
-    from vs_mujoco.sim.robot import WRIST_FRAME
     from vs_mujoco.studies.random_scenes import default_kinematics
 
     kin = default_kinematics()
     w = kin.wrist_in_camera()
-    fid = kin.model.getFrameId(WRIST_FRAME)
+    fid = kin.model.getFrameId("panda_link7")
     rng = np.random.default_rng(777)
     c = kin.shoulder()
     d = []

@@ -202,9 +202,9 @@ def test_a_link_in_view_is_rendered(quick_sim, quick_renderer):
     comparing renders with and without the arm's geoms): the cull keeps the arm there."""
     sim, scene = quick_sim
     rng = np.random.default_rng(3)
-    from vs_mujoco.sim.robot import ARM_JOINTS
+    from vs_mujoco.scene.robots import PANDA
 
-    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in PANDA.arm_joints]].T
     seen = 0
     for _ in range(300):
         q = rng.uniform(lo, hi)

@@ -18,12 +18,14 @@ from vs_mujoco.exceptions import (
     UnreachablePoseError,
 )
 from vs_mujoco.geometry.frames import invert_transform
+from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.projection import sphere_cone_gap
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets
 from vs_mujoco.scene.settings import MAX_SEGMENTS, Scene
 from vs_mujoco.sim.robot import Kinematics
 
-__all__ = ["Views", "check_budget", "check_targets_in_view", "resolve_views"]
+__all__ = ["CONTINUATION_POSES", "Views", "check_budget", "check_targets_in_view",
+           "desired_configuration", "resolve_views"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +120,34 @@ def check_budget(scene: Scene, views: Views) -> None:
                          "segment_length = 0.02")
 
 
+#: poses of the straight camera path the arm follows to the desired view when the IK from the
+#: initial configuration does not reach it (:func:`desired_configuration`)
+CONTINUATION_POSES = 40
+
+
+def desired_configuration(kin: Kinematics, T_world_initial: np.ndarray,
+                          T_world_desired: np.ndarray, q_initial: np.ndarray) -> np.ndarray:
+    """Joint angles (n,) [rad] placing the camera at ``T_world_desired`` (4, 4): the IK from
+    ``q_initial``; where that stalls short of the pose (a 6-joint arm's Gauss-Newton from
+    several radians away can end in a local minimum), the configuration the arm reaches by
+    continuation along the straight camera path from ``T_world_initial``
+    (:meth:`Kinematics.follow_poses`, :data:`CONTINUATION_POSES` poses).
+
+    Raises:
+        UnreachablePoseError: neither reaches the pose (the IK's error).
+    """
+    try:
+        return kin.solve_ik(T_world_desired, q_initial)
+    except UnreachablePoseError as e:
+        first = e
+    D = invert_transform(T_world_initial) @ T_world_desired
+    poses = PolynomialPath(D, 2, 2).poses(np.linspace(0.0, 1.0, CONTINUATION_POSES))
+    qs, stop, _ = kin.follow_poses(T_world_initial @ poses[1:], q_initial, limit_margin=0.05)
+    if stop is not None:
+        raise first
+    return qs[-1]
+
+
 def resolve_views(scene: Scene, kin: Kinematics | None = None) -> Views:
     """Initial and desired joint angles and camera poses, validated.
 
@@ -140,7 +170,7 @@ def resolve_views(scene: Scene, kin: Kinematics | None = None) -> Views:
     else:
         T_wd_goal = T_wi @ scene.desired.T_initial_desired
         try:
-            q_des = kin.solve_ik(T_wd_goal, scene.initial_q)
+            q_des = desired_configuration(kin, T_wi, T_wd_goal, scene.initial_q)
         except UnreachablePoseError as e:
             raise SceneError(str(scene.path), "desired.displacement",
                              f"unreachable: {e}; use a smaller displacement or another "
