@@ -121,9 +121,11 @@ _TURN = 2.0 * math.pi
 
 #: Universal Robots UR5 (6 joints, no self-motion), ``ur5_robot.urdf`` (joint ranges of
 #: +-2 pi, the elbow +-pi). Universal Robots publishes no per-joint acceleration or jerk
-#: limit; these are chosen within the Panda's (whose time laws they give) and below the
-#: velocity limits' 3.15 rad/s reached in 0.3 s. The camera on the tool flange (``tool0``,
-#: z out of the flange), 5 cm off its axis and 3 cm out, looking along the flange's +z.
+#: limit; these are chosen within the Panda's range (the velocity limit, 3.15 rad/s, is then
+#: reached in 0.2-0.3 s). The camera on the tool flange (``tool0``,
+#: z out of the flange), 5 cm off its axis and 3 cm out, looking along the flange's +z. The
+#: configurations are those of scenes/ur5_two_circles.toml and ur5_three_spheres.toml: the
+#: camera 0.6 m above the floor looking 35-50 deg down, as the Panda's in the paper scenes.
 UR5 = RobotDescription(
     name="ur5", title="Universal Robots UR5",
     urdf="robots/ur_description/urdf/ur5_robot.urdf",
@@ -137,11 +139,11 @@ UR5 = RobotDescription(
     jerk_limits=(5000.0, 5000.0, 5000.0, 7500.0, 7500.0, 7500.0),
     servo_kv=(600.0, 600.0, 400.0, 100.0, 100.0, 60.0),
     joint_armature=0.1,
-    initial_q=(0.0, -1.9, 1.9, -1.57, -1.57, 0.0),
+    initial_q=(0.958, -1.571, 1.475, -2.427, -1.477, -1.751),
     end_turns=((5, _TURN), (5, -_TURN), (3, _TURN), (3, -_TURN), (0, _TURN), (0, -_TURN)),
     reach_m=0.95,
-    base_configurations=((0.0, -1.9, 1.9, -1.57, -1.57, 0.0),
-                         (0.6, -1.6, 1.7, -1.7, -1.57, 0.0)))
+    base_configurations=((0.958, -1.571, 1.475, -2.427, -1.477, -1.751),
+                         (0.221, -1.524, 1.348, -2.021, -1.828, -2.149)))
 
 #: every description, by its scene-file name
 ROBOTS: dict[str, RobotDescription] = {r.name: r for r in (PANDA, UR5)}
