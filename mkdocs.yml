@@ -65,6 +65,7 @@ nav:
   - User guide:
       - Command line: guide/cli.md
       - Scene format: guide/scene-format.md
+      - Robots: guide/robots.md
       - Output files: guide/outputs.md
       - Watching a run: guide/watching-a-run.md
       - Reliability: guide/reliability.md

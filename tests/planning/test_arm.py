@@ -214,3 +214,33 @@ def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monk
                         lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan.arm_continuation
+
+
+def test_a_six_joint_arms_other_end_configurations_are_whole_turns_and_other_branches():
+    """The UR5's desired view of ur5_two_circles: every candidate places the camera at the
+    pose (forward kinematics, 1e-5 m and rad), lies inside the limits and outside the damped
+    region, and differs from the desired view's configuration; a whole turn of wrist_3 is
+    among them (the description's end_turns), with the other joints unchanged."""
+    from conftest import SCENES
+
+    from vs_mujoco.geometry.frames import pose_error
+    from vs_mujoco.planning.arm import arm_end_candidates
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.servo.control import SINGULAR_REGION
+    from vs_mujoco.sim.robot import Kinematics
+    from vs_mujoco.sim.views import resolve_views
+
+    scene = load_scene(SCENES / "ur5_two_circles.toml")
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
+    views = resolve_views(scene, kin)
+    cands = arm_end_candidates(kin, views, views.T_world_desired)
+    assert cands
+    for _, q in cands:
+        dt, dr = pose_error(kin.camera_pose(q), views.T_world_desired)
+        assert dt < 1e-5 and dr < 1e-5
+        assert kin.limit_margin(q) >= 0.05 - 1e-9
+        assert kin.jacobian_smin(q) >= SINGULAR_REGION
+        assert np.linalg.norm(q - views.q_desired) > 0.1
+    turned = [q for name, q in cands if "joint 6" in name]
+    assert any(abs(abs(q[5] - views.q_desired[5]) - 2 * np.pi) < 1e-6
+               and np.allclose(q[:5], views.q_desired[:5], atol=1e-6) for q in turned)

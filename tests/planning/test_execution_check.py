@@ -145,3 +145,22 @@ def test_the_dry_run_settles_on_the_desired_view_beyond_the_paths_end(spheres_sc
         assert np.linalg.norm(matrix_to_rotvec(E[:3, :3])) <= END_TOL_RAD
         D = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_desired
         assert (np.linalg.norm(D[:3, 3]) < 1e-3) == (final is not None)
+
+
+def test_a_six_joint_arm_executes_its_straight_path_to_its_end():
+    """The UR5's three spheres (6 joints, no self-motion): the dry run of the straight path
+    to the true desired view ends on it by forward kinematics, inside the joint margins, its
+    chain of 6 joint angles from the time law."""
+    scene = load_scene(Path(__file__).parents[2] / "scenes" / "ur5_three_spheres.toml")
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
+    views = resolve_views(scene, kin)
+    path = PolynomialPath(views.T_initial_desired)
+    law = time_law(path, scene.controller, kin, views.T_world_initial, views.q_initial,
+                   q_hint=views.q_desired)
+    assert law.posture(np.array([0.0, 1.0])).shape == (2, 6)
+    run = dry_run(path, law, kin, views.T_world_initial, views.q_initial, scene.controller)
+    assert run.reached and run.reason() == "" and run.q_end.shape == (6,)
+    E = invert_transform(kin.camera_pose(run.q_end)) @ views.T_world_desired
+    assert np.linalg.norm(E[:3, 3]) <= END_TOL_M
+    assert np.linalg.norm(matrix_to_rotvec(E[:3, :3])) <= END_TOL_RAD
+    assert run.min_limit_margin_rad >= 0.02 - 1e-9

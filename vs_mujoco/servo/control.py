@@ -124,9 +124,8 @@ class JointCommand:
         posture: joint angles (n,) [rad] the null-space motion draws the arm towards (the
             planned branch of its self-motion, set each frame by the loop); None: the middle
             of the joint ranges.
-        posture_gain: the null-space gain [1/s] while a posture is set: strong enough that the
-            arm follows the planned branch instead of drifting along its self-motion into a
-            singular configuration.
+        posture_gain: the null-space gain [1/s] while a posture is set: the arm follows the
+            planned branch instead of drifting along its self-motion into a singularity.
         posture_rate: d(posture)/dt (n,) [rad/s], fed forward in the null space (set each
             frame by the loop) so that the arm keeps up with the planned branch instead of
             lagging it by rate / gain (falling, where the branch moves fast, onto another
@@ -218,8 +217,8 @@ class JointCommand:
         N = null_projector(J) if self.exact_null_space else np.eye(self.n) - J_pinv @ J
         return J_pinv @ twist, N @ z
 
-    def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray,
-                                 h: float = 1e-5) -> np.ndarray:
+    def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray, h: float = 1e-5
+                                 ) -> np.ndarray:
         """d/dq of log det(J J^T) (n,), forward differences."""
         assert self.jacobian is not None
         f0 = np.linalg.slogdet(J @ J.T)[1]
@@ -334,10 +333,9 @@ class JointCommand:
         return self._emit(out, alpha, dp)
 
     def brake(self, dt_prev: float) -> np.ndarray:
-        """The next command of a stop (n,) [rad/s]: the previous command scaled down by one
-        factor (so the camera keeps its direction while it slows), as hard as the
-        acceleration and jerk limits allow over ``dt_prev`` seconds; zero once they allow it.
-        Repeated each frame, it brings the arm to rest within the limits."""
+        """The next command of a stop (n,) [rad/s]: the previous one scaled down by one factor
+        (the camera keeps its direction while it slows), as hard as the acceleration and jerk
+        limits allow over ``dt_prev`` s; zero once they allow it (each frame: rest in limits)."""
         v = self._prev_v
         if not np.any(v):
             return self._emit(np.zeros(self.n), 0.0, dt_prev)
