@@ -4,8 +4,8 @@ limits, task priority, braking and joint clamping."""
 import numpy as np
 import pytest
 
-from vs_mujoco.servo.control import JointCommand
 from vs_mujoco.scene.robots import PANDA
+from vs_mujoco.servo.control import JointCommand
 from vs_mujoco.sim.robot import Kinematics
 
 PANDA_ACCELERATION_LIMITS = np.array(PANDA.acceleration_limits)

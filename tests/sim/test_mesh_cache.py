@@ -34,7 +34,7 @@ def cache(pristine, tmp_path, monkeypatch):
     shutil.copytree(pristine, folder)
     calls = []
 
-    def convert(dest):
+    def convert(dest, *_):
         calls.append(dest)
         shutil.copytree(pristine, dest, dirs_exist_ok=True)
         return meshes.read_cache(Path(dest))
@@ -93,7 +93,7 @@ def test_a_damaged_cache_without_a_converter_falls_back_to_the_collision_meshes(
     folder, _ = cache
     next(folder.glob("*.obj")).write_bytes(b"not a mesh")
 
-    def no_trimesh(dest):
+    def no_trimesh(dest, *_):
         raise ImportError("No module named 'trimesh'")
 
     monkeypatch.setattr(meshes, "convert_visual_meshes", no_trimesh)
@@ -129,7 +129,7 @@ def test_a_kill_during_the_conversion_leaves_no_half_cache(pristine, tmp_path, m
         "import os, signal\n"
         "from pathlib import Path\n"
         "import vs_mujoco.sim.meshes as m\n"
-        "def convert(dest):\n"
+        "def convert(dest, *_):\n"
         "    (Path(dest) / '00_panda_link0_0.obj').write_text('v 0 0 0\\n')\n"
         "    os.kill(os.getpid(), signal.SIGKILL)\n"
         "m.convert_visual_meshes = convert\n"
@@ -145,7 +145,7 @@ def test_a_kill_during_the_conversion_leaves_no_half_cache(pristine, tmp_path, m
     left = [q for q in env_cache.iterdir() if q.name.startswith(folder.name + ".tmp")]
     assert len(left) == 1
 
-    def convert(dest):
+    def convert(dest, *_):
         shutil.copytree(pristine, dest, dirs_exist_ok=True)
         return meshes.read_cache(Path(dest))
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from conftest import render_external_view
 
+from vs_mujoco.scene.robots import PANDA
 from vs_mujoco.sim import meshes
 from vs_mujoco.sim.model import ARM_GROUP, CAMERA_NAME, VISUAL_GROUP, build_model
-from vs_mujoco.scene.robots import PANDA
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ hand-eye pose, and the scene's targets (positions, sizes, colours)."""
 import numpy as np
 import pytest
 
-from vs_mujoco.sim.model import annulus_mesh
 from vs_mujoco.scene.robots import PANDA
+from vs_mujoco.sim.model import annulus_mesh
 from vs_mujoco.sim.robot import Kinematics
 
 SIMS = ["circles_sim", "spheres_sim", "quick_sim"]

@@ -171,3 +171,26 @@ def test_initial_angles_outside_the_limits_are_refused(resolved):
     with pytest.raises(SceneError, match="panda_joint4") as e:
         resolve_views(dataclasses.replace(scene, initial_q=q), kin)
     assert e.value.field == "robot.initial_q[3]"
+
+
+def test_a_desired_view_the_ik_misses_from_afar_is_reached_by_continuation():
+    """ur5_two_circles: Gauss-Newton from the UR5's initial configuration stalls short of
+    the desired view (its joints move by up to 1.6 rad); the continuation along the straight
+    camera path reaches it, inside the joint limits (forward kinematics to 1e-5 m, rad)."""
+    from conftest import SCENES
+
+    from vs_mujoco.exceptions import UnreachablePoseError
+    from vs_mujoco.geometry.frames import pose_error
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.sim.views import desired_configuration
+
+    scene = load_scene(SCENES / "ur5_two_circles.toml")
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
+    T_wi = kin.camera_pose(scene.initial_q)
+    T_wd = T_wi @ scene.desired.T_initial_desired
+    with pytest.raises(UnreachablePoseError):
+        kin.solve_ik(T_wd, scene.initial_q)
+    q = desired_configuration(kin, T_wi, T_wd, scene.initial_q)
+    dt, dr = pose_error(kin.camera_pose(q), T_wd)
+    assert dt < 1e-5 and dr < 1e-5 and kin.limit_margin(q) >= 0.05 - 1e-9
+    assert resolve_views(scene, kin).q_desired == pytest.approx(q)
