@@ -35,6 +35,7 @@ from vs_mujoco.exceptions import DependencyError, InvalidArgumentError, SceneErr
 from vs_mujoco.outputs.atomic import remove_temporaries, write_text
 from vs_mujoco.outputs.jsonio import write_json
 from vs_mujoco.outputs.outdir import FolderLock, check_output_path, write_marker
+from vs_mujoco.scene.robots import DEFAULT_ROBOT
 from vs_mujoco.servo.records import Margins, RunRecord, Tracking
 from vs_mujoco.studies.compare import RUNS
 from vs_mujoco.studies.tasks import map_tasks, read_row, stop_if_storage_failed
@@ -70,7 +71,7 @@ class Task:
     #: (label, strategy) of the runs of each scene (:func:`~vs_mujoco.studies.compare.runs_for`)
     runs: tuple[tuple[str, str], ...] = RUNS
     #: the arm of the generated scenes (a name of :data:`vs_mujoco.scene.robots.ROBOTS`)
-    robot: str = "panda"
+    robot: str = DEFAULT_ROBOT.name
 
 
 def stop_if_interrupted(r: RunRecord) -> None:
@@ -168,7 +169,7 @@ def run_sweep(kind: str, n: int, seed: int, out: Path, *, jobs: int = 1,
               resolution: tuple[int, int] = (320, 240), time_limit: float = 30.0,
               dask_address: str | None = None, progress: bool = True,
               family: str = "easy", figures: bool = False,
-              runs: tuple[tuple[str, str], ...] = RUNS, robot: str = "panda") -> dict:
+              runs: tuple[tuple[str, str], ...] = RUNS, robot: str = DEFAULT_ROBOT.name) -> dict:
     """Run (or resume) a sweep of ``n`` scenes of ``family`` for the arm ``robot`` (a name of
     :data:`vs_mujoco.scene.robots.ROBOTS`) with seeds ``seed .. seed + n - 1``; write
     ``sweep.csv``, ``summary.json``, ``summary.md`` and ``success.png`` into ``out`` and
