@@ -116,21 +116,19 @@ def margin_table(out: Path) -> str:
     return "\n".join(lines)
 
 
-def limit_ratios(npz: Path, v_max: np.ndarray) -> tuple[float, float]:
-    """One run's (largest |joint command| / velocity limit ``v_max`` (7,), largest |change of
-    the joint command| / time between the two commands / acceleration limit) over every
-    frame, braking included (the first frame: from rest, over its own interval)."""
-    from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
-
+def limit_ratios(npz: Path, v_max: np.ndarray, a_max: np.ndarray) -> tuple[float, float]:
+    """One run's (largest |joint command| / velocity limit ``v_max`` (n,), largest |change of
+    the joint command| / time between the two commands / acceleration limit ``a_max`` (n,))
+    over every frame, braking included (the first frame: from rest, over its own interval)."""
     with np.load(npz) as z:
         v, t = z["qdot_cmd"], z["t"]
     if not len(v):
         return 0.0, 0.0
-    dv = np.diff(np.vstack([np.zeros(7), v]), axis=0)
+    dv = np.diff(np.vstack([np.zeros(v.shape[1]), v]), axis=0)
     dt = np.diff(t)
     dt = np.concatenate([[dt[0]], dt]) if len(dt) else np.array([1.0 / 30])
     return (float(np.max(np.abs(v) / v_max)),
-            float(np.max(np.abs(dv) / dt[:, None] / PANDA_ACCELERATION_LIMITS)))
+            float(np.max(np.abs(dv) / dt[:, None] / a_max)))
 
 
 def limit_table(out: Path) -> str:
@@ -138,13 +136,13 @@ def limit_table(out: Path) -> str:
     any frame of any scene (:func:`limit_ratios`)."""
     from vs_mujoco.sim.robot import Kinematics
 
-    v_max = Kinematics(np.eye(4)).v_max
+    kin = Kinematics(np.eye(4))
     lines = ["| family | run | runs | largest joint velocity / limit | largest joint "
              "acceleration / limit |", "|---|---|---|---|---|"]
     for f, k in SWEEPS:
         for label in ("planned", "baseline", "straight"):
-            r = [limit_ratios(p, v_max) for p in sorted((out / f"{f}_{k}" / "runs").glob(
-                f"*/{label}/trajectory.npz"))]
+            runs = sorted((out / f"{f}_{k}" / "runs").glob(f"*/{label}/trajectory.npz"))
+            r = [limit_ratios(p, kin.v_max, kin.a_max) for p in runs]
             if r:
                 lines.append(f"| {f} {k} | {STRATEGY_LABELS[label]} | {len(r)} | "
                              f"{max(x[0] for x in r):.3f} | {max(x[1] for x in r):.3f} |")

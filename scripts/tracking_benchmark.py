@@ -57,13 +57,11 @@ def time_law_table(names: list[str], fractions: tuple[float, float] | None) -> s
     """The ``--time-laws`` table (see the module docstring)."""
     from vs_mujoco.geometry.path import PolynomialPath
     from vs_mujoco.planning.trajectory import time_law
-    from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS
-
     lines = ["| scene, law | duration | largest joint velocity / limit | largest joint "
              "acceleration / limit |", "|---|---|---|---|"]
     for name in names:
         scene = load_scene(ROOT / "scenes" / f"{name}.toml")
-        kin = Kinematics(scene.camera.T_hand_camera)
+        kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
         views = resolve_views(scene, kin)
         path = PolynomialPath(views.T_initial_desired)
         for law_name in ("pass", "optimal"):
@@ -82,7 +80,7 @@ def time_law_table(names: list[str], fractions: tuple[float, float] | None) -> s
             qdd = np.gradient(qd, ts, axis=0)
             lines.append(f"| {name}, `{law_name}` | {law.duration:.3f} s | "
                          f"{np.max(np.abs(qd) / kin.v_max):.2f} | "
-                         f"{np.max(np.abs(qdd) / PANDA_ACCELERATION_LIMITS):.2f} |")
+                         f"{np.max(np.abs(qdd) / kin.a_max):.2f} |")
     return "\n".join(lines)
 
 
@@ -115,7 +113,7 @@ def main() -> int:
         if over:
             scene = dataclasses.replace(scene, controller=dataclasses.replace(
                 scene.controller, **over))
-        kin = Kinematics(scene.camera.T_hand_camera)
+        kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
         views = resolve_views(scene, kin)
         with Simulation(scene) as sim:
             for st in a.strategies.split(","):

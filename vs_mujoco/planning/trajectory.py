@@ -35,7 +35,7 @@ from vs_mujoco.planning.time_law import RateLimits, optimal_wdot, times_of
 from vs_mujoco.scene.settings import ControllerConfig
 from vs_mujoco.servo.control import SINGULAR_REGION, JointCommand, damped_pinv
 from vs_mujoco.servo.reference import Reference
-from vs_mujoco.sim.robot import PANDA_ACCELERATION_LIMITS, Kinematics
+from vs_mujoco.sim.robot import Kinematics
 
 __all__ = ["TimeLaw", "camera_rates", "time_law", "timed_reference"]
 
@@ -81,7 +81,8 @@ class TimeLaw:
         if self.ik_w is None or self.ik_q is None:
             return None
         w = np.atleast_1d(np.asarray(w, dtype=float))
-        return np.stack([np.interp(w, self.ik_w, self.ik_q[:, j]) for j in range(7)], axis=1)
+        return np.stack([np.interp(w, self.ik_w, self.ik_q[:, j])
+                         for j in range(self.ik_q.shape[1])], axis=1)
 
 
 def camera_rates(poses: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -173,7 +174,7 @@ def time_law(path: PolynomialPath, cfg: ControllerConfig, kin: Kinematics,
     if cfg.time_law == "optimal":
         u = optimal_wdot(w, dq_signed, v, om, RateLimits(
             cfg.joint_velocity_fraction * kin.v_max,
-            cfg.joint_acceleration_fraction * PANDA_ACCELERATION_LIMITS,
+            cfg.joint_acceleration_fraction * kin.a_max,
             cfg.max_camera_speed, cfg.max_camera_rotation_speed, cfg.max_camera_acceleration,
             cfg.max_camera_angular_acceleration))
         return TimeLaw(w, times_of(w, u), u, v, om, ik_w, ik_q, by_continuation)
@@ -195,7 +196,7 @@ def _forward_backward(w: np.ndarray, v: np.ndarray, om: np.ndarray, dq: np.ndarr
                                    / np.maximum(dq, tiny), axis=1))
     amax = np.minimum(cfg.max_camera_acceleration / np.maximum(v, tiny),
                       cfg.max_camera_angular_acceleration / np.maximum(om, tiny))
-    amax = np.minimum(amax, np.min(cfg.joint_acceleration_fraction * PANDA_ACCELERATION_LIMITS
+    amax = np.minimum(amax, np.min(cfg.joint_acceleration_fraction * kin.a_max
                                    / np.maximum(dq, tiny), axis=1))
     dw = np.diff(w)
     u = vmax.copy()
