@@ -68,8 +68,9 @@ def _check_compare_figures(out: Path, fig) -> None:
     """compare.png read back from its artists: one panel per run, titled with the status of
     compare.json's row; each target's centroid track starts at its analytic image in the
     initial view (true K) and ends at its image from the run's last recorded camera pose
-    (trajectory.npz). paths_3d.png's pixels: the planned path (orange) and the classical
-    IBVS and straight traces, in their unlit colours, beside the initial view's frustum."""
+    (trajectory.npz). paths_3d.png's pixels: the classical IBVS and straight traces, the
+    planned path (orange) and the planned run's trace unless a later, thicker trace covers
+    them, in their unlit colours, beside the initial view's frustum."""
     import imageio.v3 as iio
 
     from vs_mujoco.geometry.targets import project_targets
@@ -100,7 +101,18 @@ def _check_compare_figures(out: Path, fig) -> None:
     frustum = where(FRUSTUM_RGBA)
     assert len(frustum) > 100
     lo, hi = frustum.min(axis=0) - 20, frustum.max(axis=0) + 20
-    for rgba in (PLANNED_RGBA, STRATEGY_RGBA["ibvs"], STRATEGY_RGBA["straight"]):
+    # a trace drawn inside a later, thicker one is hidden: the planned path when the plan is
+    # the straight line (b = d = 0), the planned run's trace when it equals the straight run's
+    plan = json.loads((out / "planned" / "plan.json").read_text())
+    traces = {r: np.load(out / r / "trajectory.npz")["T_world_camera"][:, :3, 3]
+              for r in ("planned", "straight")}
+    colours = [STRATEGY_RGBA["ibvs"], STRATEGY_RGBA["straight"]]
+    if np.any(plan["b"]) or np.any(plan["d"]):
+        colours.append(PLANNED_RGBA)
+    if (traces["planned"].shape != traces["straight"].shape
+            or np.max(np.abs(traces["planned"] - traces["straight"])) > 1e-3):
+        colours.append(STRATEGY_RGBA["planned"])
+    for rgba in colours:
         px = where(rgba)
         assert len(px) >= 5 and np.all((px >= lo) & (px <= hi)), (rgba, len(px))
 

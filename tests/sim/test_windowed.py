@@ -139,9 +139,8 @@ def test_boxes_at_the_image_border_and_across_it(spheres_sim, sphere_poses):
 
 def _poses_with_the_arm_near_view(sim, seed, tries=300):
     """Random joint positions (set in ``sim``) where some link of the arm may be in view."""
-    from vs_mujoco.sim.robot import ARM_JOINTS
-
-    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in ARM_JOINTS]].T
+    joints = sim.scene.robot.arm_joints
+    lo, hi = sim.model.jnt_range[[sim.model.joint(n).id for n in joints]].T
     rng = np.random.default_rng(seed)
     for _ in range(tries):
         q = rng.uniform(lo, hi)
