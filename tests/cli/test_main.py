@@ -175,3 +175,30 @@ def test_sweep_on_a_local_dask_cluster(tmp_path):
     assert len(got) == 1 and got == ref, (got, ref)
     assert got[0]["seed"] == "2" and got[0]["run"] == "baseline"
     assert (tmp_path / "d" / "runs" / "spheres_00002" / "row.json").is_file()
+
+
+def test_require_margin_refuses_a_thin_plan_before_moving(tmp_path):
+    """quick.toml with a tracking allowance of the whole image diagonal (beyond any margin):
+    without ``--require-margin`` the run goes on and its plan carries the ``thin_margin``
+    note; with it the run is refused as ``infeasible_plan`` before frame 0 (exit 1)."""
+    text = (SCENES / "quick.toml").read_text().replace(
+        "[planner]\n", "[planner]\ntracking_allowance = 1.0\n", 1)
+    scene = tmp_path / "quick_thin.toml"
+    scene.write_text(text)
+    assert tomllib.loads(text)["planner"]["tracking_allowance"] == 1.0
+    loose = json.loads((_run_quiet(scene, tmp_path / "loose") / "result.json").read_text())
+    assert loose["status"] == "converged"
+    assert any(n.startswith("thin_margin") for n in loose["plan"]["notes"])
+    out = tmp_path / "strict"
+    assert main(["run", str(scene), "--require-margin", "--out", str(out), "--quiet",
+                 "--no-video"]) == 1
+    strict = json.loads((out / "result.json").read_text())
+    assert strict["status"] == "infeasible_plan"
+    assert strict["message"].startswith("thin_margin") and "require_margin" in strict["message"]
+    assert strict["frames"] in (0, None)
+
+
+def _run_quiet(scene, out):
+    """``vs-mujoco run SCENE --out OUT --quiet --no-video``, which must converge; OUT."""
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--no-video"]) == 0
+    return out

@@ -5,6 +5,7 @@ arguments and returning the exit status (:mod:`vs_mujoco.cli.main` parses and di
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -42,6 +43,9 @@ def _load(args: argparse.Namespace) -> Scene:
 
     scene = load_scene(args.scene)
     check_output_path(args.out, scene.path)
+    if getattr(args, "require_margin", False):
+        scene = dataclasses.replace(scene, planner=dataclasses.replace(scene.planner,
+                                                                      require_margin=True))
     return scene
 
 

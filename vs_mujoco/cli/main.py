@@ -105,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
                             help="feature noise half-width [px] (default: the scene's)")
             sp.add_argument("--true-intrinsics", action="store_true",
                             help="normalise with the true K instead of the scene's estimate")
+        if name in ("run", "compare"):
+            sp.add_argument("--require-margin", action="store_true",
+                            help="refuse a plan whose thinnest image margin is below the "
+                            "execution allowance (planner.require_margin = true) instead of "
+                            "running it with a thin_margin note")
         if name == "plan":
             sp.add_argument("--true-displacement", action="store_true",
                             help="plan to the true displacement instead of the VVS estimate")
