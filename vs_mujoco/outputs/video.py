@@ -132,6 +132,8 @@ class LiveStrip:
                 cv2.line(img, (left - 3, int(v)), (left, int(v)), (200, 200, 200), 1)
         for tk in _nice_ticks(self.t_max):
             u, _ = px(tk, 0.0)
+            if u > right - 40:  # the axis label "t [s]" is there
+                continue
             cv2.putText(img, f"{tk:g}", (int(u) - 6, bottom + 13), cv2.FONT_HERSHEY_SIMPLEX,
                         0.35, (200, 200, 200), 1, cv2.LINE_AA)
         for level, col in hlines:
