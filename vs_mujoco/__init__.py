@@ -34,6 +34,6 @@ import os as _os
 if not _os.environ.get("MUJOCO_GL"):
     _os.environ["MUJOCO_GL"] = "egl"
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 __all__ = ["__version__"]
