@@ -114,6 +114,16 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--true-displacement", action="store_true",
                             help="plan to the true displacement instead of the VVS estimate")
         sp.set_defaults(func=fn)
+    _add_sweep(sub)
+    rp = sub.add_parser("report", help="index.html for a run, compare or sweep folder "
+                        "(static: open it from the file system)")
+    rp.add_argument("folder", help="the output folder of run, compare or sweep")
+    rp.set_defaults(func=cmd_report, scene=None, out="")
+    return p
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    """The ``sweep`` subcommand's parser."""
     sw = sub.add_parser("sweep", help="generated scenes: planned vs classical IBVS vs the "
                         "straight path (resumable)")
     sw.add_argument("--family", choices=("easy", "fov", "occlusion", "rotation"),
@@ -140,11 +150,6 @@ def build_parser() -> argparse.ArgumentParser:
                     "out/sweep_<kind>, out/sweep_<family>_<kind> for the hard families, "
                     "with <robot>_ before the family for another arm than the Panda)")
     sw.set_defaults(func=cmd_sweep, scene=None)
-    rp = sub.add_parser("report", help="index.html for a run, compare or sweep folder "
-                        "(static: open it from the file system)")
-    rp.add_argument("folder", help="the output folder of run, compare or sweep")
-    rp.set_defaults(func=cmd_report, scene=None, out="")
-    return p
 
 
 def _resolve_strategies(args: argparse.Namespace) -> None:
