@@ -2,7 +2,7 @@
 figure of the success rates with their 95 % intervals and one markdown table.
 
     python scripts/hard_scenes.py [--n 30] [--seed 8000] [--jobs 2] [--resolution 320x240]
-                                  [--out out/families]
+                                  [--robot panda|ur5] [--out out/families]
     python scripts/hard_scenes.py --report [--out out/families]
 
 Each sweep is a normal ``vs-mujoco sweep --family F --kind K`` folder under ``--out`` (resumable:
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vs_mujoco.outputs.figures import STRATEGY_LABELS, success_figure
+from vs_mujoco.scene.robots import DEFAULT_ROBOT, ROBOTS
 from vs_mujoco.studies.sweep import run_sweep
 
 SWEEPS = (("easy", "spheres"), ("fov", "spheres"), ("occlusion", "spheres"),
@@ -131,12 +132,13 @@ def limit_ratios(npz: Path, v_max: np.ndarray, a_max: np.ndarray) -> tuple[float
             float(np.max(np.abs(dv) / dt[:, None] / a_max)))
 
 
-def limit_table(out: Path) -> str:
-    """Per family and run, the largest joint velocity and acceleration over the limits on
-    any frame of any scene (:func:`limit_ratios`)."""
+def limit_table(out: Path, robot: str) -> str:
+    """Per family and run, the largest joint velocity and acceleration over the limits of the
+    arm ``robot`` on any frame of any scene (:func:`limit_ratios`)."""
+    from vs_mujoco.scene.robots import robot_named
     from vs_mujoco.sim.robot import Kinematics
 
-    kin = Kinematics(np.eye(4))
+    kin = Kinematics(np.eye(4), robot_named(robot))
     lines = ["| family | run | runs | largest joint velocity / limit | largest joint "
              "acceleration / limit |", "|---|---|---|---|---|"]
     for f, k in SWEEPS:
@@ -168,6 +170,8 @@ def main() -> int:
     ap.add_argument("--out", default="out/families")
     ap.add_argument("--resolution", type=_resolution, default=(320, 240),
                     help="image size WxH [px] of the generated scenes (default 320x240)")
+    ap.add_argument("--robot", choices=tuple(ROBOTS), default=DEFAULT_ROBOT.name,
+                    help="the arm of the generated scenes (default %(default)s)")
     ap.add_argument("--report", action="store_true",
                     help="only summarise the finished sweep folders under --out")
     a = ap.parse_args()
@@ -194,7 +198,8 @@ def main() -> int:
             for family, kind in SWEEPS:
                 t0 = time.perf_counter()
                 s = run_sweep(kind, a.n, a.seed, out / f"{family}_{kind}", jobs=a.jobs,
-                              resolution=a.resolution, family=family, progress=False)
+                              resolution=a.resolution, family=family, progress=False,
+                              robot=a.robot)
                 summaries.append(s)
                 print(f"{family} {kind} ({time.perf_counter() - t0:.0f} s): " + ", ".join(
                     f"{label} {r['success']}/{r['scenes']}" for label, r in s["runs"].items()),
@@ -211,7 +216,8 @@ def _write(summaries: list[dict], out: Path) -> int:
     md = table(summaries) + "\n\nTime to converge, planned / classical IBVS, paired by " \
         "scene where both converged:\n\n" + ratio_table(out) + "\n\nImage margins, " \
         "planned runs: the plan's margin less the executed one:\n\n" + margin_table(out) + \
-        "\n\nJoint limits on every frame:\n\n" + limit_table(out)
+        "\n\nJoint limits on every frame:\n\n" + limit_table(
+            out, summaries[0].get("robot", DEFAULT_ROBOT.name))
     (out / "families.md").write_text(md + "\n")
     (out / "families.json").write_text(json.dumps(summaries, indent=1) + "\n")
     print(md)
