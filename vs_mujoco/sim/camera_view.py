@@ -17,7 +17,20 @@ from vs_mujoco.perception.sensor import render_intrinsics
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.model import CAMERA_NAME, VISUAL_GROUP, build_model
 
-__all__ = ["CameraView"]
+__all__ = ["CameraView", "update_posed_scene"]
+
+
+def update_posed_scene(renderer: Any, model: Any, data: Any, qpos: np.ndarray, camera_id: int,
+                       option: Any) -> None:
+    """Pose ``data`` at joint positions ``qpos`` (nq,) of ``model`` (kinematics and the
+    camera and light frames only) and update ``renderer``'s scene from camera ``camera_id``
+    with the visibility ``option`` (an ``mujoco.MjvOption``)."""
+    import mujoco
+
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    renderer.update_scene(data, camera=camera_id, scene_option=option)
 
 
 class CameraView:
@@ -44,15 +57,10 @@ class CameraView:
     def render(self, qpos: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB, row 0 at the top, with joint positions ``qpos`` (nq,) of the
         simulation's model."""
-        import mujoco
-
         if self._renderer is None:
             self._build()
-        self._data.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self._data)
-        mujoco.mj_camlight(self.model, self._data)
-        self._renderer.update_scene(self._data, camera=self._camera_id,
-                                    scene_option=self._option)
+        update_posed_scene(self._renderer, self.model, self._data, qpos, self._camera_id,
+                           self._option)
         return self._renderer.render()
 
     def close(self) -> None:

@@ -19,6 +19,7 @@ from vs_mujoco.geometry.frames import R_MJCAM_CVCAM, make_transform
 from vs_mujoco.perception.sensor import Sensor, extraction_options
 from vs_mujoco.perception.windows import Box, union_box
 from vs_mujoco.scene.settings import Scene
+from vs_mujoco.sim.camera_view import update_posed_scene
 from vs_mujoco.sim.decorations import Polyline, add_polylines
 from vs_mujoco.sim.model import (
     ARM_GROUP,
@@ -134,15 +135,10 @@ class ExternalView:
     def render(self, qpos: np.ndarray, decorations: list[Polyline] | tuple = ()) -> np.ndarray:
         """(h, w, 3) uint8 RGB of the scene with joint positions ``qpos`` (nq,) of the
         simulation's model, with ``decorations`` (:mod:`vs_mujoco.sim.decorations`) drawn in."""
-        import mujoco
-
         if self._renderer is None:
             self._build()
-        self._data.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self._data)
-        mujoco.mj_camlight(self.model, self._data)
-        self._renderer.update_scene(self._data, camera=self._camera_id,
-                                    scene_option=self._option)
+        update_posed_scene(self._renderer, self.model, self._data, qpos, self._camera_id,
+                           self._option)
         if decorations:
             add_polylines(self._renderer.scene, list(decorations))
         return self._renderer.render()
