@@ -133,7 +133,7 @@ def render_cost_fit(scene, repeats: int = 15) -> dict:
     of boxes anchored at the image's bottom-left corner, from one tile to the whole image,
     and the straight line through them (fixed part [ms], per pixel [ns]; their ratio is the
     call overhead in pixels, ``CALL_COST_PX`` of vs_mujoco.sim.windowed)."""
-    kin = Kinematics(scene.camera.T_hand_camera)
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     intr = scene.camera.intrinsics
     H, W = intr.height, intr.width

@@ -224,3 +224,26 @@ def test_a_non_finite_action_ends_the_episode_as_diverged_and_sends_nothing_non_
         env.reset()
         env.step(np.zeros(5))
     env.close()
+
+
+def test_a_six_joint_arm_has_six_joint_observations_and_actions():
+    """The UR5's two-circle scene: ``q``, ``qdot`` and the joint-velocity action have one
+    entry per arm joint (6), the action box is the UR5's URDF velocity limits, and the first
+    observation lies in the observation space; a step with the loop's own twist keeps it so."""
+    from vs_mujoco.sim.robot import Kinematics
+
+    scene = load_scene(SCENES / "ur5_two_circles.toml")
+    assert len(scene.robot.arm_joints) == 6
+    env = VisualServoEnv(SCENES / "ur5_two_circles.toml", image=False, action="joint_velocities")
+    assert env.observation_space["q"].shape == (6,) and env.observation_space["qdot"].shape == (6,)
+    np.testing.assert_array_equal(env.action_space.high,
+                                  Kinematics(scene.camera.T_hand_camera, scene.robot).v_max)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs), {k: np.shape(v) for k, v in obs.items()}
+    np.testing.assert_allclose(obs["q"], scene.initial_q, atol=1e-9)
+    twist_env = VisualServoEnv(SCENES / "ur5_two_circles.toml", image=False)
+    obs, info = twist_env.reset(seed=0)
+    obs, *_ = twist_env.step(np.asarray(info["law_twist"]))
+    assert twist_env.observation_space.contains(obs)
+    env.close()
+    twist_env.close()

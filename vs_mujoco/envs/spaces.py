@@ -14,7 +14,7 @@ and ``present`` says which hold one:
 - ``desired_px``: (F,) the desired features (the measured desired view);
 - ``target_status``: (T,) each target's extraction status this frame, an index into
   :data:`~vs_mujoco.perception.extraction.STATUSES` (0: ``ok``);
-- ``q``, ``qdot``: (7,) the joint positions [rad] and velocities [rad/s];
+- ``q``, ``qdot``: (n,) the n arm joints' positions [rad] and velocities [rad/s];
 - ``reference_px``: (F,) the features the strategy's reference tracks now (only with
   ``reference=True``).
 
@@ -59,16 +59,16 @@ def _box(n: int) -> gym.spaces.Box:
 
 
 def observation_space(height: int, width: int, per_target: int, n_targets: int, *,
-                      image: bool, reference: bool) -> gym.spaces.Dict:
-    """The observation space for an image of ``height`` x ``width`` px and ``n_targets``
-    target slots of ``per_target`` features."""
+                      image: bool, reference: bool, n_joints: int) -> gym.spaces.Dict:
+    """The observation space for an image of ``height`` x ``width`` px, ``n_targets``
+    target slots of ``per_target`` features and an arm of ``n_joints`` joints."""
     n_features = per_target * n_targets
     parts: dict[str, gym.spaces.Space] = {
         "features_px": _box(n_features), "measured": gym.spaces.MultiBinary(n_targets),
         "present": gym.spaces.MultiBinary(n_targets),
         "desired_px": _box(n_features),
         "target_status": gym.spaces.MultiDiscrete([len(STATUSES)] * n_targets),
-        "q": _box(7), "qdot": _box(7)}
+        "q": _box(n_joints), "qdot": _box(n_joints)}
     if image:
         parts["image"] = gym.spaces.Box(0, 255, (height, width, 3), np.uint8)
     if reference:
@@ -93,7 +93,7 @@ def _slotted(values: np.ndarray, layout: FeatureLayout, per_target: int,
 
 def observation(stepper: ServoStepper, qdot: np.ndarray, *, per_target: int, n_targets: int,
                 image: bool, reference: bool) -> dict[str, np.ndarray]:
-    """The observation of the stepper's current frame (``qdot`` (7,): the joint velocities
+    """The observation of the stepper's current frame (``qdot`` (n,): the joint velocities
     then) in ``n_targets`` slots of ``per_target`` features."""
     ctx, fr = stepper.ctx, stepper.frame
     layout, intr = ctx.layout, ctx.intr_est

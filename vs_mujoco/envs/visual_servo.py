@@ -49,7 +49,7 @@ from vs_mujoco.sim.views import Views, resolve_views
 
 __all__ = ["ACTIONS", "MAX_TARGETS", "VisualServoEnv"]
 
-#: the action kinds: a camera twist (6,) or joint velocities (7,)
+#: the action kinds: a camera twist (6,) or joint velocities (n,), one per arm joint
 ACTIONS = ("twist", "joint_velocities")
 #: the target slots of a family's observation: its scenes have at most 3 targets
 MAX_TARGETS = 3
@@ -123,11 +123,12 @@ class VisualServoEnv(gym.Env):
         self._slots = len(scene.targets) if self.family is None else MAX_TARGETS
         self.observation_space = observation_space(
             intr.height, intr.width, self._per_target, self._slots,
-            image=self.with_image, reference=self.with_reference)
+            image=self.with_image, reference=self.with_reference,
+            n_joints=len(scene.robot.arm_joints))
         if self.action_kind == "twist":
             hi = np.array([cfg.max_camera_speed] * 3 + [cfg.max_camera_rotation_speed] * 3)
         else:
-            hi = Kinematics(scene.camera.T_hand_camera).v_max.astype(float)
+            hi = Kinematics(scene.camera.T_hand_camera, scene.robot).v_max.astype(float)
         self.action_space = gym.spaces.Box(-hi, hi, dtype=np.float64)
 
     # -- episodes --------------------------------------------------------------------------
@@ -164,7 +165,7 @@ class VisualServoEnv(gym.Env):
         then the loop's frame 0; a stage that ends the run leaves no stepper and the status."""
         self._close_composer()
         scene, sim = self.scene, self._simulation()
-        kin_true = Kinematics(scene.camera.T_hand_camera)
+        kin_true = Kinematics(scene.camera.T_hand_camera, scene.robot)
         self.views: Views = resolve_views(scene, kin_true)
         kin, views_ctrl = believed_kinematics(scene, kin_true, self.views)
         self.stepper, self.status, self.message = None, None, ""
@@ -204,7 +205,8 @@ class VisualServoEnv(gym.Env):
 
     def _observe(self) -> dict[str, np.ndarray]:
         if self.stepper is not None:
-            return observation(self.stepper, self._sim.qdot if self._sim else np.zeros(7),
+            n = len(self.scene.robot.arm_joints)
+            return observation(self.stepper, self._sim.qdot if self._sim else np.zeros(n),
                                per_target=self._per_target, n_targets=self._slots,
                                image=self.with_image, reference=self.with_reference)
         space = self.observation_space
