@@ -148,3 +148,37 @@ def render_external_view(scene, qpos, size=(160, 120)):
         img = view.render(qpos)
         view.close()
     return view, img, [str(x.message) for x in w]
+
+
+def marker_centroid_errors(sim, color, depths, n=12, seed=0):
+    """Move the scene's static ``target_marker`` geom (a 4 mm sphere of RGB ``color``) to
+    ``n`` random points in front of ``sim``'s hand camera (image-plane spread +-0.6 x +-0.45,
+    depth uniform in ``depths`` [m]) and return, per point, the distance [px] between the
+    centroid of its rendered pixels and its analytic image through the scene's K (the brute
+    check of the camera model: render vs projection)."""
+    import cv2
+    import mujoco
+
+    from vs_mujoco.geometry.frames import invert_transform
+    from vs_mujoco.geometry.projection import project_sphere
+    from vs_mujoco.scene.colours import pixel_box
+
+    intr = sim.scene.camera.intrinsics
+    T_wc = sim.camera_pose()
+    rng = np.random.default_rng(seed)
+    gid = sim.model.geom("target_marker").id
+    errs = []
+    for _ in range(n):
+        p_cam = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.45, 0.45), 1.0]) * \
+            rng.uniform(*depths)
+        p_world = (T_wc @ np.r_[p_cam, 1.0])[:3]
+        # a static world geom: MuJoCo computes its world position at compile time only
+        sim.model.geom_pos[gid] = p_world
+        mujoco.mj_forward(sim.model, sim.data)
+        sim.data.geom_xpos[gid] = p_world
+        ys, xs = np.nonzero(cv2.inRange(sim.render_camera(), *pixel_box(color)) > 0)
+        assert len(xs) > 20
+        e = project_sphere((invert_transform(T_wc) @ np.r_[p_world, 1])[:3],
+                           0.004).ellipse.to_pixels(intr)
+        errs.append(float(np.hypot(xs.mean() - e.xc, ys.mean() - e.yc)))
+    return errs

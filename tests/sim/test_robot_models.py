@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from brute_force import central_difference
+from conftest import marker_centroid_errors
 
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec, pose_error
 from vs_mujoco.scene.robots import ROBOTS
@@ -138,13 +139,8 @@ def test_rendered_marker_lands_where_K_says(robot_scene):
     """A 4 mm marker at 12 known points in front of the camera (initial view, principal
     point off the image centre): the centroid of its rendered pixels is K times its
     projection within 0.3 px."""
-    import cv2
-    import mujoco
-
     from vs_mujoco.geometry.camera import Intrinsics
     from vs_mujoco.geometry.primitives import Sphere
-    from vs_mujoco.geometry.projection import project_sphere
-    from vs_mujoco.scene.colours import pixel_box
     from vs_mujoco.sim.simulation import Simulation
 
     intr = Intrinsics(430.0, 470.0, 350.3, 330.7, 800, 600)
@@ -152,23 +148,7 @@ def test_rendered_marker_lands_where_K_says(robot_scene):
     marker = Sphere("marker", np.zeros(3), 0.004, (1.0, 0.0, 0.0))
     scene = dataclasses.replace(robot_scene, camera=cam, targets=(marker,))
     with Simulation(scene) as sim:
-        T_wc = sim.camera_pose()
-        gid = sim.model.geom("target_marker").id
-        rng = np.random.default_rng(0)
-        errs = []
-        for _ in range(12):
-            p_cam = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.45, 0.45), 1.0]) * \
-                rng.uniform(0.3, 0.5)
-            p_world = (T_wc @ np.r_[p_cam, 1.0])[:3]
-            sim.model.geom_pos[gid] = p_world
-            mujoco.mj_forward(sim.model, sim.data)
-            sim.data.geom_xpos[gid] = p_world
-            m = cv2.inRange(sim.render_camera(), *pixel_box(marker.color)) > 0
-            ys, xs = np.nonzero(m)
-            assert len(xs) > 20
-            e = project_sphere((invert_transform(T_wc) @ np.r_[p_world, 1])[:3],
-                               0.004).ellipse.to_pixels(intr)
-            errs.append(np.hypot(xs.mean() - e.xc, ys.mean() - e.yc))
+        errs = marker_centroid_errors(sim, marker.color, (0.3, 0.5))
     assert max(errs) <= 0.3, errs
 
 

@@ -5,9 +5,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import marker_centroid_errors
 
 from vs_mujoco.geometry.camera import Intrinsics
-from vs_mujoco.geometry.frames import invert_transform
 from vs_mujoco.geometry.primitives import Sphere
 
 
@@ -28,33 +28,8 @@ def marker_sim(spheres_scene):
 
 def test_rendered_markers_land_where_K_says(marker_sim):
     """Markers at known world points: pixel centroid = K * projection within 0.3 px."""
-    import cv2
-    import mujoco
-
-    from vs_mujoco.geometry.projection import project_sphere
-    from vs_mujoco.scene.colours import pixel_box
-
     sim, scene = marker_sim
-    intr = scene.camera.intrinsics
-    T_wc = sim.camera_pose()
-    rng = np.random.default_rng(0)
-    gid = sim.model.geom("target_marker").id
-    errs = []
-    for _ in range(12):
-        p_cam = np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.45, 0.45), 1.0]) * \
-            rng.uniform(0.3, 0.6)
-        p_world = (T_wc @ np.r_[p_cam, 1.0])[:3]
-        # a static world geom: MuJoCo computes its world position at compile time only
-        sim.model.geom_pos[gid] = p_world
-        mujoco.mj_forward(sim.model, sim.data)
-        sim.data.geom_xpos[gid] = p_world
-        img = sim.render_camera()
-        m = cv2.inRange(img, *pixel_box(scene.targets[0].color)) > 0
-        ys, xs = np.nonzero(m)
-        assert len(xs) > 20
-        e = project_sphere((invert_transform(T_wc) @ np.r_[p_world, 1])[:3],
-                           0.004).ellipse.to_pixels(intr)
-        errs.append(np.hypot(xs.mean() - e.xc, ys.mean() - e.yc))
+    errs = marker_centroid_errors(sim, scene.targets[0].color, (0.3, 0.6))
     assert max(errs) <= 0.3, errs
 
 
