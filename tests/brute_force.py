@@ -43,6 +43,19 @@ def project(P):
     return P[:, :2] / P[:, 2:3]
 
 
+def target_outlines_px(targets, T_wc, intr, n=4000):
+    """Each target's outline (n, 2) [px, through ``intr``] from the camera at ``T_wc``
+    (world), sampled in 3-D (circle points, sphere tangent rays) and projected one by one."""
+    Ti = np.linalg.inv(T_wc)
+    out = []
+    for g in targets:
+        c = Ti[:3, :3] @ g.center + Ti[:3, 3]
+        P = (circle_points(c, Ti[:3, :3] @ g.normal, g.radius, n) if g.kind == "circle"
+             else sphere_silhouette_rays(c, g.radius, n))
+        out.append(intr.normalised_to_pixels(project(P)))
+    return out
+
+
 def polygon_signed_gap(A, B):
     """Signed gap between the convex hulls of two 2-D point sets (n, 2), (m, 2): the origin's
     signed distance to the hull of their Minkowski difference B - A (every a_i - b_j):

@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from brute_force import circle_points, polygon_signed_gap, project, sphere_silhouette_rays
+from brute_force import polygon_signed_gap, target_outlines_px
 from scipy.spatial.transform import Rotation
 
 from vs_mujoco.exceptions import InvalidArgumentError, SceneError
@@ -75,17 +75,6 @@ def test_scene_draw_puts_the_camera_frame_targets_in_the_world():
     assert t[0]["center"][2] == 0.5  # the input unchanged
 
 
-def _outlines_px(scene, T_wc, intr, n=400):
-    Ti = np.linalg.inv(T_wc)
-    out = []
-    for g in scene.targets:
-        c = Ti[:3, :3] @ g.center + Ti[:3, 3]
-        P = (circle_points(c, Ti[:3, :3] @ g.normal, g.radius, n) if g.kind == "circle"
-             else sphere_silhouette_rays(c, g.radius, n))
-        out.append(intr.normalised_to_pixels(project(P)))
-    return out
-
-
 @pytest.mark.parametrize("kind", ["circles", "spheres"])
 def test_a_random_scene_keeps_its_promises(kind, tmp_path):
     """A 160 x 120 scene of seed 3: written again byte for byte from the same seed; it
@@ -106,7 +95,7 @@ def test_a_random_scene_keeps_its_promises(kind, tmp_path):
     intr = scene.camera.intrinsics_estimate
     need = scene.planner.fov_margin_px + END_SLACK["px"] - 0.05
     for T_wc in (views.T_world_initial, views.T_world_desired):
-        uv = _outlines_px(scene, T_wc, intr)
+        uv = target_outlines_px(scene.targets, T_wc, intr, n=400)
         for o in uv:
             m = min(np.min(o + 0.5), np.min([intr.width - 0.5, intr.height - 0.5] - o))
             assert m >= need, (m, need)

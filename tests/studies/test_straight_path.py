@@ -5,12 +5,7 @@ promises checked the same way."""
 
 import numpy as np
 import pytest
-from brute_force import (
-    circle_points,
-    polygon_signed_gap,
-    project,
-    sphere_silhouette_rays,
-)
+from brute_force import polygon_signed_gap, target_outlines_px
 from conftest import SCENES
 
 from vs_mujoco.geometry.path import path_pose
@@ -19,19 +14,6 @@ from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.views import resolve_views
 from vs_mujoco.studies.straight_path import poses_between, spheres_apart, straight_path_report
-
-
-def _outlines_px(scene, T_wc, n=4000):
-    """Each target's outline (n, 2) [px, true K] from the camera at T_wc (world), sampled in
-    3-D (circle points, sphere tangent rays) and projected one by one."""
-    Ti = np.linalg.inv(T_wc)
-    out = []
-    for g in scene.targets:
-        c = Ti[:3, :3] @ g.center + Ti[:3, 3]
-        P = (circle_points(c, Ti[:3, :3] @ g.normal, g.radius, n) if g.kind == "circle"
-             else sphere_silhouette_rays(c, g.radius, n))
-        out.append(scene.camera.intrinsics.normalised_to_pixels(project(P)))
-    return out
 
 
 def _margin(uv, intr):
@@ -53,9 +35,9 @@ def test_the_report_against_sampled_outlines(name, tmp_path, saved_figures):
     margins, gaps = [], []
     for w in np.linspace(0, 1, n):
         T = views.T_world_initial @ path_pose(views.T_initial_desired, w)
-        margins.append(min(_margin(p, intr) for p in _outlines_px(scene, T)))
+        margins.append(min(_margin(p, intr) for p in target_outlines_px(scene.targets, T, intr)))
         if scene.targets[0].kind == "sphere":  # 400 points: the Minkowski difference's 160 000
-            uv = _outlines_px(scene, T, n=400)
+            uv = target_outlines_px(scene.targets, T, intr, n=400)
             gaps.append(min(polygon_signed_gap(uv[i], uv[j]) for i in range(len(uv))
                             for j in range(i)))
     np.testing.assert_allclose(rep["fov_margin_px"], margins, atol=0.05)
@@ -86,7 +68,8 @@ def test_sampled_poses_keep_their_promises(spheres_scene, sphere_poses):
     kin = Kinematics(spheres_scene.camera.T_hand_camera)
     intr = spheres_scene.camera.intrinsics
     for q in sphere_poses[::5]:
-        uv = _outlines_px(spheres_scene, kin.camera_pose(q), n=400)
+        uv = target_outlines_px(spheres_scene.targets, kin.camera_pose(q),
+                                spheres_scene.camera.intrinsics, n=400)
         assert min(_margin(p, intr) for p in uv) >= 3.0 - 0.05
         assert min(polygon_signed_gap(uv[i], uv[j]) for i in range(3) for j in range(i)) > 0
     assert not np.array_equal(poses_between(spheres_scene, 1, 2)[0], sphere_poses[0])
