@@ -284,3 +284,24 @@ def test_coarse_tessellation_shrinks_the_rendered_sphere_within_the_bound(sphere
         shrink = np.sqrt(e_true.m00 / np.pi) - np.sqrt(d.ellipse_px.m00 / np.pi)
         bound = outline_deviation_px(a_true, 24, 12)
         assert 0.2 * bound < shrink < bound + 0.1, (d.name, shrink, bound)
+
+
+def test_written_model_reloads_as_the_same_model_without_warnings(quick_sim):
+    """The MJCF that ``vs-mujoco model`` writes loads back in MuJoCo with the same joints,
+    bodies and geoms as the model the simulation compiled, and writing it warns of nothing."""
+    import warnings
+
+    import mujoco
+
+    from vs_mujoco.sim.model import model_xml
+
+    sim, scene = quick_sim
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        xml = model_xml(scene)
+    m = mujoco.MjModel.from_xml_string(xml)
+    ref = sim.model
+    assert (m.njnt, m.nbody, m.ngeom) == (ref.njnt, ref.nbody, ref.ngeom)
+    assert [m.joint(i).name for i in range(m.njnt)] == [ref.joint(i).name
+                                                        for i in range(ref.njnt)]
+    np.testing.assert_allclose(m.jnt_range, ref.jnt_range)

@@ -165,13 +165,11 @@ def _features_px(s: np.ndarray, kind: str, intr: Intrinsics) -> np.ndarray:
 
 def cmd_model(args: argparse.Namespace) -> int:
     """Write the compiled MJCF of a scene."""
-    from vs_mujoco.sim.model import build_spec
+    from vs_mujoco.sim.model import model_xml
 
     scene = _load(args)
     with _output(args, scene) as out:
-        spec = build_spec(scene)
-        spec.compile()
-        (out.tmp / "scene.xml").write_text(spec.to_xml())
+        (out.tmp / "scene.xml").write_text(model_xml(scene))
     print(f"wrote {out.out}/scene.xml")
     return 0
 

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 __all__ = ["ARM_GROUP", "VISUAL_GROUP", "CAMERA_NAME", "MAX_SLICES", "MIN_SLICES",
            "PATH_RADIUS_FACTOR", "TESSELLATION_TOLERANCE_PX", "largest_sphere_radius_px",
            "outline_deviation_px", "sphere_tessellation", "DISC_HALF_THICKNESS",
-           "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION", "MODELS_DIR",
+           "EXTERNAL_CAMERA", "EXTERNAL_RESOLUTION", "MODELS_DIR", "model_xml",
            "RING_SEGMENTS", "SCENE_BASE", "annulus_mesh", "build_model", "build_spec",
            "principal_pixel_offset"]
 
@@ -315,6 +315,16 @@ def build_model(scene: Scene, arm_visual: bool = False) -> mujoco.MjModel:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return build_spec(scene, arm_visual).compile()
+
+
+def model_xml(scene: Scene) -> str:
+    """The scene's compiled MJCF as a string (the arm's names kept as in its URDF, without
+    MuJoCo's note about an attachment with no prefix)."""
+    spec = build_spec(scene)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        spec.compile()
+        return str(spec.to_xml())
 
 
 def _add_visual_meshes(arm: mujoco.MjSpec, robot: RobotDescription) -> None:
