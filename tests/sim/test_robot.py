@@ -1,8 +1,8 @@
-"""Kinematics: Pinocchio vs MuJoCo camera pose, IK to the paper displacements."""
+"""Kinematics of the Panda: IK to the paper displacements, branches, reach bounds (the camera
+pose and Jacobian of every robot: tests/sim/test_robot_models.py)."""
 
 import numpy as np
 import pytest
-from brute_force import central_difference
 
 from vs_mujoco.geometry.frames import invert_transform, matrix_to_rotvec, pose_error
 from vs_mujoco.sim.robot import Kinematics, find_robot_files
@@ -15,18 +15,6 @@ def test_urdf_comes_from_example_robot_data():
     assert f.urdf.is_file() and "example-robot-data" in str(f.share)
 
 
-def test_pinocchio_and_mujoco_agree_on_camera_pose(circles_sim):
-    """20 random configurations: camera poses agree to 1e-6 m and 1e-6 rad."""
-    sim, scene = circles_sim
-    kin = Kinematics(scene.camera.T_hand_camera)
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        q = rng.uniform(kin.q_lower, kin.q_upper)
-        sim.set_q(q)
-        dt, dr = pose_error(sim.camera_pose(), kin.camera_pose(q))
-        assert dt < 1e-6 and dr < 1e-6
-
-
 @pytest.mark.parametrize("scene_fixture", ["circles_scene", "spheres_scene"])
 def test_ik_reaches_paper_displacements(request, scene_fixture):
     """The paper's displacements are reached to 1e-4 m and 1e-4 rad, inside the limits."""
@@ -37,22 +25,6 @@ def test_ik_reaches_paper_displacements(request, scene_fixture):
     assert np.linalg.norm(T[:3, 3] - scene.desired.translation) < 1e-4
     assert np.linalg.norm(matrix_to_rotvec(T[:3, :3]) - scene.desired.rotation_vector) < 1e-4
     assert kin.limit_margin(v.q_desired) > 0.3
-
-
-def test_camera_jacobian_matches_finite_differences(circles_scene):
-    """Pinocchio's camera Jacobian (LOCAL) vs central differences of the camera pose."""
-    kin = Kinematics(circles_scene.camera.T_hand_camera)
-    q = circles_scene.initial_q
-    J = kin.camera_jacobian(q)
-    T0 = kin.camera_pose(q)
-
-    def body_offset(qq):
-        # the pose at qq seen from the pose at q: R0^T (p - p0) and log(R0^T R)
-        T = kin.camera_pose(qq)
-        return np.r_[T0[:3, :3].T @ (T[:3, 3] - T0[:3, 3]),
-                     matrix_to_rotvec(T0[:3, :3].T @ T[:3, :3])]
-
-    np.testing.assert_allclose(J, central_difference(body_offset, q, 1e-6), atol=1e-6)
 
 
 def test_ik_branch_keeps_the_first_seed_away_from_singularities(spheres_scene):
