@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from brute_force import wilson_bounds
 
-from vs_mujoco.outputs.figures import success_figure
+from vs_mujoco.outputs.figures import SAME_PATH_M, path_3d_figure, success_figure
 
 
 def _summary(family, kind, seed, n, successes):
@@ -47,3 +47,29 @@ def test_success_bars_are_the_rates_with_their_intervals(tmp_path, saved_figures
     ticks = [t.get_text() for t in ax.get_xticklabels()]
     assert ticks[0].startswith("fov spheres") and "seeds 100-109" in ticks[0]
     assert ticks[1].startswith("rotation circles") and "seeds 200-203" in ticks[1]
+
+
+def _line(x):
+    """(N, 4, 4) poses whose centres run along x from 0 to ``x`` [m] at height 0.3 m."""
+    P = np.tile(np.eye(4), (11, 1, 1))
+    P[:, 0, 3] = np.linspace(0.0, x, 11)
+    P[:, 2, 3] = 0.3
+    return P
+
+
+@pytest.mark.parametrize("offset, same", [(0.0, True), (0.5 * SAME_PATH_M, True),
+                                          (0.01, False)])
+def test_a_path_drawn_under_another_is_labelled_the_same_path(tmp_path, saved_figures,
+                                                               offset, same):
+    """Each path is one 3-D line through its centres; a second path that coincides with the
+    camera path (it would hide it) says so in the legend, one 1 cm away does not."""
+    P, Q = _line(0.2), _line(0.2)
+    Q[:, 1, 3] += offset
+    path_3d_figure(P, [], "t", tmp_path / "p.png", label="planned", others={"straight": Q})
+    ax = saved_figures["p.png"].axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    other = "straight (the same path)" if same else "straight"
+    assert set(lines) >= {"planned", other}
+    for lab, ref in (("planned", P), (other, Q)):
+        x, y, z = lines[lab].get_data_3d()
+        np.testing.assert_allclose(np.c_[x, y, z], ref[:, :3, 3])

@@ -36,10 +36,13 @@ if TYPE_CHECKING:
     from vs_mujoco.pipeline.estimate import EstimateReport
     from vs_mujoco.planning.plan import Plan
 
-__all__ = ["AXIS_COLOURS", "STRATEGY_LABELS", "estimate_figures", "image_tracks_figure",
-           "path_3d_figure", "plan_figures", "pose_curves_figure", "save_figure", "success_figure"]
+__all__ = ["AXIS_COLOURS", "SAME_PATH_M", "STRATEGY_LABELS", "estimate_figures",
+           "image_tracks_figure", "path_3d_figure", "plan_figures", "pose_curves_figure",
+           "save_figure", "success_figure"]
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
+#: two camera paths whose centres are this close at every sample [m] are drawn as one path
+SAME_PATH_M = 1e-4
 
 
 def save_figure(fig: Figure, png: Path, dpi: int = 90, tight: bool = True) -> Path:
@@ -109,14 +112,18 @@ def path_3d_figure(poses: np.ndarray, targets: Sequence[Target], title: str, png
                    others: dict[str, np.ndarray] | None = None,
                    obstacles: Sequence[Obstacle] = ()) -> Path:
     """Camera path (N, 4, 4) in the reference frame [m], camera axes at both ends (and every
-    ``frame_every`` poses), the targets; ``others`` maps labels to more (N, 4, 4) paths."""
+    ``frame_every`` poses), the targets; ``others`` maps labels to more (N, 4, 4) paths (one
+    within :data:`SAME_PATH_M` of the camera path everywhere is labelled as the same path, since
+    it hides it)."""
     poses = np.asarray(poses)
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     c = poses[:, :3, 3]
     ax.plot(*c.T, color="k", lw=1.5, label=label)
     for lab, P in (others or {}).items():
-        ax.plot(*np.asarray(P)[:, :3, 3].T, lw=1, ls="--", label=lab)
+        oc = np.asarray(P)[:, :3, 3]
+        same = oc.shape == c.shape and float(np.abs(oc - c).max()) < SAME_PATH_M
+        ax.plot(*oc.T, lw=1, ls="--", label=f"{lab} (the same path)" if same else lab)
     pts = [c] + [g.center[None] for g in targets]
     scale = 0.25 * max(np.ptp(np.vstack(pts), axis=0).max(), 0.05)
     idx = {0, len(poses) - 1}
