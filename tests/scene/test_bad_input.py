@@ -93,6 +93,8 @@ CASES = [
      ["[targets[1].color]", "[0, 1]"]),
     ("default colour taken", _edit(QUICK, r"^color = \[0, 1, 0\]", "color = [1, 0, 0]"), [], 2,
      ["[targets[1].color]", "already used by targets[0]", "e.g. color = ["]),
+    ("unknown window route", _add(QUICK, "camera", 'render_window = "fast"'), [], 2,
+     ["[camera.render_window]", '"exact", "frustum", "full"', 'got "fast"']),
     ("unit in a number field", _edit(QUICK, r"^fov_margin_px = .*$", 'fov_margin_px = "10 px"'),
      [], 2, ["[planner.fov_margin_px]", 'got "10 px"', "fov_margin_px = 10"]),
 ]

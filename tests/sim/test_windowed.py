@@ -265,3 +265,136 @@ def test_the_arm_is_left_out_of_boxes_it_cannot_reach(quick_sim):
             break
     assert culled == 3
     sim.set_q(scene.initial_q)
+
+
+# -- the narrowed-frustum route ------------------------------------------------------------
+def _signed_root(v):
+    return float(np.sign(v) * np.sqrt(abs(v)))
+
+
+def _detection_change_px(a, b):
+    """The largest change [px] between two detections' ellipses: of the centroid, and of the
+    signed square roots of the second moments."""
+    ea, eb = a.ellipse_px, b.ellipse_px
+    return max(abs(ea.xc - eb.xc), abs(ea.yc - eb.yc),
+               *(abs(_signed_root(getattr(ea, k)) - _signed_root(getattr(eb, k)))
+                 for k in ("mu20", "mu11", "mu02")))
+
+
+@pytest.mark.parametrize("name", ["quick", "two_circles", "three_spheres"])
+def test_frustum_windows_keep_the_detections_within_the_bound_on_every_run_frame(name):
+    """A planned run of each paper scene with ``render_window = "frustum"``, replayed frame by
+    frame: the frustum route's capture with the windows the loop predicts from the previous
+    frame against the full frame's detections. Same statuses, and each ellipse's centroid and
+    second moments within FRUSTUM_BOUND_PX; the run converges."""
+    from conftest import SCENES
+
+    from vs_mujoco.pipeline.run import run_pipeline
+    from vs_mujoco.scene.loader import load_scene
+    from vs_mujoco.servo.records import Status
+    from vs_mujoco.sim.simulation import Simulation
+    from vs_mujoco.sim.windowed import FRUSTUM_BOUND_PX
+
+    scene = load_scene(SCENES / f"{name}.toml")
+    fr = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera,
+                                                               render_window="frustum"))
+    colors = [t.color for t in scene.targets]
+    worst, windowed, differing = 0.0, 0, 0
+    with Simulation(fr) as a, Simulation(scene) as b:
+        result = run_pipeline(fr, sim=a)
+        assert result.record.status == Status.CONVERGED, result.record.message
+        kinds = result.loop.record["render_kind"]
+        assert np.count_nonzero(kinds == RENDER_KINDS.index("windows")) > 0.8 * len(kinds)
+        prev, win = None, None
+        for q in result.loop.record["q"]:
+            a.set_q(q)
+            b.set_q(q)
+            full = b.render_camera()
+            ref = detect_targets(full, scene.targets, windows=win)
+            shot = a.capture(win)
+            got = detect_targets(shot.image, scene.targets, windows=win, full_image=shot.full)
+            windowed += shot.kind == "windows"
+            differing += sum(int(np.count_nonzero(np.any(
+                shot.image[y0:y1, x0:x1] != full[y0:y1, x0:x1], axis=2)))
+                for x0, y0, x1, y1 in shot.boxes)
+            assert [d.status for d in got] == [d.status for d in ref]
+            for g, r in zip(got, ref, strict=True):
+                if r.ellipse_px is not None:
+                    worst = max(worst, _detection_change_px(g, r))
+            win = next_windows(prev, ref, full.shape, colors)
+            prev = ref
+    print(name, f"{len(result.loop.record['q'])} frames, {windowed} windowed, {differing} "
+          f"pixels differ, largest change {worst:.4f} px")
+    assert worst <= FRUSTUM_BOUND_PX
+    assert windowed > 0.8 * len(result.loop.record["q"])
+
+
+def _gl_window_x(cam, x_eye, z_eye, width):
+    """Window x [px, continuous; pixel i covers [i, i + 1)] of an eye-frame point (GL: the
+    camera looks along -z) through glFrustum(center -+ width, ...) and a viewport of
+    ``width`` px."""
+    left, right = cam.frustum_center - cam.frustum_width, cam.frustum_center + cam.frustum_width
+    near = cam.frustum_near
+    ndc = (2 * near / (right - left) * x_eye + (right + left) / (right - left) * z_eye) / -z_eye
+    return (ndc + 1) / 2 * width
+
+
+def _gl_window_y(cam, y_eye, z_eye, height):
+    b, t, near = cam.frustum_bottom, cam.frustum_top, cam.frustum_near
+    ndc = (2 * near / (t - b) * y_eye + (t + b) / (t - b) * z_eye) / -z_eye
+    return (ndc + 1) / 2 * height
+
+
+def test_a_narrowed_frustum_puts_each_point_at_its_pixel_in_the_box():
+    """glFrustum's arithmetic written out: a point's window position through the frustum
+    narrowed to a box, in a viewport of the box's size, is its full-image position less the
+    box's corner (GL rows from the bottom: less H - y1)."""
+    from types import SimpleNamespace
+
+    from vs_mujoco.sim.windowed import narrow_frustum
+
+    W, H = 800, 600
+    whole = dict(frustum_center=-0.0006, frustum_width=0.0234, frustum_bottom=-0.0187,
+                 frustum_top=0.0184, frustum_near=0.024)
+    rng = np.random.default_rng(4)
+    for box in [(0, 0, W, H), (37, 51, 411, 377), (700, 530, 800, 600), (0, 599, 5, 600)]:
+        cam = SimpleNamespace(**whole)
+        narrow_frustum(cam, box, (H, W))
+        full = SimpleNamespace(**whole)
+        x0, y0, x1, y1 = box
+        for _ in range(20):
+            z = -rng.uniform(0.2, 2.0)
+            x, y = rng.uniform(-0.5, 0.5, 2) * -z
+            assert _gl_window_x(cam, x, z, x1 - x0) == pytest.approx(
+                _gl_window_x(full, x, z, W) - x0, abs=1e-9)
+            assert _gl_window_y(cam, y, z, y1 - y0) == pytest.approx(
+                _gl_window_y(full, y, z, H) - (H - y1), abs=1e-9)
+
+
+def test_frustum_boxes_are_the_full_frame_but_for_single_edge_pixels(spheres_scene,
+                                                                       sphere_poses):
+    """The frustum route on boxes at the border, across it and inside, with the geoms each
+    box cannot show left out: almost every pixel is the full frame's, and those that differ
+    lie on an edge (a neighbour of another colour in the full frame)."""
+    from vs_mujoco.sim.simulation import Simulation
+
+    sc = dataclasses.replace(spheres_scene, camera=dataclasses.replace(
+        spheres_scene.camera, render_window="frustum"))
+    boxes = [(0, 0, 97, 61), (700, 530, 800, 600), (0, 300, 800, 600), (383, 0, 800, 1),
+             (120, 80, 420, 330), (500, 10, 790, 200)]
+    with Simulation(sc) as sim:
+        for q in sphere_poses[::10]:
+            sim.set_q(q)
+            full = sim.render_camera()
+            img, n = sim.render_boxes(boxes)
+            assert n == sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in boxes)
+            grey = full.astype(int).sum(axis=2)
+            edge = np.zeros(grey.shape, bool)
+            edge[1:] |= grey[1:] != grey[:-1]
+            edge[:-1] |= grey[1:] != grey[:-1]
+            edge[:, 1:] |= grey[:, 1:] != grey[:, :-1]
+            edge[:, :-1] |= grey[:, 1:] != grey[:, :-1]
+            for x0, y0, x1, y1 in boxes:
+                diff = np.any(img[y0:y1, x0:x1] != full[y0:y1, x0:x1], axis=2)
+                assert np.count_nonzero(diff) <= 1e-3 * diff.size + 2
+                assert np.all(edge[y0:y1, x0:x1][diff])

@@ -29,6 +29,7 @@ from vs_mujoco.scene.fields import FieldReader, config_table, toml_value
 from vs_mujoco.scene.robots import RobotDescription, read_robot
 from vs_mujoco.scene.settings import (
     MAX_FRAMES,
+    RENDER_WINDOWS,
     CameraConfig,
     ControllerConfig,
     DesiredConfig,
@@ -198,7 +199,7 @@ def _read_camera(ctx: FieldReader, data: dict[str, Any], robot: RobotDescription
     mount), noise and sensor models."""
     cam = ctx.table(data, "camera", {"resolution", "intrinsics", "intrinsics_estimate",
                                       "hand_eye", "feature_noise_px", "seed", "multisample",
-                                      *SENSOR_FIELDS}, required=True)
+                                      "render_window", *SENSOR_FIELDS}, required=True)
     res = ctx.vector(cam, "resolution", "camera", 2)
     if np.any(res < 16) or np.any(res > 4096) or np.any(res != np.round(res)):
         raise ctx.err("camera.resolution", "must be two integers in [16, 4096], got "
@@ -214,6 +215,7 @@ def _read_camera(ctx: FieldReader, data: dict[str, Any], robot: RobotDescription
                                     hi=100.0, unit="px"),
         seed=ctx.number(cam, "seed", "camera", default=0, integer=True, lo=0, hi=2**63 - 1),
         multisample=ctx.boolean(cam, "multisample", "camera", False),
+        render_window=ctx.choice(cam, "render_window", "camera", RENDER_WINDOWS, "exact"),
         **_sensor_fields(ctx, cam, K_true, K_est, T_hand_camera))
 
 

@@ -47,6 +47,10 @@ def bounded(default: Any, lo: float | None = None, hi: float | None = None, *,
 
 
 NO_DISTORTION = (0.0, 0.0, 0.0, 0.0, 0.0)
+#: how the loop renders the extraction's search windows (``camera.render_window``): each
+#: pixel the full frame's; through a frustum narrowed to each window (faster, single edge
+#: pixels may differ); the full frame every time (:mod:`vs_mujoco.sim.windowed`)
+RENDER_WINDOWS = ("exact", "frustum", "full")
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,8 @@ class CameraConfig:
             one).
         distortion_supersample: under distortion, the pinhole image is rendered at this many
             times the resolution before it is warped (finer edges, a costlier render).
+        render_window: how the loop renders the extraction's search windows, one of
+            :data:`RENDER_WINDOWS`.
     """
 
     intrinsics: Intrinsics
@@ -97,6 +103,7 @@ class CameraConfig:
     T_hand_camera_estimate: np.ndarray | None = None
     desired_frames: int = 1
     distortion_supersample: int = 2
+    render_window: str = "exact"
 
     @property
     def T_hand_camera_believed(self) -> np.ndarray:

@@ -20,6 +20,7 @@ from vs_mujoco.perception.sensor import Sensor, extraction_options
 from vs_mujoco.perception.windows import Box, union_box
 from vs_mujoco.scene.settings import Scene
 from vs_mujoco.sim.camera_view import update_posed_scene
+from vs_mujoco.sim.culling import GeomCulling, box_corners
 from vs_mujoco.sim.decorations import Polyline, add_polylines
 from vs_mujoco.sim.model import (
     ARM_GROUP,
@@ -33,6 +34,7 @@ from vs_mujoco.sim.model import (
 )
 from vs_mujoco.sim.windowed import (
     CameraFrame,
+    RenderCost,
     WindowRenderer,
     choose_boxes,
     frustum_normals,
@@ -73,12 +75,6 @@ def _camera_pose(data: mujoco.MjData, camera_id: int) -> np.ndarray:
 def _arm_qpos_adr(model: mujoco.MjModel, joints: tuple[str, ...]) -> np.ndarray:
     """(n,) indices in qpos of the arm joints ``joints`` of ``model``, in their order."""
     return np.array([model.jnt_qposadr[model.joint(n).id] for n in joints])
-
-
-def _box_corners(aabb: np.ndarray) -> np.ndarray:
-    """The 8 corners (G, 8, 3), geom frame, of MuJoCo's geom_aabb rows (centre, half sizes)."""
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-    return aabb[:, None, :3] + aabb[:, None, 3:] * signs[None]
 
 
 class ExternalView:
@@ -205,11 +201,17 @@ class Simulation:
         intr = self.sensor.render_intrinsics  # the pinhole render's (wider under distortion)
         self._renderer = _make_renderer(self.model, intr.height, intr.width)
         g = self.model.vis.global_
-        self._windowed = WindowRenderer(self._renderer, (int(g.offwidth), int(g.offheight)))
+        #: how the windows are rendered (``camera.render_window``)
+        self.window_route = scene.camera.render_window
+        route = "frustum" if self.window_route == "frustum" else "exact"
+        self._windowed = WindowRenderer(self._renderer, (int(g.offwidth), int(g.offheight)),
+                                        route)
+        self.render_cost = RenderCost(route=route)
+        self.culling = GeomCulling(self.model, intr, (ARM_GROUP, VISUAL_GROUP))
         self._gl_strings: dict[str, str] | None = None
         self._camera_option = mujoco.MjvOption()
         self._arm_geoms = np.flatnonzero(self.model.geom_group == ARM_GROUP)
-        self._arm_boxes = _box_corners(self.model.geom_aabb[self._arm_geoms])
+        self._arm_boxes = box_corners(self.model.geom_aabb[self._arm_geoms])
         self._frustum = frustum_normals(intr)  # of the pinhole render
         q = self.model.vis.quality
         #: the largest sphere outline radius [px] the tessellation keeps within tolerance
@@ -309,16 +311,18 @@ class Simulation:
     def capture(self, windows: Sequence[Box] | None = None) -> CameraFrame:
         """The hand camera's frame for an extraction that reads only ``windows`` (image px,
         half-open, e.g. the loop's search windows; None: the whole image): the boxes
-        :func:`~vs_mujoco.sim.windowed.choose_boxes` picks, rendered alone
-        (:class:`~vs_mujoco.sim.windowed.WindowRenderer`: each pixel equal to the full
-        frame's), or the full frame (:meth:`render_camera`) when there are no windows, when
-        a sensor model is on (lens distortion, blur and pixel noise need the whole pinhole
-        render) or when the full frame costs no more. ``CameraFrame.full`` renders the full
-        frame on demand (the extraction's whole-image search)."""
+        :func:`~vs_mujoco.sim.windowed.choose_boxes` picks, rendered alone by the scene's
+        ``camera.render_window`` route (:class:`~vs_mujoco.sim.windowed.WindowRenderer`), or
+        the full frame (:meth:`render_camera`) when there are no windows, when the route is
+        ``"full"``, when a sensor model is on (lens distortion, blur and pixel noise need the
+        whole pinhole render) or when the full frame costs no more. ``CameraFrame.full``
+        renders the full frame on demand (the extraction's whole-image search)."""
         intr = self.sensor.render_intrinsics
         H, W = intr.height, intr.width
-        boxes = (None if windows is None or self.sensor.active
-                 else choose_boxes(windows, (H, W)))
+        boxes = None
+        if windows is not None and not self.sensor.active and self.window_route != "full":
+            self.culling.update(self.data, self.camera_pose())
+            boxes = choose_boxes(windows, (H, W), self.render_cost, self.culling.count)
         if boxes is None:
             return CameraFrame(self.render_camera(), "full", H * W)
         img, n = self.render_boxes(boxes)

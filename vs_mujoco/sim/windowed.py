@@ -1,7 +1,10 @@
-"""Windowed renders of the hand camera: only the image boxes the extraction reads, each pixel
-equal, bit for bit, to the full frame's.
+"""Windowed renders of the hand camera: only the image boxes the extraction reads.
 
-The route: the full frame's viewport and projection are kept, so the vertex arithmetic (the
+Two routes (:data:`WINDOW_ROUTES`, the scene's ``camera.render_window``; ``"full"`` renders
+the full frame only).
+
+``"exact"``, each pixel equal, bit for bit, to the full frame's: the full frame's viewport
+and projection are kept, so the vertex arithmetic (the
 projection, the viewport transform, the rasteriser's fixed-point snap) is the full frame's;
 the offscreen framebuffer is shrunk (``mjr_resizeOffscreen``) to the smallest one anchored at
 OpenGL's window origin (the image's bottom-left corner) that holds the box. Rasterisation,
@@ -10,17 +13,29 @@ back. A narrowed frustum, or a viewport shifted by the box's corner, changes the
 arithmetic and flips single edge pixels; this route does not (measured against the full
 frame's crop in ``tests/sim/test_windowed.py``).
 
-The cost of a render call is modelled as a fixed part plus a part per framebuffer pixel
-(cleared and shaded: the anchored area ``x1 * (H - y0)``, rounded up to whole tiles);
-:func:`choose_boxes` picks, per frame, one union box, one box per window, or the full frame,
-whichever the model says is cheapest. ``scripts/benchmark.py`` measures both parts (its
-``windowed`` section).
+``"frustum"``: the GL camera's frustum narrowed to the box (:func:`narrow_frustum`) and
+the box rendered into a viewport of its own size at the framebuffer's origin. Only the box's
+pixels are cleared and shaded, wherever it lies; the vertex arithmetic differs from the full
+frame's, so single edge pixels may flip (the bound on what that does to the detections:
+:data:`FRUSTUM_BOUND_PX`, tested on every frame of the paper scenes).
+
+Each call draws only the geoms that may show in its box (the caller's ``keep``: targets and
+obstacles whose bounding sphere misses the box's frustum are left out; exact, as the scene
+casts no shadows and has no reflections).
+
+The cost of a render call is modelled as a fixed part, a part per framebuffer pixel
+(cleared and shaded: the anchored area ``x1 * (H - y0)`` under ``"exact"``, the box's area
+under ``"frustum"``, each rounded up to whole tiles) and a part per target or obstacle geom
+drawn; :func:`choose_boxes` picks, per frame, one union box, one box per window, or the
+full frame, whichever the model says is cheapest. ``scripts/benchmark.py`` measures the
+three parts (its ``render_cost`` section).
 
 Boxes are (x0, y0, x1, y1), image px (row 0 at the top), half-open.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -29,21 +44,34 @@ import numpy as np
 
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.perception.windows import Box, union_box
+from vs_mujoco.scene.settings import RENDER_WINDOWS
 
-__all__ = ["CALL_COST_PX", "KEEP_AREA_FACTOR", "RENDER_KINDS", "SOFTWARE_RENDERERS",
-           "TILE_PX", "CameraFrame", "WindowRenderer", "anchored_area_px", "choose_boxes",
-           "framebuffer_size", "frustum_normals", "is_software_renderer", "render_cost_px",
-           "renderer_strings"]
+__all__ = ["CALL_COST_PX", "FRUSTUM_BOUND_PX", "GEOM_COST_PX", "KEEP_AREA_FACTOR",
+           "RENDER_KINDS", "SOFTWARE_RENDERERS", "TILE_PX", "WINDOW_ROUTES", "CameraFrame",
+           "RenderCost", "WindowRenderer", "anchored_area_px", "choose_boxes",
+           "framebuffer_size", "frustum_normals", "is_software_renderer", "narrow_frustum",
+           "render_cost_px", "renderer_strings", "viewport_area_px"]
 
+#: the routes of a windowed render (the scene's ``camera.render_window``): bit for bit the
+#: full frame's; through a narrowed frustum; the full frame only
+WINDOW_ROUTES = RENDER_WINDOWS
 #: llvmpipe's tile [px]: framebuffer sizes are rounded up to it
 TILE_PX = 64
 #: a framebuffer is kept for a smaller box while its area is at most this many times the
 #: box's framebuffer (:func:`framebuffer_size`)
 KEEP_AREA_FACTOR = 1.5
-#: the fixed cost of one render call (scene upload, state set-up, vertex work of every drawn
-#: geom), in the cost of framebuffer pixels: about 1.2 ms against about 14 ns per pixel
-#: (800 x 600, Mesa llvmpipe, 2 cores)
+#: the fixed cost of one render call (scene upload, state set-up, the clear, the floor's
+#: vertex work), in the cost of framebuffer pixels (fitted by ``scripts/benchmark.py``'s
+#: ``render_cost`` section: 800 x 600, Mesa llvmpipe, 2 cores)
 CALL_COST_PX = 80_000
+#: the cost of drawing one target or obstacle geom in a call (its vertex work: a sphere of
+#: the hand camera's tessellation has thousands of triangles), in framebuffer pixels
+GEOM_COST_PX = 0
+#: the largest change [px] the ``"frustum"`` route makes to a detection against the full
+#: frame's: of an ellipse's centroid, and of the square root of each of its second moments
+#: (mu20, mu11, mu02 as signed square roots; the features the controller uses), on every
+#: frame of the paper scenes (``tests/sim/test_windowed.py``); the statuses are the same
+FRUSTUM_BOUND_PX = 0.02
 
 
 def frustum_normals(intr: Intrinsics, grow_px: float = 2.0, box: Box | None = None
@@ -77,52 +105,128 @@ def anchored_area_px(box: Box, shape: tuple[int, ...]) -> int:
     return w * h
 
 
+def viewport_area_px(box: Box, shape: tuple[int, ...]) -> int:
+    """The pixels a ``"frustum"`` render of ``box`` clears and shades: its width and height,
+    each rounded up to whole tiles and at most the image's of ``shape`` (H, W, ...)."""
+    H, W = int(shape[0]), int(shape[1])
+    w, h = int(box[2]) - int(box[0]), int(box[3]) - int(box[1])
+    return min(W, -(-w // TILE_PX) * TILE_PX) * min(H, -(-h // TILE_PX) * TILE_PX)
+
+
+@dataclass(frozen=True)
+class RenderCost:
+    """The cost model of one render call: ``call_px`` + ``geom_px`` per target or obstacle
+    geom drawn + one per pixel cleared and shaded (the route's area: :func:`anchored_area_px`
+    for ``"exact"``, :func:`viewport_area_px` for ``"frustum"``); pixel units."""
+
+    call_px: float = CALL_COST_PX
+    geom_px: float = GEOM_COST_PX
+    route: str = "exact"
+
+    def area(self, box: Box, shape: tuple[int, ...]) -> int:
+        return (viewport_area_px if self.route == "frustum" else anchored_area_px)(box, shape)
+
+
 def render_cost_px(boxes: Sequence[Box], shape: tuple[int, ...],
-                   call_cost_px: float = CALL_COST_PX) -> float:
+                   call_cost_px: float | RenderCost = CALL_COST_PX,
+                   geoms: Sequence[int] | None = None) -> float:
     """The modelled cost of rendering ``boxes`` one call each in an image of ``shape``:
-    ``len(boxes) * call_cost_px`` plus their anchored areas (:func:`anchored_area_px`), in
-    pixel units."""
-    return len(boxes) * float(call_cost_px) + sum(anchored_area_px(b, shape) for b in boxes)
+    ``len(boxes)`` calls, the geoms drawn in each (``geoms``, one count per box; none by
+    default) and their areas (:class:`RenderCost`; a number is the call cost of the
+    ``"exact"`` route without a geom cost), in pixel units."""
+    cost = (call_cost_px if isinstance(call_cost_px, RenderCost)
+            else RenderCost(float(call_cost_px), 0.0))
+    n_geoms = sum(geoms) if geoms is not None else 0
+    return (len(boxes) * cost.call_px + n_geoms * cost.geom_px
+            + sum(cost.area(b, shape) for b in boxes))
 
 
 def choose_boxes(windows: Sequence[Box], shape: tuple[int, ...],
-                 call_cost_px: float = CALL_COST_PX) -> list[Box] | None:
+                 call_cost_px: float | RenderCost = CALL_COST_PX,
+                 geoms_in: Any = None) -> list[Box] | None:
     """The boxes to render for the extraction's ``windows`` (one per target; repeats shared)
     in an image of ``shape`` (H, W, ...): the union of the distinct windows, or each of them,
     whichever :func:`render_cost_px` says is cheaper (the union on a tie); None (render the
-    full frame) when the full frame costs no more than that."""
+    full frame) when the full frame costs no more than that. ``geoms_in(box)`` counts the
+    target and obstacle geoms a call for ``box`` draws (None: the geom cost is left out)."""
     H, W = int(shape[0]), int(shape[1])
     distinct: list[Box] = list(dict.fromkeys(
         (int(b[0]), int(b[1]), int(b[2]), int(b[3])) for b in windows))
     if not distinct:
         return None
+
+    def cost(boxes: list[Box]) -> float:
+        counts = None if geoms_in is None else [int(geoms_in(b)) for b in boxes]
+        return render_cost_px(boxes, shape, call_cost_px, counts)
+
     union = [union_box(distinct)]
-    best = union
-    if len(distinct) > 1 and render_cost_px(distinct, shape, call_cost_px) < render_cost_px(
-            union, shape, call_cost_px):
-        best = distinct
-    if render_cost_px([(0, 0, W, H)], shape, call_cost_px) <= render_cost_px(
-            best, shape, call_cost_px):
+    best, best_cost = union, cost(union)
+    if len(distinct) > 1:
+        each = cost(distinct)
+        if each < best_cost:
+            best, best_cost = distinct, each
+    if cost([(0, 0, W, H)]) <= best_cost:
         return None
     return best
+
+
+def narrow_frustum(camera: Any, box: Box, shape: tuple[int, ...]) -> None:
+    """Narrow a GL camera (``mujoco.MjvGLCamera``, as ``update_scene`` set it for the whole
+    image of ``shape`` (H, W, ...)) to the image box ``box``, in place: the near-plane
+    rectangle of the box's pixels, so that a viewport of the box's size shows them. GL's
+    rows run from the bottom: the box's rows y0..y1 are GL's H - y1..H - y0."""
+    H, W = int(shape[0]), int(shape[1])
+    x0, y0, x1, y1 = box
+    left = camera.frustum_center - camera.frustum_width
+    right = camera.frustum_center + camera.frustum_width
+    bottom, top = camera.frustum_bottom, camera.frustum_top
+    sx, sy = (right - left) / W, (top - bottom) / H
+    lo_x, hi_x = left + x0 * sx, left + x1 * sx
+    camera.frustum_center = 0.5 * (lo_x + hi_x)
+    camera.frustum_width = 0.5 * (hi_x - lo_x)
+    camera.frustum_bottom, camera.frustum_top = bottom + (H - y1) * sy, bottom + (H - y0) * sy
+
+
+#: the attributes of an ``mujoco.MjvGeom`` (copied field by field)
+_GEOM_FIELDS = ("type", "dataid", "objtype", "objid", "category", "matid", "texcoord",
+                "segid", "size", "pos", "mat", "rgba", "emission", "specular", "shininess",
+                "reflectance", "label", "camdist", "modelrbound", "transparent")
+
+
+def _set_frustum(camera: Any, values: tuple[float, float, float, float]) -> None:
+    camera.frustum_center, camera.frustum_width, camera.frustum_bottom, camera.frustum_top = (
+        values)
+
+
+def _copy_geom(dst: Any, src: Any) -> None:
+    for name in _GEOM_FIELDS:
+        v = getattr(src, name)
+        if isinstance(v, np.ndarray):
+            getattr(dst, name)[...] = v
+        else:
+            setattr(dst, name, v)
 
 
 @dataclass
 class WindowRenderer:
     """Windowed renders with a ``mujoco.Renderer`` (its GL context, its scene, its size).
 
-    The renderer's offscreen framebuffer is shrunk for each box and restored (to the model's
+    ``route`` is ``"exact"`` or ``"frustum"`` (:data:`WINDOW_ROUTES`). Under ``"exact"`` the
+    renderer's offscreen framebuffer is shrunk for each box and restored (to the model's
     ``offwidth`` x ``offheight``) by :meth:`restore` before any full render.
     """
 
     renderer: Any
     full_size: tuple[int, int]  # the model's offscreen buffer (offwidth, offheight)
+    route: str = "exact"
     _size: tuple[int, int] | None = None
 
-    def render(self, boxes: Sequence[Box], out: np.ndarray) -> int:
+    def render(self, boxes: Sequence[Box], out: np.ndarray,
+               keep: Sequence[Sequence[int]] | None = None) -> int:
         """Render each box of ``boxes`` (after ``update_scene``) into ``out`` (H, W, 3) uint8
-        at its place (row 0 at the top); the other pixels are left as they are. Returns the
-        number of pixels read back."""
+        at its place (row 0 at the top); the other pixels are left as they are. ``keep``:
+        per box, the indices of the scene's geoms its call draws, in order (None: all).
+        Returns the number of pixels read back."""
         import mujoco
 
         r = self.renderer
@@ -130,18 +234,44 @@ class WindowRenderer:
         if r._gl_context:
             r._gl_context.make_current()
         H, W = r.height, r.width
+        scene = r.scene
         full = mujoco.MjrRect(0, 0, W, H)
+        ngeom = scene.ngeom
+        saved = None if keep is None else [copy.copy(scene.geoms[i]) for i in range(ngeom)]
+        cams = [(c.frustum_center, c.frustum_width, c.frustum_bottom, c.frustum_top)
+                for c in scene.camera] if self.route == "frustum" else []
         read = 0
-        for x0, y0, x1, y1 in boxes:
-            self._fit(framebuffer_size((x0, y0, x1, y1), (H, W)))
-            mujoco.mjr_render(full, r.scene, ctx)
+        for n, (x0, y0, x1, y1) in enumerate(boxes):
             w, h = x1 - x0, y1 - y0
+            if saved is not None and keep is not None:
+                self._draw_only(saved, keep[n])
+            if self.route == "frustum":
+                for c, whole in zip(scene.camera, cams, strict=True):
+                    _set_frustum(c, whole)
+                    narrow_frustum(c, (x0, y0, x1, y1), (H, W))
+                rect = mujoco.MjrRect(0, 0, w, h)
+                mujoco.mjr_render(rect, scene, ctx)
+            else:
+                self._fit(framebuffer_size((x0, y0, x1, y1), (H, W)))
+                mujoco.mjr_render(full, scene, ctx)
+                rect = mujoco.MjrRect(x0, H - y1, w, h)
             buf = np.empty((h, w, 3), np.uint8)
-            mujoco.mjr_readPixels(buf, None, mujoco.MjrRect(x0, H - y1, w, h), ctx)
+            mujoco.mjr_readPixels(buf, None, rect, ctx)
             out[y0:y1, x0:x1] = buf[::-1]
             read += w * h
+        if saved is not None:
+            self._draw_only(saved, range(ngeom))
+        for c, whole in zip(scene.camera, cams, strict=False):  # no cams: "exact"
+            _set_frustum(c, whole)
         return read
 
+    def _draw_only(self, saved: list[Any], keep: Sequence[int]) -> None:
+        """The scene's geoms: those of ``saved`` (copies of all of them) at ``keep``, in
+        order, and no others."""
+        scene = self.renderer.scene
+        for j, i in enumerate(keep):
+            _copy_geom(scene.geoms[j], saved[i])
+        scene.ngeom = len(keep)
     def restore(self) -> None:
         """The full offscreen framebuffer again (before a full render)."""
         if self._size is not None:
