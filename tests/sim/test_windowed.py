@@ -73,6 +73,42 @@ def test_shared_windows_count_once_and_large_windows_give_the_full_frame():
     assert choose_boxes([], SHAPE) is None
 
 
+def test_the_frustum_route_pays_for_its_box_and_each_geom_drawn():
+    """Under "frustum" the area is the box's, rounded to tiles, wherever it lies: a 100 x 40
+    box at the top right is 128 x 64 (the exact route's: 800 x 600); and each geom drawn
+    costs ``geom_px``."""
+    from vs_mujoco.sim.windowed import RenderCost, viewport_area_px
+
+    top_right = (700, 0, 800, 40)
+    assert viewport_area_px(top_right, SHAPE) == 128 * 64
+    assert viewport_area_px((0, 0, 800, 600), SHAPE) == 800 * 600
+    cost = RenderCost(call_px=1000, geom_px=500, route="frustum")
+    assert render_cost_px([top_right, (0, 536, 64, 600)], SHAPE, cost, [2, 1]) == (
+        2 * 1000 + 3 * 500 + 128 * 64 + 64 * 64)
+    assert render_cost_px([top_right], SHAPE, RenderCost(1000, 500, "exact"), [1]) == (
+        1000 + 500 + 800 * 600)
+
+
+def test_the_geoms_drawn_decide_between_the_union_and_each_window():
+    """Two windows 300 px apart on one tile row, each with its own sphere. Frustum route,
+    call 10000, geom 50000: the union (704 x 64 after rounding: 45056 px) draws both spheres
+    in one call, each alone (128 x 64 twice) one each: 10000 + 100000 + 45056 = 155056
+    against 20000 + 100000 + 16384 = 136384, so each alone. When the union's call would draw
+    only one of them (a geom count of 1), the union: 105056 < 136384."""
+    from vs_mujoco.sim.windowed import RenderCost
+
+    a, b = (0, 536, 100, 600), (600, 536, 700, 600)
+    cost = RenderCost(call_px=10_000, geom_px=50_000, route="frustum")
+
+    def both(box):
+        return 1 if box in (a, b) else 2
+
+    assert choose_boxes([a, b], SHAPE, cost, both) == [a, b]
+    assert choose_boxes([a, b], SHAPE, cost, lambda box: 1) == [(0, 536, 700, 600)]
+    # without the geom count the geoms cost nothing: 55056 for the union, 36384 each alone
+    assert choose_boxes([a, b], SHAPE, cost) == [a, b]
+
+
 def test_software_renderers_are_named():
     assert is_software_renderer({"renderer": "llvmpipe (LLVM 15.0.6, 256 bits)"})
     assert not is_software_renderer({"renderer": "NVIDIA H100 80GB HBM3/PCIe/SSE2"})
