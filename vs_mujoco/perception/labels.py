@@ -118,11 +118,16 @@ def mark_enclosed_background(labels: np.ndarray) -> None:
     """Relabel, in place, the background pixels of ``labels`` (h, w) int8 enclosed by the
     filled union of all targets (a ring's hole) as ``ENCLOSED``: the free outline is then
     the cracks towards background *outside* that union, so that a ring's inner edge (towards
-    its hole) is never taken for its outline."""
+    its hole) is never taken for its outline. Background inside an outer contour is a hole
+    of the union (a 4-connected background region its 8-connected pixels enclose): where
+    OpenCV's two-level contour search finds no hole, nothing is relabelled."""
     import cv2
 
     union = (labels >= 0).astype(np.uint8)
-    contours, _ = cv2.findContours(union, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contours, hierarchy = cv2.findContours(union, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None or not np.any(hierarchy[0, :, 3] >= 0):  # no contour has a parent
+        return
+    outer = [c for c, h in zip(contours, hierarchy[0], strict=True) if h[3] < 0]
     filled = np.zeros_like(union)
-    cv2.drawContours(filled, contours, -1, 1, thickness=-1)
+    cv2.drawContours(filled, outer, -1, 1, thickness=-1)
     labels[(labels == BACKGROUND) & (filled > 0)] = ENCLOSED

@@ -189,8 +189,8 @@ def open_frame(ctx: LoopContext, st: LoopState) -> FrameState:
     fr = _new_frame(ctx, st, q, shot.image, dets)
     fr.render_kind, fr.rendered_px = shot.kind, shot.rendered_px
     _decide(ctx, st, fr)
-    st.stage["render"] += t1 - t0
-    st.stage["extract"] += t2 - t1
+    st.stage["render"] += t1 - t0 + shot.full_render_s  # the fallback's full frame: render
+    st.stage["extract"] += t2 - t1 - shot.full_render_s
     st.stage["control"] += time.perf_counter() - t2
     return fr
 

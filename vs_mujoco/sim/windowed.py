@@ -36,6 +36,7 @@ Boxes are (x0, y0, x1, y1), image px (row 0 at the top), half-open.
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -316,6 +317,7 @@ class CameraFrame:
         rendered_px: pixels rendered and read back for this frame.
         boxes: the boxes rendered (empty: the full frame only).
         render_full: renders the full frame (the simulation's ``render_camera``).
+        full_render_s: wall time [s] :meth:`full` spent rendering (0 until it renders).
     """
 
     image: np.ndarray
@@ -323,11 +325,14 @@ class CameraFrame:
     rendered_px: int
     boxes: tuple[Box, ...] = ()
     render_full: Any = None
+    full_render_s: float = 0.0
 
     def full(self) -> np.ndarray:
         """The full frame (rendered now if the image is windowed; then ``kind`` says so)."""
         if self.kind == "windows":
+            t0 = time.perf_counter()
             self.image = self.render_full()
+            self.full_render_s += time.perf_counter() - t0
             self.kind = "windows_then_full"
             self.rendered_px += int(self.image.shape[0] * self.image.shape[1])
         return self.image
