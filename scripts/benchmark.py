@@ -52,7 +52,7 @@ from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import resolve_views
-from vs_mujoco.sim.windowed import CALL_COST_PX, RENDER_KINDS
+from vs_mujoco.sim.windowed import RENDER_KINDS
 from vs_mujoco.studies.random_scenes import random_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -69,9 +69,17 @@ def scaled(scene, w, h, **camera):
     return dataclasses.replace(scene, camera=cam)
 
 
-def loop_cost(scene, frames: int) -> dict:
-    """The loop's cost per frame on a planned run of ``scene`` (``frames`` > 0: its time
-    limit cut to that many frames; 0: the scene's own, the run to its end)."""
+def with_route(scene, route: str):
+    """The scene with its windows rendered by ``route`` (``camera.render_window``)."""
+    return dataclasses.replace(scene, camera=dataclasses.replace(scene.camera,
+                                                                 render_window=route))
+
+
+def loop_cost(scene, frames: int, route: str) -> dict:
+    """The loop's cost per frame on a planned run of ``scene`` with its windows rendered by
+    ``route`` (``frames`` > 0: its time limit cut to that many frames; 0: the scene's own, the
+    run to its end), and the run's joint positions (for :func:`render_alone`)."""
+    scene = with_route(scene, route)
     kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     if frames > 0:
@@ -79,81 +87,123 @@ def loop_cost(scene, frames: int) -> dict:
             scene.controller, time_limit=frames / scene.controller.camera_rate_hz))
     with Simulation(scene) as sim:
         result = run_pipeline(scene, kin=kin, views=views, sim=sim)
-        res = result.loop
-        if res is None:
-            raise SystemExit(f"{scene.name}: the loop did not run: {result.record.message}")
-        # the full render alone and the windowed render alone, same poses, same renderer
-        qs = res.record["q"]
-        images, render_only = [], 0.0
-        for q in qs:
-            sim.set_q(q)
-            t0 = time.perf_counter()
-            img = sim.render_camera()
-            render_only += time.perf_counter() - t0
-            images.append(img.copy())
-        render_only /= len(qs)
-        windowed = windowed_alone(scene, sim, qs, images)
-    extraction_only = extraction_alone(scene, images)
+    res = result.loop
+    if res is None:
+        raise SystemExit(f"{scene.name}: the loop did not run: {result.record.message}")
     n = res.frames
     ms = {k: 1000 * v / n for k, v in res.stage_time_s.items()}
     loop = res.wall_time_s / n
     kinds = np.bincount(res.record["render_kind"], minlength=len(RENDER_KINDS))
-    return {"frames": n, "stage_ms": ms, "loop_ms": 1000 * loop, "loop_fps": 1 / loop,
-            "render_only_ms": 1000 * render_only, "loop_over_render": loop / render_only,
-            "windowed_render_only_ms": 1000 * windowed["seconds"],
-            "windowed_share_of_pixels": windowed["pixels"],
+    return {"route": route, "frames": n, "stage_ms": ms, "loop_ms": 1000 * loop,
+            "loop_fps": 1 / loop, "status": str(result.record.status),
             "loop_render_kinds": dict(zip(RENDER_KINDS, kinds.tolist(), strict=True)),
-            "extraction_only_ms": 1000 * extraction_only,
-            "floor_fps": 1 / (render_only + extraction_only)}
+            "rendered_share_of_pixels": float(np.mean(res.record["rendered_px"]))
+            / (scene.camera.intrinsics.width * scene.camera.intrinsics.height),
+            "q": res.record["q"]}
 
 
-def windowed_alone(scene, sim, qs, images) -> dict:
-    """Seconds per frame of the loop's render (``Simulation.capture``: the search windows
-    predicted from the previous frame, or the full frame) alone on a run's poses, and the
-    share of the image's pixels it read back."""
+def loop_summary(runs: list[dict], full_render_ms: float) -> dict:
+    """The medians over rounds of :func:`loop_cost`'s results for one route, with each
+    round's frames per second and the loop's time over ``full_render_ms`` (the full-frame
+    render alone in the same run)."""
+    fps = [r["loop_fps"] for r in runs]
+    loop_ms = float(np.median([r["loop_ms"] for r in runs]))
+    return {"rounds": len(runs), "frames": runs[0]["frames"], "loop_fps": float(np.median(fps)),
+            "loop_fps_rounds": fps, "loop_ms": loop_ms,
+            "loop_over_render": loop_ms / full_render_ms,
+            "stage_ms": {k: float(np.median([r["stage_ms"][k] for r in runs]))
+                         for k in runs[0]["stage_ms"]},
+            "loop_render_kinds": runs[0]["loop_render_kinds"],
+            "rendered_share_of_pixels": runs[0]["rendered_share_of_pixels"],
+            "status": runs[0]["status"]}
+
+
+def render_alone(scene, qs, routes, rounds: int = 2) -> dict:
+    """On a run's joint positions ``qs``: the full-frame render alone, and the loop's render
+    (``Simulation.capture`` on the search windows predicted from the previous frame, as the
+    loop does) by each of ``routes``, each on its own simulation over all the poses, in
+    ``rounds`` rounds of alternating order (the least time of each kept: the machine is
+    shared); then the extraction alone on the full frames in order. ms per frame, and the
+    share of the pixels each route read back."""
     from vs_mujoco.servo.loop import next_windows
 
     colors = [t.color for t in scene.targets]
-    win, prev, t, px = None, None, 0.0, 0
-    for q, img in zip(qs, images, strict=True):
-        sim.set_q(q)
-        t0 = time.perf_counter()
-        shot = sim.capture(win)
-        t += time.perf_counter() - t0
-        px += shot.rendered_px
-        dets = detect_targets(img, scene.targets, windows=win)
-        win = next_windows(prev, dets, img.shape, colors)
-        prev = dets
-    return {"seconds": t / len(qs), "pixels": px / (len(qs) * images[0].shape[0]
-                                                     * images[0].shape[1])}
+    images, wins, win, prev = [], [], None, None
+    with Simulation(with_route(scene, "full")) as sim:
+        for q in qs:
+            sim.set_q(q)
+            img = sim.render_camera().copy()
+            images.append(img)
+            wins.append(win)
+            dets = detect_targets(img, scene.targets, windows=win)
+            win = next_windows(prev, dets, img.shape, colors)
+            prev = dets
+    H, W = images[0].shape[:2]
+    order = ["full", *routes]
+    best = dict.fromkeys(order, float("inf"))
+    px = dict.fromkeys(order, 0)
+    for k in range(rounds):
+        for r in (order if k % 2 == 0 else order[::-1]):
+            with Simulation(with_route(scene, r)) as sim:
+                sim.render_camera()  # the first call sets up the context
+                t, n = 0.0, 0
+                for q, w in zip(qs, wins, strict=True):
+                    sim.set_q(q)
+                    t0 = time.perf_counter()
+                    n += sim.capture(None if r == "full" else w).rendered_px
+                    t += time.perf_counter() - t0
+            best[r], px[r] = min(best[r], t), n
+    out = {"full_render_ms": 1000 * best["full"] / len(qs),
+           "extraction_only_ms": 1000 * extraction_alone(scene, images)}
+    for r in routes:
+        out[f"{r}_render_ms"] = 1000 * best[r] / len(qs)
+        out[f"{r}_share_of_pixels"] = px[r] / (len(qs) * H * W)
+    return out
 
 
-def render_cost_fit(scene, repeats: int = 15) -> dict:
-    """The windowed render's cost model measured: the median time [ms] of one render call
-    of boxes anchored at the image's bottom-left corner, from one tile to the whole image,
-    and the straight line through them (fixed part [ms], per pixel [ns]; their ratio is the
-    call overhead in pixels, ``CALL_COST_PX`` of vs_mujoco.sim.windowed)."""
+def render_cost_fit(scene, route: str, poses: int = 12, boxes: int = 8, repeats: int = 5
+                    ) -> dict:
+    """The windowed render's cost model measured for ``route``: random boxes at ``poses``
+    poses between the views, each rendered alone (``Simulation.render_boxes``, the geoms it
+    cannot show left out) ``repeats`` times, the least time kept (the machine is shared);
+    least squares of the time against [1, the route's area of the box, the target and
+    obstacle geoms drawn]: the fixed part [ms], per pixel [ns] and per geom [ms], and the
+    call and geom costs in pixels (``RenderCost`` of vs_mujoco.sim.windowed)."""
+    from vs_mujoco.sim.windowed import RenderCost
+
+    scene = with_route(scene, route)
     kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
     views = resolve_views(scene, kin)
     intr = scene.camera.intrinsics
     H, W = intr.height, intr.width
-    sizes = [(64, 64), (128, 128), (256, 192), (384, 320), (512, 448), (W, H)]
-    area, ms = [], []
+    cost = RenderCost.for_route(route)
+    rng = np.random.default_rng(0)
+    rows, ms = [], []
     with Simulation(scene) as sim:
-        sim.set_q(0.5 * (views.q_initial + views.q_desired))
-        for w, h in sizes:
-            box = (0, H - h, w, H)
-            ts = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                sim.render_boxes([box])
-                ts.append(time.perf_counter() - t0)
-            area.append(w * h)
-            ms.append(1000 * float(np.median(ts)))
-    slope, fixed = np.polyfit(area, ms, 1)
-    return {"box_px": area, "ms": ms, "fixed_ms": float(fixed), "ns_per_px": 1e6 * slope,
-            "call_cost_px": float(fixed / slope) if slope > 0 else float("inf"),
-            "call_cost_px_used": CALL_COST_PX}
+        used = sim.render_cost
+        for a in np.linspace(0, 1, poses):
+            sim.set_q((1 - a) * views.q_initial + a * views.q_desired)
+            sim.culling.update(sim.data, sim.camera_pose())
+            for _ in range(boxes):
+                w, h = int(rng.integers(16, W * 5 // 8)), int(rng.integers(16, H * 2 // 3))
+                x0, y0 = int(rng.integers(0, W - w)), int(rng.integers(0, H - h))
+                box = (x0, y0, x0 + w, y0 + h)
+                best = float("inf")
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    sim.render_boxes([box])
+                    best = min(best, time.perf_counter() - t0)
+                rows.append([1.0, cost.area(box, (H, W)), sim.culling.count(box)])
+                ms.append(1000 * best)
+    A, y = np.array(rows), np.array(ms)
+    (fixed, per_px, per_geom), *_ = np.linalg.lstsq(A, y, rcond=None)
+    fit = A @ np.array([fixed, per_px, per_geom])
+    return {"route": route, "samples": len(y), "fixed_ms": float(fixed),
+            "ns_per_px": 1e6 * float(per_px), "ms_per_geom": float(per_geom),
+            "residual_ms_rms": float(np.sqrt(np.mean((y - fit) ** 2))),
+            "call_cost_px": float(fixed / per_px) if per_px > 0 else float("inf"),
+            "geom_cost_px": float(per_geom / per_px) if per_px > 0 else float("inf"),
+            "used": {"call_px": used.call_px, "geom_px": used.geom_px}}
 
 
 def extraction_alone(scene, images) -> float:
@@ -325,6 +375,22 @@ def vvs_cost(name: str) -> dict:
             "iterations_median": float(np.median([r.iterations for r in runs]))}
 
 
+def markdown(res: dict) -> str:
+    """The loop's table: one column per scene, resolution and route; ms per frame."""
+    cols = [(key, r, v) for key, e in res["loop"].items() for r, v in e["by_route"].items()]
+    md = ["| ms per frame | " + " | ".join(f"{k} [{r}]" for k, r, _ in cols) + " |",
+          "|---|" + "---|" * len(cols)]
+    for k in cols[0][2]["stage_ms"]:
+        md.append(f"| {k} | " + " | ".join(f"{v['stage_ms'][k]:.2f}" for *_, v in cols) + " |")
+    md.append("| full render alone | " + " | ".join(
+        f"{res['loop'][k]['full_render_ms']:.2f}" for k, *_ in cols) + " |")
+    md.append("| whole loop (frames/s) | " + " | ".join(f"{v['loop_fps']:.1f}"
+                                                      for *_, v in cols) + " |")
+    md.append("| loop / full render alone | " + " | ".join(f"{v['loop_over_render']:.2f}"
+                                                          for *_, v in cols) + " |")
+    return "\n".join(md) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=150)
@@ -334,6 +400,10 @@ def main() -> None:
                     "(0: skip)")
     ap.add_argument("--loop-only", action="store_true", help="skip multisampling, planning "
                     "and VVS")
+    ap.add_argument("--routes", default="exact,frustum,full", help="the windowed-render "
+                    "routes the loop is timed with (camera.render_window), comma-separated")
+    ap.add_argument("--rounds", type=int, default=2, help="loop runs per route, the routes "
+                    "interleaved")
     ap.add_argument("--out", default="out/bench")
     a = ap.parse_args()
     out = Path(a.out)
@@ -346,33 +416,50 @@ def main() -> None:
            "renderer": gl, "load_average_at_start": list(__import__("os").getloadavg())}
     print(f"machine: {res['machine']}; load average {res['load_average_at_start']}")
     res["loop"] = {}
+    routes = tuple(a.routes.split(","))
+    windowed_routes = [r for r in routes if r != "full"]
     for name in ("three_spheres", "two_circles"):
         sc = base if name == "three_spheres" else load_scene(ROOT / "scenes" / f"{name}.toml")
         for w, h in ((800, 600), (640, 480)):
+            scene = scaled(sc, w, h)
             # two_circles to its end (its plan's execution check needs the scene's time limit)
-            r = loop_cost(scaled(sc, w, h), a.frames if name == "three_spheres" else 0)
+            frames = a.frames if name == "three_spheres" else 0
+            runs: dict[str, list[dict]] = {r: [] for r in routes}
+            for k in range(a.rounds):  # the routes interleaved, their order alternating
+                for r in (routes if k % 2 == 0 else routes[::-1]):
+                    runs[r].append(loop_cost(scene, frames, r))
+            qs = runs[routes[0]][0]["q"]
+            entry = render_alone(scene, qs, windowed_routes)
+            entry["by_route"] = {r: loop_summary(v, entry["full_render_ms"])
+                                 for r, v in runs.items()}
             key = f"{w}x{h}" if name == "three_spheres" else f"{name} {w}x{h}"
-            res["loop"][key] = r
-            print(f"loop {name} {w}x{h}: {r['loop_fps']:.1f} frames/s ({r['loop_ms']:.1f} ms), "
-                  f"full render alone {r['render_only_ms']:.1f} ms, windowed render alone "
-                  f"{r['windowed_render_only_ms']:.1f} ms "
-                  f"({100 * r['windowed_share_of_pixels']:.0f} % of the pixels), "
-                  f"loop/full render {r['loop_over_render']:.2f}; per stage "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_ms"].items()) + " ms; "
-                  f"extraction alone {r['extraction_only_ms']:.2f} ms; the loop's renders "
-                  f"{r['loop_render_kinds']}")
-    res["render_cost"] = render_cost_fit(scaled(base, 800, 600))
-    rc = res["render_cost"]
-    print(f"windowed render cost, 800x600: {rc['fixed_ms']:.2f} ms + {rc['ns_per_px']:.1f} ns "
-          f"per framebuffer px: a call costs {rc['call_cost_px']:.0f} px (the model uses "
-          f"{rc['call_cost_px_used']})")
+            res["loop"][key] = entry
+            print(f"{name} {w}x{h}: full render alone {entry['full_render_ms']:.2f} ms, "
+                  + ", ".join(f"{r} render alone {entry[f'{r}_render_ms']:.2f} ms "
+                              f"({100 * entry[f'{r}_share_of_pixels']:.0f} % of the pixels)"
+                              for r in windowed_routes)
+                  + f"; extraction alone {entry['extraction_only_ms']:.2f} ms")
+            for r, v in entry["by_route"].items():
+                print(f"  loop [{r}]: {v['loop_fps']:.1f} frames/s (rounds "
+                      + ", ".join(f"{x:.1f}" for x in v["loop_fps_rounds"])
+                      + f"), loop/full render {v['loop_over_render']:.2f}; per stage "
+                      + ", ".join(f"{k} {x:.2f}" for k, x in v["stage_ms"].items())
+                      + f" ms; renders {v['loop_render_kinds']}; {v['status']}")
+    for route in windowed_routes:
+        rc = res.setdefault("render_cost", {})[route] = render_cost_fit(
+            scaled(base, 800, 600), route)
+        print(f"render cost [{route}], 800x600, {rc['samples']} boxes: {rc['fixed_ms']:.2f} ms "
+              f"+ {rc['ns_per_px']:.1f} ns per px + {rc['ms_per_geom']:.2f} ms per target "
+              f"geom (rms residual {rc['residual_ms_rms']:.2f} ms): a call costs "
+              f"{rc['call_cost_px']:.0f} px, a geom {rc['geom_cost_px']:.0f} px (the model "
+              f"uses {rc['used']['call_px']:.0f} and {rc['used']['geom_px']:.0f})")
     res["floor"] = render_floor(scaled(base, 800, 600))
     f = res["floor"]
     print(f"render 800x600, 60 poses between the views: as in the loop "
           f"{f['loop_render_ms']:.2f} ms; nothing drawn {f['nothing_ms']:.2f}, the floor alone "
           f"{f['floor_only_ms']:.2f}, the targets alone {f['targets_only_ms']:.2f} ms")
     v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
-    res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]
+    res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]  # the scene's own route
     print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "
           f"({v['fps_including_video_close']:.1f} over the whole run_pipeline call: "
           "estimation, planning and the encoding's last frames included)")
@@ -387,7 +474,8 @@ def main() -> None:
               f"{sw['runs']} runs, 320 x 240, 2 jobs, {sw['wall_s']:.0f} s)")
     if a.loop_only:
         (out / "benchmark.json").write_text(json.dumps(res, indent=2) + "\n")
-        print(f"wrote {out}/benchmark.json")
+        (out / "benchmark.md").write_text(markdown(res))
+        print(f"wrote {out}/benchmark.json, benchmark.md")
         return
     res["multisample"] = multisample_gain(base)
     for k, v in res["multisample"].items():
@@ -406,16 +494,7 @@ def main() -> None:
         print(f"vvs {n}: {v['total_s_with_render']:.2f} s for {v['starts']} starts (with the "
               f"desired render), best {v['iterations_best']} iterations")
     (out / "benchmark.json").write_text(json.dumps(res, indent=2) + "\n")
-    md = ["| stage (ms per frame) | " + " | ".join(res["loop"]) + " |",
-          "|---|" + "---|" * len(res["loop"])]
-    for k in next(iter(res["loop"].values()))["stage_ms"]:
-        md.append(f"| {k} | " + " | ".join(f"{v['stage_ms'][k]:.2f}" for v in
-                                          res["loop"].values()) + " |")
-    md.append("| whole loop (frames/s) | " + " | ".join(f"{v['loop_fps']:.1f}" for v in
-                                                      res["loop"].values()) + " |")
-    md.append("| loop / render alone | " + " | ".join(f"{v['loop_over_render']:.2f}" for v in
-                                                     res["loop"].values()) + " |")
-    (out / "benchmark.md").write_text("\n".join(md) + "\n")
+    (out / "benchmark.md").write_text(markdown(res))
     print(f"wrote {out}/benchmark.json, benchmark.md")
 
 

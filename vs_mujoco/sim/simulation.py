@@ -206,7 +206,7 @@ class Simulation:
         route = "frustum" if self.window_route == "frustum" else "exact"
         self._windowed = WindowRenderer(self._renderer, (int(g.offwidth), int(g.offheight)),
                                         route)
-        self.render_cost = RenderCost(route=route)
+        self.render_cost = RenderCost.for_route(route)
         self.culling = GeomCulling(self.model, intr, (ARM_GROUP, VISUAL_GROUP))
         self._gl_strings: dict[str, str] | None = None
         self._camera_option = mujoco.MjvOption()

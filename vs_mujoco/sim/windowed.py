@@ -47,7 +47,8 @@ from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.perception.windows import Box, union_box
 from vs_mujoco.scene.settings import RENDER_WINDOWS
 
-__all__ = ["CALL_COST_PX", "FRUSTUM_BOUND_PX", "GEOM_COST_PX", "KEEP_AREA_FACTOR",
+__all__ = ["CALL_COST_PX", "FRUSTUM_BOUND_PX", "FRUSTUM_CALL_COST_PX", "FRUSTUM_GEOM_COST_PX",
+           "GEOM_COST_PX", "KEEP_AREA_FACTOR",
            "RENDER_KINDS", "SOFTWARE_RENDERERS", "TILE_PX", "WINDOW_ROUTES", "CameraFrame",
            "RenderCost", "WindowRenderer", "anchored_area_px", "choose_boxes",
            "framebuffer_size", "frustum_normals", "is_software_renderer", "narrow_frustum",
@@ -61,13 +62,16 @@ TILE_PX = 64
 #: a framebuffer is kept for a smaller box while its area is at most this many times the
 #: box's framebuffer (:func:`framebuffer_size`)
 KEEP_AREA_FACTOR = 1.5
-#: the fixed cost of one render call (scene upload, state set-up, the clear, the floor's
-#: vertex work), in the cost of framebuffer pixels (fitted by ``scripts/benchmark.py``'s
-#: ``render_cost`` section: 800 x 600, Mesa llvmpipe, 2 cores)
-CALL_COST_PX = 80_000
-#: the cost of drawing one target or obstacle geom in a call (its vertex work: a sphere of
-#: the hand camera's tessellation has thousands of triangles), in framebuffer pixels
-GEOM_COST_PX = 0
+#: the fixed cost of one render call of the ``"exact"`` route (scene upload, state set-up,
+#: the clear, the floor's vertex work), in the cost of framebuffer pixels; fitted by
+#: ``scripts/benchmark.py``'s ``render_cost`` section (800 x 600, Mesa llvmpipe, 2 cores)
+CALL_COST_PX = 50_000
+#: the cost of drawing one target or obstacle geom in an ``"exact"`` call (its vertex work:
+#: a sphere of the hand camera's tessellation has thousands of triangles), in pixels
+GEOM_COST_PX = 30_000
+#: the same two for the ``"frustum"`` route (same fit)
+FRUSTUM_CALL_COST_PX = 57_000
+FRUSTUM_GEOM_COST_PX = 70_000
 #: the largest change [px] the ``"frustum"`` route makes to a detection against the full
 #: frame's: of an ellipse's centroid, and of the square root of each of its second moments
 #: (mu20, mu11, mu02 as signed square roots; the features the controller uses), on every
@@ -123,6 +127,13 @@ class RenderCost:
     call_px: float = CALL_COST_PX
     geom_px: float = GEOM_COST_PX
     route: str = "exact"
+
+    @classmethod
+    def for_route(cls, route: str) -> RenderCost:
+        """The fitted costs of ``route`` (``"exact"`` or ``"frustum"``)."""
+        if route == "frustum":
+            return cls(FRUSTUM_CALL_COST_PX, FRUSTUM_GEOM_COST_PX, route)
+        return cls(CALL_COST_PX, GEOM_COST_PX, route)
 
     def area(self, box: Box, shape: tuple[int, ...]) -> int:
         return (viewport_area_px if self.route == "frustum" else anchored_area_px)(box, shape)
