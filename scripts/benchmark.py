@@ -2,16 +2,21 @@
 table. Benchmarks are scripts: no test asserts a time.
 
 * Per camera frame, for the three-sphere and the two-circle scenes at 800 x 600 and
-  640 x 480 (intrinsics scaled): render, feature extraction, control (features, interaction
-  matrix, Jacobian, least squares), physics between frames, the run record; the whole loop
-  in frames per second; the loop's time over the full-frame render's alone (measured in the
-  same run: the machine-independent figure). Measured on a real closed-loop run (planned, no
-  video) of ``--frames`` frames (two_circles: to its end), and what the loop rendered (full
-  frames, windows).
-* The floor: the full-frame render alone, the windowed render alone (the loop's
-  ``Simulation.capture`` on its own windows) and the extraction alone on the loop's images,
-  and the render split (nothing drawn, the floor alone, the targets alone) at 800 x 600.
-* The windowed render's cost model: one call's time against its framebuffer's pixels.
+  640 x 480 (intrinsics scaled), with each windowed-render route of ``--routes``
+  (``camera.render_window``: exact, frustum, full), ``--rounds`` runs each, the routes
+  interleaved in alternating order: render, feature extraction, control (features,
+  interaction matrix, Jacobian, least squares), physics between frames, the run record; the
+  whole loop in frames per second (median over rounds, and each round's); the loop's time
+  over the full-frame render's alone (measured in the same run: the machine-independent
+  figure). Measured on a real closed-loop run (planned, no video) of ``--frames`` frames
+  (two_circles: to its end), and what the loop rendered (full frames, windows).
+* The floor, on the first run's poses: the full-frame render alone and each route's
+  windowed render alone (``Simulation.capture`` on the windows the loop predicts), each on
+  its own simulation over all the poses, two rounds in alternating order, the least kept;
+  the extraction alone on the full frames; and the render split (nothing drawn, the floor
+  alone, the targets alone) at 800 x 600.
+* The windowed render's cost model, per route: one call's least time (of 5) for 96 random
+  boxes at 12 poses, fitted to [1, pixels, target geoms drawn] (``RenderCost``).
 * Render with 4x multisampling: its cost and what it buys in feature accuracy (largest
   centroid error against the analytic projection over the run's poses).
 * Planning time for both paper scenes (``--repeats`` runs) and for random scenes.
@@ -27,7 +32,8 @@ The stage times include ``evaluation``: ground truth and margins computed after 
 (not part of the loop's frames per second).
 
     python scripts/benchmark.py [--frames 150] [--repeats 5] [--random 10] [--sweep 12]
-                                [--loop-only] [--out out/bench]
+                                [--routes exact,frustum,full] [--rounds 2] [--loop-only]
+                                [--out out/bench]
 """
 
 from __future__ import annotations

@@ -1,12 +1,15 @@
 """Compare two output folders of vs-mujoco runs, sweeps or compares, timings aside.
 
-    python scripts/same_results.py OUT_A OUT_B [--atol 1e-12]
+    python scripts/same_results.py OUT_A OUT_B [--atol 1e-12] [--summary]
 
 Every ``result.json`` under OUT_A is compared with the file at the same relative path under
 OUT_B: every key equal (numbers to ``--atol``) except the wall-clock timings, the version and
 the scene file's absolute path; every ``trajectory.npz`` array to ``--atol``; every
 ``sweep.csv`` row equal apart from its timing columns. Prints one line per difference and a
-count; exits 1 if anything differs or a file is missing on one side.
+count; exits 1 if anything differs or a file is missing on one side. ``--summary`` also prints,
+per run, its status, frames, simulated time and final image error on both sides, and the
+largest difference of the measured features (``trajectory.npz``, px) where the two runs have
+as many frames.
 """
 
 from __future__ import annotations
@@ -88,12 +91,42 @@ def compare(a: Path, b: Path, atol: float) -> list[str]:
     return out
 
 
+#: the numbers of a run that ``--summary`` prints side by side
+SUMMARY_KEYS = ("status", "frames", "simulated_time_s", "final_error_px")
+
+
+def summary(a: Path, b: Path) -> list[str]:
+    """One line per ``result.json`` under ``a``: its :data:`SUMMARY_KEYS` under ``a`` and
+    ``b``, and the largest difference [px] of the measured features frame by frame."""
+    out = []
+    for fa in sorted(a.rglob("result.json")):
+        rel = fa.relative_to(a)
+        fb = b / rel
+        if not fb.is_file():
+            continue
+        ra, rb = json.loads(fa.read_text()), json.loads(fb.read_text())
+        cells = [f"{k} {ra.get(k)!r} / {rb.get(k)!r}" for k in SUMMARY_KEYS]
+        ta, tb = fa.with_name("trajectory.npz"), fb.with_name("trajectory.npz")
+        if ta.is_file() and tb.is_file():
+            xa = np.load(ta)["features_measured_px"]
+            xb = np.load(tb)["features_measured_px"]
+            if xa.shape == xb.shape and xa.size:
+                cells.append(f"features {float(np.nanmax(np.abs(xa - xb))):.3g} px apart at most")
+        out.append(f"{rel.parent}: " + "; ".join(cells))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("a", type=Path)
     ap.add_argument("b", type=Path)
     ap.add_argument("--atol", type=float, default=1e-12)
+    ap.add_argument("--summary", action="store_true", help="also print each run's status, "
+                    "frames, time and final error on both sides")
     args = ap.parse_args()
+    if args.summary:
+        for line in summary(args.a, args.b):
+            print(line)
     diffs = compare(args.a, args.b, args.atol)
     for d in diffs:
         print(d)

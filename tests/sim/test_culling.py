@@ -59,13 +59,18 @@ def _camera_scene(sim):
     return scn
 
 
-def test_a_box_around_one_sphere_draws_the_floor_and_that_sphere(spheres_sim, sphere_poses):
+def test_a_box_around_one_sphere_draws_the_floor_and_that_sphere(spheres_scene, sphere_poses):
     """A box grown 10 px about one sphere's measured ellipse, far from the others: its call
     keeps the floor and that sphere only, and its pixels are the full frame's."""
+    import dataclasses
+
     from vs_mujoco.perception.extraction import detect_targets
     from vs_mujoco.perception.windows import ellipse_box, union_box
+    from vs_mujoco.sim.simulation import Simulation
 
-    sim, scene = spheres_sim
+    scene = spheres_scene
+    sim = Simulation(dataclasses.replace(scene, camera=dataclasses.replace(
+        scene.camera, render_window="exact")))  # the box's pixels are the full frame's
     seen = 0
     for q in sphere_poses:
         sim.set_q(q)
@@ -89,5 +94,5 @@ def test_a_box_around_one_sphere_draws_the_floor_and_that_sphere(spheres_sim, sp
             seen += 1
         if seen >= 5:
             break
+    sim.close()
     assert seen >= 5
-    sim.set_q(scene.initial_q)

@@ -20,6 +20,37 @@ from vs_mujoco.sim.windowed import (
 SHAPE = (600, 800, 3)
 
 
+def _exact_sim(scene):
+    """A simulation of ``scene`` whose windows are rendered by the exact route."""
+    from vs_mujoco.sim.simulation import Simulation
+
+    return Simulation(dataclasses.replace(scene, camera=dataclasses.replace(
+        scene.camera, render_window="exact")))
+
+
+@pytest.fixture(scope="module")
+def exact_circles(circles_scene):
+    with _exact_sim(circles_scene) as sim:
+        yield sim, circles_scene
+
+
+@pytest.fixture(scope="module")
+def exact_spheres(spheres_scene):
+    with _exact_sim(spheres_scene) as sim:
+        yield sim, spheres_scene
+
+
+@pytest.fixture(scope="module")
+def exact_quick():
+    from conftest import SCENES
+
+    from vs_mujoco.scene.loader import load_scene
+
+    scene = load_scene(SCENES / "quick.toml")
+    with _exact_sim(scene) as sim:
+        yield sim, scene
+
+
 # -- the cost model's arithmetic ----------------------------------------------------------
 def test_framebuffer_is_anchored_at_the_bottom_left_and_rounded_to_tiles():
     # x1 = 100 -> 128; H - y0 = 600 - 500 = 100 -> 128
@@ -141,14 +172,14 @@ def _run_frames(sim, scene, poses):
 
 
 @pytest.mark.parametrize("which", ["circles", "spheres"])
-def test_windowed_frames_equal_the_full_frame_along_the_paper_scenes(which, circles_sim,
-                                                                      spheres_sim,
+def test_windowed_frames_equal_the_full_frame_along_the_paper_scenes(which, exact_circles,
+                                                                      exact_spheres,
                                                                       circle_poses,
                                                                       sphere_poses):
     """The poses between the views of each paper scene, with the windows the loop
     predicts from the previous pose: each rendered box equals the full frame's crop, bit for
     bit, and the detections in it are the full frame's."""
-    sim, scene = circles_sim if which == "circles" else spheres_sim
+    sim, scene = exact_circles if which == "circles" else exact_spheres
     poses = circle_poses if which == "circles" else sphere_poses
     kinds = []
     for q, win in _run_frames(sim, scene, poses):
@@ -165,8 +196,8 @@ def test_windowed_frames_equal_the_full_frame_along_the_paper_scenes(which, circ
     sim.set_q(scene.initial_q)
 
 
-def test_boxes_at_the_image_border_and_across_it(spheres_sim, sphere_poses):
-    sim, scene = spheres_sim
+def test_boxes_at_the_image_border_and_across_it(exact_spheres, sphere_poses):
+    sim, scene = exact_spheres
     sim.set_q(sphere_poses[10])
     _assert_boxes_equal_full(sim, [(0, 0, 97, 61), (700, 530, 800, 600), (0, 300, 800, 600),
                                    (383, 0, 800, 1), (0, 599, 5, 600)])
@@ -185,10 +216,10 @@ def _poses_with_the_arm_near_view(sim, seed, tries=300):
             yield q
 
 
-def test_boxes_with_an_arm_link_in_view(quick_sim):
+def test_boxes_with_an_arm_link_in_view(exact_quick):
     """Random joints where a link of the arm shows (its box test keeps it in the render):
     boxes over the whole image, in tiles, equal the full frame."""
-    sim, scene = quick_sim
+    sim, scene = exact_quick
     H, W = sim.sensor.render_intrinsics.height, sim.sensor.render_intrinsics.width
     tiles = [(x, y, min(x + 70, W), min(y + 50, H)) for x in range(0, W, 70)
              for y in range(0, H, 50)]
@@ -206,7 +237,7 @@ def test_multisampled_windows_equal_the_full_frame(spheres_scene, sphere_poses):
     from vs_mujoco.sim.simulation import Simulation
 
     sc = dataclasses.replace(spheres_scene, camera=dataclasses.replace(
-        spheres_scene.camera, multisample=True))
+        spheres_scene.camera, multisample=True, render_window="exact"))
     with Simulation(sc) as sim:
         sim.set_q(sphere_poses[20])
         _assert_boxes_equal_full(sim, [(120, 80, 420, 330), (500, 10, 790, 200)])
@@ -229,11 +260,11 @@ def test_sensor_models_take_the_full_frame(spheres_scene, sphere_poses, camera):
         np.testing.assert_array_equal(shot.image, b.render_camera())
 
 
-def test_a_target_out_of_its_window_is_found_by_the_full_frame(spheres_sim, sphere_poses):
+def test_a_target_out_of_its_window_is_found_by_the_full_frame(exact_spheres, sphere_poses):
     """Windows predicted at one pose, the image taken 20 poses later (the targets far from
     them): the whole-image search renders the full frame and gives the full frame's
     detections."""
-    sim, scene = spheres_sim
+    sim, scene = exact_spheres
     colors = [t.color for t in scene.targets]
     sim.set_q(sphere_poses[0])
     dets = detect_targets(sim.render_camera(), scene.targets)
@@ -274,14 +305,14 @@ def test_the_video_camera_view_renders_the_simulation_frame(spheres_sim, sphere_
     sim.set_q(scene.initial_q)
 
 
-def test_the_arm_is_left_out_of_boxes_it_cannot_reach(quick_sim):
+def test_the_arm_is_left_out_of_boxes_it_cannot_reach(exact_quick):
     """Joints where a link may be in view: a box whose frustum holds none of the arm's
     bounding boxes renders without the arm, and every box still equals the full frame's
     crop (the tiles of test_boxes_with_an_arm_link_in_view); the frustum of the whole image
     is the box (0, 0, W, H)'s."""
     from vs_mujoco.sim.windowed import frustum_normals
 
-    sim, scene = quick_sim
+    sim, scene = exact_quick
     intr = sim.sensor.render_intrinsics
     np.testing.assert_array_equal(frustum_normals(intr),
                                   frustum_normals(intr, box=(0, 0, intr.width, intr.height)))

@@ -13,11 +13,12 @@ back. A narrowed frustum, or a viewport shifted by the box's corner, changes the
 arithmetic and flips single edge pixels; this route does not (measured against the full
 frame's crop in ``tests/sim/test_windowed.py``).
 
-``"frustum"``: the GL camera's frustum narrowed to the box (:func:`narrow_frustum`) and
-the box rendered into a viewport of its own size at the framebuffer's origin. Only the box's
-pixels are cleared and shaded, wherever it lies; the vertex arithmetic differs from the full
-frame's, so single edge pixels may flip (the bound on what that does to the detections:
-:data:`FRUSTUM_BOUND_PX`, tested on every frame of the paper scenes).
+``"frustum"`` (the default): the GL camera's frustum narrowed to the box
+(:func:`narrow_frustum`) and the box rendered into a viewport of its own size at the
+framebuffer's origin. Only the box's pixels are cleared and shaded, wherever it lies; the
+vertex arithmetic differs from the full frame's, so single edge pixels may flip (the bound
+on what that does to the detections: :data:`FRUSTUM_BOUND_PX`, tested on every frame of the
+paper scenes).
 
 Each call draws only the geoms that may show in its box (the caller's ``keep``: targets and
 obstacles whose bounding sphere misses the box's frustum are left out; exact, as the scene
