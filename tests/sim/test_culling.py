@@ -96,3 +96,28 @@ def test_a_box_around_one_sphere_draws_the_floor_and_that_sphere(spheres_scene, 
             break
     sim.close()
     assert seen >= 5
+
+
+def test_tiles_cutting_through_the_targets_equal_the_full_frame(spheres_scene, sphere_poses):
+    """The image in 70 x 50 tiles, one call each (exact route): every tile, with the targets
+    its call leaves out, equals the full frame's crop, and some tiles leave a target out
+    while others hold part of one."""
+    import dataclasses
+
+    from vs_mujoco.sim.simulation import Simulation
+
+    scene = spheres_scene
+    W, H = scene.camera.intrinsics.width, scene.camera.intrinsics.height
+    tiles = [(x, y, min(x + 70, W), min(y + 50, H)) for x in range(0, W, 70)
+             for y in range(0, H, 50)]
+    counts = set()
+    with Simulation(dataclasses.replace(scene, camera=dataclasses.replace(
+            scene.camera, render_window="exact"))) as sim:
+        for q in sphere_poses[:3]:
+            sim.set_q(q)
+            full = sim.render_camera()
+            img, _ = sim.render_boxes(tiles)
+            np.testing.assert_array_equal(img, full)
+            sim.culling.update(sim.data, sim.camera_pose())
+            counts |= {sim.culling.count(t) for t in tiles}
+    assert 0 in counts and max(counts) >= 1
