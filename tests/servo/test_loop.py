@@ -205,17 +205,17 @@ def _raise_at(fn, frame):
 
 
 def test_windowed_extraction_matches_the_whole_image_on_every_frame():
-    """The loop searches each frame in a window predicted from the previous one; without
-    feature noise, the measured features of every frame equal a whole-image extraction of
-    the same frame re-rendered from the recorded joints."""
+    """The loop searches each frame in a window predicted from the previous one, rendered by
+    the exact route; without feature noise, the measured features of every frame equal a
+    whole-image extraction of the same frame re-rendered from the recorded joints."""
     import dataclasses
 
     from vs_mujoco.perception.extraction import detect_targets, measured_features
     from vs_mujoco.scene.settings import default_layout
 
     scene = load_scene(SCENES / "quick.toml")
-    scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera,
-                                                                  feature_noise_px=0.0))
+    scene = dataclasses.replace(scene, camera=dataclasses.replace(
+        scene.camera, feature_noise_px=0.0, render_window="exact"))  # every pixel the same
     with Simulation(scene) as sim:
         (res, _, _) = _run(sim, scene)
         assert res.status == Status.CONVERGED, res.message
