@@ -15,6 +15,7 @@ table. Benchmarks are scripts: no test asserts a time.
   its own simulation over all the poses, two rounds in alternating order, the least kept;
   the extraction alone on the full frames; and the render split (nothing drawn, the floor
   alone, the targets alone) at 800 x 600.
+* What the geom culling saves: one box per target with and without it, per route.
 * The windowed render's cost model, per route: one call's least time (of 5) for 96 random
   boxes at 12 poses, fitted to [1, pixels, target geoms drawn] (``RenderCost``).
 * Render with 4x multisampling: its cost and what it buys in feature accuracy (largest
@@ -210,6 +211,44 @@ def render_cost_fit(scene, route: str, poses: int = 12, boxes: int = 8, repeats:
             "call_cost_px": float(fixed / per_px) if per_px > 0 else float("inf"),
             "geom_cost_px": float(per_geom / per_px) if per_px > 0 else float("inf"),
             "used": {"call_px": used.call_px, "geom_px": used.geom_px}}
+
+
+def culling_gain(scene, n: int = 40, repeats: int = 3) -> dict:
+    """What leaving out the geoms a box cannot show saves: at ``n`` poses near the straight
+    path, one box per target (its ellipse grown by 12 px, one call each), rendered with the
+    culling and with every geom drawn, in alternating order, the least of ``repeats`` each;
+    the median over the poses [ms per frame], for each windowed route."""
+    from vs_mujoco.perception.windows import ellipse_box
+    from vs_mujoco.studies.straight_path import poses_between
+
+    poses = poses_between(scene, n, 2)
+    out = {}
+    for route in ("exact", "frustum"):
+        t: dict[str, list[float]] = {"culled": [], "every_geom": []}
+        with Simulation(with_route(scene, route)) as sim:
+            culled = sim.culling.keep
+
+            def every(scn, boxes):
+                return [list(range(scn.ngeom))] * len(boxes)
+
+            for k, q in enumerate(poses):
+                sim.set_q(q)
+                full = sim.render_camera()
+                boxes = [b for b in (ellipse_box(d.ellipse_px, 12.0, full.shape)
+                                     for d in detect_targets(full, scene.targets)
+                                     if d.ellipse_px is not None) if b is not None]
+                for mode in (("culled", "every_geom") if k % 2 == 0
+                             else ("every_geom", "culled")):
+                    sim.culling.keep = culled if mode == "culled" else every
+                    best = float("inf")
+                    for _ in range(repeats):
+                        t0 = time.perf_counter()
+                        sim.render_boxes(boxes)
+                        best = min(best, time.perf_counter() - t0)
+                    t[mode].append(1000 * best)
+            sim.culling.keep = culled
+        out[route] = {k: float(np.median(v)) for k, v in t.items()} | {"poses": len(poses)}
+    return out
 
 
 def extraction_alone(scene, images) -> float:
@@ -459,6 +498,10 @@ def main() -> None:
               f"geom (rms residual {rc['residual_ms_rms']:.2f} ms): a call costs "
               f"{rc['call_cost_px']:.0f} px, a geom {rc['geom_cost_px']:.0f} px (the model "
               f"uses {rc['used']['call_px']:.0f} and {rc['used']['geom_px']:.0f})")
+    res["culling"] = culling_gain(scaled(base, 800, 600))
+    for route, v in res["culling"].items():
+        print(f"geom culling [{route}], 800x600, one box per target, {v['poses']} poses: "
+              f"{v['culled']:.2f} ms a frame, {v['every_geom']:.2f} ms with every geom drawn")
     res["floor"] = render_floor(scaled(base, 800, 600))
     f = res["floor"]
     print(f"render 800x600, 60 poses between the views: as in the loop "
