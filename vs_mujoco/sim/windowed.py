@@ -67,8 +67,8 @@ KEEP_AREA_FACTOR = 1.5
 #: the clear, the floor's vertex work), in the cost of framebuffer pixels; fitted by
 #: ``scripts/benchmark.py``'s ``render_cost`` section (800 x 600, Mesa llvmpipe, 2 cores)
 CALL_COST_PX = 50_000
-#: the cost of drawing one target or obstacle geom in an ``"exact"`` call (its vertex work:
-#: a sphere of the hand camera's tessellation has thousands of triangles), in pixels
+#: the cost of one target or obstacle geom that shows in an ``"exact"`` call's box (its
+#: vertex work and its pixels: the fit's term per geom drawn), in framebuffer pixels
 GEOM_COST_PX = 30_000
 #: the same two for the ``"frustum"`` route (same fit)
 FRUSTUM_CALL_COST_PX = 57_000
