@@ -74,8 +74,10 @@ class CrackTable:
         # (owner, other), so that one label's cracks towards another are one slice, in that
         # order.
         nh, nv = len(hx), len(vx)
-        owner = np.concatenate([ha, hb, va, vb]).astype(np.int64)
-        other = np.concatenate([hb, ha, vb, va]).astype(np.int64)
+        owner = np.concatenate([ha, hb, va, vb]).astype(np.int16)
+        other = np.concatenate([hb, ha, vb, va]).astype(np.int16)
+        # int8 labels: the key lies in [-128 * 256, 127 * 256 + 255], an int16, whose stable
+        # sort is a radix sort (the same order as any stable sort, several times faster)
         key = owner * 256 + (other + 128)
         order = np.argsort(key, kind="stable")
         self._key = key[order]
