@@ -16,7 +16,11 @@ rr = pytest.importorskip("rerun")
 def recorded(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("rerun")
     rrd = tmp / "quick.rrd"
-    code = main(["run", str(SCENES / "quick.toml"), "--out", str(tmp / "run"), "--no-video",
+    # the exact window route: every pixel the loop extracts is the full frame's
+    scene = tmp / "quick.toml"
+    scene.write_text((SCENES / "quick.toml").read_text().replace(
+        "[camera]\n", '[camera]\nrender_window = "exact"\n', 1))
+    code = main(["run", str(scene), "--out", str(tmp / "run"), "--no-video",
                  "--quiet", "--rerun", str(rrd)])
     return code, tmp / "run", rrd
 
@@ -59,7 +63,8 @@ def test_recorded_images_are_the_loops(recorded):
 
     code, out, rrd = recorded
     tr = np.load(out / "trajectory.npz")
-    scene = load_scene(SCENES / "quick.toml")
+    scene = load_scene(out.parent / "quick.toml")
+    assert scene.camera.render_window == "exact"
     blobs = {}
     for ch in _chunks(rrd):
         if str(ch.entity_path) == "/world/camera/image":
