@@ -341,10 +341,11 @@ class Simulation:
 
     def renderer_strings(self) -> dict[str, str]:
         """The hand camera's OpenGL vendor, renderer and version strings
-        (:func:`~vs_mujoco.sim.windowed.renderer_strings`), read once."""
+        (:func:`~vs_mujoco.sim.windowed.renderer_strings`), read once, and the
+        ``window_route`` the loop's windows are rendered by (``camera.render_window``)."""
         if self._gl_strings is None:
             self._gl_strings = renderer_strings(self._renderer)
-        return dict(self._gl_strings)
+        return {**self._gl_strings, "window_route": self.window_route}
 
     def arm_may_be_in_view(self, box: Box | None = None) -> bool:
         """Whether some geom of the arm may show in the hand camera's image, or in its ``box``
