@@ -202,3 +202,48 @@ def wilson_bounds(k, n, z=1.959963984540054):
     c = (p + z * z / (2 * n)) / (1 + z * z / n)
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return c - h, c + h
+
+
+def stop_travel(v, a_max, dt):
+    """The distance [rad] a joint travels under the commands v, v - a dt, v - 2 a dt, ...
+    (each held dt s; the last positive one, then 0), summed command by command."""
+    travel, step = 0.0, a_max * dt
+    while v > 0.0:
+        travel += v * dt
+        v -= step
+    return travel
+
+
+def fastest_arrival_frames(distance, v_max, a_max, dt, tol=1e-6):
+    """The fewest commands (each held dt s) that take a joint at rest ``distance`` [rad] to
+    within ``tol`` of it and leave it able to stop there: velocities |v_i| <= v_max, changes
+    |v_i - v_(i-1)| <= a_max dt (from rest), every partial travel <= distance and the last
+    command <= a_max dt. Each N is a linear programme (maximise the travel); the smallest N
+    whose optimum reaches distance - tol."""
+    from scipy.optimize import linprog
+
+    for n in range(1, 10_000):
+        D = np.eye(n) - np.eye(n, k=-1)  # v_i - v_(i-1), v_(-1) = 0
+        A_ub = np.vstack([D, -D, np.tril(np.ones((n, n))) * dt])
+        b_ub = np.concatenate([np.full(2 * n, a_max * dt), np.full(n, distance)])
+        bounds = [(0.0, v_max)] * (n - 1) + [(0.0, min(v_max, a_max * dt))]
+        res = linprog(-np.full(n, dt), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        if res.status == 0 and -res.fun >= distance - tol:
+            return n
+    raise AssertionError("no arrival within 10000 frames")
+
+
+def stopping_speed_by_bisection(distance, a_max, dt):
+    """The largest v >= 0 with ``stop_travel(v) <= distance``, by bisection (n,) from
+    (n,) distances and limits."""
+    out = []
+    for d, a in zip(np.atleast_1d(distance), np.broadcast_to(a_max, np.shape(distance)),
+                    strict=True):
+        lo, hi = 0.0, 1.0
+        while stop_travel(hi, a, dt) <= d:
+            hi *= 2.0
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if stop_travel(mid, a, dt) <= d else (lo, mid)
+        out.append(lo)
+    return np.array(out)

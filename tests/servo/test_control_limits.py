@@ -55,10 +55,12 @@ def test_the_self_motion_never_slows_the_camera(spheres_scene):
     task = cmd.raw(J, twist, q)
     assert np.abs(task / kin.v_max).max() < 0.5  # the camera's part is well within limits
     # the posture rate: clipped to the fraction, then projected on the self-motion n
-    cmd.posture_rate = 100.0 * n
+    # (8 rad/s along n: beyond the velocity limits, within the speeds from which every
+    # joint can still stop at its position margin, so no joint is clamped)
+    cmd.posture_rate = 8.0 * n
     cap = POSTURE_RATE_FRACTION * kin.v_max
     np.testing.assert_allclose(cmd.raw(J, twist, q) - task,
-                               n * (n @ np.clip(100.0 * n, -cap, cap)), atol=1e-9)
+                               n * (n @ np.clip(8.0 * n, -cap, cap)), atol=1e-9)
     # ... and with the fraction lifted, a null part beyond the velocity limits
     cmd.posture_rate_fraction = 100.0
     assert np.abs(cmd.raw(J, twist, q) / kin.v_max).max() > 1.0

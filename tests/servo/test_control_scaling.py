@@ -21,10 +21,20 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
+from brute_force import stopping_speed_by_bisection
 from vs_mujoco.servo.control import JointCommand
 
 DT = 0.02
 GRID = np.linspace(0.0, 1.0, 20001)
+
+
+def _position_bounds(cmd, q, prev_v, dp):
+    """The position bounds [rad/s] from their definition: the largest speeds from which each
+    joint still stops at its margin braking at a_max per DT frame (by bisection on the
+    summed travel), never tighter than the acceleration window prev_v -+ a_max dp."""
+    hi = stopping_speed_by_bisection(cmd.q_upper - cmd.limit_margin - q, cmd.a_max, DT)
+    lo = -stopping_speed_by_bisection(q - cmd.q_lower - cmd.limit_margin, cmd.a_max, DT)
+    return np.minimum(lo, prev_v + cmd.a_max * dp), np.maximum(hi, prev_v - cmd.a_max * dp)
 
 
 class Limits:
@@ -32,8 +42,7 @@ class Limits:
 
     def __init__(self, cmd, q, prev_v, prev_a, dp):
         self.cmd, self.prev_v, self.prev_a, self.dp = cmd, prev_v, prev_a, dp
-        self.lo_p = np.minimum((cmd.q_lower + cmd.limit_margin - q) / DT, 0.0)
-        self.hi_p = np.maximum((cmd.q_upper - cmd.limit_margin - q) / DT, 0.0)
+        self.lo_p, self.hi_p = _position_bounds(cmd, q, prev_v, dp)
 
     def ok(self, U, which=("v", "p", "a", "j"), tol=1e-9):
         c, U = self.cmd, np.atleast_2d(U)
@@ -222,26 +231,29 @@ def _clamping_case(seed, n_over, first=None):
 @pytest.mark.parametrize("seed,n_over,first", [(0, 1, None), (1, 1, None), (2, 2, None),
                                                (3, 2, None), (4, 2, 0), (5, 2, 0)])
 def test_joints_past_their_position_bounds_are_held(seed, n_over, first):
-    """The joint whose raw command passes its position bound most is held (its velocity
-    zero) and ``last_locked`` names it, also where another is held after it; the command
-    keeps every position bound."""
+    """The joint whose raw command passes its position bound most is held at that bound
+    (braking towards its margin; the acceleration window here is wide) and ``last_locked``
+    names it, also where another is held after it; the command keeps every position
+    bound."""
     cmd, J, twist, q, joints = _clamping_case(seed, n_over, first)
     raw_t, raw_n = cmd.parts(J, twist, q)
     assert np.linalg.norm(raw_n) > 0.3 * np.linalg.norm(raw_t)  # the self-motion counts
-    lo_p = np.minimum((-2.5 + cmd.limit_margin - q) / DT, 0.0)
-    hi_p = np.maximum((2.5 - cmd.limit_margin - q) / DT, 0.0)
+    lo_p, hi_p = _position_bounds(cmd, q, np.zeros(7), DT)
     over = np.maximum(lo_p - (raw_t + raw_n), raw_t + raw_n - hi_p)
     assert np.sum(over > 0) == n_over and int(np.argmax(over)) == joints[0]
     out = cmd(J, twist, q, DT)
-    assert cmd.last_locked == joints[0]
-    assert abs(out[joints[0]]) < 1e-12
+    k = joints[0]
+    assert cmd.last_locked == k
+    bound = hi_p[k] if raw_t[k] + raw_n[k] > 0 else lo_p[k]
+    assert abs(bound) > 1e-3
+    assert out[k] == pytest.approx(cmd.last_scale * bound, abs=1e-12)
     assert np.all(out >= lo_p - 1e-12) and np.all(out <= hi_p + 1e-12)
 
 
-def test_the_position_bounds_hold_where_the_arm_cannot_brake_in_time():
-    """A joint moving fast towards its upper margin, with an acceleration limit too low to
-    stop it before: the command is still within the position bound (the step towards the
-    scaled command clipped to it)."""
+def test_where_the_arm_cannot_brake_in_time_the_acceleration_limit_holds():
+    """A joint moving fast towards its upper margin, closer to it than it can stop from (as
+    when the arm moved more than commanded): the position bound gives way to the
+    acceleration limit, and the joint brakes as hard as that allows."""
     cmd = JointCommand(q_lower=np.full(7, -2.5), q_upper=np.full(7, 2.5), v_max=np.full(7, 2.0),
                        a_max=np.full(7, 0.5), j_max=np.full(7, 1e3), posture=np.zeros(7))
     rng = np.random.default_rng(9)
@@ -251,9 +263,8 @@ def test_the_position_bounds_hold_where_the_arm_cannot_brake_in_time():
     v0[3] = 1.5
     cmd.reset(v0)
     out = cmd(J, np.zeros(6), q, DT)
-    hi = (2.5 - cmd.limit_margin - q[3]) / DT
-    assert out[3] <= hi + 1e-12
-    assert abs(out[3] - v0[3]) > cmd.a_max[3] * DT  # the acceleration bound gave way
+    assert out[3] == pytest.approx(v0[3] - cmd.a_max[3] * DT, abs=1e-12)
+    assert np.all(np.abs(out - v0) <= cmd.a_max * DT * (1 + 1e-12))
 
 
 def test_a_command_that_overflows_is_refused():

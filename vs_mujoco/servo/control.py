@@ -25,6 +25,7 @@ from vs_mujoco.exceptions import ControlError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.least_squares import pixel_weighted_solve
+from vs_mujoco.servo.joint_bounds import alpha_bounds, intersect, position_bounds
 
 __all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "NULL_TOL", "POSTURE_RATE_FRACTION",
            "SINGULAR_REGION", "JointCommand", "damped_pinv", "ibvs_twist", "null_projector"]
@@ -176,27 +177,34 @@ class JointCommand:
         self._prev_a = np.zeros(self.n)
 
     def raw(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
-            locked: np.ndarray | None = None) -> np.ndarray:
+            locked: np.ndarray | None = None, held: np.ndarray | None = None) -> np.ndarray:
         """DLS solution plus the null-space term, before any limit (n,).
 
         The damping grows near a singularity (:func:`damped_pinv`). ``locked`` (n,) bool:
-        joints held still (their Jacobian columns removed), the others doing the motion.
+        joints held at the velocities ``held`` (n,) [rad/s] (default 0: still), their Jacobian
+        columns removed and their motion's twist taken from the rest, which do the motion.
         """
-        task, null = self.parts(J, twist, q, locked)
+        task, null = self.parts(J, twist, q, locked, held)
         return task + null
 
     def parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
-              locked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+              locked: np.ndarray | None = None, held: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
         """The two parts (n,) of :meth:`raw`: the DLS solution for the twist (the camera's
-        motion) and the null-space term (the self-motion: the posture's pull and rate, and
-        the climb away from singular configurations)."""
+        motion; the locked joints' ``held`` velocities included) and the null-space term (the
+        self-motion: the posture's pull and rate, and the climb away from singular
+        configurations)."""
         if not (np.all(np.isfinite(J)) and np.all(np.isfinite(twist))
                 and np.all(np.isfinite(q))):
             which = "Jacobian" if not np.all(np.isfinite(J)) else (
                 "camera twist" if not np.all(np.isfinite(twist)) else "joint state")
             raise ControlError(f"non-finite {which}; nothing was commanded")
         Jf = J
+        fixed = np.zeros(self.n)
         if locked is not None and np.any(locked):
+            if held is not None:
+                fixed = np.where(locked, held, 0.0)
+                twist = twist - J @ fixed  # what the held joints move, the rest need not
             J = J * ~locked  # the locked joints' columns are zero
         J_pinv, smin = damped_pinv(J, self.damping)
         rng = self.q_upper - self.q_lower
@@ -215,7 +223,7 @@ class JointCommand:
         if locked is not None:
             z = np.where(locked, 0.0, z)
         N = null_projector(J) if self.exact_null_space else np.eye(self.n) - J_pinv @ J
-        return J_pinv @ twist, N @ z
+        return J_pinv @ twist + fixed, N @ z
 
     def _manipulability_gradient(self, J: np.ndarray, q: np.ndarray, h: float = 1e-5
                                  ) -> np.ndarray:
@@ -247,19 +255,23 @@ class JointCommand:
             ControlError: J, the twist or q is not finite, or the command came out non-finite.
         """
         dp = dt if dt_prev is None else dt_prev
-        # the position bounds [rad/s]: the joint velocities that reach the margins in dt (a
-        # joint already past its margin may stand still)
-        lo_p = np.minimum((self.q_lower + self.limit_margin - q) / dt, 0.0)
-        hi_p = np.maximum((self.q_upper - self.limit_margin - q) / dt, 0.0)
-        qt, qn = self._clamped_parts(J, twist, q, lo_p, hi_p)
+        # the position bounds [rad/s]: the joint velocities from which each joint can still
+        # stop at its margin at this period within its acceleration limit (a joint already
+        # past its margin may stand still), never tighter than the acceleration window
+        lo_p, hi_p = position_bounds(q, self.q_lower, self.q_upper, self.limit_margin,
+                                     self.a_max, dt, self._prev_v, dp)
+        qt, qn = self._clamped_parts(J, twist, q, lo_p, hi_p, dp)
         out = self._task_first(qt, qn, dp, lo_p, hi_p)
         return out if out is not None else self._scaled_whole(qt + qn, dp, lo_p, hi_p)
 
     def _clamped_parts(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray,
-                       lo_p: np.ndarray, hi_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                       lo_p: np.ndarray, hi_p: np.ndarray, dp: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
         """The two parts (n,) of the raw command (:meth:`parts`), joints clamped: a joint
         whose raw command passes its position bounds ``lo_p``, ``hi_p`` (n,) [rad/s] is held
-        (the one most over), and the command solved again with the others, up to
+        (the one most over) at the bound it passed, as far as the acceleration window over
+        ``dp`` s and the velocity limit allow (braking towards its margin; still at it), and
+        the command solved again with the others, up to
         ``MAX_LOCKED`` joints in turn, so that the camera keeps moving instead of stalling
         at the limits as a scaled whole command would (several joints may reach their
         margins together: on the Panda's large rolls, joints 5 and 7). ``last_locked``: the
@@ -272,6 +284,8 @@ class JointCommand:
         qd = qt + qn
         self.last_locked = -1
         locked = np.zeros(self.n, dtype=bool)
+        held = np.zeros(self.n)
+        reach = self.a_max * dp
         for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first
             over = np.maximum(lo_p - qd, qd - hi_p)
             over[locked] = 0.0
@@ -279,7 +293,10 @@ class JointCommand:
                 break
             k = int(np.argmax(over))
             locked[k] = True
-            qt, qn = self.parts(J, twist, q, locked)
+            edge = hi_p[k] if qd[k] > hi_p[k] else lo_p[k]
+            edge = np.clip(edge, self._prev_v[k] - reach[k], self._prev_v[k] + reach[k])
+            held[k] = np.clip(edge, -self.v_max[k], self.v_max[k])
+            qt, qn = self.parts(J, twist, q, locked, held)
             qd = qt + qn
             if self.last_locked < 0:
                 self.last_locked = k
@@ -295,16 +312,16 @@ class JointCommand:
         largest factor in [0, 1] that still keeps them (emitted); None if no alpha meets
         them all (``lo_p``, ``hi_p``: the position bounds [rad/s]). Task priority: a fast
         posture rate, where the planned branch changes quickly, never slows the camera."""
-        lo, hi = _intersect([(0.0, 1.0), *_alpha_bounds(qt, -self.v_max, self.v_max),
-                             *_alpha_bounds(qt, lo_p, hi_p), *self._rate_bounds(qt, dp)])
+        lo, hi = intersect([(0.0, 1.0), *alpha_bounds(qt, -self.v_max, self.v_max),
+                             *alpha_bounds(qt, lo_p, hi_p), *self._rate_bounds(qt, dp)])
         if lo > hi:
             return None
         alpha = float(np.clip(hi, 0.0, 1.0))
         base = alpha * qt
         (a0, a1), (j0, j1) = self._rate_windows(dp)
-        lo2, hi2 = _intersect([(0.0, 1.0)] + [
+        lo2, hi2 = intersect([(0.0, 1.0)] + [
             b for a, z in ((-self.v_max, self.v_max), (lo_p, hi_p), (a0, a1), (j0, j1))
-            for b in _alpha_bounds(qn, a - base, z - base)])
+            for b in alpha_bounds(qn, a - base, z - base)])
         out = base + (float(np.clip(hi2, 0.0, 1.0)) if lo2 <= hi2 else 0.0) * qn
         return self._emit(out, alpha, dp)
 
@@ -313,11 +330,11 @@ class JointCommand:
         """The whole raw command ``qd`` (n,) scaled by one factor into every limit, or a step
         from the previous command towards it (emitted)."""
         bounds = [(0.0, 1.0)]
-        bounds += _alpha_bounds(qd, -self.v_max, self.v_max)
-        bounds += _alpha_bounds(qd, lo_p, hi_p)
-        hard = _intersect(bounds)
+        bounds += alpha_bounds(qd, -self.v_max, self.v_max)
+        bounds += alpha_bounds(qd, lo_p, hi_p)
+        hard = intersect(bounds)
         soft = bounds + self._rate_bounds(qd, dp)
-        lo, hi = _intersect(soft)
+        lo, hi = intersect(soft)
         if lo <= hi:
             alpha = float(np.clip(hi, 0.0, 1.0))
             out = alpha * qd
@@ -339,9 +356,9 @@ class JointCommand:
         v = self._prev_v
         if not np.any(v):
             return self._emit(np.zeros(self.n), 0.0, dt_prev)
-        lo, hi = _intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
+        lo, hi = intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
         if lo > hi:  # the jerk bound cannot be met as well: acceleration alone
-            lo = _intersect([(0.0, 1.0), *_alpha_bounds(v, *self._rate_windows(dt_prev)[0])])[0]
+            lo = intersect([(0.0, 1.0), *alpha_bounds(v, *self._rate_windows(dt_prev)[0])])[0]
         beta = float(np.clip(lo, 0.0, 1.0))
         return self._emit(beta * v if beta > 0.0 else np.zeros(self.n), beta, dt_prev)
 
@@ -355,8 +372,8 @@ class JointCommand:
         box = [(lo_q, hi_q), (-self.v_max, self.v_max)]
         acc, jerk = self._rate_windows(dt)
         for sets in ([acc, jerk, *box], [acc, *box], [acc]):
-            lo, hi = _intersect([(0.0, 1.0), *(b for a, z in sets
-                                               for b in _alpha_bounds(delta, a - v, z - v))])
+            lo, hi = intersect([(0.0, 1.0), *(b for a, z in sets
+                                               for b in alpha_bounds(delta, a - v, z - v))])
             if lo <= hi:
                 break
         beta = float(np.clip(hi, 0.0, 1.0)) if lo <= hi else 0.0
@@ -374,7 +391,7 @@ class JointCommand:
     def _rate_bounds(self, qd: np.ndarray, dt: float) -> list[tuple[float, float]]:
         """Bounds on alpha from the acceleration and jerk limits over dt (vs the last command)."""
         (a0, a1), (j0, j1) = self._rate_windows(dt)
-        return _alpha_bounds(qd, a0, a1) + _alpha_bounds(qd, j0, j1)
+        return alpha_bounds(qd, a0, a1) + alpha_bounds(qd, j0, j1)
 
     def _emit(self, out: np.ndarray, scale: float, dt: float) -> np.ndarray:
         self.last_scale = scale
@@ -382,19 +399,3 @@ class JointCommand:
         self._prev_v = out.copy()
         return out
 
-
-def _alpha_bounds(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
-    """Bounds on alpha from lo <= alpha qd <= hi, joint by joint."""
-    out = []
-    for v, a, b in zip(qd, lo, hi, strict=True):
-        if abs(v) < 1e-15:
-            out.append((0.0, 1.0) if a <= 0.0 <= b else (np.inf, -np.inf))
-        elif v > 0:
-            out.append((a / v, b / v))
-        else:
-            out.append((b / v, a / v))
-    return out
-
-
-def _intersect(bounds: list[tuple[float, float]]) -> tuple[float, float]:
-    return max(b[0] for b in bounds), min(b[1] for b in bounds)
