@@ -19,9 +19,9 @@ the command's own history.
 
 import numpy as np
 import pytest
+from brute_force import stopping_speed_by_bisection
 from scipy.linalg import null_space
 
-from brute_force import stopping_speed_by_bisection
 from vs_mujoco.servo.control import JointCommand
 
 DT = 0.02

@@ -4,8 +4,8 @@ linear programme per frame count."""
 
 import numpy as np
 import pytest
-
 from brute_force import fastest_arrival_frames, stop_travel, stopping_speed_by_bisection
+
 from vs_mujoco.servo.control import JointCommand
 from vs_mujoco.servo.joint_bounds import position_bounds, stopping_speed
 
