@@ -92,3 +92,29 @@ def test_robot_named_lists_the_robots():
     with pytest.raises(KeyError, match="panda, ur5"):
         robot_named("kuka")
     assert list(ROBOTS) == ["panda", "ur5"]
+
+
+def test_the_camera_caps_are_the_robots_unless_the_scene_sets_them(tmp_path):
+    """A Panda scene: Franka's published Cartesian limits (the ControllerConfig defaults, so
+    nothing changes for it); a UR5 scene: no caps (NO_CAP on all four); a cap the scene sets
+    is kept on either arm, the others stay the robot's."""
+    from vs_mujoco.scene.robots import NO_CAP
+    from vs_mujoco.scene.settings import ControllerConfig
+
+    caps = ("max_camera_speed", "max_camera_rotation_speed", "max_camera_acceleration",
+            "max_camera_angular_acceleration")
+    datasheet = (1.7, 2.5, 13.0, 25.0)  # m/s, rad/s, m/s^2, rad/s^2
+    assert tuple(getattr(ControllerConfig(), k) for k in caps) == datasheet
+    p = load_scene(SCENES / "two_circles.toml")
+    assert tuple(getattr(p.controller, k) for k in caps) == datasheet
+    assert PANDA.camera_caps() == dict(zip(caps, datasheet, strict=True))
+    u = _scene(tmp_path, BASE.replace(PANDA_Q, 'model = "ur5"'))
+    assert UR5.camera_limits is None
+    assert tuple(getattr(u.controller, k) for k in caps) == (NO_CAP,) * 4
+    for robot, text in (("panda", BASE), ("ur5", BASE.replace(PANDA_Q, 'model = "ur5"'))):
+        set_one = (text.replace("[controller]", "[controller]\nmax_camera_speed = 0.3")
+                   if "[controller]" in text else text + "\n[controller]\nmax_camera_speed = 0.3\n")
+        s = _scene(tmp_path, set_one)
+        assert s.controller.max_camera_speed == 0.3, robot
+        expect = 2.5 if robot == "panda" else NO_CAP
+        assert s.controller.max_camera_rotation_speed == expect, robot

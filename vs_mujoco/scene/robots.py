@@ -3,7 +3,8 @@
 A description is plain data: where the arm's URDF lies in the installed ``example-robot-data``
 package, which of its joints are the arm's (the others are locked), the flange the camera is
 mounted on, the default mount, the limits the URDF does not give (acceleration, jerk), the
-velocity servos' gains and a default initial configuration. :mod:`vs_mujoco.sim.robot` builds the
+velocity servos' gains, a default initial configuration and the camera caps the maker publishes
+(:class:`CameraLimits`, the time law's defaults). :mod:`vs_mujoco.sim.robot` builds the
 Pinocchio model and :mod:`vs_mujoco.sim.model` the MuJoCo model from it; the joint position and
 velocity limits and the efforts are read from the URDF. Adding an arm is adding a description
 to :data:`ROBOTS` (and its tests, which run every check for each entry).
@@ -19,8 +20,38 @@ import numpy as np
 
 from vs_mujoco.scene.fields import FieldReader, toml_value
 
-__all__ = ["DEFAULT_ROBOT", "PANDA", "ROBOTS", "UR5", "RobotDescription", "read_robot",
-           "robot_named"]
+__all__ = ["DEFAULT_ROBOT", "NO_CAP", "PANDA", "ROBOTS", "UR5", "CameraLimits",
+           "RobotDescription", "read_robot", "robot_named"]
+
+#: the camera caps of an arm whose maker publishes none [m/s, rad/s, m/s^2, rad/s^2]: far
+#: above anything a joint-limited arm reaches, so only the joint limits bind
+NO_CAP = 1e3
+
+
+@dataclass(frozen=True)
+class CameraLimits:
+    """An arm's published Cartesian limits at its flange, the defaults of the time law's
+    camera caps (``[controller] max_camera_speed`` and the three after it).
+
+    Attributes:
+        speed: translational speed [m/s].
+        rotation_speed: rotational speed [rad/s].
+        acceleration: translational acceleration [m/s^2].
+        angular_acceleration: rotational acceleration [rad/s^2].
+    """
+
+    speed: float
+    rotation_speed: float
+    acceleration: float
+    angular_acceleration: float
+
+    def controller_fields(self) -> dict[str, float]:
+        """The ``[controller]`` fields (:class:`vs_mujoco.scene.settings.ControllerConfig`)
+        these limits are the defaults of, by name."""
+        return {"max_camera_speed": self.speed,
+                "max_camera_rotation_speed": self.rotation_speed,
+                "max_camera_acceleration": self.acceleration,
+                "max_camera_angular_acceleration": self.angular_acceleration}
 
 
 @dataclass(frozen=True)
@@ -57,6 +88,9 @@ class RobotDescription:
             random scene generator.
         base_configurations: configurations [rad] (each (n,)) the random scenes' initial
             configurations are drawn around (:mod:`vs_mujoco.studies.random_scenes`).
+        camera_limits: the maker's published Cartesian limits, the defaults of the scene's
+            camera caps; None where the maker publishes none: the caps default to
+            :data:`NO_CAP` (:meth:`camera_caps`) and only the joint limits bind.
     """
 
     name: str
@@ -77,11 +111,18 @@ class RobotDescription:
     reach_m: float
     base_configurations: tuple[tuple[float, ...], ...]
     config_sigma: float = 0.12
+    camera_limits: CameraLimits | None = None
 
     @property
     def dof(self) -> int:
         """The number of arm joints n."""
         return len(self.arm_joints)
+
+    def camera_caps(self) -> dict[str, float]:
+        """The default camera caps of a scene on this arm, by ``[controller]`` field name:
+        :attr:`camera_limits`, or :data:`NO_CAP` for each where it is None."""
+        lim = self.camera_limits or CameraLimits(NO_CAP, NO_CAP, NO_CAP, NO_CAP)
+        return lim.controller_fields()
 
     def __post_init__(self) -> None:
         n = self.dof
@@ -96,7 +137,10 @@ class RobotDescription:
 
 
 #: Franka Emika Panda (7 joints). Acceleration and jerk: Franka's published joint limits
-#: (Franka Control Interface documentation); the camera 5 cm beside the fingertips, level
+#: (Franka Control Interface documentation); the camera caps: its published Cartesian limits
+#: (same documentation, "Limits for Panda"; libfranka's kMaxTranslationalVelocity,
+#: kMaxRotationalVelocity, kMaxTranslationalAcceleration, kMaxRotationalAcceleration):
+#: 1.7 m/s, 2.5 rad/s, 13 m/s^2, 25 rad/s^2. The camera 5 cm beside the fingertips, level
 #: with them, optical axis along the hand's +z (neither hand nor fingers in view).
 PANDA = RobotDescription(
     name="panda", title="Franka Emika Panda",
@@ -115,14 +159,18 @@ PANDA = RobotDescription(
                (4, 1.0), (4, -1.0), (4, 2.0), (4, -2.0)),
     reach_m=0.85,
     base_configurations=((-1.42, -0.708, 1.049, -1.325, 1.557, 1.561, -0.25),
-                         (0.334, -0.614, 0.807, -1.495, 0.545, 1.761, -0.213)))
+                         (0.334, -0.614, 0.807, -1.495, 0.545, 1.761, -0.213)),
+    camera_limits=CameraLimits(speed=1.7, rotation_speed=2.5, acceleration=13.0,
+                               angular_acceleration=25.0))
 
 _TURN = 2.0 * math.pi
 
 #: Universal Robots UR5 (6 joints, no self-motion), ``ur5_robot.urdf`` (joint ranges of
 #: +-2 pi, the elbow +-pi). Universal Robots publishes no per-joint acceleration or jerk
 #: limit; these are chosen within the Panda's range (the velocity limit, 3.15 rad/s, is then
-#: reached in 0.2-0.3 s). The camera on the tool flange (``tool0``,
+#: reached in 0.2-0.3 s). No camera caps: UR's tool speed limit is a safety setting of each
+#: installation (the user manual's "General Limits"), not a property of the arm, so only the
+#: joint limits bind unless a scene sets caps. The camera on the tool flange (``tool0``,
 #: z out of the flange), 5 cm off its axis and 3 cm out, looking along the flange's +z. The
 #: configurations are those of scenes/ur5_two_circles.toml and ur5_three_spheres.toml: the
 #: camera 0.6 m above the floor looking 35-50 deg down, as the Panda's in the paper scenes.

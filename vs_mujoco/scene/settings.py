@@ -228,10 +228,13 @@ class ControllerConfig:
             (:mod:`vs_mujoco.planning.time_law`); ``pass``: the forward-backward pass over the
             path's grid, without the curvature term of the joint accelerations.
         max_camera_speed, max_camera_rotation_speed: the time law's camera speed limits
-            [m/s, rad/s]. By default the Panda's Cartesian limits (1.7 m/s, 2.5 rad/s): the
-            joints bound the camera; a scene sets lower ones to go slower.
+            [m/s, rad/s]. By default the robot's published Cartesian limits
+            (:attr:`vs_mujoco.scene.robots.RobotDescription.camera_limits`, filled in by the
+            loader; the defaults here are the Panda's, 1.7 m/s, 2.5 rad/s; the UR5 has none,
+            so only its joint limits bind): a scene sets lower ones to go slower.
         max_camera_acceleration, max_camera_angular_acceleration: its acceleration limits
-            [m/s^2, rad/s^2] (tangential). By default the Panda's (13 m/s^2, 25 rad/s^2).
+            [m/s^2, rad/s^2] (tangential). By default the robot's (the Panda's: 13 m/s^2,
+            25 rad/s^2).
         joint_velocity_fraction, joint_acceleration_fraction: the time law keeps the joint
             rates along the path within these fractions of the arm's limits (0.8 and 0.5 by
             default); the rest is kept for the feedback term.
