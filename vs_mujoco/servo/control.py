@@ -268,7 +268,8 @@ class JointCommand:
                        lo_p: np.ndarray, hi_p: np.ndarray, dp: float
                        ) -> tuple[np.ndarray, np.ndarray]:
         """The two parts (n,) of the raw command (:meth:`parts`), joints clamped: a joint
-        whose raw command passes its position bounds ``lo_p``, ``hi_p`` (n,) [rad/s] is held
+        whose raw command, scaled into the velocity limits by one factor, passes its
+        position bounds ``lo_p``, ``hi_p`` (n,) [rad/s] is held
         (the one most over) at the bound it passed, as far as the acceleration window over
         ``dp`` s and the velocity limit allow (braking towards its margin; still at it), and
         the command solved again with the others, up to
@@ -287,13 +288,16 @@ class JointCommand:
         held = np.zeros(self.n)
         reach = self.a_max * dp
         for _ in range(MAX_LOCKED):  # up to MAX_LOCKED joints, the most over first
-            over = np.maximum(lo_p - qd, qd - hi_p)
+            # the raw command within the velocity limits (one factor) against the bounds: a
+            # joint is held only where the speed the arm can give it passes them
+            fit = qd * min(1.0, float(np.min(self.v_max / np.maximum(np.abs(qd), 1e-300))))
+            over = np.maximum(lo_p - fit, fit - hi_p)
             over[locked] = 0.0
             if not np.any(over > 1e-12):
                 break
             k = int(np.argmax(over))
             locked[k] = True
-            edge = hi_p[k] if qd[k] > hi_p[k] else lo_p[k]
+            edge = hi_p[k] if fit[k] > hi_p[k] else lo_p[k]
             edge = np.clip(edge, self._prev_v[k] - reach[k], self._prev_v[k] + reach[k])
             held[k] = np.clip(edge, -self.v_max[k], self.v_max[k])
             qt, qn = self.parts(J, twist, q, locked, held)
