@@ -24,6 +24,7 @@ fx fy) and ``mu_mean`` (times fx fy, exact only for fx = fy).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,12 +175,7 @@ class FeatureLayout:
         return len(self.types)
 
     def _scale_offset(self, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-        scale = {"x": intr.fx, "y": intr.fy, "mu20": intr.fx**2, "mu11": intr.fx * intr.fy,
-                 "mu02": intr.fy**2, "inv_m00": 1.0 / (intr.fx * intr.fy),
-                 "mu_mean": intr.fx * intr.fy}
-        offset = {"x": intr.cx, "y": intr.cy}
-        return (np.array([scale[t] for t in self.types]),
-                np.array([offset.get(t, 0.0) for t in self.types]))
+        return _scale_offset(self.types, intr.fx, intr.fy, intr.cx, intr.cy)
 
     def to_pixels(self, s: np.ndarray, intr: Intrinsics) -> np.ndarray:
         """Normalised feature values (..., F) -> pixel units (..., F)."""
@@ -191,15 +187,8 @@ class FeatureLayout:
         scale, offset = self._scale_offset(intr)
         return (np.asarray(s_px) - offset) / scale
 
-    def _mu11_partners(self) -> list[tuple[int, int, int]]:
-        """(mu11, mu20, mu02) column indices of each target's mu11 feature."""
-        out = []
-        for j, t in enumerate(self.types):
-            if t == "mu11":
-                i = self.target_index[j]
-                cols = {self.types[k]: int(k) for k in np.flatnonzero(self.target_index == i)}
-                out.append((j, cols["mu20"], cols["mu02"]))
-        return out
+    def _rows(self) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
+        return _rows_by_type(self.types, np.asarray(self.target_index, dtype=np.int64).tobytes())
 
     def pixel_lengths(self, s_px: np.ndarray) -> np.ndarray:
         """Each feature as a length in px: positions as they are, ``inv_m00`` as the radius of
@@ -210,26 +199,22 @@ class FeatureLayout:
         mu11 = 0, the image of a circle seen face-on). Differences of these are the pixel
         errors that thresholds and noise apply to."""
         s_px = np.asarray(s_px, dtype=float)
+        inv, sq, mu11 = self._rows()
         out = s_px.copy()
-        for j, t in enumerate(self.types):
-            if t == "inv_m00":
-                out[..., j] = 1.0 / np.sqrt(np.pi * s_px[..., j])
-            elif t in ("mu20", "mu02", "mu_mean"):
-                out[..., j] = np.sqrt(s_px[..., j])
-        for j, a, b in self._mu11_partners():
+        out[..., inv] = 1.0 / np.sqrt(np.pi * s_px[..., inv])
+        out[..., sq] = np.sqrt(s_px[..., sq])
+        for j, a, b in mu11:
             out[..., j] = s_px[..., j] / (2.0 * np.sqrt(0.5 * (s_px[..., a] + s_px[..., b])))
         return out
 
     def from_pixel_lengths(self, ell: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`pixel_lengths`."""
         ell = np.asarray(ell, dtype=float)
+        inv, sq, mu11 = self._rows()
         out = ell.copy()
-        for j, t in enumerate(self.types):
-            if t == "inv_m00":
-                out[..., j] = 1.0 / (np.pi * ell[..., j] ** 2)
-            elif t in ("mu20", "mu02", "mu_mean"):
-                out[..., j] = ell[..., j] ** 2
-        for j, a, b in self._mu11_partners():
+        out[..., inv] = 1.0 / (np.pi * ell[..., inv] ** 2)
+        out[..., sq] = ell[..., sq] ** 2
+        for j, a, b in mu11:
             out[..., j] = ell[..., j] * 2.0 * np.sqrt(0.5 * (out[..., a] + out[..., b]))
         return out
 
@@ -239,14 +224,12 @@ class FeatureLayout:
         twist``. Diagonal except for ``mu11``'s row (its length depends on mu20 and mu02)."""
         scale, _ = self._scale_offset(intr)
         s_px = self.to_pixels(s, intr)
+        inv, sq, mu11 = self._rows()
         g = np.ones(self.size)
-        for j, t in enumerate(self.types):
-            if t == "inv_m00":
-                g[j] = -0.5 / np.sqrt(np.pi) * s_px[j] ** -1.5
-            elif t in ("mu20", "mu02", "mu_mean"):
-                g[j] = 0.5 / np.sqrt(max(s_px[j], 1e-300))
+        g[inv] = -0.5 / np.sqrt(np.pi) * s_px[inv] ** -1.5
+        g[sq] = 0.5 / np.sqrt(np.maximum(s_px[sq], 1e-300))
         J = np.diag(g)
-        for j, a, b in self._mu11_partners():
+        for j, a, b in mu11:
             n = np.sqrt(max(0.5 * (s_px[a] + s_px[b]), 1e-300))
             J[j, j] = 0.5 / n
             J[j, a] = J[j, b] = -s_px[j] / (8.0 * n**3)
@@ -257,6 +240,38 @@ class FeatureLayout:
         return (self.pixel_lengths(self.to_pixels(s, intr))
                 - self.pixel_lengths(self.to_pixels(s_ref, intr)))
 
+
+
+@functools.lru_cache(maxsize=64)
+def _scale_offset(types: tuple[str, ...], fx: float, fy: float, cx: float, cy: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The (F,) scale and offset from normalised to pixel units of rows of ``types``
+    (read-only arrays, shared between calls)."""
+    scale = {"x": fx, "y": fy, "mu20": fx**2, "mu11": fx * fy, "mu02": fy**2,
+             "inv_m00": 1.0 / (fx * fy), "mu_mean": fx * fy}
+    offset = {"x": cx, "y": cy}
+    out = (np.array([scale[t] for t in types]), np.array([offset.get(t, 0.0) for t in types]))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _rows_by_type(types: tuple[str, ...], target_index_bytes: bytes
+                  ) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
+    """The rows of ``inv_m00``, of the square-rooted moments (``mu20``, ``mu02``,
+    ``mu_mean``), and each target's (mu11, mu20, mu02) rows (``target_index_bytes``: the
+    layout's target index as int64 bytes)."""
+    target_index = np.frombuffer(target_index_bytes, dtype=np.int64)
+    inv = np.array([j for j, t in enumerate(types) if t == "inv_m00"], dtype=int)
+    sq = np.array([j for j, t in enumerate(types) if t in ("mu20", "mu02", "mu_mean")],
+                  dtype=int)
+    mu11 = []
+    for j, t in enumerate(types):
+        if t == "mu11":
+            cols = {types[k]: k for k in range(len(types)) if target_index[k] == target_index[j]}
+            mu11.append((j, cols["mu20"], cols["mu02"]))
+    return inv, sq, mu11
 
 def add_uniform_noise(s: np.ndarray, layout: FeatureLayout, intr: Intrinsics, a_px: float,
                       rng: np.random.Generator) -> np.ndarray:

@@ -149,7 +149,8 @@ def load_scene(path: str | Path) -> Scene:
     desired = _read_desired(ctx, data, robot.dof)
     planner = config_table(ctx, data, "planner", PlannerConfig,
                            {"occlusion": ("exact", "paper", "none")})
-    controller = _read_controller(ctx, data, robot)
+    # the camera caps the [controller] table leaves unset are the robot's
+    controller = replace(_read_controller(ctx, data), **robot.camera_caps(data.get("controller")))
     estimation = config_table(ctx, data, "estimation", EstimationConfig,
                               {"interaction": ("current", "desired", "mean")})
     features = config_table(ctx, data, "features", FeatureConfig,
@@ -293,19 +294,14 @@ def _read_desired(ctx: FieldReader, data: dict[str, Any], dof: int) -> DesiredCo
     return DesiredConfig(None, rv, ctx.vector(disp, "translation", "desired.displacement", 3))
 
 
-def _read_controller(ctx: FieldReader, data: dict[str, Any], robot: RobotDescription
-                     ) -> ControllerConfig:
+def _read_controller(ctx: FieldReader, data: dict[str, Any]) -> ControllerConfig:
     """The [controller] table, with its cross-checks: the segment threshold against the final
-    one, and the run's frame count; the camera caps it does not set are the robot's
-    (:meth:`~vs_mujoco.scene.robots.RobotDescription.camera_caps`)."""
+    one, and the run's frame count."""
     controller = config_table(ctx, data, "controller", ControllerConfig,
                               {"interaction": ("current", "desired", "mean"),
                                "tracking": ("trajectory", "segments"),
                                "time_law": ("optimal", "pass"),
                                "feature_filter": ("none", "alpha_beta")})
-    given = data.get("controller") or {}
-    controller = replace(controller, **{k: v for k, v in robot.camera_caps().items()
-                                        if k not in given})
     if controller.segment_threshold_px < controller.threshold_px:
         raise ctx.err("controller.segment_threshold_px",
                       f"is {toml_value(controller.segment_threshold_px)} px, below threshold_px = "

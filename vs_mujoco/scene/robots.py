@@ -118,11 +118,12 @@ class RobotDescription:
         """The number of arm joints n."""
         return len(self.arm_joints)
 
-    def camera_caps(self) -> dict[str, float]:
+    def camera_caps(self, given: dict[str, Any] | None = None) -> dict[str, Any]:
         """The default camera caps of a scene on this arm, by ``[controller]`` field name:
-        :attr:`camera_limits`, or :data:`NO_CAP` for each where it is None."""
+        :attr:`camera_limits`, or :data:`NO_CAP` for each where it is None; those named in
+        ``given`` (the scene file's ``[controller]`` table) left out."""
         lim = self.camera_limits or CameraLimits(NO_CAP, NO_CAP, NO_CAP, NO_CAP)
-        return lim.controller_fields()
+        return {k: v for k, v in lim.controller_fields().items() if k not in (given or {})}
 
     def __post_init__(self) -> None:
         n = self.dof

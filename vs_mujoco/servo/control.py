@@ -9,9 +9,10 @@
   n-joint arm, a 7-joint arm's extra degree of freedom used in the null space (towards the
   planned branch, at its rate, and away from singular configurations; a 6-joint arm has no
   null space but at singular configurations), and the command scaled to the joint
-  velocity, acceleration and jerk limits and to the joint position limits: the camera's part
-  first (one factor, so its direction of motion is kept), then the self-motion with what the
-  limits leave.
+  velocity, acceleration and jerk limits and to the joint position limits (braking ahead of
+  each joint's margin: :func:`vs_mujoco.servo.joint_bounds.position_bounds`): the camera's
+  part first (one factor, so its direction of motion is kept), then the self-motion with what
+  the limits leave.
 """
 
 from __future__ import annotations
@@ -25,14 +26,18 @@ from vs_mujoco.exceptions import ControlError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.least_squares import pixel_weighted_solve
+from vs_mujoco.servo.damped_least_squares import (
+    MAX_DAMPING,
+    NULL_TOL,
+    SINGULAR_REGION,
+    damped_pinv,
+    null_projector,
+)
 from vs_mujoco.servo.joint_bounds import alpha_bounds, intersect, position_bounds
 
 __all__ = ["AVOID_REGION", "AVOID_SPEED", "MAX_DAMPING", "NULL_TOL", "POSTURE_RATE_FRACTION",
            "SINGULAR_REGION", "JointCommand", "damped_pinv", "ibvs_twist", "null_projector"]
 
-#: below this smallest singular value of J the DLS damping grows, up to MAX_DAMPING.
-SINGULAR_REGION = 0.04
-MAX_DAMPING = 0.04
 #: below this smallest singular value the null-space motion also climbs the gradient of the
 #: manipulability log det(J J^T) (when the command has a Jacobian function)
 AVOID_REGION = 2 * SINGULAR_REGION
@@ -76,41 +81,6 @@ def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
         except np.linalg.LinAlgError as e:
             raise ControlError(f"feed-forward least squares failed: {e}") from None
     return twist, err
-
-
-#: singular values of J below this [m/s or rad/s per rad/s] count as zero in the null-space
-#: projector (a direction that moves the camera by less is left to the self-motion)
-NULL_TOL = 1e-9
-
-
-def null_projector(J: np.ndarray) -> np.ndarray:
-    """The orthogonal projector (n, n) onto the null space of J (6, n), ``I - J^+ J`` with the
-    exact (undamped) pseudo-inverse: a joint velocity it passes moves the camera by nothing,
-    also near a singularity.
-
-    The damped inverse's ``I - J_dls^+ J`` does not: it passes lambda^2 / (sigma^2 + lambda^2)
-    of the self-motion along J's weak directions into the camera's motion. Near a singular
-    configuration (sigma ~ 0.02, where the damping is about 0.035) the self-motion (mostly
-    the climb away from the singularity) then holds the camera off its goal against the
-    feedback, a few px from the desired view.
-    """
-    _, sv, Vt = np.linalg.svd(J)
-    rank = int(np.sum(sv > NULL_TOL))
-    V = Vt[:rank]
-    return np.eye(J.shape[1]) - V.T @ V
-
-
-def damped_pinv(J: np.ndarray, damping: float = 1e-3) -> tuple[np.ndarray, float]:
-    """The damped least-squares inverse (n, 6) of the camera Jacobian J (6, n), and J's
-    smallest singular value: ``J^T (J J^T + lambda^2 I)^-1``, with lambda^2 = damping^2 +
-    (1 - (sigma_min / SINGULAR_REGION)^2) MAX_DAMPING^2 when sigma_min < SINGULAR_REGION
-    (Nakamura-Hanafusa / Maciejewski-Klein), damping^2 elsewhere."""
-    smin = float(np.linalg.svd(J, compute_uv=False)[-1])
-    lam2 = damping**2
-    if smin < SINGULAR_REGION:
-        lam2 += (1.0 - (smin / SINGULAR_REGION) ** 2) * MAX_DAMPING**2
-    JJt = J @ J.T + lam2 * np.eye(J.shape[0])
-    return J.T @ np.linalg.solve(JJt, np.eye(J.shape[0])), smin
 
 
 @dataclass
@@ -242,7 +212,8 @@ class JointCommand:
                  dt_prev: float | None = None) -> np.ndarray:
         """Joint velocities (n,) [rad/s] for the camera twist, held for the next ``dt`` s,
         within the velocity, acceleration and jerk limits (relative to the previous command)
-        and the position limits after dt: joints held at their margins
+        and the position bounds (each joint no faster towards its margin than it can still
+        stop there braking at its acceleration limit each dt): joints held at their bounds
         (:meth:`_clamped_parts`), then the camera's part of the command scaled first
         (:meth:`_task_first`) or, where that fails, the whole command (:meth:`_scaled_whole`).
 

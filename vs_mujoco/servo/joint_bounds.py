@@ -65,17 +65,22 @@ def position_bounds(q: np.ndarray, q_lower: np.ndarray, q_upper: np.ndarray, mar
 
 
 def alpha_bounds(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
-    """Bounds (lo, hi) on alpha from ``lo <= alpha qd <= hi``, joint by joint ((n,) each;
-    an empty interval (inf, -inf) where qd's entry is zero and 0 lies outside [lo, hi])."""
-    out = []
-    for v, a, b in zip(qd, lo, hi, strict=True):
-        if abs(v) < 1e-15:
-            out.append((0.0, 1.0) if a <= 0.0 <= b else (np.inf, -np.inf))
-        elif v > 0:
-            out.append((a / v, b / v))
-        else:
-            out.append((b / v, a / v))
-    return out
+    """The factors alpha with ``lo <= alpha qd <= hi`` on every joint ((n,) each), as one
+    interval (lo, hi) in a list (to chain with other bounds in :func:`intersect`): joint by
+    joint ``(lo / qd, hi / qd)`` (swapped where qd < 0), and where qd's entry is zero
+    (below 1e-15) the whole line if 0 lies in [lo, hi], else nothing (inf, -inf);
+    intersected over the joints."""
+    qd, lo, hi = (np.asarray(x, dtype=float) for x in (qd, lo, hi))
+    zero = np.abs(qd) < 1e-15
+    safe = np.where(zero, 1.0, qd)
+    a, b = lo / safe, hi / safe
+    pos = qd > 0
+    low = np.where(pos, a, b)
+    high = np.where(pos, b, a)
+    inside = (lo <= 0.0) & (hi >= 0.0)
+    low = np.where(zero, np.where(inside, 0.0, np.inf), low)
+    high = np.where(zero, np.where(inside, 1.0, -np.inf), high)
+    return [(float(np.max(low)), float(np.min(high)))]
 
 
 def intersect(bounds: list[tuple[float, float]]) -> tuple[float, float]:
