@@ -212,8 +212,10 @@ class FeatureLayout:
         ell = np.asarray(ell, dtype=float)
         inv, sq, mu11 = self._rows()
         out = ell.copy()
-        out[..., inv] = 1.0 / (np.pi * ell[..., inv] ** 2)
-        out[..., sq] = ell[..., sq] ** 2
+        for j in inv:  # powers one column at a time: the same arithmetic as a 0-d array's
+            out[..., j] = 1.0 / (np.pi * ell[..., j] ** 2)
+        for j in sq:
+            out[..., j] = ell[..., j] ** 2
         for j, a, b in mu11:
             out[..., j] = ell[..., j] * 2.0 * np.sqrt(0.5 * (out[..., a] + out[..., b]))
         return out
@@ -226,7 +228,8 @@ class FeatureLayout:
         s_px = self.to_pixels(s, intr)
         inv, sq, mu11 = self._rows()
         g = np.ones(self.size)
-        g[inv] = -0.5 / np.sqrt(np.pi) * s_px[inv] ** -1.5
+        for j in inv:  # a scalar power (an array's may round differently)
+            g[j] = -0.5 / np.sqrt(np.pi) * s_px[j] ** -1.5
         g[sq] = 0.5 / np.sqrt(np.maximum(s_px[sq], 1e-300))
         J = np.diag(g)
         for j, a, b in mu11:
@@ -266,6 +269,8 @@ def _rows_by_type(types: tuple[str, ...], target_index_bytes: bytes
     inv = np.array([j for j, t in enumerate(types) if t == "inv_m00"], dtype=int)
     sq = np.array([j for j, t in enumerate(types) if t in ("mu20", "mu02", "mu_mean")],
                   dtype=int)
+    for a in (inv, sq):
+        a.flags.writeable = False
     mu11 = []
     for j, t in enumerate(types):
         if t == "mu11":

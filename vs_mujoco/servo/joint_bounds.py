@@ -12,6 +12,8 @@ the interval arithmetic of the command's scaling factors.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["alpha_bounds", "intersect", "position_bounds", "stopping_speed"]
@@ -68,19 +70,19 @@ def alpha_bounds(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[tuple[f
     """The factors alpha with ``lo <= alpha qd <= hi`` on every joint ((n,) each), as one
     interval (lo, hi) in a list (to chain with other bounds in :func:`intersect`): joint by
     joint ``(lo / qd, hi / qd)`` (swapped where qd < 0), and where qd's entry is zero
-    (below 1e-15) the whole line if 0 lies in [lo, hi], else nothing (inf, -inf);
-    intersected over the joints."""
-    qd, lo, hi = (np.asarray(x, dtype=float) for x in (qd, lo, hi))
-    zero = np.abs(qd) < 1e-15
-    safe = np.where(zero, 1.0, qd)
-    a, b = lo / safe, hi / safe
-    pos = qd > 0
-    low = np.where(pos, a, b)
-    high = np.where(pos, b, a)
-    inside = (lo <= 0.0) & (hi >= 0.0)
-    low = np.where(zero, np.where(inside, 0.0, np.inf), low)
-    high = np.where(zero, np.where(inside, 1.0, -np.inf), high)
-    return [(float(np.max(low)), float(np.min(high)))]
+    (below 1e-15) [0, 1] if 0 lies in [lo, hi], else nothing (inf, -inf); intersected over
+    the joints. (Scalar arithmetic: for n of 6 or 7 faster than array operations.)"""
+    low, high = -math.inf, math.inf
+    for v, a, b in zip(np.asarray(qd, dtype=float).tolist(), np.asarray(lo, dtype=float).tolist(),
+                       np.asarray(hi, dtype=float).tolist(), strict=True):
+        if abs(v) < 1e-15:
+            x, y = (0.0, 1.0) if a <= 0.0 <= b else (math.inf, -math.inf)
+        elif v > 0:
+            x, y = a / v, b / v
+        else:
+            x, y = b / v, a / v
+        low, high = max(low, x), min(high, y)
+    return [(low, high)]
 
 
 def intersect(bounds: list[tuple[float, float]]) -> tuple[float, float]:
