@@ -60,8 +60,10 @@ def position_bounds(q: np.ndarray, q_lower: np.ndarray, q_upper: np.ndarray, mar
     (the arm moved more than commanded), the bound is the hardest braking allowed, and the
     acceleration limit holds.
     """
-    hi = stopping_speed(q_upper - margin - q, a_max, dt)
-    lo = -stopping_speed(q - (q_lower + margin), a_max, dt)
+    n = len(q)
+    both = stopping_speed(np.concatenate([q_upper - margin - q, q - (q_lower + margin)]),
+                          np.concatenate([a_max, a_max]), dt)
+    hi, lo = both[:n], -both[n:]
     reach = a_max * dt_prev
     return np.minimum(lo, prev_v + reach), np.maximum(hi, prev_v - reach)
 
@@ -73,15 +75,20 @@ def alpha_bounds(qd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[tuple[f
     (below 1e-15) [0, 1] if 0 lies in [lo, hi], else nothing (inf, -inf); intersected over
     the joints. (Scalar arithmetic: for n of 6 or 7 faster than array operations.)"""
     low, high = -math.inf, math.inf
-    for v, a, b in zip(np.asarray(qd, dtype=float).tolist(), np.asarray(lo, dtype=float).tolist(),
-                       np.asarray(hi, dtype=float).tolist(), strict=True):
-        if abs(v) < 1e-15:
-            x, y = (0.0, 1.0) if a <= 0.0 <= b else (math.inf, -math.inf)
+    for v, a, b in zip(*(np.asarray(x, dtype=float).tolist() for x in (qd, lo, hi)),
+                       strict=True):
+        if -1e-15 < v < 1e-15:
+            if not a <= 0.0 <= b:
+                return [(math.inf, -math.inf)]
+            x, y = 0.0, 1.0
         elif v > 0:
             x, y = a / v, b / v
         else:
             x, y = b / v, a / v
-        low, high = max(low, x), min(high, y)
+        if x > low:
+            low = x
+        if y < high:
+            high = y
     return [(low, high)]
 
 
