@@ -14,6 +14,7 @@ import hashlib
 import stat
 import tomllib
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -149,7 +150,8 @@ def load_scene(path: str | Path) -> Scene:
     desired = _read_desired(ctx, data, robot.dof)
     planner = config_table(ctx, data, "planner", PlannerConfig,
                            {"occlusion": ("exact", "paper", "none")})
-    controller = _read_controller(ctx, data)
+    # the camera caps the [controller] table leaves unset are the robot's
+    controller = replace(_read_controller(ctx, data), **robot.camera_caps(data.get("controller")))
     estimation = config_table(ctx, data, "estimation", EstimationConfig,
                               {"interaction": ("current", "desired", "mean")})
     features = config_table(ctx, data, "features", FeatureConfig,
