@@ -228,7 +228,8 @@ def test_a_non_finite_action_ends_the_episode_as_diverged_and_sends_nothing_non_
 
 def test_a_six_joint_arm_has_six_joint_observations_and_actions():
     """The UR5's two-circle scene: ``q``, ``qdot`` and the joint-velocity action have one
-    entry per arm joint (6), the action box is the UR5's URDF velocity limits, and the first
+    entry per arm joint (6), the action box is the UR5's URDF velocity limits (the twist's,
+    what those give at the initial configuration), and the first
     observation lies in the observation space; a step with the loop's own twist keeps it so."""
     from vs_mujoco.sim.robot import Kinematics
 
@@ -242,6 +243,16 @@ def test_a_six_joint_arm_has_six_joint_observations_and_actions():
     assert env.observation_space.contains(obs), {k: np.shape(v) for k, v in obs.items()}
     np.testing.assert_allclose(obs["q"], scene.initial_q, atol=1e-9)
     twist_env = VisualServoEnv(SCENES / "ur5_two_circles.toml", image=False)
+    # the UR5 publishes no Cartesian limits: each twist component's bound is the largest the
+    # joint velocity box gives at the initial configuration (a linear programme per component)
+    from scipy.optimize import linprog
+
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
+    J = kin.camera_jacobian(scene.initial_q)
+    best = [-linprog(-J[k], bounds=list(zip(-kin.v_max, kin.v_max, strict=True))).fun
+            for k in range(6)]
+    np.testing.assert_allclose(twist_env.action_space.high, best, rtol=1e-9)
+    np.testing.assert_allclose(twist_env.action_space.low, -np.asarray(best), rtol=1e-9)
     obs, info = twist_env.reset(seed=0)
     obs, *_ = twist_env.step(np.asarray(info["law_twist"]))
     assert twist_env.observation_space.contains(obs)

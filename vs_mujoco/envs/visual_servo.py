@@ -125,10 +125,15 @@ class VisualServoEnv(gym.Env):
             intr.height, intr.width, self._per_target, self._slots,
             image=self.with_image, reference=self.with_reference,
             n_joints=len(scene.robot.arm_joints))
-        if self.action_kind == "twist":
+        kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
+        if self.action_kind == "twist" and scene.robot.camera_limits is None:
+            # no published Cartesian limits: along each camera axis, the largest twist
+            # component the joints' velocity limits give at the initial configuration
+            hi = np.abs(kin.camera_jacobian(scene.initial_q)) @ kin.v_max
+        elif self.action_kind == "twist":
             hi = np.array([cfg.max_camera_speed] * 3 + [cfg.max_camera_rotation_speed] * 3)
         else:
-            hi = Kinematics(scene.camera.T_hand_camera, scene.robot).v_max.astype(float)
+            hi = kin.v_max.astype(float)
         self.action_space = gym.spaces.Box(-hi, hi, dtype=np.float64)
 
     # -- episodes --------------------------------------------------------------------------
