@@ -202,22 +202,64 @@ def test_the_planner_keeps_the_path_within_the_arms_reach(monkeypatch):
     assert "unreachable by the arm" in " ".join(rec.plan.notes)
 
 
-def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monkeypatch):
-    """fov_spheres_08837 (a tuning scene of seeds 8800-8899): on the IK chain seeded towards
-    the desired view's configuration the arm ends the path with joint 7 held at its margin,
-    and the plan was refused; on the arm's joint path by continuation from its start it
-    executes the path, and the run converges. Without the continuation it is refused again."""
+def _no_continuation(monkeypatch):
+    """Take the chain by continuation away: Kinematics.follow_poses stops at the first pose."""
     from vs_mujoco.sim.robot import Kinematics
 
+    monkeypatch.setattr(Kinematics, "follow_poses",
+                        lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
+
+
+def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monkeypatch):
+    """fov_spheres_08837 (a tuning scene of seeds 8800-8899): on the arm's joint path by
+    continuation from its start the arm executes the path, and the run converges. Without
+    the continuation the plan is refused: on the IK chain seeded towards the desired view's
+    configuration the arm ends the path with joint 7 held at its margin."""
     scene = load_scene(DATA / "fov_spheres_08837.toml")
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.CONVERGED, rec.message
     assert rec.plan.arm_continuation and rec.plan.arm_end is None
-    assert any("by continuation" in n and "joint(s) 7 held" in n for n in rec.plan.notes)
-    monkeypatch.setattr(Kinematics, "follow_poses",
-                        lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
+    _no_continuation(monkeypatch)
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan.arm_continuation
+    assert any("joint(s) 7 held" in n for n in rec.plan.notes), rec.plan.notes
+
+
+def _on_the_path(res) -> tuple[float, float]:
+    """(the smallest factor the joint command put on the camera's twist, the largest
+    distance [m] of the camera from the planned path) over the frames where the path is
+    followed (tau before the time law's end, not braking). The distance is to the nearest
+    of 1001 poses of the tracked path sampled evenly in w, in the world through the initial
+    camera pose (the record's first)."""
+    lr, ref, path = res.loop.record, res.reference, res.tracked_path
+    on = (lr["reference_time"] < ref.t[-1]) & ~lr["braking"]
+    T0 = lr["T_world_camera"][0]
+    samples = np.array([(T0 @ path.pose(float(w)))[:3, 3] for w in np.linspace(0, 1, 1001)])
+    dist = [np.linalg.norm(samples - p, axis=1).min() for p in lr["T_world_camera"][on][:, :3, 3]]
+    return float(lr["command_scale"][on].min()), float(max(dist))
+
+
+def test_the_arm_on_its_own_branch_keeps_the_camera_on_the_path(monkeypatch):
+    """occlusion_spheres_09706 (a tuning scene of seeds 9700-9799), a plan with 7 px between
+    two sphere images. On the chain by continuation (the arm's own branch, taken first) the
+    joint command keeps the camera's whole twist (factor at least 0.5 on every frame of the
+    path) and the camera within 1 cm of the planned path, and the run converges. On the IK
+    chain seeded towards the desired view's configuration (the continuation taken away) the
+    null space draws the arm along its self-motion, which takes the joints' acceleration
+    from the camera's motion: the factor falls below 0.2, the camera strays more than 1.5 cm
+    off the path, and the spheres occlude."""
+    scene = load_scene(DATA / "occlusion_spheres_09706.toml")
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.CONVERGED, res.record.message
+    assert res.record.plan.arm_continuation
+    scale, dist = _on_the_path(res)
+    assert scale > 0.5 and dist < 0.01, (scale, dist)
+    _no_continuation(monkeypatch)
+    res = run_pipeline(scene, strategy="planned")
+    assert res.record.status == Status.TARGET_LOST, res.record.message
+    assert not res.record.plan.arm_continuation
+    scale, dist = _on_the_path(res)
+    assert scale < 0.2 and dist > 0.015, (scale, dist)
 
 
 def test_a_six_joint_arms_other_end_configurations_are_whole_turns_and_other_branches():

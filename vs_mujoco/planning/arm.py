@@ -171,16 +171,22 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
     by its time law, following the path and settling on the desired view
     (:func:`vs_mujoco.planning.execution_check.dry_run`, ``T_world_final`` the believed desired
     view; ``planner.check_execution``, on by default: a plan can pass the first check and
-    still stall the arm). Where it does not on the time law's chain towards the desired view's
-    configuration, the chain by continuation from the arm's start
-    (:meth:`Kinematics.follow_poses`; name ``CONTINUATION``) and then the chain towards each of
-    :func:`arm_end_candidates` are executed in turn (``end_candidates``: the same, given the
-    end pose (4, 4, world), e.g. memoised over the paths of one task). The continuation comes
-    first: the seeded chain jumps to the desired view's branch where the two branches do not
-    meet, and can end the path with a joint held at its margin where the continuation
-    executes it.
-    Returns (ok, why not on the default chain, None or the other :class:`ArmChain` on which
-    the arm executes it)."""
+    still stall the arm). The time law's IK chains are executed in turn, the first that the
+    arm executes taken: the chain by continuation from the arm's start
+    (:meth:`Kinematics.follow_poses`; name ``CONTINUATION``), where it reaches the path's end;
+    the chain seeded towards the desired view's configuration; the chain towards each of
+    :func:`arm_end_candidates` (``end_candidates``: the same, given the end pose (4, 4,
+    world), e.g. memoised over the paths of one task). The continuation comes first: it is
+    the arm's own branch, so the joint command's null space, drawn to the chain's posture,
+    adds almost no self-motion. The seeded chain moves along the self-motion towards the
+    desired view's configuration (and can jump between branches): drawn to it, the
+    self-motion takes the joints' velocity and acceleration from the camera's motion, the
+    camera falls behind and off the path, and where the plan has little image margin a
+    target is lost. The seeded chain stays for the paths the continuation cannot follow
+    (a joint ridden into its limit on a large roll, another branch needed).
+    Returns (ok, why not on the seeded chain where a chain after it is taken or none is
+    ("" otherwise), None for the seeded chain or the other :class:`ArmChain` on which the arm
+    executes it)."""
     ok, why = check_reachable(plan, kin, views)
     if not ok or not execution or cfg.tracking != "trajectory":
         return ok, why, None
@@ -194,11 +200,11 @@ def arm_follows(plan: Plan, kin: Kinematics, views: Views, cfg: ControllerConfig
                       T_world_final=views.T_world_desired)
         return run.reached, run.reason()
 
+    if executes(views.q_desired, continuation=True)[0]:
+        return True, "", ArmChain(CONTINUATION)
     ok, why = executes(views.q_desired)
     if ok:
         return True, "", None
-    if executes(views.q_desired, continuation=True)[0]:
-        return True, why, ArmChain(CONTINUATION)
     ends = end_candidates or (lambda T: arm_end_candidates(kin, views, T))
     for name, q in ends(views.T_world_initial @ plan.poses[-1]):
         if executes(q)[0]:

@@ -73,9 +73,7 @@ def plan_scene(scene: Scene, model: tuple[Target, ...], views: Views, T_estimate
             ok, why, end = arm_follows(p, kin, views, scene.controller,
                                        scene.planner.check_execution, ends)
             if end is not None and end.continuation:
-                p = replace(p, arm_continuation=True, notes=(
-                    *p.notes, f"the arm's joints follow {end.name}, on which it executes "
-                    f"the path; on the chain towards the desired view's, {why}"))
+                p = replace(p, arm_continuation=True)
             elif end is not None:
                 p = replace(p, arm_end=end.q_end, notes=(
                     *p.notes, f"the arm's joints are led to another configuration at the "
