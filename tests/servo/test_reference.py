@@ -15,13 +15,7 @@ from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.frames import transform_from_rotvec
 from vs_mujoco.geometry.primitives import Sphere
 from vs_mujoco.scene.settings import ControllerConfig, default_layout
-from vs_mujoco.servo.reference import (
-    RATE_SLEW_PER_S,
-    AlphaBetaFilter,
-    Reference,
-    Tracker,
-    make_reference,
-)
+from vs_mujoco.servo.reference import AlphaBetaFilter, Reference, Tracker, make_reference
 
 MODEL = (Sphere("a", np.array([0.05, 0.02, 0.5]), 0.02, (1, 0, 0)),
          Sphere("b", np.array([-0.06, -0.01, 0.55]), 0.025, (0, 1, 0)))
@@ -135,46 +129,6 @@ def test_the_time_law_slows_above_the_hold_error_and_holds_at_twice_it(emax, rat
     assert tr.rate == pytest.approx(rate) and tr.tau == pytest.approx(0.5 * rate)
     np.testing.assert_allclose(tr.posture_rate(), rate * 1.0)  # (1 - 0) / (1 - 0)
     np.testing.assert_allclose(tr.planned_twist(), rate * (1 + tr.tau))
-
-
-def test_the_rate_slews_towards_what_the_error_sets():
-    """From the time law's speed (rate 1), an error of twice the hold error (rate 0) brings
-    the rate down by RATE_SLEW_PER_S dt per frame: at 2 /s and 0.1 s frames 0.8, 0.6, 0.4,
-    0.2, 0, tau moving 0.08 + 0.06 + 0.04 + 0.02 = 0.2 s; the error gone, it rises the same
-    way."""
-    assert RATE_SLEW_PER_S == 2.0
-    tr = Tracker(_timed(), ControllerConfig(hold_error_px=10.0))
-    rates = []
-    for _ in range(6):
-        tr.advance(0.1, 25.0)
-        rates.append(tr.rate)
-    np.testing.assert_allclose(rates, [0.8, 0.6, 0.4, 0.2, 0.0, 0.0], atol=1e-12)
-    assert tr.tau == pytest.approx(0.2)
-    tr.advance(0.1, 0.0)
-    assert tr.rate == pytest.approx(0.2) and tr.tau == pytest.approx(0.22)
-
-
-def test_a_rate_that_slews_keeps_the_arm_on_the_path(monkeypatch):
-    """occlusion_spheres_09775 (a tuning scene of seeds 9700-9799): the error to s*(tau) grows
-    past the hold error on a fast stretch of the path. With the rate slewing, the feed-forward
-    slows over half a second and the run converges. With a rate that follows the error at once
-    (RATE_SLEW_PER_S infinite) the rate falls from 1 to 0.1 within six frames (0.2 s), the
-    twist from 1.2 to 0.1 rad/s, the simulated arm does not stop joint 1 as commanded, the
-    camera drifts off the path and a sphere leaves the image (the plan kept 9 px)."""
-    from pathlib import Path
-
-    from vs_mujoco.pipeline.run import run_pipeline
-    from vs_mujoco.scene.loader import load_scene
-    from vs_mujoco.servo import reference
-    from vs_mujoco.servo.records import Status
-
-    scene = load_scene(Path(__file__).parents[1] / "data" / "occlusion_spheres_09775.toml")
-    rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status == Status.CONVERGED, rec.message
-    monkeypatch.setattr(reference, "RATE_SLEW_PER_S", float("inf"))
-    rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status == Status.TARGET_LOST, rec.message
-    assert "cut_by_border" in rec.message
 
 
 def test_segments_are_passed_below_the_segment_threshold():

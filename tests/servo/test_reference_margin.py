@@ -34,14 +34,13 @@ def test_margin_factor_is_linear_between_one_and_two_allowances(measured, factor
 
 def test_the_planned_margin_is_interpolated_in_tau_and_the_rate_scales_tau():
     """At tau = 1.5 s the planned margin is 25 px (between 20 and 30): a measured 19 px is 6
-    px short, twice the allowance; advance over 0.5 s (long enough for the rate's slew to
-    reach the floor) moves tau by the floor's share of it."""
+    px short, twice the allowance; advance moves tau by the floor's share of dt."""
     tr = _tracker()
     tr.tau = 1.5
     assert tr.margin_factor(19.0) == pytest.approx(MIN_MARGIN_RATE)
     assert tr.margin_factor(22.0) == pytest.approx(1.0)
-    tr.advance(0.5, 0.0, 19.0)
-    assert tr.tau == pytest.approx(1.5 + MIN_MARGIN_RATE * 0.5)
+    tr.advance(0.1, 0.0, 19.0)
+    assert tr.tau == pytest.approx(1.5 + MIN_MARGIN_RATE * 0.1)
     assert tr.rate == pytest.approx(MIN_MARGIN_RATE)
 
 

@@ -20,16 +20,11 @@ from vs_mujoco.geometry.projection import Ellipse, Projection
 from vs_mujoco.geometry.targets import project_targets, stacked_features
 from vs_mujoco.scene.settings import ControllerConfig
 
-__all__ = ["MIN_MARGIN_RATE", "RATE_SLEW_PER_S", "AlphaBetaFilter", "PlannedPath", "Reference",
-           "Tracker", "make_reference"]
+__all__ = ["MIN_MARGIN_RATE", "AlphaBetaFilter", "PlannedPath", "Reference", "Tracker",
+           "make_reference"]
 
 #: the slowest the reference goes for a margin short of the plan (a share of its time law)
 MIN_MARGIN_RATE = 0.25
-#: the most the trajectory tracker's rate changes per second of simulated time [1/s]: from the
-#: time law's speed to a hold in no less than 1 / RATE_SLEW_PER_S s. The rate scales the
-#: feed-forward, so a rate that fell at once would ask the arm to stop the path's motion within
-#: a few frames, a deceleration the time law never planned and the arm may not deliver.
-RATE_SLEW_PER_S = 2.0
 
 
 class PlannedPath(Protocol):
@@ -178,8 +173,7 @@ class Tracker:
     (``Reference.margins_px`` at tau) by more than ``Reference.margin_allowance_px`` = a,
     the rate is scaled down too, linearly from 1 at a shortfall of a to MIN_MARGIN_RATE at
     2 a and beyond: the feedback gets time to bring the image back to the plan before a
-    target is lost, and the path still ends. The rate moves towards what these set by at
-    most ``RATE_SLEW_PER_S`` per second, so the feed-forward slows within the arm's means.
+    target is lost, and the path still ends.
     """
 
     def __init__(self, ref: Reference, cfg: ControllerConfig):
@@ -263,15 +257,12 @@ class Tracker:
         return err
 
     def advance(self, dt: float, emax: float, margin_px: float = float("nan")) -> None:
-        """Trajectory mode: move tau on by dt [s] at the rate set by the error ``emax`` [px]
-        and the measured image margin ``margin_px`` [px] (NaN: not measured), the rate
-        changed by at most ``RATE_SLEW_PER_S * dt`` from the last (see the class)."""
+        """Trajectory mode: move tau on by dt at the rate set by the error ``emax`` [px] and
+        the measured image margin ``margin_px`` [px] (NaN: not measured; see the class)."""
         if self.timed:
             h = self.cfg.hold_error_px
-            goal = float(np.clip(2.0 - emax / h, 0.0, 1.0)) if np.isfinite(emax) else 0.0
-            goal *= self.margin_factor(margin_px)
-            step = RATE_SLEW_PER_S * dt
-            self.rate = float(np.clip(goal, self.rate - step, self.rate + step))
+            self.rate = float(np.clip(2.0 - emax / h, 0.0, 1.0)) if np.isfinite(emax) else 0.0
+            self.rate *= self.margin_factor(margin_px)
             self.tau += self.rate * dt
 
     def margin_factor(self, margin_px: float) -> float:
