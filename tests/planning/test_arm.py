@@ -210,19 +210,20 @@ def _no_continuation(monkeypatch):
                         lambda self, T, q0, **kw: (np.asarray(q0)[None], 0, "taken away"))
 
 
-def test_a_plan_refused_on_the_seeded_chain_is_executed_on_the_continuation(monkeypatch):
+def test_a_joint_braked_onto_its_margin_at_the_path_end_is_not_a_stall(monkeypatch):
     """fov_spheres_08837 (a tuning scene of seeds 8800-8899): on the arm's joint path by
-    continuation from its start the arm executes the path, and the run converges. Without
-    the continuation the plan is refused: on the IK chain seeded towards the desired view's
-    configuration the arm ends the path with joint 7 held at its margin."""
+    continuation the run converges, with joint 7 braked onto its margin at the path's end
+    (a check that counted every joint within HELD_RAD of its margin as held refused it);
+    the joint command does not hold it there, so the plan is accepted. On the IK chain
+    seeded towards the desired view's configuration the loop converges as well."""
     scene = load_scene(DATA / "fov_spheres_08837.toml")
     rec = run_pipeline(scene, strategy="planned").record
     assert rec.status == Status.CONVERGED, rec.message
     assert rec.plan.arm_continuation and rec.plan.arm_end is None
     _no_continuation(monkeypatch)
     rec = run_pipeline(scene, strategy="planned").record
-    assert rec.status == Status.INFEASIBLE_PLAN and not rec.plan.arm_continuation
-    assert any("joint(s) 7 held" in n for n in rec.plan.notes), rec.plan.notes
+    assert not rec.plan.arm_continuation
+    assert rec.status == Status.CONVERGED, rec.message
 
 
 def _on_the_path(res) -> tuple[float, float]:

@@ -19,7 +19,8 @@ the measured desired image, not the model's features at the planned end). The pl
 executable if, until the run's time limit, the camera
 
 * comes within ``NEAR_END_M`` of the path's end (the VVS estimate) on the way,
-* ends the path (at the time law's duration) with no joint within ``HELD_RAD`` of its margin,
+* ends the path (at the time law's duration) with no joint held at its margin (within
+  ``HELD_RAD`` of it, and held there by the joint command, which the task asks for more),
 * and settles within ``END_TOL_M`` and ``END_TOL_RAD`` of ``T_world_final``.
 
 Why so: the path's end is the estimate, which lies a few cm from the desired view and, where
@@ -82,8 +83,9 @@ class DryRun:
         closest_to_plan_end_m: the camera's closest approach to the path's end (the planned
             end, the VVS estimate) on the way, the settling included [m]; ``reached`` needs it
             within ``NEAR_END_M``.
-        held_at_path_end: the joints (1-based) within ``HELD_RAD`` of their margins when the
-            path ends (at the time law's duration); ``reached`` needs none.
+        held_at_path_end: the joints (1-based) within ``HELD_RAD`` of their margins and held
+            there by the joint command when the path ends (at the time law's duration);
+            ``reached`` needs none.
         to_desired_view: the run settled on ``T_world_final`` (the desired view), not on the
             path's end (what the reason names).
     """
@@ -268,7 +270,10 @@ def _integrate(plan: _TimedPlan, kin: Kinematics, cmd: JointCommand, cfg: Contro
         q = q + qd * dt
         t += dt
         if t >= dur and held_at_end is None:  # the path is done: where is the arm?
-            held_at_end = _held_joints(q, kin, cmd)
+            # a joint counts as held where it is at its margin and the command holds it
+            # there (the task asks for more); one that merely rests near it is free
+            held_at_end = tuple(j for j in _held_joints(q, kin, cmd)
+                                if j - 1 in cmd.last_held)
         min_m, min_s = min(min_m, kin.limit_margin(q)), min(min_s, kin.jacobian_smin(q))
     return _Trace(q, closest, behind, behind_end, held_at_end, min_m, min_s)
 

@@ -131,6 +131,7 @@ class JointCommand:
     _prev_a: np.ndarray = field(init=False, repr=False)
     last_scale: float = 1.0
     last_locked: int = -1
+    last_held: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         self.n: int = len(self.q_lower)  #: the number of joints
@@ -247,7 +248,7 @@ class JointCommand:
         ``MAX_LOCKED`` joints in turn, so that the camera keeps moving instead of stalling
         at the limits as a scaled whole command would (several joints may reach their
         margins together: on the Panda's large rolls, joints 5 and 7). ``last_locked``: the
-        first joint held, -1 if none.
+        first joint held, -1 if none; ``last_held``: every joint held (0-based indices).
 
         Raises:
             ControlError: the command came out non-finite.
@@ -275,6 +276,7 @@ class JointCommand:
             qd = qt + qn
             if self.last_locked < 0:
                 self.last_locked = k
+        self.last_held = tuple(int(j) for j in np.flatnonzero(locked))
         if not np.all(np.isfinite(qd)):
             raise ControlError("the joint command came out non-finite (singular damped "
                                "least squares); nothing was commanded")
