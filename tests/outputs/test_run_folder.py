@@ -42,7 +42,7 @@ def test_result_and_trajectory_follow_the_schema_and_agree(quick_run):
     assert r["status"] == "converged"
     # the renderer that drew the run and the route its windows took (quick.toml: the default)
     assert set(r["renderer"]) == {"vendor", "renderer", "version", "window_route"}
-    assert r["renderer"]["window_route"] == "frustum"
+    assert r["renderer"]["window_route"] == "exact"
     with np.load(out / "trajectory.npz") as z:
         assert set(z.files) >= NPZ_KEYS
         n = len(z["t"])

@@ -58,7 +58,15 @@ def test_every_field_as_the_scene_format_page_states_it(section):
             assert default == f'`"{f.default}"`' and f'"{f.default}"' in rng, f.name
             continue
         m = f.metadata
-        assert _num(default) == f.default, f.name
+        if default.startswith("the robot's"):  # filled in by the loader from the robot
+            from vs_mujoco.scene.robots import PANDA, UR5
+
+            panda = re.search(r"Panda ([0-9.]+)", default)
+            assert panda is not None and _num(panda.group(1)) == f.default, (f.name, default)
+            assert PANDA.camera_limits.controller_fields()[f.name] == f.default, f.name
+            assert ("UR5 none" in default) == (UR5.camera_limits is None), (f.name, default)
+        else:
+            assert _num(default) == f.default, f.name
         assert (UNITS.get(unit, unit) if unit != "-" else "") == m["unit"], f.name
         assert rng.startswith("integer in ") == (type(f.default) is int), f.name
         r = re.search(r"([\[(])([-0-9.e ]+), ([-0-9.e ]+)\]", rng)

@@ -284,9 +284,11 @@ def test_a_target_out_of_its_window_is_found_by_the_full_frame(exact_spheres, sp
 
 
 def test_gl_strings_are_read(spheres_sim):
-    s = spheres_sim[0].renderer_strings()
-    assert set(s) == {"vendor", "renderer", "version"}
+    sim, scene = spheres_sim
+    s = sim.renderer_strings()
+    assert set(s) == {"vendor", "renderer", "version", "window_route"}
     assert all(isinstance(v, str) and v for v in s.values())
+    assert s["window_route"] == scene.camera.render_window
 
 
 def test_the_video_camera_view_renders_the_simulation_frame(spheres_sim, sphere_poses):
@@ -335,25 +337,18 @@ def test_the_arm_is_left_out_of_boxes_it_cannot_reach(exact_quick):
 
 
 # -- the narrowed-frustum route ------------------------------------------------------------
-def _signed_root(v):
-    return float(np.sign(v) * np.sqrt(abs(v)))
-
-
-def _detection_change_px(a, b):
-    """The largest change [px] between two detections' ellipses: of the centroid, and of the
-    signed square roots of the second moments."""
+def _centroid_change_px(a, b):
+    """The largest change [px] of a coordinate of two detections' ellipse centroids."""
     ea, eb = a.ellipse_px, b.ellipse_px
-    return max(abs(ea.xc - eb.xc), abs(ea.yc - eb.yc),
-               *(abs(_signed_root(getattr(ea, k)) - _signed_root(getattr(eb, k)))
-                 for k in ("mu20", "mu11", "mu02")))
+    return max(abs(ea.xc - eb.xc), abs(ea.yc - eb.yc))
 
 
 @pytest.mark.parametrize("name", ["quick", "two_circles", "three_spheres"])
 def test_frustum_windows_keep_the_detections_within_the_bound_on_every_run_frame(name):
     """A planned run of each paper scene with ``render_window = "frustum"``, replayed frame by
     frame: the frustum route's capture with the windows the loop predicts from the previous
-    frame against the full frame's detections. Same statuses, and each ellipse's centroid and
-    second moments within FRUSTUM_BOUND_PX; the run converges."""
+    frame against the full frame's detections. Same statuses, and each ellipse's centroid
+    within FRUSTUM_BOUND_PX; the run converges."""
     from conftest import SCENES
 
     from vs_mujoco.pipeline.run import run_pipeline
@@ -387,11 +382,11 @@ def test_frustum_windows_keep_the_detections_within_the_bound_on_every_run_frame
             assert [d.status for d in got] == [d.status for d in ref]
             for g, r in zip(got, ref, strict=True):
                 if r.ellipse_px is not None:
-                    worst = max(worst, _detection_change_px(g, r))
+                    worst = max(worst, _centroid_change_px(g, r))
             win = next_windows(prev, ref, full.shape, colors)
             prev = ref
     print(name, f"{len(result.loop.record['q'])} frames, {windowed} windowed, {differing} "
-          f"pixels differ, largest change {worst:.4f} px")
+          f"pixels differ, largest centroid change {worst:.4f} px")
     assert worst <= FRUSTUM_BOUND_PX
     assert windowed > 0.8 * len(result.loop.record["q"])
 

@@ -217,7 +217,7 @@ def _read_camera(ctx: FieldReader, data: dict[str, Any], robot: RobotDescription
                                     hi=100.0, unit="px"),
         seed=ctx.number(cam, "seed", "camera", default=0, integer=True, lo=0, hi=2**63 - 1),
         multisample=ctx.boolean(cam, "multisample", "camera", False),
-        render_window=ctx.choice(cam, "render_window", "camera", RENDER_WINDOWS, "frustum"),
+        render_window=ctx.choice(cam, "render_window", "camera", RENDER_WINDOWS, "exact"),
         **_sensor_fields(ctx, cam, K_true, K_est, T_hand_camera))
 
 

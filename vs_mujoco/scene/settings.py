@@ -48,9 +48,9 @@ def bounded(default: Any, lo: float | None = None, hi: float | None = None, *,
 
 NO_DISTORTION = (0.0, 0.0, 0.0, 0.0, 0.0)
 #: how the loop renders the extraction's search windows (``camera.render_window``): each
-#: pixel the full frame's; through a frustum narrowed to each window (the default: faster,
-#: single edge pixels may differ, the detections within ``FRUSTUM_BOUND_PX``); the full
-#: frame every time (:mod:`vs_mujoco.sim.windowed`)
+#: pixel the full frame's (the default); through a frustum narrowed to each window (single
+#: edge pixels may differ: the statuses stay, the centroids within ``FRUSTUM_BOUND_PX``, the
+#: second moments not bounded); the full frame every time (:mod:`vs_mujoco.sim.windowed`)
 RENDER_WINDOWS = ("exact", "frustum", "full")
 
 
@@ -104,7 +104,7 @@ class CameraConfig:
     T_hand_camera_estimate: np.ndarray | None = None
     desired_frames: int = 1
     distortion_supersample: int = 2
-    render_window: str = "frustum"
+    render_window: str = "exact"
 
     @property
     def T_hand_camera_believed(self) -> np.ndarray:

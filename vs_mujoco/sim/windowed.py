@@ -13,12 +13,12 @@ back. A narrowed frustum, or a viewport shifted by the box's corner, changes the
 arithmetic and flips single edge pixels; this route does not (measured against the full
 frame's crop in ``tests/sim/test_windowed.py``).
 
-``"frustum"`` (the default): the GL camera's frustum narrowed to the box
-(:func:`narrow_frustum`) and the box rendered into a viewport of its own size at the
-framebuffer's origin. Only the box's pixels are cleared and shaded, wherever it lies; the
-vertex arithmetic differs from the full frame's, so single edge pixels may flip (the bound
-on what that does to the detections: :data:`FRUSTUM_BOUND_PX`, tested on every frame of the
-paper scenes).
+``"frustum"``: the GL camera's frustum narrowed to the box (:func:`narrow_frustum`) and the
+box rendered into a viewport of its own size at the framebuffer's origin. Only the box's
+pixels are cleared and shaded, wherever it lies; the vertex arithmetic differs from the full
+frame's, so single edge pixels may flip (what that does to the detections: the same
+statuses, the centroids within :data:`FRUSTUM_BOUND_PX`, tested on every frame of the paper
+scenes; the second moments move too, by more where one is near zero).
 
 Each call draws only the geoms that may show in its box (the caller's ``keep``: targets and
 obstacles whose bounding sphere misses the box's frustum are left out; exact, as the scene
@@ -73,10 +73,9 @@ GEOM_COST_PX = 30_000
 #: the same two for the ``"frustum"`` route (same fit)
 FRUSTUM_CALL_COST_PX = 57_000
 FRUSTUM_GEOM_COST_PX = 70_000
-#: the largest change [px] the ``"frustum"`` route makes to a detection against the full
-#: frame's: of an ellipse's centroid, and of the square root of each of its second moments
-#: (mu20, mu11, mu02 as signed square roots; the features the controller uses), on every
-#: frame of the paper scenes (``tests/sim/test_windowed.py``); the statuses are the same
+#: the largest change [px] the ``"frustum"`` route makes to an ellipse's centroid against the
+#: full frame's detection, on every frame of the paper scenes (``tests/sim/test_windowed.py``);
+#: the statuses are the same
 FRUSTUM_BOUND_PX = 0.02
 
 
