@@ -330,14 +330,18 @@ class Simulation:
 
     def render_boxes(self, boxes: Sequence[Box]) -> tuple[np.ndarray, int]:
         """The pinhole render's pixels inside ``boxes`` (image px, half-open, within the
-        image), one render call each, in an (H, W, 3) uint8 image that is zero elsewhere,
-        and the number of pixels read back. No sensor model is applied."""
+        image), one render call each drawing only the targets and obstacles that can show in
+        its box (:class:`~vs_mujoco.sim.culling.GeomCulling`), in an (H, W, 3) uint8 image
+        that is zero elsewhere, and the number of pixels read back. No sensor model is
+        applied."""
         intr = self.sensor.render_intrinsics
         self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view(union_box(boxes))
         self._renderer.update_scene(self.data, camera=self.camera_id,
                                     scene_option=self._camera_option)
+        self.culling.update(self.data, self.camera_pose())
+        keep = self.culling.keep(self._renderer.scene, boxes)  # the geoms each box can show
         img = np.zeros((intr.height, intr.width, 3), np.uint8)
-        return img, self._windowed.render(boxes, img)
+        return img, self._windowed.render(boxes, img, keep)
 
     def renderer_strings(self) -> dict[str, str]:
         """The hand camera's OpenGL vendor, renderer and version strings
