@@ -59,7 +59,7 @@ from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.sim.robot import Kinematics
 from vs_mujoco.sim.simulation import Simulation
 from vs_mujoco.sim.views import resolve_views
-from vs_mujoco.sim.windowed import RENDER_KINDS
+from vs_mujoco.sim.windowed import RENDER_KINDS, TILE_PX
 from vs_mujoco.studies.random_scenes import random_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -362,7 +362,10 @@ def render_floor(scene, n: int = 60) -> dict:
     """What the loop cannot go below here, at the scene's resolution (ms, median over n
     joint-space steps between the views, larger than a run's frame to frame): the hand
     camera's render as the loop calls it; with nothing drawn (clearing and reading back the
-    frame); the floor plane alone; the targets alone."""
+    frame); the floor plane alone; the targets alone; and, in a one-tile framebuffer with the
+    full frame's viewport (an ``"exact"`` window of one tile at the image's bottom-left
+    corner), nothing and every target drawn: the part of a windowed call no window removes
+    (each drawn geom's vertex work)."""
     import mujoco
 
     from vs_mujoco.sim.model import ARM_GROUP, VISUAL_GROUP
@@ -401,6 +404,24 @@ def render_floor(scene, n: int = 60) -> dict:
                            ("targets_only_ms", target)):
             m.geom_group[:] = np.where(show, group0, hidden)
             out[name] = timed(draw)
+        ctx = r._mjr_context
+        if r._gl_context:
+            r._gl_context.make_current()
+        full = mujoco.MjrRect(0, 0, intr.width, intr.height)
+        tile = mujoco.MjrRect(0, 0, TILE_PX, TILE_PX)
+        buf = np.empty((TILE_PX, TILE_PX, 3), np.uint8)
+
+        def draw_tile():
+            r.update_scene(sim.data, camera=sim.camera_id, scene_option=opt)
+            mujoco.mjr_render(full, r.scene, ctx)
+            mujoco.mjr_readPixels(buf, None, tile, ctx)
+
+        mujoco.mjr_resizeOffscreen(TILE_PX, TILE_PX, ctx)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, ctx)
+        for name, show in (("tile_nothing_ms", np.zeros_like(plane)),
+                           ("tile_targets_ms", target)):
+            m.geom_group[:] = np.where(show, group0, hidden)
+            out[name] = timed(draw_tile)
         m.geom_group[:] = group0
         r.close()
     return out
@@ -506,7 +527,9 @@ def main() -> None:
     f = res["floor"]
     print(f"render 800x600, 60 poses between the views: as in the loop "
           f"{f['loop_render_ms']:.2f} ms; nothing drawn {f['nothing_ms']:.2f}, the floor alone "
-          f"{f['floor_only_ms']:.2f}, the targets alone {f['targets_only_ms']:.2f} ms")
+          f"{f['floor_only_ms']:.2f}, the targets alone {f['targets_only_ms']:.2f} ms; in a "
+          f"one-tile framebuffer nothing {f['tile_nothing_ms']:.2f}, the targets "
+          f"{f['tile_targets_ms']:.2f} ms")
     v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
     res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]  # the scene's own route
     print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "

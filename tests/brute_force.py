@@ -219,18 +219,27 @@ def fastest_arrival_frames(distance, v_max, a_max, dt, tol=1e-6):
     within ``tol`` of it and leave it able to stop there: velocities |v_i| <= v_max, changes
     |v_i - v_(i-1)| <= a_max dt (from rest), every partial travel <= distance and the last
     command <= a_max dt. Each N is a linear programme (maximise the travel); the smallest N
-    whose optimum reaches distance - tol."""
+    whose optimum reaches distance - tol. The optimum never falls as N grows (a zero command
+    appended keeps a plan feasible), so N is found by doubling and bisection."""
     from scipy.optimize import linprog
 
-    for n in range(1, 10_000):
+    def arrives(n: int) -> bool:
         D = np.eye(n) - np.eye(n, k=-1)  # v_i - v_(i-1), v_(-1) = 0
         A_ub = np.vstack([D, -D, np.tril(np.ones((n, n))) * dt])
         b_ub = np.concatenate([np.full(2 * n, a_max * dt), np.full(n, distance)])
         bounds = [(0.0, v_max)] * (n - 1) + [(0.0, min(v_max, a_max * dt))]
         res = linprog(-np.full(n, dt), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
-        if res.status == 0 and -res.fun >= distance - tol:
-            return n
-    raise AssertionError("no arrival within 10000 frames")
+        return bool(res.status == 0 and -res.fun >= distance - tol)
+
+    lo, hi = 0, 1  # lo never arrives (no command), hi is tried
+    while not arrives(hi):
+        lo, hi = hi, 2 * hi
+        if hi > 10_000:
+            raise AssertionError("no arrival within 10000 frames")
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if arrives(mid) else (mid, hi)
+    return hi
 
 
 def stopping_speed_by_bisection(distance, a_max, dt):

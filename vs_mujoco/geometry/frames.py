@@ -31,13 +31,19 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
-    """R = exp([r]x) for a rotation vector r (rad), shape (3,) -> (3, 3)."""
-    return Rotation.from_rotvec(np.asarray(rotvec, dtype=float)).as_matrix()
+    """R = exp([r]x) for a rotation vector r (rad), shape (3,) -> (3, 3) (Pinocchio's
+    ``exp3``)."""
+    import pinocchio as pin
+
+    return np.asarray(pin.exp3(np.asarray(rotvec, dtype=float).reshape(3)))
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation vector r (rad) with exp([r]x) = R, |r| <= pi; shape (3, 3) -> (3,)."""
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+    """Rotation vector r (rad) with exp([r]x) = R, |r| <= pi; shape (3, 3) -> (3,) (Pinocchio's
+    ``log3``, accurate up to and at pi)."""
+    import pinocchio as pin
+
+    return np.asarray(pin.log3(np.asarray(R, dtype=float).reshape(3, 3)))
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -94,7 +100,11 @@ def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     """Distance between two poses: (translation error in m, rotation angle error in rad)."""
     dt = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
     dR = T_a[:3, :3].T @ T_b[:3, :3]
-    angle = float(np.linalg.norm(matrix_to_rotvec(dR)))
+    # atan2(sin, cos) of the angle: accurate at every angle, and exactly 0 for equal
+    # rotations (their dR is exactly symmetric)
+    s = 0.5 * float(np.linalg.norm([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0],
+                                    dR[1, 0] - dR[0, 1]]))
+    angle = float(np.arctan2(s, 0.5 * (float(np.trace(dR)) - 1.0)))
     return dt, angle
 
 

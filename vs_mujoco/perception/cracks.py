@@ -108,15 +108,22 @@ def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray
     degenerate ellipse."""
     det = e.mu20 * e.mu02 - e.mu11 * e.mu11
     if not det > 0:
-        nan = np.full(len(x), np.nan)
-        return nan, nan, nan
+        return tuple(np.full(len(x), np.nan) for _ in range(3))  # type: ignore[return-value]
     i00, i01, i11 = e.mu02 / det, -e.mu11 / det, e.mu20 / det
     dx = x - e.xc
     dy = y - e.yc
-    gx = dx * i00 + dy * i01
-    gy = dx * i01 + dy * i11
-    rho = np.sqrt(dx * gx + dy * gy)
-    dist = np.abs(rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9)
+    gx = dx * i00
+    gx += dy * i01
+    gy = dx * i01
+    gy += dy * i11
+    rho = dx * gx
+    rho += dy * gy
+    np.sqrt(rho, out=rho)
+    # |rho - 1| * |p - c| / max(rho, 1e-9), in that order
+    dist = rho - 1.0
+    np.abs(dist, out=dist)
+    dist *= np.hypot(dx, dy)
+    dist /= np.maximum(rho, 1e-9)
     return gx, gy, dist
 
 
@@ -132,6 +139,8 @@ class CrackCandidates:
         self.n = self.n_enclosed
         #: (other target j, bounds here, bounds of the same cracks in j's candidates)
         self.pairs: list[tuple[int, int, int, int, int]] = []
+        #: the last ellipses' steps and distances (:meth:`_dot_dist`), by identity
+        self._memo: list[tuple[Ellipse, np.ndarray, np.ndarray]] = []
 
     def add_pair(self, j: int, pts: np.ndarray, dirs: np.ndarray) -> None:
         self._pts.append(pts)
@@ -147,9 +156,19 @@ class CrackCandidates:
         self.n_pair = self.n - self.n_enclosed
 
     def _dot_dist(self, e: Ellipse) -> tuple[np.ndarray, np.ndarray]:
-        """Steps along the gradient of e's form (sign), and distances [px] to e's outline."""
+        """Steps along the gradient of e's form (sign), and distances [px] to e's outline;
+        those of the last two ellipses asked for are kept (a fit kept from one refinement to
+        the next is the same object). Read-only arrays."""
+        for m, dot, dist in self._memo:
+            if m is e:
+                return dot, dist
         gx, gy, dist = _radial(e, self.x, self.y)
-        return gx * self.sx + gy * self.sy, dist
+        gx *= self.sx
+        gy *= self.sy
+        gx += gy
+        gx.flags.writeable = dist.flags.writeable = False
+        self._memo = [*self._memo[-1:], (e, gx, dist)]
+        return gx, dist
 
     def classify(self, outer: Ellipse | None, inner: Ellipse | None, tol: float
                  ) -> tuple[np.ndarray, np.ndarray]:
