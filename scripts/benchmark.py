@@ -14,7 +14,8 @@ table. Benchmarks are scripts: no test asserts a time.
   windowed render alone (``Simulation.capture`` on the windows the loop predicts), each on
   its own simulation over all the poses, two rounds in alternating order, the least kept;
   the extraction alone on the full frames; and the render split (nothing drawn, the floor
-  alone, the targets alone) at 800 x 600.
+  alone, the targets alone; in a one-tile framebuffer, nothing and the targets) at
+  800 x 600.
 * What the geom culling saves: one box per target with and without it, per route.
 * The windowed render's cost model, per route: one call's least time (of 5) for 96 random
   boxes at 12 poses, fitted to [1, pixels, target geoms drawn] (``RenderCost``).
