@@ -187,8 +187,23 @@ class FeatureLayout:
         scale, offset = self._scale_offset(intr)
         return (np.asarray(s_px) - offset) / scale
 
+    @functools.cached_property
     def _rows(self) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
-        return _rows_by_type(self.types, np.asarray(self.target_index, dtype=np.int64).tobytes())
+        """The rows of ``inv_m00``, of the square-rooted moments (``mu20``, ``mu02``,
+        ``mu_mean``), and each target's (mu11, mu20, mu02) rows (read-only arrays)."""
+        types = self.types
+        inv = np.array([j for j, t in enumerate(types) if t == "inv_m00"], dtype=int)
+        sq = np.array([j for j, t in enumerate(types) if t in ("mu20", "mu02", "mu_mean")],
+                      dtype=int)
+        for a in (inv, sq):
+            a.flags.writeable = False
+        mu11 = []
+        for j, t in enumerate(types):
+            if t == "mu11":
+                cols = {types[k]: int(k)
+                        for k in np.flatnonzero(self.target_index == self.target_index[j])}
+                mu11.append((j, cols["mu20"], cols["mu02"]))
+        return inv, sq, mu11
 
     def pixel_lengths(self, s_px: np.ndarray) -> np.ndarray:
         """Each feature as a length in px: positions as they are, ``inv_m00`` as the radius of
@@ -199,7 +214,7 @@ class FeatureLayout:
         mu11 = 0, the image of a circle seen face-on). Differences of these are the pixel
         errors that thresholds and noise apply to."""
         s_px = np.asarray(s_px, dtype=float)
-        inv, sq, mu11 = self._rows()
+        inv, sq, mu11 = self._rows
         out = s_px.copy()
         out[..., inv] = 1.0 / np.sqrt(np.pi * s_px[..., inv])
         out[..., sq] = np.sqrt(s_px[..., sq])
@@ -210,7 +225,7 @@ class FeatureLayout:
     def from_pixel_lengths(self, ell: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`pixel_lengths`."""
         ell = np.asarray(ell, dtype=float)
-        inv, sq, mu11 = self._rows()
+        inv, sq, mu11 = self._rows
         out = ell.copy()
         for j in inv:  # powers one column at a time: the same arithmetic as a 0-d array's
             out[..., j] = 1.0 / (np.pi * ell[..., j] ** 2)
@@ -226,7 +241,7 @@ class FeatureLayout:
         twist``. Diagonal except for ``mu11``'s row (its length depends on mu20 and mu02)."""
         scale, _ = self._scale_offset(intr)
         s_px = self.to_pixels(s, intr)
-        inv, sq, mu11 = self._rows()
+        inv, sq, mu11 = self._rows
         g = np.ones(self.size)
         for j in inv:  # a scalar power (an array's may round differently)
             g[j] = -0.5 / np.sqrt(np.pi) * s_px[j] ** -1.5
@@ -244,7 +259,6 @@ class FeatureLayout:
                 - self.pixel_lengths(self.to_pixels(s_ref, intr)))
 
 
-
 @functools.lru_cache(maxsize=64)
 def _scale_offset(types: tuple[str, ...], fx: float, fy: float, cx: float, cy: float
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -258,25 +272,6 @@ def _scale_offset(types: tuple[str, ...], fx: float, fy: float, cx: float, cy: f
         a.flags.writeable = False
     return out
 
-
-@functools.lru_cache(maxsize=64)
-def _rows_by_type(types: tuple[str, ...], target_index_bytes: bytes
-                  ) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
-    """The rows of ``inv_m00``, of the square-rooted moments (``mu20``, ``mu02``,
-    ``mu_mean``), and each target's (mu11, mu20, mu02) rows (``target_index_bytes``: the
-    layout's target index as int64 bytes)."""
-    target_index = np.frombuffer(target_index_bytes, dtype=np.int64)
-    inv = np.array([j for j, t in enumerate(types) if t == "inv_m00"], dtype=int)
-    sq = np.array([j for j, t in enumerate(types) if t in ("mu20", "mu02", "mu_mean")],
-                  dtype=int)
-    for a in (inv, sq):
-        a.flags.writeable = False
-    mu11 = []
-    for j, t in enumerate(types):
-        if t == "mu11":
-            cols = {types[k]: k for k in range(len(types)) if target_index[k] == target_index[j]}
-            mu11.append((j, cols["mu20"], cols["mu02"]))
-    return inv, sq, mu11
 
 def add_uniform_noise(s: np.ndarray, layout: FeatureLayout, intr: Intrinsics, a_px: float,
                       rng: np.random.Generator) -> np.ndarray:

@@ -108,7 +108,8 @@ def _radial(e: Ellipse, x: np.ndarray, y: np.ndarray
     degenerate ellipse."""
     det = e.mu20 * e.mu02 - e.mu11 * e.mu11
     if not det > 0:
-        return tuple(np.full(len(x), np.nan) for _ in range(3))  # type: ignore[return-value]
+        nan = np.full(len(x), np.nan)
+        return nan, nan.copy(), nan.copy()  # three arrays: the caller updates them in place
     i00, i01, i11 = e.mu02 / det, -e.mu11 / det, e.mu20 / det
     dx = x - e.xc
     dy = y - e.yc

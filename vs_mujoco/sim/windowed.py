@@ -93,14 +93,18 @@ def frustum_normals(intr: Intrinsics, grow_px: float = 2.0, box: Box | None = No
                      [0.0, 0.0, 1.0]])
 
 
+def _whole_tiles(n: int, limit: int) -> int:
+    """``n`` [px] rounded up to a whole number of :data:`TILE_PX`, at most ``limit``."""
+    return min(limit, -(-n // TILE_PX) * TILE_PX)
+
+
 def framebuffer_size(box: Box, shape: tuple[int, ...]) -> tuple[int, int]:
     """(width, height) [px] of the framebuffer a windowed render of ``box`` uses in an image
     of ``shape`` (H, W, ...): from the image's bottom-left corner (OpenGL's origin) to the
     box's top-right one, ``x1`` by ``H - y0``, each rounded up to a whole number of
     :data:`TILE_PX` (fewer reallocations as the box moves) and at most the image's."""
     H, W = int(shape[0]), int(shape[1])
-    w, h = int(box[2]), H - int(box[1])
-    return min(W, -(-w // TILE_PX) * TILE_PX), min(H, -(-h // TILE_PX) * TILE_PX)
+    return _whole_tiles(int(box[2]), W), _whole_tiles(H - int(box[1]), H)
 
 
 def anchored_area_px(box: Box, shape: tuple[int, ...]) -> int:
@@ -114,8 +118,8 @@ def viewport_area_px(box: Box, shape: tuple[int, ...]) -> int:
     """The pixels a ``"frustum"`` render of ``box`` clears and shades: its width and height,
     each rounded up to whole tiles and at most the image's of ``shape`` (H, W, ...)."""
     H, W = int(shape[0]), int(shape[1])
-    w, h = int(box[2]) - int(box[0]), int(box[3]) - int(box[1])
-    return min(W, -(-w // TILE_PX) * TILE_PX) * min(H, -(-h // TILE_PX) * TILE_PX)
+    return (_whole_tiles(int(box[2]) - int(box[0]), W)
+            * _whole_tiles(int(box[3]) - int(box[1]), H))
 
 
 @dataclass(frozen=True)
@@ -249,6 +253,8 @@ class WindowRenderer:
         scene = r.scene
         full = mujoco.MjrRect(0, 0, W, H)
         ngeom = scene.ngeom
+        if keep is not None and all(len(k) == ngeom for k in keep):
+            keep = None  # every call draws every geom: nothing to save and restore
         saved = None if keep is None else [copy.copy(scene.geoms[i]) for i in range(ngeom)]
         cams = [(c.frustum_center, c.frustum_width, c.frustum_bottom, c.frustum_top)
                 for c in scene.camera] if self.route == "frustum" else []
@@ -284,6 +290,7 @@ class WindowRenderer:
         for j, i in enumerate(keep):
             _copy_geom(scene.geoms[j], saved[i])
         scene.ngeom = len(keep)
+
     def restore(self) -> None:
         """The full offscreen framebuffer again (before a full render)."""
         if self._size is not None:
