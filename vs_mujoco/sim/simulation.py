@@ -325,7 +325,7 @@ class Simulation:
             boxes = choose_boxes(windows, (H, W), self.render_cost, self.culling.count)
         if boxes is None:
             return CameraFrame(self.render_camera(), "full", H * W)
-        img, n = self._render_culled(boxes)  # the culling is at this pose already
+        img, n = self.render_boxes(boxes)
         return CameraFrame(img, "windows", n, tuple(boxes), self.render_camera)
 
     def render_boxes(self, boxes: Sequence[Box]) -> tuple[np.ndarray, int]:
@@ -334,15 +334,11 @@ class Simulation:
         its box (:class:`~vs_mujoco.sim.culling.GeomCulling`), in an (H, W, 3) uint8 image
         that is zero elsewhere, and the number of pixels read back. No sensor model is
         applied."""
-        self.culling.update(self.data, self.camera_pose())
-        return self._render_culled(boxes)
-
-    def _render_culled(self, boxes: Sequence[Box]) -> tuple[np.ndarray, int]:
-        """:meth:`render_boxes` with :attr:`culling` already updated to this pose."""
         intr = self.sensor.render_intrinsics
         self._camera_option.geomgroup[ARM_GROUP] = self.arm_may_be_in_view(union_box(boxes))
         self._renderer.update_scene(self.data, camera=self.camera_id,
                                     scene_option=self._camera_option)
+        self.culling.update(self.data, self.camera_pose())
         keep = self.culling.keep(self._renderer.scene, boxes)  # the geoms each box can show
         img = np.zeros((intr.height, intr.width, 3), np.uint8)
         return img, self._windowed.render(boxes, img, keep)
