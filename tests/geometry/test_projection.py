@@ -21,6 +21,7 @@ from vs_mujoco.geometry.projection import (
     ellipse_gaps_px,
     project_circle,
     project_sphere,
+    smallest_gaps_px,
     sphere_ellipse_closed_form,
 )
 
@@ -175,6 +176,32 @@ def test_ellipse_gap_matches_minkowski_difference_of_sampled_outlines():
     R = np.array(rows)
     np.testing.assert_allclose(ellipse_gaps_px(R[:, 0], R[:, 1]), refs, atol=0.01)
     assert min(kinds.values()) >= 15, kinds
+
+
+def test_smallest_gaps_take_every_pair_of_a_row_and_skip_missing_ellipses():
+    """Rows of four ellipses, some missing (NaN): each row's smallest gap is the least, over
+    the pairs both present, of the sampled outlines' Minkowski-difference gap; inf with
+    fewer than two present."""
+    rng = np.random.default_rng(5)
+    E = np.full((12, 4, 5), np.nan)
+    refs = np.full(12, np.inf)
+    for n in range(12):
+        params = [(*rng.uniform(0, 150, 2), *sorted(rng.uniform(3, 40, 2))[::-1],
+                   rng.uniform(-3, 3)) for _ in range(4)]
+        present = rng.uniform(size=4) < (0.3 if n < 3 else 0.8)
+        for s, p in enumerate(params):
+            if present[s]:
+                E[n, s] = Ellipse.from_axes(*p).row
+        for a in range(4):
+            for b in range(a):
+                if present[a] and present[b]:
+                    refs[n] = min(refs[n], polygon_signed_gap(_outline(*params[a]),
+                                                              _outline(*params[b])))
+    assert np.isinf(refs).sum() >= 1 and np.isfinite(refs).sum() >= 8
+    np.testing.assert_allclose(smallest_gaps_px(E), refs, atol=0.01)
+    assert smallest_gaps_px(E[:, :1]).tolist() == [np.inf] * 12
+    with pytest.raises(InvalidArgumentError, match=r"\(N, S, 5\)"):
+        smallest_gaps_px(E[0])
 
 
 def test_circle_gap_is_centre_distance_minus_radii():

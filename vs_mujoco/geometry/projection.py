@@ -32,7 +32,8 @@ from vs_mujoco.geometry.camera import Intrinsics
 
 __all__ = ["GAP_DIRECTIONS", "Ellipse", "Projection", "conic_circle", "conic_sphere",
            "ellipse_from_conic", "ellipse_gap_px", "ellipse_gaps_px", "project_circle",
-           "project_sphere", "sphere_cone_gap", "sphere_ellipse_closed_form"]
+           "project_sphere", "smallest_gaps_px", "sphere_cone_gap",
+           "sphere_ellipse_closed_form"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,11 @@ class Ellipse:
     mu11: float
     mu02: float
     units: str = "normalised"
+
+    @property
+    def row(self) -> np.ndarray:
+        """(5,) ``[xc, yc, mu20, mu11, mu02]``, the row form of :func:`ellipse_gaps_px`."""
+        return np.array([self.xc, self.yc, self.mu20, self.mu11, self.mu02])
 
     @property
     def centroid(self) -> np.ndarray:
@@ -303,11 +309,30 @@ def ellipse_gaps_px(E1: np.ndarray, E2: np.ndarray, n: int = GAP_DIRECTIONS) -> 
     return best
 
 
+def smallest_gaps_px(ellipses: np.ndarray) -> np.ndarray:
+    """(N,) smallest signed gap (:func:`ellipse_gaps_px`) between two of the S ellipses of
+    each of N rows, ``ellipses`` (N, S, 5) ``[xc, yc, mu20, mu11, mu02]`` in one unit (pixels
+    in every caller; the result in it); an ellipse with NaN entries is left out of its row,
+    and a row with fewer than two left has inf. Every pair of every row in one call."""
+    E = np.asarray(ellipses, dtype=float)
+    if E.ndim != 3 or E.shape[2] != 5:
+        raise InvalidArgumentError(f"ellipses must be (N, S, 5); got shape {E.shape}")
+    pairs = [(a, b) for a in range(E.shape[1]) for b in range(a)]
+    if not pairs or not len(E):
+        return np.full(len(E), np.inf)
+    ia, ib = (np.array(x) for x in zip(*pairs, strict=True))
+    A, B = E[:, ia].reshape(-1, 5), E[:, ib].reshape(-1, 5)  # (N * P, 5), row-major
+    ok = ~(np.isnan(A).any(axis=1) | np.isnan(B).any(axis=1))
+    gaps = np.full(len(A), np.inf)
+    if np.any(ok):
+        gaps[ok] = ellipse_gaps_px(A[ok], B[ok])
+    return gaps.reshape(len(E), len(pairs)).min(axis=1)
+
+
 def ellipse_gap_px(e1: Ellipse, e2: Ellipse) -> float:
     """Signed gap between two ellipses (in their unit, pixels in every caller): the distance
     between them if apart, minus the smallest translation that separates them if they overlap
     (:func:`ellipse_gaps_px`)."""
     if e1.units != e2.units:
         raise InvalidArgumentError(f"ellipses in {e1.units} and {e2.units}")
-    rows = [[e.xc, e.yc, e.mu20, e.mu11, e.mu02] for e in (e1, e2)]
-    return float(ellipse_gaps_px(np.array(rows[:1]), np.array(rows[1:]))[0])
+    return float(ellipse_gaps_px(e1.row[None], e2.row[None])[0])

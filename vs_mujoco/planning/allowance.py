@@ -31,7 +31,7 @@ from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.frames import invert_transform, skew
 from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Target
-from vs_mujoco.geometry.projection import Projection, ellipse_gap_px
+from vs_mujoco.geometry.projection import Projection, smallest_gaps_px
 from vs_mujoco.geometry.targets import ellipse_margin_px, project_targets, stacked_features
 from vs_mujoco.planning.plan import ConstraintResult, Plan
 from vs_mujoco.scene.settings import PlannerConfig
@@ -151,12 +151,10 @@ def planned_margins_px(projections: list[list[Projection]], kinds: list[str],
     and the last, linearly interpolated between; (rows,)."""
     n = len(projections)
     idx = np.unique(np.r_[np.arange(0, n, max(int(every), 1)), n - 1])
-    vals = []
+    fov, sph = [], []
     for i in idx:
         ells = [p.ellipse.to_pixels(intr) for p in projections[i]]
-        fov = min(ellipse_margin_px(e, intr) for e in ells)
-        sph = [e for e, k in zip(ells, kinds, strict=True) if k == "sphere"]
-        gap = min((ellipse_gap_px(sph[a], sph[b]) for a in range(len(sph)) for b in range(a)),
-                  default=np.inf)
-        vals.append(min(fov, gap))
-    return np.interp(np.arange(n), idx, np.array(vals, dtype=float))
+        fov.append(min(ellipse_margin_px(e, intr) for e in ells))
+        sph.append([e.row for e, k in zip(ells, kinds, strict=True) if k == "sphere"])
+    gap = smallest_gaps_px(np.reshape(sph, (len(idx), kinds.count("sphere"), 5)))
+    return np.interp(np.arange(n), idx, np.minimum(np.array(fov, dtype=float), gap))

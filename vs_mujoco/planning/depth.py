@@ -1,4 +1,4 @@
-"""Depth constraint g1 (the paper's eq. 30): each target stays in front of the camera.
+"""Depth constraint g1 (the paper's eq. 32): each target stays in front of the camera.
 
 Polynomial ``g1 = Q (z_o - r - margin)`` (a positive multiple, Q = |q(w)|^2, of the true
 condition); margin [m] ``z_o - r - margin``, the same expression divided by Q. ``z_o`` is the

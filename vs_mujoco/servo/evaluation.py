@@ -29,7 +29,7 @@ from vs_mujoco.exceptions import ProjectionError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.primitives import Target
-from vs_mujoco.geometry.projection import ellipse_gap_px, ellipse_gaps_px
+from vs_mujoco.geometry.projection import smallest_gaps_px
 from vs_mujoco.geometry.targets import ellipse_margin_px, project_targets, stacked_features
 from vs_mujoco.perception.extraction import Detection
 from vs_mujoco.scene.settings import Scene
@@ -68,15 +68,7 @@ def sphere_gaps_px(ellipses: np.ndarray, kinds: list[str]) -> np.ndarray:
     """(N,) smallest signed gap [px] between the measured images of two spheres per frame
     (over the spheres that have an ellipse; NaN with fewer than two)."""
     E = np.asarray(ellipses, dtype=float)
-    N = E.shape[0]
-    sph = [i for i, k in enumerate(kinds) if k == "sphere"]
-    out = np.full(N, np.inf)
-    for ia in range(len(sph)):
-        for ib in range(ia):
-            a, b = sph[ia], sph[ib]
-            ok = ~(np.isnan(E[:, a, 0]) | np.isnan(E[:, b, 0]))
-            if np.any(ok):
-                out[ok] = np.minimum(out[ok], ellipse_gaps_px(E[ok, a], E[ok, b]))
+    out = smallest_gaps_px(E[:, [i for i, k in enumerate(kinds) if k == "sphere"]])
     return np.where(np.isinf(out), np.nan, out)
 
 
@@ -129,8 +121,7 @@ def measured_margins(dets: list[Detection], intr: Intrinsics,
     if not ok:
         return float("nan"), float("nan")
     fov = min(ellipse_margin_px(d.ellipse_px, intr) for d in ok if d.ellipse_px is not None)
-    sph = [d.ellipse_px for d, k in zip(dets, kinds, strict=True)
+    sph = [d.ellipse_px.row for d, k in zip(dets, kinds, strict=True)
            if k == "sphere" and d.ellipse_px is not None]
-    gap = min((ellipse_gap_px(sph[a], sph[b]) for a in range(len(sph))
-               for b in range(a)), default=float("nan"))
-    return fov, gap
+    gap = float(smallest_gaps_px(np.reshape(sph, (1, len(sph), 5)))[0])
+    return fov, (gap if np.isfinite(gap) else float("nan"))

@@ -26,7 +26,7 @@ from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.features import FeatureLayout
 from vs_mujoco.geometry.path import PolynomialPath
 from vs_mujoco.geometry.primitives import Sphere, Target
-from vs_mujoco.geometry.projection import ellipse_gap_px
+from vs_mujoco.geometry.projection import smallest_gaps_px
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets, targets_in_frame
 from vs_mujoco.perception.estimation import pose_uncertainty
 from vs_mujoco.scene.robots import DEFAULT_ROBOT, RobotDescription
@@ -96,19 +96,17 @@ def straight_path_margins(scene: Scene, views: Views, n: int = STRAIGHT_SAMPLES)
     model = targets_in_frame(scene.targets, views.T_world_initial)
     poses = PolynomialPath(views.T_initial_desired, 2, 2).poses(np.linspace(0, 1, n))
     spheres = [t for t in model if t.kind == "sphere"]
-    fov, gap = np.full(n, -1e3), np.full(n, np.inf)
+    fov, rows = np.full(n, -1e3), np.full((n, len(spheres), 5), np.nan)
     for k, T in enumerate(poses):
         try:
             projs = project_targets(model, T)
         except ProjectionError:
-            continue
+            continue  # its gap stays inf
         fov[k] = min(fov_margin_px(p, intr) for p in projs)
-        ells = [p.ellipse.to_pixels(intr) for p, t in zip(projs, model, strict=True)
-                if t.kind == "sphere"]
-        for a in range(len(spheres)):
-            for b in range(a):
-                gap[k] = min(gap[k], ellipse_gap_px(ells[a], ells[b]))
-    return {"fov_px": fov, "gap_px": gap}
+        rows[k] = np.reshape([p.ellipse.to_pixels(intr).row
+                              for p, t in zip(projs, model, strict=True)
+                              if t.kind == "sphere"], (len(spheres), 5))
+    return {"fov_px": fov, "gap_px": smallest_gaps_px(rows)}
 
 
 def arm_follows_straight_path(kin: Kinematics, views: Views, n: int = ARM_SAMPLES) -> list[str]:

@@ -10,7 +10,7 @@ import numpy as np
 from vs_mujoco.exceptions import ProjectionError
 from vs_mujoco.geometry.camera import Intrinsics
 from vs_mujoco.geometry.path import path_pose
-from vs_mujoco.geometry.projection import Ellipse, Projection, ellipse_gap_px
+from vs_mujoco.geometry.projection import Ellipse, Projection, smallest_gaps_px
 from vs_mujoco.geometry.targets import fov_margin_px, project_targets
 from vs_mujoco.scene.loader import load_scene
 from vs_mujoco.scene.settings import Scene
@@ -26,7 +26,7 @@ def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int
     views = resolve_views(scene)
     intr = scene.camera.intrinsics
     ws = np.linspace(0.0, 1.0, n)
-    margins, gaps, ells = [], [], []
+    margins, rows, ells = [], [], []
     for w in ws:
         T = views.T_world_initial @ path_pose(views.T_initial_desired, w)
         projs = project_targets(scene.targets, T)
@@ -34,12 +34,12 @@ def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int
         ells.append(es)
         margins.append(min(fov_margin_px(p, intr) for p in projs))
         if all(t.kind == "sphere" for t in scene.targets) and len(es) > 1:
-            gaps.append(min(ellipse_gap_px(es[i], es[j]) for i in range(len(es))
-                            for j in range(i)))
+            rows.append([e.row for e in es])
+    gaps = smallest_gaps_px(np.reshape(rows, (len(rows), len(ells[0]), 5))) if rows else None
     rep = {"w": ws, "fov_margin_px": np.array(margins),
            "min_fov_margin_px": float(np.min(margins)), "w_min_fov": float(ws[np.argmin(margins)]),
-           "min_gap_px": float(np.min(gaps)) if gaps else None,
-           "w_min_gap": float(ws[np.argmin(gaps)]) if gaps else None}
+           "min_gap_px": float(np.min(gaps)) if gaps is not None else None,
+           "w_min_gap": float(ws[np.argmin(gaps)]) if gaps is not None else None}
     if png is not None:
         _plot(scene, ells, intr, png, rep)
     return rep
