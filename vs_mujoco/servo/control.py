@@ -52,6 +52,11 @@ MAX_LOCKED = 3
 POSTURE_RATE_FRACTION = 0.25
 
 
+def _unit(x: float) -> float:
+    """``x`` clipped to [0, 1] (NaN stays NaN), as ``float(np.clip(x, 0.0, 1.0))``."""
+    return min(max(x, 0.0), 1.0)
+
+
 def ibvs_twist(s: np.ndarray, s_star: np.ndarray, L: np.ndarray, gain: float,
                layout: FeatureLayout, intr: Intrinsics, s_star_rate: np.ndarray | None = None,
                feed_forward: float = 1.0, damping_px: float = 0.0
@@ -88,7 +93,7 @@ class JointCommand:
     """Joint velocities for a camera twist, within the arm's limits.
 
     Attributes:
-        q_lower, q_upper: joint position limits [rad] (n,).
+        q_lower, q_upper: joint position limits [rad] (n,) (read at construction).
         v_max, a_max, j_max: velocity [rad/s], acceleration [rad/s^2], jerk [rad/s^3] limits.
         damping: DLS damping (in the units of the twist).
         null_gain: gain [1/s] of the null-space motion towards ``posture``.
@@ -135,6 +140,10 @@ class JointCommand:
 
     def __post_init__(self) -> None:
         self.n: int = len(self.q_lower)  #: the number of joints
+        rng = self.q_upper - self.q_lower
+        self._range2 = rng**2  # the posture gradient's weights (constant)
+        self._mean_range2 = np.mean(self._range2)
+        self._middle = 0.5 * (self.q_lower + self.q_upper)
         self.reset()
 
     @property
@@ -178,11 +187,10 @@ class JointCommand:
                 twist = twist - J @ fixed  # what the held joints move, the rest need not
             J = J * ~locked  # the locked joints' columns are zero
         J_pinv, smin = damped_pinv(J, self.damping)
-        rng = self.q_upper - self.q_lower
-        goal = 0.5 * (self.q_lower + self.q_upper) if self.posture is None else self.posture
+        goal = self._middle if self.posture is None else self.posture
         # gradient descent on sum(((q - goal) / range)^2), projected in the null space
         z = -(self.null_gain if self.posture is None else self.posture_gain) * (q - goal) \
-            / (rng**2) * np.mean(rng**2)
+            / self._range2 * self._mean_range2
         if self.posture_rate is not None:  # the planned branch's own motion, fed forward
             cap = self.posture_rate_fraction * self.v_max
             z = z + np.clip(self.posture_rate, -cap, cap)
@@ -276,7 +284,7 @@ class JointCommand:
             qd = qt + qn
             if self.last_locked < 0:
                 self.last_locked = k
-        self.last_held = tuple(int(j) for j in np.flatnonzero(locked))
+        self.last_held = tuple(np.flatnonzero(locked).tolist())
         if not np.all(np.isfinite(qd)):
             raise ControlError("the joint command came out non-finite (singular damped "
                                "least squares); nothing was commanded")
@@ -293,13 +301,13 @@ class JointCommand:
                              *alpha_bounds(qt, lo_p, hi_p), *self._rate_bounds(qt, dp)])
         if lo > hi:
             return None
-        alpha = float(np.clip(hi, 0.0, 1.0))
+        alpha = _unit(hi)
         base = alpha * qt
         (a0, a1), (j0, j1) = self._rate_windows(dp)
         lo2, hi2 = intersect([(0.0, 1.0)] + [
             b for a, z in ((-self.v_max, self.v_max), (lo_p, hi_p), (a0, a1), (j0, j1))
             for b in alpha_bounds(qn, a - base, z - base)])
-        out = base + (float(np.clip(hi2, 0.0, 1.0)) if lo2 <= hi2 else 0.0) * qn
+        out = base + (_unit(hi2) if lo2 <= hi2 else 0.0) * qn
         return self._emit(out, alpha, dp)
 
     def _scaled_whole(self, qd: np.ndarray, dp: float, lo_p: np.ndarray,
@@ -313,7 +321,7 @@ class JointCommand:
         soft = bounds + self._rate_bounds(qd, dp)
         lo, hi = intersect(soft)
         if lo <= hi:
-            alpha = float(np.clip(hi, 0.0, 1.0))
+            alpha = _unit(hi)
             out = alpha * qd
         else:
             # no scaling meets the acceleration bound (the command reverses faster than the
@@ -321,7 +329,7 @@ class JointCommand:
             # as far as the rate limits allow. A common step keeps the camera's twist on the
             # segment between the previous twist and the commanded one (clipping each joint
             # on its own would send the camera in a direction nobody commanded).
-            alpha = float(np.clip(hard[1], 0.0, 1.0)) if hard[0] <= hard[1] else 0.0
+            alpha = _unit(hard[1]) if hard[0] <= hard[1] else 0.0
             out, beta = self._toward(alpha * qd, dp, lo_p, hi_p)
             alpha *= beta
         return self._emit(out, alpha, dp)
@@ -336,7 +344,7 @@ class JointCommand:
         lo, hi = intersect([(0.0, 1.0), *self._rate_bounds(v, dt_prev)])
         if lo > hi:  # the jerk bound cannot be met as well: acceleration alone
             lo = intersect([(0.0, 1.0), *alpha_bounds(v, *self._rate_windows(dt_prev)[0])])[0]
-        beta = float(np.clip(lo, 0.0, 1.0))
+        beta = _unit(lo)
         return self._emit(beta * v if beta > 0.0 else np.zeros(self.n), beta, dt_prev)
 
     def _toward(self, target: np.ndarray, dt: float, lo_q: np.ndarray,
@@ -353,7 +361,7 @@ class JointCommand:
                                                for b in alpha_bounds(delta, a - v, z - v))])
             if lo <= hi:
                 break
-        beta = float(np.clip(hi, 0.0, 1.0)) if lo <= hi else 0.0
+        beta = _unit(hi) if lo <= hi else 0.0
         out = np.clip(np.clip(v + beta * delta, lo_q, hi_q), -self.v_max, self.v_max)
         return out, beta
 

@@ -10,6 +10,7 @@ and data (the description's locked joints held at zero) with an operational fram
 from __future__ import annotations
 
 import importlib.metadata
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -89,6 +90,12 @@ def urdf_joint_limits(robot: RobotDescription = DEFAULT_ROBOT) -> dict[str, dict
 REACH_SLACK_M = 0.03
 #: Kinematics._reach per (robot, point, hand-eye pose (T_hand_camera's bytes))
 _REACH: dict[tuple[str, str, bytes], float] = {}
+
+
+def _norm(v: np.ndarray) -> float:
+    """The Euclidean norm of a 1-D float array, as ``np.linalg.norm`` computes it
+    (``sqrt(v . v)``), without its dispatch."""
+    return math.sqrt(float(v.dot(v)))
 
 
 class Kinematics:
@@ -328,14 +335,15 @@ class Kinematics:
             return pin.Jlog6(err) @ J
 
         q = x0.copy()
+        r = residual(q)
         for _ in range(50):
-            r = residual(q)
-            if np.linalg.norm(r[:3]) < 0.1 * tol_m and np.linalg.norm(r[3:]) < 0.1 * tol_rad:
+            if _norm(r[:3]) < 0.1 * tol_m and _norm(r[3:]) < 0.1 * tol_rad:
                 return q
             q_new = np.clip(q - np.linalg.lstsq(jac(q), r, rcond=None)[0], lo, hi)
-            if np.linalg.norm(residual(q_new)) >= np.linalg.norm(r):
+            r_new = residual(q_new)
+            if _norm(r_new) >= _norm(r):
                 break  # stalled (a limit is active): hand over to the bounded solver
-            q = q_new
+            q, r = q_new, r_new
         x0 = q
         sol = least_squares(residual, x0, jac=jac, bounds=(lo, hi), method="trf",
                             xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=500)
