@@ -8,8 +8,11 @@ table. Benchmarks are scripts: no test asserts a time.
   interaction matrix, Jacobian, least squares), physics between frames, the run record; the
   whole loop in frames per second (median over rounds, and each round's); the loop's time
   over the full-frame render's alone (measured in the same run: the machine-independent
-  figure). Measured on a real closed-loop run (planned, no video) of ``--frames`` frames
-  (two_circles: to its end), and what the loop rendered (full frames, windows).
+  figure); and the rest of the loop (its frame time less its render) against the budget a
+  loop of at most one full render leaves it (the full-frame render alone less the route's
+  windowed render alone). Measured on a real closed-loop run (planned, no video) of
+  ``--frames`` frames (two_circles: to its end), and what the loop rendered (full frames,
+  windows).
 * The floor, on the first run's poses: the full-frame render alone and each route's
   windowed render alone (``Simulation.capture`` on the windows the loop predicts), each on
   its own simulation over all the poses, two rounds in alternating order, the least kept;
@@ -17,6 +20,8 @@ table. Benchmarks are scripts: no test asserts a time.
   alone, the targets alone; in a one-tile framebuffer, nothing and the targets) at
   800 x 600.
 * What the geom culling saves: one box per target with and without it, per route.
+* The full-frame render with the spheres tessellated as the scene has them and far coarser
+  (16, 32, 64 slices): what a tessellation chosen per sphere and frame could save at most.
 * The windowed render's cost model, per route: one call's least time (of 5) for 96 random
   boxes at 12 poses, fitted to [1, pixels, target geoms drawn] (``RenderCost``).
 * Render with 4x multisampling: its cost and what it buys in feature accuracy (largest
@@ -28,7 +33,7 @@ table. Benchmarks are scripts: no test asserts a time.
   (``--sweep`` sphere scenes, seeds 900..).
 * The GL vendor and renderer strings (``renderer``) and the load average at the start.
 
-``--loop-only``: the loop, floor, cost-model, video and sweep sections only.
+``--loop-only``: the loop, floor, cost-model, tessellation, video and sweep sections only.
 
 The stage times include ``evaluation``: ground truth and margins computed after the loop
 (not part of the loop's frames per second).
@@ -124,6 +129,17 @@ def loop_summary(runs: list[dict], full_render_ms: float) -> dict:
             "loop_render_kinds": runs[0]["loop_render_kinds"],
             "rendered_share_of_pixels": runs[0]["rendered_share_of_pixels"],
             "status": runs[0]["status"]}
+
+
+def loop_budget(entry: dict, route: str, summary: dict) -> dict:
+    """For a loop whose frames cost at most one full-frame render: ``budget_ms``, what the
+    route's render alone (``entry``, :func:`render_alone`) leaves of the full render alone
+    for everything else the loop does, and ``rest_ms``, what everything else took in the loop
+    (``summary``, :func:`loop_summary`: the frame time less its render stage); ms per
+    frame."""
+    alone = entry["full_render_ms"] if route == "full" else entry[f"{route}_render_ms"]
+    return {"budget_ms": entry["full_render_ms"] - alone,
+            "rest_ms": summary["loop_ms"] - summary["stage_ms"]["render"]}
 
 
 def render_alone(scene, qs, routes, rounds: int = 2) -> dict:
@@ -428,6 +444,40 @@ def render_floor(scene, n: int = 60) -> dict:
     return out
 
 
+def tessellation_cost(scene, slices=(16, 32, 64), n: int = 30, rounds: int = 3) -> dict:
+    """The full-frame render (ms, median over ``n`` joint-space steps between the views) with
+    the spheres tessellated as the scene's model has them and with each count of
+    ``slices`` (stacks half as many), ``rounds`` rounds in alternating order, the least
+    kept: what a tessellation chosen per sphere and per frame could save at most (16
+    slices: far coarser than any image the loop sees needs)."""
+    import mujoco
+
+    kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
+    views = resolve_views(scene, kin)
+    qs = [(1 - a) * views.q_initial + a * views.q_desired for a in np.linspace(0, 1, n)]
+    intr = scene.camera.intrinsics
+    with Simulation(scene) as sim:
+        m = sim.model
+        own = int(m.vis.quality.numslices)
+        counts = [own, *(k for k in slices if k != own)]
+        best = dict.fromkeys(counts, float("inf"))
+        for k in range(rounds):
+            for ns in (counts if k % 2 == 0 else counts[::-1]):
+                m.vis.quality.numslices, m.vis.quality.numstacks = ns, ns // 2
+                r = mujoco.Renderer(m, height=intr.height, width=intr.width)  # lists built now
+                ts = []
+                for q in qs:
+                    sim.set_q(q)
+                    t0 = time.perf_counter()
+                    r.update_scene(sim.data, camera=sim.camera_id)
+                    r.render()
+                    ts.append(time.perf_counter() - t0)
+                r.close()
+                best[ns] = min(best[ns], 1000 * float(np.median(ts)))
+        m.vis.quality.numslices, m.vis.quality.numstacks = own, own // 2
+    return {"scene_slices": own, "render_ms_by_slices": {str(k): v for k, v in best.items()}}
+
+
 def vvs_cost(name: str) -> dict:
     scene = load_scene(ROOT / "scenes" / f"{name}.toml")
     kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
@@ -455,6 +505,8 @@ def markdown(res: dict) -> str:
                                                       for *_, v in cols) + " |")
     md.append("| loop / full render alone | " + " | ".join(f"{v['loop_over_render']:.2f}"
                                                           for *_, v in cols) + " |")
+    md.append("| the rest of the loop / its budget | " + " | ".join(
+        f"{v['rest_ms']:.2f} / {v['budget_ms']:.2f}" for *_, v in cols) + " |")
     return "\n".join(md) + "\n"
 
 
@@ -499,6 +551,8 @@ def main() -> None:
             entry = render_alone(scene, qs, windowed_routes)
             entry["by_route"] = {r: loop_summary(v, entry["full_render_ms"])
                                  for r, v in runs.items()}
+            for r, v in entry["by_route"].items():
+                v.update(loop_budget(entry, r, v))
             key = f"{w}x{h}" if name == "three_spheres" else f"{name} {w}x{h}"
             res["loop"][key] = entry
             print(f"{name} {w}x{h}: full render alone {entry['full_render_ms']:.2f} ms, "
@@ -512,6 +566,9 @@ def main() -> None:
                       + f"), loop/full render {v['loop_over_render']:.2f}; per stage "
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["stage_ms"].items())
                       + f" ms; renders {v['loop_render_kinds']}; {v['status']}")
+                print(f"    the rest of the loop {v['rest_ms']:.2f} ms against "
+                      f"{v['budget_ms']:.2f} ms (the full render alone less this route's "
+                      "render alone: what a loop of at most one full render leaves it)")
     for route in windowed_routes:
         rc = res.setdefault("render_cost", {})[route] = render_cost_fit(
             scaled(base, 800, 600), route)
@@ -531,6 +588,10 @@ def main() -> None:
           f"{f['floor_only_ms']:.2f}, the targets alone {f['targets_only_ms']:.2f} ms; in a "
           f"one-tile framebuffer nothing {f['tile_nothing_ms']:.2f}, the targets "
           f"{f['tile_targets_ms']:.2f} ms")
+    res["tessellation"] = t = tessellation_cost(scaled(base, 800, 600))
+    print(f"render 800x600 by sphere tessellation (slices: ms, the scene's "
+          f"{t['scene_slices']} first): " + ", ".join(
+              f"{k}: {v:.2f}" for k, v in t["render_ms_by_slices"].items()))
     v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
     res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]  # the scene's own route
     print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "

@@ -180,8 +180,9 @@ def test_ellipse_gap_matches_minkowski_difference_of_sampled_outlines():
 
 def test_smallest_gaps_take_every_pair_of_a_row_and_skip_missing_ellipses():
     """Rows of four ellipses, some missing (NaN): each row's smallest gap is the least, over
-    the pairs both present, of the sampled outlines' Minkowski-difference gap; inf with
-    fewer than two present."""
+    the pairs both present, of the sampled outlines' Minkowski-difference gap (300 points an
+    outline: within 0.003 px of the true outline for these sizes); inf with fewer than two
+    present."""
     rng = np.random.default_rng(5)
     E = np.full((12, 4, 5), np.nan)
     refs = np.full(12, np.inf)
@@ -195,8 +196,8 @@ def test_smallest_gaps_take_every_pair_of_a_row_and_skip_missing_ellipses():
         for a in range(4):
             for b in range(a):
                 if present[a] and present[b]:
-                    refs[n] = min(refs[n], polygon_signed_gap(_outline(*params[a]),
-                                                              _outline(*params[b])))
+                    refs[n] = min(refs[n], polygon_signed_gap(_outline(*params[a], n=300),
+                                                              _outline(*params[b], n=300)))
     assert np.isinf(refs).sum() >= 1 and np.isfinite(refs).sum() >= 8
     np.testing.assert_allclose(smallest_gaps_px(E), refs, atol=0.01)
     assert smallest_gaps_px(E[:, :1]).tolist() == [np.inf] * 12
