@@ -444,18 +444,29 @@ def render_floor(scene, n: int = 60) -> dict:
     return out
 
 
-def tessellation_cost(scene, slices=(16, 32, 64), n: int = 30, rounds: int = 3) -> dict:
-    """The full-frame render (ms, median over ``n`` joint-space steps between the views) with
+def tessellation_cost(scene, run_q, slices=(16, 32, 64), n: int = 30, rounds: int = 3
+                      ) -> dict:
+    """The full-frame render (ms, median over ``n`` of a run's joint positions ``run_q``) with
     the spheres tessellated as the scene's model has them and with each count of
     ``slices`` (stacks half as many), ``rounds`` rounds in alternating order, the least
     kept: what a tessellation chosen per sphere and per frame could save at most (16
-    slices: far coarser than any image the loop sees needs)."""
+    slices: far coarser than any image the loop sees needs); and, over all of ``run_q``,
+    each sphere's median image semi-axis [px] (the analytic projection), the slices that
+    meet the outline bound for it (``model.sphere_tessellation``) and the share of the
+    scene's triangles they would draw."""
     import mujoco
 
+    from vs_mujoco.geometry.targets import project_targets
+    from vs_mujoco.sim.model import sphere_tessellation
+
     kin = Kinematics(scene.camera.T_hand_camera, scene.robot)
-    views = resolve_views(scene, kin)
-    qs = [(1 - a) * views.q_initial + a * views.q_desired for a in np.linspace(0, 1, n)]
+    qs = run_q[np.linspace(0, len(run_q) - 1, n).astype(int)]
     intr = scene.camera.intrinsics
+    spheres = [t for t in scene.targets if t.kind == "sphere"]
+    axes = np.array([[p.ellipse.to_pixels(intr).semi_axes[0]
+                      for p in project_targets(spheres, kin.camera_pose(q))] for q in run_q])
+    median_px = np.median(axes, axis=0)
+    need = [sphere_tessellation(float(r))[0] for r in median_px]
     with Simulation(scene) as sim:
         m = sim.model
         own = int(m.vis.quality.numslices)
@@ -475,7 +486,9 @@ def tessellation_cost(scene, slices=(16, 32, 64), n: int = 30, rounds: int = 3) 
                 r.close()
                 best[ns] = min(best[ns], 1000 * float(np.median(ts)))
         m.vis.quality.numslices, m.vis.quality.numstacks = own, own // 2
-    return {"scene_slices": own, "render_ms_by_slices": {str(k): v for k, v in best.items()}}
+    return {"scene_slices": own, "render_ms_by_slices": {str(k): v for k, v in best.items()},
+            "median_semi_axis_px": median_px.tolist(), "slices_needed": need,
+            "triangle_share": float(np.sum(np.square(need)) / (len(need) * own**2))}
 
 
 def vvs_cost(name: str) -> dict:
@@ -548,6 +561,8 @@ def main() -> None:
                 for r in (routes if k % 2 == 0 else routes[::-1]):
                     runs[r].append(loop_cost(scene, frames, r))
             qs = runs[routes[0]][0]["q"]
+            if name == "three_spheres" and (w, h) == (800, 600):
+                run_q = qs
             entry = render_alone(scene, qs, windowed_routes)
             entry["by_route"] = {r: loop_summary(v, entry["full_render_ms"])
                                  for r, v in runs.items()}
@@ -588,10 +603,14 @@ def main() -> None:
           f"{f['floor_only_ms']:.2f}, the targets alone {f['targets_only_ms']:.2f} ms; in a "
           f"one-tile framebuffer nothing {f['tile_nothing_ms']:.2f}, the targets "
           f"{f['tile_targets_ms']:.2f} ms")
-    res["tessellation"] = t = tessellation_cost(scaled(base, 800, 600))
+    res["tessellation"] = t = tessellation_cost(scaled(base, 800, 600), run_q)
     print(f"render 800x600 by sphere tessellation (slices: ms, the scene's "
           f"{t['scene_slices']} first): " + ", ".join(
-              f"{k}: {v:.2f}" for k, v in t["render_ms_by_slices"].items()))
+              f"{k}: {v:.2f}" for k, v in t["render_ms_by_slices"].items())
+          + "; the loop's sphere images (median semi-axes "
+          + ", ".join(f"{r:.0f}" for r in t["median_semi_axis_px"]) + " px) need "
+          + ", ".join(str(k) for k in t["slices_needed"])
+          + f" slices, {100 * t['triangle_share']:.0f} % of the scene's triangles")
     v = video_cost(scaled(base, 800, 600), a.frames, out / "video")
     res["loop"]["800x600"]["with_video_fps"] = v["loop_fps"]  # the scene's own route
     print(f"loop 800x600 with the video written: {v['loop_fps']:.1f} frames/s "
