@@ -46,9 +46,8 @@ def ellipse_rows(detections: Sequence[Detection]) -> np.ndarray:
     """(M, 5) ``[xc, yc, mu20, mu11, mu02]`` [px] of each detection's ellipse (NaN: none)."""
     out = np.full((len(detections), 5), np.nan)
     for i, d in enumerate(detections):
-        e = d.ellipse_px
-        if e is not None:
-            out[i] = (e.xc, e.yc, e.mu20, e.mu11, e.mu02)
+        if d.ellipse_px is not None:
+            out[i] = d.ellipse_px.row
     return out
 
 

@@ -26,16 +26,16 @@ def straight_path_report(scene_path: str | Path, png: Path | None = None, n: int
     views = resolve_views(scene)
     intr = scene.camera.intrinsics
     ws = np.linspace(0.0, 1.0, n)
-    margins, rows, ells = [], [], []
+    margins, ells = [], []
     for w in ws:
         T = views.T_world_initial @ path_pose(views.T_initial_desired, w)
         projs = project_targets(scene.targets, T)
         es = [p.ellipse.to_pixels(intr) for p in projs]
         ells.append(es)
         margins.append(min(fov_margin_px(p, intr) for p in projs))
-        if all(t.kind == "sphere" for t in scene.targets) and len(es) > 1:
-            rows.append([e.row for e in es])
-    gaps = smallest_gaps_px(np.reshape(rows, (len(rows), len(ells[0]), 5))) if rows else None
+    gaps = (smallest_gaps_px(np.array([[e.row for e in es] for es in ells]))
+            if len(scene.targets) > 1 and all(t.kind == "sphere" for t in scene.targets)
+            else None)
     rep = {"w": ws, "fov_margin_px": np.array(margins),
            "min_fov_margin_px": float(np.min(margins)), "w_min_fov": float(ws[np.argmin(margins)]),
            "min_gap_px": float(np.min(gaps)) if gaps is not None else None,
